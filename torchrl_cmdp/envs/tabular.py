@@ -1,0 +1,225 @@
+"""Tabular CMDPs: the model container and a batched TorchRL environment that samples from it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from torchrl_cmdp.constraints import ConstraintSet
+
+
+def check_discount(gamma: float, name: str = "gamma") -> float:
+    """Validate a discount factor: it must lie in the open interval (0, 1)."""
+    gamma = float(gamma)
+    if not 0.0 < gamma < 1.0:
+        raise ValueError(f"{name} must be in (0, 1), got {gamma}.")
+    return gamma
+
+
+@dataclass(frozen=True)
+class TabularCMDP:
+    """A finite discounted CMDP ``⟨S, A, P, r, c, ρ, γ⟩`` with declared constraints (SPEC §1).
+
+    Attributes:
+        P: transition kernel ``P[s, a, s']``, float64.
+        reward: ``r[s, a]``.
+        cost: constraint signals ``c[s, a, k]`` (utilities or costs as ``constraints`` declares).
+        rho: initial distribution ``ρ[s]``.
+        gamma: discount factor in (0, 1).
+        constraints: one :class:`~torchrl_cmdp.constraints.Constraint` per ``k``.
+    """
+
+    P: torch.Tensor
+    reward: torch.Tensor
+    cost: torch.Tensor
+    rho: torch.Tensor
+    gamma: float
+    constraints: ConstraintSet
+
+    def __post_init__(self) -> None:
+        check_discount(self.gamma)
+        S, A, S2 = self.P.shape
+        if S != S2:
+            raise ValueError(f"P must have shape [S, A, S], got {tuple(self.P.shape)}.")
+        if self.reward.shape != (S, A):
+            raise ValueError(f"reward must have shape {(S, A)}, got {tuple(self.reward.shape)}.")
+        if self.cost.shape != (S, A, len(self.constraints)):
+            raise ValueError(
+                f"cost must have shape {(S, A, len(self.constraints))} (one slice per constraint), "
+                f"got {tuple(self.cost.shape)}."
+            )
+        if self.rho.shape != (S,):
+            raise ValueError(f"rho must have shape {(S,)}, got {tuple(self.rho.shape)}.")
+        if not torch.allclose(self.P.sum(-1), torch.ones_like(self.P[..., 0]), atol=1e-8):
+            raise ValueError("every row P[s, a, :] must sum to 1.")
+        if not torch.isclose(self.rho.sum(), torch.ones_like(self.rho.sum()), atol=1e-8):
+            raise ValueError("rho must sum to 1.")
+
+    @property
+    def n_states(self) -> int:
+        return self.P.shape[0]
+
+    @property
+    def n_actions(self) -> int:
+        return self.P.shape[1]
+
+    @property
+    def n_constraints(self) -> int:
+        return len(self.constraints)
+
+    def replace(self, **changes) -> TabularCMDP:
+        """A copy with some fields changed (validated again)."""
+        return replace(self, **changes)
+
+
+class TabularCMDPEnv(EnvBase):
+    """A batched TorchRL environment that samples a :class:`TabularCMDP`.
+
+    Each step reads the state ``s`` and the action ``a``, writes ``reward = r(s, a)`` (shape ``[*B, 1]``)
+    and ``cost = c(s, a, ·)`` (shape ``[*B, K]``, in the sense the constraints declare) and draws
+    ``s' ~ P(·|s, a)``; resets draw ``s ~ ρ``. The CMDP is infinite-horizon: ``done`` only fires when
+    ``max_episode_steps`` is set (as a truncation). The model tensors are buffers (``env.P``, ``env.r``,
+    ``env.c``, ``env.rho``) and :attr:`model` returns them as a :class:`TabularCMDP`.
+    """
+
+    def __init__(
+        self,
+        model: TabularCMDP,
+        *,
+        batch_size: torch.Size | tuple[int, ...] = (),
+        max_episode_steps: int | None = None,
+        dtype: torch.dtype = torch.float32,
+        seed: int | None = None,
+        device: torch.device | str | None = None,
+    ) -> None:
+        super().__init__(device=device, batch_size=batch_size)
+        if max_episode_steps is not None and max_episode_steps <= 0:
+            raise ValueError(f"max_episode_steps must be a positive integer or None, got {max_episode_steps}.")
+        self.max_episode_steps = max_episode_steps
+        self.output_dtype = dtype
+        self._set_model(model)
+        self._state = torch.zeros(self.batch_size, dtype=torch.long, device=self.device)
+        self._step_count = torch.zeros((*self.batch_size, 1), dtype=torch.long, device=self.device)
+        self.set_seed(seed)
+
+    # ----------------------------------------------------------------------------------------- model
+    def _set_model(self, model: TabularCMDP) -> None:
+        self._gamma = model.gamma
+        self.constraints = model.constraints
+        for name, value in (("P", model.P), ("r", model.reward), ("c", model.cost), ("rho", model.rho)):
+            value = value.to(device=self.device, dtype=torch.float64)
+            if name in self._buffers:
+                self._buffers[name] = value
+            else:
+                self.register_buffer(name, value)
+        self._make_specs()
+
+    @property
+    def model(self) -> TabularCMDP:
+        """The CMDP as tensors ``(P, r, c, ρ, γ, constraints)`` for model-based use."""
+        return TabularCMDP(self.P, self.r, self.c, self.rho, self._gamma, self.constraints)
+
+    @property
+    def gamma(self) -> float:
+        return self._gamma
+
+    @property
+    def n_states(self) -> int:
+        return self.P.shape[0]
+
+    @property
+    def n_actions(self) -> int:
+        return self.P.shape[1]
+
+    @property
+    def n_constraints(self) -> int:
+        return len(self.constraints)
+
+    def _make_specs(self) -> None:
+        bs = self.batch_size
+        was_locked = self.is_spec_locked
+        if was_locked:
+            self.set_spec_lock_(False)
+        self.observation_spec = Composite(
+            observation=Categorical(self.n_states, shape=bs, device=self.device),
+            step_count=Bounded(
+                0, torch.iinfo(torch.int64).max, shape=(*bs, 1), dtype=torch.int64, device=self.device
+            ),
+            shape=bs,
+            device=self.device,
+        )
+        self.action_spec = Categorical(self.n_actions, shape=bs, device=self.device)
+        self.reward_spec = Composite(
+            reward=Unbounded(shape=(*bs, 1), dtype=self.output_dtype, device=self.device),
+            cost=Unbounded(shape=(*bs, self.n_constraints), dtype=self.output_dtype, device=self.device),
+            shape=bs,
+            device=self.device,
+        )
+        self.done_spec = Composite(
+            {
+                key: Categorical(2, shape=(*bs, 1), dtype=torch.bool, device=self.device)
+                for key in ("done", "terminated", "truncated")
+            },
+            shape=bs,
+            device=self.device,
+        )
+        if was_locked:
+            self.set_spec_lock_(True)
+
+    # ----------------------------------------------------------------------------------------- dynamics
+    def _set_seed(self, seed: int | None) -> None:
+        self._rng = torch.Generator(device=self.device)
+        if seed is None:
+            self._rng.seed()
+        else:
+            self._rng.manual_seed(int(seed))
+
+    def _sample(self, probs: torch.Tensor) -> torch.Tensor:
+        flat = probs.reshape(-1, probs.shape[-1])
+        return torch.multinomial(flat, 1, generator=self._rng).reshape(probs.shape[:-1])
+
+    def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
+        bs = self.batch_size
+        start = self._sample(self.rho.expand(*bs, self.n_states))
+        zeros = torch.zeros_like(self._step_count)
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict.get("_reset").reshape(bs)
+            self._state = torch.where(mask, start, self._state)
+            self._step_count = torch.where(mask.unsqueeze(-1), zeros, self._step_count)
+        else:
+            self._state, self._step_count = start, zeros
+        done = torch.zeros((*bs, 1), dtype=torch.bool, device=self.device)
+        return TensorDict(
+            observation=self._state.clone(),
+            step_count=self._step_count.clone(),
+            done=done,
+            terminated=done.clone(),
+            truncated=done.clone(),
+            batch_size=bs,
+            device=self.device,
+        )
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        state, action = self._state, tensordict.get("action").reshape(self.batch_size).long()
+        next_state = self._sample(self.P[state, action])
+        self._state, self._step_count = next_state, self._step_count + 1
+        terminated = torch.zeros_like(self._step_count, dtype=torch.bool)
+        if self.max_episode_steps is None:
+            truncated = terminated.clone()
+        else:
+            truncated = self._step_count >= self.max_episode_steps
+        return TensorDict(
+            observation=next_state.clone(),
+            step_count=self._step_count.clone(),
+            reward=self.r[state, action].unsqueeze(-1).to(self.output_dtype),
+            cost=self.c[state, action].to(self.output_dtype),
+            done=terminated | truncated,
+            terminated=terminated,
+            truncated=truncated,
+            batch_size=self.batch_size,
+            device=self.device,
+        )
