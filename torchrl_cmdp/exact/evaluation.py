@@ -29,8 +29,10 @@ def evaluate_policies(model: TabularCMDP, probs: torch.Tensor, occupancy: bool =
         raise ValueError(f"probs must end in (S, A) = {(S, A)}, got shape {tuple(probs.shape)}.")
     P = model.P.to(probs)
     signals = torch.cat([model.reward.unsqueeze(-1), model.cost], -1).to(probs)  # [S, A, 1+K]
-    P_pi = torch.einsum("...sa,sat->...st", probs, P)
-    signal_pi = torch.einsum("...sa,sak->...sk", probs, signals)
+    # Σ_a π(a|s) [P(·|s, a), r(s, a), c(s, a)] for every s at once: one bmm over the state dim.
+    flat = probs.reshape(-1, S, A).transpose(0, 1)  # [S, B, A]
+    mixed = torch.bmm(flat, torch.cat([P, signals], -1)).transpose(0, 1).reshape(*probs.shape[:-1], -1)
+    P_pi, signal_pi = mixed[..., :S], mixed[..., S:]
     system = torch.eye(S, dtype=probs.dtype, device=probs.device) - model.gamma * P_pi
     V = torch.linalg.solve(system, signal_pi)  # [*B, S, 1+K]
     Q = signals + model.gamma * torch.einsum("sat,...tk->...sak", P, V)

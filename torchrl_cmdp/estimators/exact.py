@@ -1,0 +1,66 @@
+"""Model-based estimation: the exact Q, V and J of the current policies (SPEC §3, model-based)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict
+from tensordict.utils import NestedKey
+
+from torchrl_cmdp.envs.tabular import TabularCMDP
+from torchrl_cmdp.exact.evaluation import evaluate_policies
+from torchrl_cmdp.keys import KeyedModule
+
+
+class TabularEstimator(KeyedModule):
+    """Base class: ``forward(probs[*B, S, A]) -> TensorDict[*B]`` of reward and constraint estimates.
+
+    The output holds ``q_reward [*B, S, A]``, ``q_cost [*B, S, A, K]``, ``v_reward [*B, S]``,
+    ``v_cost [*B, S, K]``, ``j_reward [*B]`` and ``j_cost [*B, K]`` under the names in ``tensor_keys``.
+    ``is_exact`` says whether the estimates are the true values (the trainer then logs them as the metrics
+    instead of evaluating the policy a second time).
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        q_reward: NestedKey = "q_reward"
+        q_cost: NestedKey = "q_cost"
+        v_reward: NestedKey = "v_reward"
+        v_cost: NestedKey = "v_cost"
+        j_reward: NestedKey = "j_reward"
+        j_cost: NestedKey = "j_cost"
+        state_occupancy: NestedKey = "state_occupancy"
+
+    is_exact: bool = False
+
+    def forward(self, probs: torch.Tensor) -> TensorDict:
+        raise NotImplementedError
+
+    def _rename(self, values: TensorDict) -> TensorDict:
+        """Move outputs from the default key names to ``tensor_keys``."""
+        default = self._AcceptedKeys()
+        for field in default.__dataclass_fields__:
+            old, new = getattr(default, field), getattr(self.tensor_keys, field)
+            if old != new and old in values.keys():
+                values.rename_key_(old, new)
+        return values
+
+
+class ExactEstimator(TabularEstimator):
+    """``Q = r + γ P (I − γ P_π)⁻¹ r_π`` for the reward and each constraint, batched (SPEC §1, §3).
+
+    Args:
+        model: the known CMDP.
+        occupancy: also return ``state_occupancy`` (normalised ``d^π``), for sMDPO's ``d^π`` weighting.
+    """
+
+    is_exact = True
+
+    def __init__(self, model: TabularCMDP, occupancy: bool = False) -> None:
+        super().__init__()
+        self.model = model
+        self.occupancy = occupancy
+
+    def forward(self, probs: torch.Tensor) -> TensorDict:
+        return self._rename(evaluate_policies(self.model, probs, occupancy=self.occupancy))

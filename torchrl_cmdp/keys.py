@@ -1,0 +1,32 @@
+"""``_AcceptedKeys``/``set_keys`` for modules that are not ``LossModule``s (TorchRL's key convention)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from tensordict.utils import NestedKey
+from torch import nn
+
+
+class KeyedModule(nn.Module):
+    """An ``nn.Module`` whose tensor keys are declared in ``_AcceptedKeys`` and renamed with :meth:`set_keys`."""
+
+    @dataclass
+    class _AcceptedKeys:
+        pass
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.tensor_keys = self._AcceptedKeys()
+
+    def set_keys(self, **kwargs: NestedKey | None) -> None:
+        """Rename keys, e.g. ``module.set_keys(q_value="lagrangian_q")``; ``None`` restores the default."""
+        fields = self._AcceptedKeys.__dataclass_fields__
+        for name, value in kwargs.items():
+            if name not in fields:
+                raise ValueError(f"{name} is not an accepted tensordict key. Accepted keys are: {list(fields)}.")
+            setattr(self.tensor_keys, name, getattr(self._AcceptedKeys(), name) if value is None else value)
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        return [getattr(self.tensor_keys, f) for f in self._AcceptedKeys.__dataclass_fields__]

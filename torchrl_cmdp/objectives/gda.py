@@ -1,0 +1,42 @@
+"""GDA's primal step: natural policy gradient for the softmax policy (Ding et al. 2020; SPEC §5.2)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+
+from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy
+from torchrl_cmdp.objectives.common import PolicyUpdate
+from torchrl_cmdp.utils import as_hyperparameter, expand_right
+
+
+class NPGPolicyUpdate(PolicyUpdate):
+    """``π_{t+1}(a|s) ∝ π_t(a|s) · exp(α_π Q_L(s, a))`` — i.e. ``θ ← θ + α_π Q_L`` on softmax logits.
+
+    As coded in the seed (SPEC §5.2): no ``1/(1−γ)`` factor; ``Q_L`` and ``A_L`` give the same update per state.
+    The logits are re-centred per state after each step (``π`` unchanged) so they stay bounded.
+
+    Args:
+        policy: the tabular policy to update in place.
+        policy_lr: ``α_π > 0``, a float or ``[*B]``.
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        q_value: NestedKey = "q_value"
+
+    def __init__(self, policy: TabularSoftmaxPolicy, policy_lr: float | torch.Tensor) -> None:
+        super().__init__()
+        self.policy = policy
+        self.register_buffer("policy_lr", as_hyperparameter(policy_lr, "policy_lr (alpha_pi)"))
+
+    @torch.no_grad()
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        q = tensordict.get(self.tensor_keys.q_value)
+        logits = self.policy.logits
+        logits.add_(expand_right(self.policy_lr.to(q), q.ndim) * q)
+        self.policy.recenter_()
+        return tensordict

@@ -1,0 +1,140 @@
+"""Assemble sMDPO, GDA and CBP for tabular CMDPs from a name and hyperparameters (SPEC §5, §6).
+
+Hyperparameters are either **batchable** (floats that may differ per batch entry, e.g. step sizes) or
+**structural** (ints, strings, flags that must be shared by a whole batch, e.g. sMDPO's inner steps ``m``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from torchrl_cmdp.envs.tabular import TabularCMDP, check_discount
+from torchrl_cmdp.modules.multipliers import COCOB, LagrangeMultiplier, ProjectedGradientDescent
+from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy
+from torchrl_cmdp.objectives.cbp import KTPolicyUpdate, cbp_gradient_bound
+from torchrl_cmdp.objectives.common import PolicyUpdate
+from torchrl_cmdp.objectives.gda import NPGPolicyUpdate
+from torchrl_cmdp.objectives.smdpo import TabularSMDPOUpdate
+
+
+def dirichlet_initial_policies(seeds: Sequence[int], n_states: int, n_actions: int) -> torch.Tensor:
+    """``π₀ ~ Dirichlet(1, …, 1)`` per state, drawn as the seed code does (SPEC §5.2).
+
+    ``numpy.random.RandomState(seed).dirichlet(np.ones(A), size=S)`` for each seed: the model-based runs then
+    follow the seed's trajectories number for number.
+    """
+    return torch.stack(
+        [
+            torch.from_numpy(np.random.RandomState(int(s)).dirichlet(np.ones(n_actions), size=n_states))
+            for s in seeds
+        ]
+    )
+
+
+@dataclass
+class TabularAlgorithm:
+    """The pieces of one algorithm for a batch of problems."""
+
+    policy: TabularSoftmaxPolicy
+    policy_update: PolicyUpdate
+    multiplier: LagrangeMultiplier
+    state_weighting: str = "initial"
+
+
+@dataclass(frozen=True)
+class AlgorithmSpec:
+    """An algorithm's builder with its hyperparameters and the seed's Table-1 defaults."""
+
+    build: Callable[..., TabularAlgorithm]
+    batchable: dict[str, float]
+    structural: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def defaults(self) -> dict[str, Any]:
+        return {**self.batchable, **self.structural}
+
+
+def _smdpo(model, seeds, max_multiplier, *, policy_lr, lambda_lr, eta, inner_steps, state_weighting):
+    policy = TabularSoftmaxPolicy.uniform((len(seeds),), model.n_states, model.n_actions)
+    update = TabularSMDPOUpdate(policy, eta=eta, policy_lr=policy_lr, inner_steps=inner_steps)
+    rule = ProjectedGradientDescent(lambda_lr)
+    return TabularAlgorithm(policy, update, _multiplier(model, rule, max_multiplier, len(seeds)), state_weighting)
+
+
+def _gda(model, seeds, max_multiplier, *, policy_lr, lambda_lr):
+    policy = TabularSoftmaxPolicy.from_probs(dirichlet_initial_policies(seeds, model.n_states, model.n_actions))
+    update = NPGPolicyUpdate(policy, policy_lr=policy_lr)
+    rule = ProjectedGradientDescent(lambda_lr)
+    return TabularAlgorithm(policy, update, _multiplier(model, rule, max_multiplier, len(seeds)))
+
+
+def _cbp(model, seeds, max_multiplier, *, alpha, faithful_cocob, gradient_bound_gamma):
+    policy = TabularSoftmaxPolicy.from_probs(dirichlet_initial_policies(seeds, model.n_states, model.n_actions))
+    multiplier = _multiplier(model, COCOB(alpha, faithful=faithful_cocob), max_multiplier, len(seeds))
+    gamma = model.gamma if gradient_bound_gamma is None else check_discount(gradient_bound_gamma, "gradient_bound_gamma")
+    update = KTPolicyUpdate(policy, cbp_gradient_bound(multiplier.max_value, gamma))
+    return TabularAlgorithm(policy, update, multiplier)
+
+
+def _multiplier(model, rule, max_multiplier, batch):
+    return LagrangeMultiplier(model.constraints, rule, max_multiplier, batch_shape=(batch,), init=1.0)
+
+
+#: The three algorithms with the seed's Table-1 (model-based gridworld, γ = 0.9) defaults.
+ALGORITHMS: dict[str, AlgorithmSpec] = {
+    "smdpo": AlgorithmSpec(
+        _smdpo,
+        batchable={"policy_lr": 1.0, "lambda_lr": 0.01, "eta": 10.0},
+        structural={"inner_steps": 10, "state_weighting": "initial"},
+    ),
+    "gda": AlgorithmSpec(_gda, batchable={"policy_lr": 0.1, "lambda_lr": 0.01}),
+    "cbp": AlgorithmSpec(
+        _cbp,
+        batchable={"alpha": 100.0},
+        # the seed's tabular CBP fixes γ = 0.9 in G_max; None uses the model's γ
+        structural={"faithful_cocob": True, "gradient_bound_gamma": 0.9},
+    ),
+}
+
+
+def algorithm_spec(name: str) -> AlgorithmSpec:
+    """Look up an algorithm by name, with a clear error for unknown names."""
+    if name not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {name!r}; choose one of {sorted(ALGORITHMS)}.")
+    return ALGORITHMS[name]
+
+
+def check_hyperparameters(name: str, hyperparameters: dict[str, Any]) -> dict[str, Any]:
+    """Fill in defaults and reject unknown hyperparameter names."""
+    spec = algorithm_spec(name)
+    unknown = set(hyperparameters) - set(spec.defaults)
+    if unknown:
+        raise ValueError(
+            f"unknown hyperparameter(s) {sorted(unknown)} for algorithm {name!r}; accepted: {sorted(spec.defaults)}."
+        )
+    return {**spec.defaults, **hyperparameters}
+
+
+def build_tabular_algorithm(
+    name: str,
+    model: TabularCMDP,
+    seeds: Sequence[int],
+    max_multiplier: float | torch.Tensor,
+    **hyperparameters: Any,
+) -> TabularAlgorithm:
+    """Build ``name`` for a batch of ``len(seeds)`` problems.
+
+    Args:
+        name: ``"smdpo"``, ``"gda"`` or ``"cbp"``.
+        model: the CMDP.
+        seeds: one run number per batch entry (it fixes GDA's and CBP's Dirichlet ``π₀``).
+        max_multiplier: ``λ_max`` (the seed: ``2U``).
+        **hyperparameters: overrides of :data:`ALGORITHMS` defaults; batchable ones may be ``[B]`` tensors.
+    """
+    hp = check_hyperparameters(name, hyperparameters)
+    return ALGORITHMS[name].build(model, list(seeds), max_multiplier, **hp)

@@ -1,0 +1,199 @@
+"""Batched experiments: a grid of hyperparameters × seeds as one tensor program per structural group.
+
+Every configuration of the grid is run for every seed. Configurations that share their *structural*
+hyperparameters (sMDPO's ``m``, flags) form one batch of ``n_configs × n_seeds`` independent problems; the
+batchable hyperparameters (step sizes, η, COCOB's α) become ``[B]`` tensors. A single run is the grid with
+one configuration.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from torchrl_cmdp.analysis.tables import Table
+from torchrl_cmdp.envs.tabular import TabularCMDP
+from torchrl_cmdp.estimators.exact import ExactEstimator, TabularEstimator
+from torchrl_cmdp.exact.lp import dual_bound, solve_cmdp
+from torchrl_cmdp.trainers.algorithms import (
+    algorithm_spec,
+    build_tabular_algorithm,
+    check_hyperparameters,
+)
+from torchrl_cmdp.trainers.primal_dual import TabularPrimalDualTrainer, TrainingDivergedError
+
+EstimatorFactory = Callable[[TabularCMDP, Sequence[int], bool], TabularEstimator]
+
+
+def exact_estimator(model: TabularCMDP, seeds: Sequence[int], occupancy: bool) -> TabularEstimator:
+    """The model-based estimator (seeds are unused: it is deterministic)."""
+    return ExactEstimator(model, occupancy=occupancy)
+
+
+@dataclass
+class SweepResult:
+    """A tidy metrics table plus the final policies and multipliers of every (configuration, seed)."""
+
+    table: Table
+    configs: list[dict[str, Any]]
+    seeds: list[int]
+    final_probs: torch.Tensor  # [n_configs, n_seeds, S, A]
+    final_multipliers: torch.Tensor  # [n_configs, n_seeds, K]
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "configs": self.configs,
+            "seeds": self.seeds,
+            "probs": self.final_probs,
+            "multipliers": self.final_multipliers,
+        }
+
+
+def expand_grid(hyperparameters: Mapping[str, Any], grid: Mapping[str, Sequence[Any]] | None) -> list[dict]:
+    """All configurations: the fixed ``hyperparameters`` with every combination of ``grid`` values."""
+    grid = dict(grid or {})
+    for key, values in grid.items():
+        if isinstance(values, (str, bytes)) or not isinstance(values, Sequence) or len(values) == 0:
+            raise ValueError(f"grid.{key} must be a non-empty list of values, got {values!r}.")
+    keys = list(grid)
+    return [{**hyperparameters, **dict(zip(keys, combo, strict=True))} for combo in itertools.product(*grid.values())]
+
+
+def run_tabular_sweep(
+    model: TabularCMDP,
+    algorithm: str,
+    *,
+    seeds: Sequence[int] = (1, 2, 3, 4, 5),
+    iterations: int = 1500,
+    hyperparameters: Mapping[str, Any] | None = None,
+    grid: Mapping[str, Sequence[Any]] | None = None,
+    estimator: EstimatorFactory = exact_estimator,
+    multiplier_timing: str = "current",
+    max_multiplier: float | torch.Tensor | None = None,
+    log_every: int = 1,
+    progress: bool = True,
+) -> SweepResult:
+    """Run ``algorithm`` on ``model`` for every configuration of ``grid`` and every seed, batched.
+
+    Args:
+        model: the CMDP.
+        algorithm: ``"smdpo"``, ``"gda"`` or ``"cbp"``.
+        seeds: run numbers (they fix the initial policies; SPEC §5).
+        iterations: ``T``; the log holds ``π_0 … π_T``.
+        hyperparameters: fixed overrides of the algorithm's defaults.
+        grid: hyperparameter → list of values to sweep (the cartesian product is run).
+        estimator: ``(model, seeds, occupancy) -> TabularEstimator`` for one batch.
+        multiplier_timing: ``"current"`` (λ_t, the seed code) or ``"next"`` (λ_{t+1}).
+        max_multiplier: ``λ_max``; ``None`` uses ``2U`` (SPEC §2).
+        log_every: keep every ``log_every``-th iteration in the table (the last one always).
+
+    Every configuration is validated (and the LP solved) before any iteration runs.
+    """
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("seeds must be a non-empty list of integers.")
+    if int(iterations) != iterations or iterations < 1:
+        raise ValueError(f"iterations must be an integer >= 1, got {iterations}.")
+    if int(log_every) != log_every or log_every < 1:
+        raise ValueError(f"log_every must be an integer >= 1, got {log_every}.")
+    spec = algorithm_spec(algorithm)
+    hp = check_hyperparameters(algorithm, dict(hyperparameters or {}))
+    check_hyperparameters(algorithm, dict.fromkeys(grid or {}))
+    configs = expand_grid(hp, grid)
+    solution = solve_cmdp(model)
+    lam_max = 2.0 * dual_bound(model) if max_multiplier is None else max_multiplier
+
+    groups: dict[tuple, list[int]] = {}
+    for i, config in enumerate(configs):
+        groups.setdefault(tuple(repr(config[k]) for k in spec.structural), []).append(i)
+
+    # Build (and so validate) every batch before running any.
+    trainers = []
+    for members in groups.values():
+        group_configs = [configs[i] for i in members]
+        batch_seeds = seeds * len(members)
+        batched = {
+            k: torch.tensor([float(c[k]) for c in group_configs for _ in seeds], dtype=torch.float64)
+            for k in spec.batchable
+        }
+        structural = {k: group_configs[0][k] for k in spec.structural}
+        parts = build_tabular_algorithm(algorithm, model, batch_seeds, lam_max, **batched, **structural)
+        trainer = TabularPrimalDualTrainer(
+            model,
+            parts.policy,
+            parts.policy_update,
+            parts.multiplier,
+            estimator(model, batch_seeds, parts.state_weighting == "occupancy"),
+            solution.value,
+            state_weighting=parts.state_weighting,
+            multiplier_timing=multiplier_timing,
+            progress=progress,
+        )
+        trainers.append((members, trainer))
+
+    n_cfg, n_seeds = len(configs), len(seeds)
+    final_probs = torch.zeros(n_cfg, n_seeds, model.n_states, model.n_actions, dtype=torch.float64)
+    final_lam = torch.zeros(n_cfg, n_seeds, model.n_constraints, dtype=torch.float64)
+    tables: list[Table] = []
+    for g, (members, trainer) in enumerate(trainers):
+        desc = f"{algorithm} [{g + 1}/{len(trainers)}]" if len(trainers) > 1 else algorithm
+        try:
+            log = trainer.train(iterations, description=desc)
+        except TrainingDivergedError as err:
+            tables.append(_tidy(err.log, algorithm, model, [configs[i] for i in members], seeds, 1, trainer))
+            err.table = Table.concat(tables)
+            raise
+        tables.append(_tidy(log, algorithm, model, [configs[i] for i in members], seeds, log_every, trainer))
+        idx = torch.tensor(members)
+        final_probs[idx] = trainer.policy.probs().reshape(len(members), n_seeds, model.n_states, model.n_actions)
+        final_lam[idx] = trainer.multiplier.value.reshape(len(members), n_seeds, -1)
+    return SweepResult(Table.concat(tables), configs, seeds, final_probs, final_lam)
+
+
+def _tidy(
+    log: TensorDict,
+    algorithm: str,
+    model: TabularCMDP,
+    configs: list[dict],
+    seeds: list[int],
+    log_every: int,
+    trainer: TabularPrimalDualTrainer,
+) -> Table:
+    """``log[T+1, B]`` → one row per (configuration, seed, kept iteration)."""
+    n_iter = log.shape[0]
+    if n_iter == 0:
+        return Table({})
+    keep = np.unique(np.r_[np.arange(0, n_iter, log_every), n_iter - 1])
+    B = len(configs) * len(seeds)
+    iteration = np.tile(keep, B)
+    entry = np.repeat(np.arange(B), len(keep))
+    config_index, seed_index = entry // len(seeds), entry % len(seeds)
+
+    def column(x: torch.Tensor) -> np.ndarray:  # [T+1, B] → rows
+        return x[keep].transpose(0, 1).reshape(-1).numpy()
+
+    columns: dict[str, np.ndarray] = {
+        "algorithm": np.full(len(entry), algorithm, dtype=object),
+        "gamma": np.full(len(entry), model.gamma),
+        "seed": np.asarray(seeds)[seed_index],
+        "iteration": iteration,
+    }
+    for key in configs[0]:
+        columns[key] = np.asarray([configs[i][key] for i in config_index], dtype=object)
+    columns["og"] = column(log["optimality_gap"])
+    columns["j_r"] = column(log["j_reward"])
+    K = model.n_constraints
+    per_constraint = {"cv": "violation", "lam": "multiplier", "j_c": "j_cost"}
+    if not trainer.estimator.is_exact:
+        columns["j_r_hat"] = column(log["j_reward_hat"])
+        per_constraint["j_c_hat"] = "j_cost_hat"
+    for name, key in per_constraint.items():
+        for k in range(K):
+            columns[name if K == 1 else f"{name}_{k}"] = column(log[key][..., k])
+    return Table(columns)

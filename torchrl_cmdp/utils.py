@@ -1,0 +1,41 @@
+"""Small shared helpers: broadcasting batched hyperparameters and validating inputs."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+
+def expand_right(x: torch.Tensor, ndim: int) -> torch.Tensor:
+    """View ``x`` (batch dims first) with trailing singleton dims so that it has ``ndim`` dims."""
+    if x.ndim > ndim:
+        raise ValueError(f"cannot broadcast a tensor of shape {tuple(x.shape)} to {ndim} dims.")
+    return x.reshape(*x.shape, *([1] * (ndim - x.ndim)))
+
+
+def as_hyperparameter(
+    value: float | torch.Tensor,
+    name: str,
+    *,
+    low: float = 0.0,
+    high: float = math.inf,
+    low_inclusive: bool = False,
+    high_inclusive: bool = True,
+    dtype: torch.dtype = torch.float64,
+) -> torch.Tensor:
+    """A scalar or per-batch hyperparameter as a tensor, checked to lie in its allowed range.
+
+    Raises:
+        ValueError: naming ``name``, the allowed range and the offending value(s).
+    """
+    t = torch.as_tensor(value, dtype=dtype).detach().clone()
+    lo_ok = t >= low if low_inclusive else t > low
+    hi_ok = t <= high if high_inclusive else t < high
+    bad = ~(lo_ok & hi_ok) | torch.isnan(t)
+    if bad.any():
+        lb = "[" if low_inclusive else "("
+        rb = "]" if high_inclusive else ")"
+        offending = t[bad].flatten()[:5].tolist()
+        raise ValueError(f"{name} must be in {lb}{low}, {high}{rb}, got {offending}.")
+    return t
