@@ -87,13 +87,13 @@ class ConstraintSet(Sequence[Constraint]):
         return [c.name for c in self._constraints]
 
     def thresholds(self, like: torch.Tensor | None = None) -> torch.Tensor:
-        """Thresholds as a ``[K]`` tensor (dtype/device of ``like`` if given)."""
-        kw = {} if like is None else {"dtype": like.dtype, "device": like.device}
+        """Thresholds as a ``[K]`` tensor (dtype/device of ``like`` if given, else float64)."""
+        kw = {"dtype": torch.float64} if like is None else {"dtype": like.dtype, "device": like.device}
         return torch.tensor([c.threshold for c in self._constraints], **kw)
 
     def signs(self, like: torch.Tensor | None = None) -> torch.Tensor:
         """Signs ``σ`` as a ``[K]`` tensor: +1 utility, −1 cost."""
-        kw = {} if like is None else {"dtype": like.dtype, "device": like.device}
+        kw = {"dtype": torch.float64} if like is None else {"dtype": like.dtype, "device": like.device}
         return torch.tensor([c.sign for c in self._constraints], **kw)
 
     def slack(self, values: torch.Tensor) -> torch.Tensor:

@@ -16,6 +16,10 @@ from scipy.optimize import linprog
 from torchrl_cmdp.envs.tabular import TabularCMDP
 
 
+#: HiGHS tolerances tighter than its 1e-7 defaults, so the optimum is exact to ~1e-10 (SPEC §2: exact values).
+_HIGHS_OPTIONS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
+
+
 class InfeasibleConstraintError(ValueError):
     """The constraint thresholds admit no (strictly) feasible policy."""
 
@@ -45,7 +49,8 @@ def _signals(model: TabularCMDP) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _solve(c_obj, A_ub, b_ub, A_eq, b_eq, what: str) -> np.ndarray:
-    res = linprog(c_obj, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=(0, None), method="highs")
+    res = linprog(c_obj, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=(0, None), method="highs",
+                  options=_HIGHS_OPTIONS)
     if res.status == 2:
         raise InfeasibleConstraintError(f"{what}: the LP is infeasible ({res.message}).")
     if res.status != 0:
@@ -90,7 +95,7 @@ def joint_slater_slack(model: TabularCMDP) -> float:
     objective[-1] = -1.0
     res = linprog(
         objective, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq_t, b_eq=b_eq, bounds=[(0, None)] * n + [(None, None)],
-        method="highs",
+        method="highs", options=_HIGHS_OPTIONS,
     )
     if res.status != 0:
         raise RuntimeError(f"joint Slater LP failed with status {res.status}: {res.message}")

@@ -114,8 +114,10 @@ class TabularSMDPOUpdate(PolicyUpdate):
     ``∇ℓ_t(ω)[s, a] = w(s) · [π_t(a|s) A_L(s, a) − (1/η)(π_ω(a|s) − π_t(a|s))]``  (SPEC §5.1)
 
     — exactly what autograd gives for :class:`SMDPOLoss` on :func:`tabular_surrogate_samples` (since
-    ``Σ_a π_t A_L = 0``), at a fraction of the cost; the seed's code uses this form. ``m → ∞`` converges to
-    ``π_{t+1} ∝ π_t · max(1 + η A_L, 0)``.
+    ``Σ_a π_t A_L = 0``), at a fraction of the cost; the seed's code uses this form. Where
+    ``1 + η A_L > 0`` for every action, ``m → ∞`` converges to ``π_{t+1} = π_t · (1 + η A_L)``, the closed form
+    ``π_t · max(1 + η A_L, 0)`` of SPEC §5.1. Where ``1 + η A_L(s, a) < 0`` the weight of ``log π_ω(a|s)`` is
+    negative, the surrogate is unbounded and the inner loop drives ``π_ω(a|s)`` to 0 instead.
 
     Args:
         policy: the tabular policy (logits ``θ[*B, S, A]``), updated in place.

@@ -117,23 +117,22 @@ class TabularPrimalDualTrainer(KeyedModule):
             probe = j_reward_hat + j_cost_hat.sum(-1) + q_reward.sum((-2, -1)) + q_cost.sum((-3, -2, -1))
             if not torch.isfinite(probe).all():
                 raise self._diverged(t, estimates, records)
-            if t == iterations:
-                break
-            self.multiplier.step(j_cost_hat)
-            lam = lam_t if self.multiplier_timing == "current" else self.multiplier.value
-            q_value = constraints.lagrangian(q_reward, q_cost, lam)
-            advantage = q_value - (probs * q_value).sum(-1, keepdim=True)
-            self.policy_update(
-                TensorDict(
-                    {
-                        self.tensor_keys.probs: probs,
-                        self.tensor_keys.q_value: q_value,
-                        self.tensor_keys.advantage: advantage,
-                        self.tensor_keys.state_weight: self._state_weight(estimates, probs),
-                    },
-                    batch_size=probs.shape[:-2],
+            if t < iterations:
+                self.multiplier.step(j_cost_hat)
+                lam = lam_t if self.multiplier_timing == "current" else self.multiplier.value
+                q_value = constraints.lagrangian(q_reward, q_cost, lam)
+                advantage = q_value - (probs * q_value).sum(-1, keepdim=True)
+                self.policy_update(
+                    TensorDict(
+                        {
+                            self.tensor_keys.probs: probs,
+                            self.tensor_keys.q_value: q_value,
+                            self.tensor_keys.advantage: advantage,
+                            self.tensor_keys.state_weight: self._state_weight(estimates, probs),
+                        },
+                        batch_size=probs.shape[:-2],
+                    )
                 )
-            )
         return _stack(records)
 
     def _state_weight(self, estimates: TensorDict, probs: torch.Tensor) -> torch.Tensor:

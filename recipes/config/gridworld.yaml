@@ -1,0 +1,27 @@
+# Model-based gridworld CMDP (seed Table 1 / Figure 1; SPEC §2, §5, §6).
+# python recipes/gridworld.py algorithm=gda env.gamma=0.8 iterations=500 seeds=[1,2]
+# A batched sweep inside one process: python recipes/gridworld.py grid='{eta:[0.1,1,10],policy_lr:[0.1,1]}'
+defaults:
+  - algorithm: smdpo
+  - _self_
+
+env:
+  gamma: 0.9              # setting gamma alone picks the seed's paired threshold b (SPEC §2)
+  threshold: null         # an explicit b overrides the pairing
+  extra_constraints: false  # add the seed code's two unused constraints (3 in all)
+iterations: 1500
+seeds: [1, 2, 3, 4, 5]
+multiplier_timing: current  # current: lambda_t (seed code) | next: lambda_{t+1} (seed Algorithm 1)
+max_multiplier: null      # null: 2U from the LP (SPEC §2)
+grid: {}                  # hyperparameter -> list of values, run as one batch with the seeds
+log_every: 1              # keep every k-th iteration in metrics.csv (the last one always)
+threads: 1                # torch intra-op threads (TORCHRL_NOTES §9)
+progress: true
+figure: true              # also write figure.png (OG, CV, running-average OG)
+
+hydra:
+  run:
+    dir: outputs/gridworld/${algorithm.name}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/gridworld/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}_${algorithm.name}

@@ -1,0 +1,30 @@
+"""Model-based gridworld CMDP with sMDPO, GDA or CBP (seed Table 1 / Figure 1).
+
+    python recipes/gridworld.py                                  # sMDPO, Table-1 defaults, 5 seeds, T = 1500
+    python recipes/gridworld.py algorithm=cbp env.gamma=0.8      # b follows gamma (SPEC §2)
+    python recipes/gridworld.py grid='{eta:[0.1,1,10],inner_steps:[1,10]}'   # one batched sweep
+    python recipes/gridworld.py -m algorithm=smdpo,gda,cbp       # Hydra multirun, one job per algorithm
+"""
+
+from __future__ import annotations
+
+import sys
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+from torchrl_cmdp.trainers.experiments import ConfigError, gridworld_experiment, set_threads
+
+
+@hydra.main(config_path="config", config_name="gridworld", version_base=None)
+def main(cfg: DictConfig) -> None:
+    try:
+        set_threads(cfg.threads)
+        gridworld_experiment(OmegaConf.to_container(cfg, resolve=True), HydraConfig.get().runtime.output_dir)
+    except ConfigError as err:
+        sys.exit(f"gridworld: invalid configuration: {err}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,31 @@
+import pytest
+import torch
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """Deterministic, non-oversubscribed torch on the 2-core CI machines (TORCHRL_NOTES §9)."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
+
+
+def random_cmdp(seed: int, n_states: int = 4, n_actions: int = 3, gamma: float = 0.8, quantile: float = 0.5):
+    """A small random CMDP with a utility constraint whose threshold is strictly feasible."""
+    from torchrl_cmdp.constraints import Constraint, ConstraintSet
+    from torchrl_cmdp.envs import TabularCMDP
+    from torchrl_cmdp.exact import best_constraint_values
+
+    g = torch.Generator().manual_seed(seed)
+    P = torch.rand(n_states, n_actions, n_states, generator=g, dtype=torch.float64) ** 3
+    P = P / P.sum(-1, keepdim=True)
+    reward = torch.rand(n_states, n_actions, generator=g, dtype=torch.float64)
+    cost = torch.rand(n_states, n_actions, 1, generator=g, dtype=torch.float64)
+    rho = torch.rand(n_states, generator=g, dtype=torch.float64)
+    rho = rho / rho.sum()
+    loose = TabularCMDP(P, reward, cost, rho, gamma, ConstraintSet([Constraint(0.0)]))
+    best = best_constraint_values(loose)[0].item()
+    worst = -best_constraint_values(loose.replace(cost=-cost))[0].item()
+    threshold = worst + quantile * (best - worst)
+    return loose.replace(constraints=ConstraintSet([Constraint(threshold, "utility", "c")]))

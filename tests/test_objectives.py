@@ -1,0 +1,138 @@
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+
+from torchrl_cmdp.modules import TabularSoftmaxPolicy, make_tabular_actor
+from torchrl_cmdp.objectives import (
+    KTPolicyUpdate,
+    NPGPolicyUpdate,
+    SMDPOLoss,
+    SMDPOPolicyUpdate,
+    TabularSMDPOUpdate,
+    tabular_surrogate_samples,
+)
+
+B, S, A = 3, 6, 4
+
+
+def _problem(seed=0):
+    g = torch.Generator().manual_seed(seed)
+    logits = torch.randn(B, S, A, generator=g, dtype=torch.float64)
+    probs = torch.softmax(logits, -1)
+    q = torch.randn(B, S, A, generator=g, dtype=torch.float64)
+    adv = q - (probs * q).sum(-1, keepdim=True)
+    weight = torch.rand(B, S, generator=g, dtype=torch.float64)
+    return logits, probs, q, adv, weight
+
+
+def _td(probs, q, adv, weight):
+    return TensorDict(probs=probs, q_value=q, advantage=adv, state_weight=weight, batch_size=[B])
+
+
+def test_smdpo_closed_form_gradient_equals_autograd_of_the_loss():
+    logits, probs, q, adv, weight = _problem()
+    eta = torch.tensor([0.5, 1.0, 10.0], dtype=torch.float64)
+    lr = torch.tensor([0.1, 1.0, 0.3], dtype=torch.float64)
+    fast, slow = TabularSoftmaxPolicy(logits), TabularSoftmaxPolicy(logits)
+    TabularSMDPOUpdate(fast, eta, lr, inner_steps=7)(_td(probs, q, adv, weight))
+    loss = SMDPOLoss(make_tabular_actor(slow), eta)
+    SMDPOPolicyUpdate(loss, lr, inner_steps=7)(tabular_surrogate_samples(probs, adv, weight))
+    assert torch.allclose(fast.probs(), slow.probs(), atol=1e-12)
+
+
+def test_smdpo_loss_vanishes_at_the_current_policy_and_its_gradient_is_w_pi_A():
+    logits, probs, _, adv, weight = _problem(1)
+    policy = TabularSoftmaxPolicy(logits)
+    loss = SMDPOLoss(make_tabular_actor(policy), eta=2.0)
+    out = loss(tabular_surrogate_samples(probs, adv, weight))
+    assert out["loss_objective"].item() == pytest.approx(0.0, abs=1e-12)
+    assert out["surrogate"].shape == (B,) or out["surrogate"].shape == ()
+    (grad,) = torch.autograd.grad(out["loss_objective"], policy.logits)
+    assert torch.allclose(-grad, weight.unsqueeze(-1) * probs * adv, atol=1e-12)
+
+
+def test_smdpo_many_inner_steps_reach_the_closed_form():
+    logits, probs, _, adv, _ = _problem(2)
+    eta = 0.3
+    assert (1 + eta * adv > 0).all()  # interior case: π ∝ π_t (1 + η A) exactly
+    policy = TabularSoftmaxPolicy(logits)
+    td = _td(probs, adv, adv, torch.ones(B, S, dtype=torch.float64))
+    TabularSMDPOUpdate(policy, eta=eta, policy_lr=1.0, inner_steps=3000)(td)
+    target = probs * (1 + eta * adv).clamp_min(0)
+    target = target / target.sum(-1, keepdim=True)
+    assert torch.allclose(policy.probs(), target, atol=1e-9)
+
+
+def test_smdpo_where_one_plus_eta_a_is_negative_the_surrogate_pushes_that_action_to_zero():
+    # Where 1 + ηA < 0 the weight of log π_ω(a) is negative: the surrogate is unbounded and no inner loop
+    # converges to π_t·max(1 + ηA, 0); that action's probability goes to 0 (documented in TabularSMDPOUpdate).
+    probs = torch.tensor([[[0.4, 0.3, 0.2, 0.1]]], dtype=torch.float64)
+    q = torch.tensor([[[1.0, 0.5, -1.0, 0.2]]], dtype=torch.float64)
+    adv = q - (probs * q).sum(-1, keepdim=True)
+    assert (1 + 3.0 * adv)[0, 0, 2] < 0
+    policy = TabularSoftmaxPolicy.from_probs(probs)
+    td = TensorDict(probs=probs, advantage=adv, state_weight=torch.ones(1, 1, dtype=torch.float64), batch_size=[1])
+    TabularSMDPOUpdate(policy, eta=3.0, policy_lr=1.0, inner_steps=1000)(td)
+    assert policy.probs()[0, 0, 2] < 1e-100
+
+
+def test_gda_is_the_multiplicative_npg_update_exactly():
+    logits, probs, q, adv, weight = _problem(4)
+    policy = TabularSoftmaxPolicy(logits)
+    lr = torch.tensor([0.1, 1.0, 5.0], dtype=torch.float64)
+    NPGPolicyUpdate(policy, lr)(_td(probs, q, adv, weight))
+    expected = probs.numpy() * np.exp(lr.numpy()[:, None, None] * q.numpy())
+    expected /= expected.sum(-1, keepdims=True)
+    np.testing.assert_allclose(policy.probs().numpy(), expected, atol=1e-14)
+    assert policy.logits.max().item() == 0.0  # re-centred
+
+
+def test_kt_coin_betting_matches_hand_computed_steps():
+    # one problem, one state, two actions; G_max = 2
+    p1 = torch.tensor([[[0.25, 0.75]]], dtype=torch.float64)
+    policy = TabularSoftmaxPolicy.from_probs(p1)
+    update = KTPolicyUpdate(policy, gradient_bound=2.0)
+    td = lambda q: TensorDict(probs=policy.probs(), q_value=torch.tensor([[q]], dtype=torch.float64), batch_size=[1])  # noqa: E731
+    # t = 1: g = [1, 0]; <g, π> = 0.25; g̃ = [0.75, −0.25]; sum_g = g̃; wealth = 1 + g̃; w = g̃ (1 + g̃) / 1
+    update(td([2.0, 0.0]))
+    w = np.array([0.75 * 1.75, -0.25 * 0.75])
+    p_hat = np.array([0.25, 0.75]) * np.maximum(w, 0)
+    np.testing.assert_allclose(policy.probs()[0, 0].numpy(), p_hat / p_hat.sum(), atol=1e-12)
+    assert policy.probs()[0, 0].tolist() == pytest.approx([1.0, 0.0])
+    # t = 2: π = [1, 0]; g = [0, 0.5]; g̃ = [0, 0.5]; action 1 had w ≤ 0 → max(g̃, 0) = 0.5
+    update(td([0.0, 1.0]))
+    sum_g = np.array([0.75, -0.25 + 0.5])
+    wealth = np.array([1.75, 0.75 + 0.5 * w[1]])
+    w2 = sum_g * wealth / 2
+    p_hat = np.array([0.25, 0.75]) * np.maximum(w2, 0)
+    np.testing.assert_allclose(policy.probs()[0, 0].numpy(), p_hat / p_hat.sum(), atol=1e-12)
+
+
+def test_kt_falls_back_to_the_initial_policy_when_all_bets_are_negative():
+    p1 = torch.tensor([[[0.5, 0.5]]], dtype=torch.float64)
+    policy = TabularSoftmaxPolicy.from_probs(p1)
+    update = KTPolicyUpdate(policy, gradient_bound=1.0)
+    update.bet.fill_(-1.0)
+    update(TensorDict(probs=p1, q_value=torch.tensor([[[0.3, -0.3]]], dtype=torch.float64), batch_size=[1]))
+    # w ≤ 0 everywhere: g̃ clipped at 0 → [0.3, 0]; w = sum_g · wealth = [0.3 · (1 − 0.3), 0] → p̂ = [.., 0]
+    assert policy.probs()[0, 0].tolist() == pytest.approx([1.0, 0.0])
+    update.bet.fill_(-1.0)
+    update.sum_grad.fill_(0.0)
+    update(TensorDict(probs=p1, q_value=torch.zeros(1, 1, 2, dtype=torch.float64), batch_size=[1]))
+    assert policy.probs()[0, 0].tolist() == [0.5, 0.5]
+
+
+def test_updates_reject_bad_hyperparameters_and_keys():
+    policy = TabularSoftmaxPolicy.uniform((2,), S, A)
+    with pytest.raises(ValueError, match=r"policy_lr \(alpha_pi\) must be in"):
+        NPGPolicyUpdate(policy, -1.0)
+    with pytest.raises(ValueError, match="eta must be in"):
+        TabularSMDPOUpdate(policy, eta=0.0, policy_lr=1.0, inner_steps=1)
+    with pytest.raises(ValueError, match="inner_steps"):
+        TabularSMDPOUpdate(policy, eta=1.0, policy_lr=1.0, inner_steps=0)
+    update = NPGPolicyUpdate(policy, 0.1)
+    update.set_keys(q_value="lagrangian_q")
+    assert update.in_keys == ["lagrangian_q"]
+    with pytest.raises(ValueError, match="not an accepted tensordict key"):
+        update.set_keys(foo="bar")

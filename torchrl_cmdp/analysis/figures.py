@@ -1,0 +1,129 @@
+"""The seed's figures from tidy ``metrics.csv`` tables (mean and 95% CI over seeds).
+
+Command line (the seed's Figure 1 from any number of gridworld runs)::
+
+    python -m torchrl_cmdp.analysis.figures outputs/gridworld/*/*/metrics.csv --out figure1.png
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+from torchrl_cmdp.analysis.tables import Table
+
+#: Columns that are not hyperparameters.
+_RESERVED = {"algorithm", "gamma", "seed", "iteration"}
+_METRIC_PREFIXES = ("og", "cv", "lam", "j_r", "j_c", "return", "episode_length")
+_COLORS = {"smdpo": "tab:blue", "gda": "tab:orange", "cbp": "tab:green"}
+
+
+def mean_confidence_interval(values: np.ndarray, confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
+    """Mean over axis 0 and the half-width of its Student-t confidence interval (0 for a single seed)."""
+    values = np.asarray(values, dtype=np.float64)
+    n = values.shape[0]
+    mean = values.mean(0)
+    if n < 2:
+        return mean, np.zeros_like(mean)
+    sem = values.std(0, ddof=1) / np.sqrt(n)
+    return mean, sem * stats.t.ppf(0.5 + confidence / 2, n - 1)
+
+
+def hyperparameter_columns(table: Table) -> list[str]:
+    return [
+        n for n in table.names
+        if n not in _RESERVED and not any(n == p or n.startswith(p + "_") for p in _METRIC_PREFIXES)
+    ]
+
+
+def curves(table: Table, metric: str, running_average: bool = False) -> dict[tuple, tuple[np.ndarray, ...]]:
+    """``{(gamma, label): (iterations, mean, half_width)}`` of ``metric`` over seeds.
+
+    ``label`` is the algorithm plus every hyperparameter that varies within it. With ``running_average``
+    the metric is first replaced by its running mean over the logged iterations, per seed.
+    """
+    hp_cols = hyperparameter_columns(table)
+    out = {}
+    gammas = table["gamma"] if "gamma" in table else np.zeros(len(table))
+    for gamma in np.unique(gammas):
+        for algorithm in np.unique(table["algorithm"].astype(str)):
+            sub = table.where((gammas == gamma) & (table["algorithm"].astype(str) == algorithm))
+            varying = [c for c in hp_cols if len({str(v) for v in sub[c]}) > 1]
+            keys = [tuple(str(sub[c][i]) for c in varying) for i in range(len(sub))]
+            for key in sorted(set(keys)):
+                rows = sub.where(np.asarray([k == key for k in keys]))
+                seeds = np.unique(rows["seed"])
+                iterations = np.unique(rows["iteration"])
+                grid = np.full((len(seeds), len(iterations)), np.nan)
+                grid[np.searchsorted(seeds, rows["seed"]), np.searchsorted(iterations, rows["iteration"])] = rows[
+                    metric
+                ].astype(np.float64)
+                if running_average:
+                    grid = np.cumsum(grid, 1) / np.arange(1, grid.shape[1] + 1)
+                mean, half = mean_confidence_interval(grid)
+                label = algorithm + "".join(f", {c}={v}" for c, v in zip(varying, key, strict=True))
+                out[(float(gamma), label)] = (iterations, mean, half)
+    return out
+
+
+def gridworld_figure(tables: Sequence[Table], out: str | Path, sample_every: int = 100) -> Path:
+    """The seed's Figure 1: OG and CV against iteration (last iterate, sampled every ``sample_every``
+    iterations as the seed plots them) plus running-average OG and CV; one row per γ; mean ± 95% CI."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    table = Table.concat(tables)
+    cv = "cv" if "cv" in table else "cv_0"
+    panels = [("og", False, "OG (last iterate)"), (cv, False, "CV (last iterate)"),
+              ("og", True, "OG (running average)"), (cv, True, "CV (running average)")]
+    data = [curves(table, metric, running) for metric, running, _ in panels]
+    gammas = sorted({g for d in data for g, _ in d})
+    fig, axes = plt.subplots(len(gammas), len(panels), figsize=(4.2 * len(panels), 3.4 * len(gammas)),
+                             squeeze=False)
+    for row, gamma in enumerate(gammas):
+        for col, ((_, running, title), series) in enumerate(zip(panels, data, strict=True)):
+            ax = axes[row, col]
+            for (g, label), (it, mean, half) in series.items():
+                if g != gamma:
+                    continue
+                keep = slice(None) if running else (it % sample_every == 0) | (it == it.max())
+                color = _COLORS.get(label.split(",")[0])
+                ax.plot(it[keep], mean[keep], label=label, color=color, marker=None if running else "o",
+                        markersize=3)
+                ax.fill_between(it[keep], (mean - half)[keep], (mean + half)[keep], alpha=0.2, color=color)
+            ax.axhline(0.0, color="black", linewidth=0.6, linestyle="--")
+            ax.set_title(f"{title}, γ = {gamma:g}")
+            ax.set_xlabel("iteration")
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description="The seed's Figure 1 from gridworld metrics.csv files.")
+    parser.add_argument("metrics", nargs="+", type=Path, help="one or more metrics.csv files")
+    parser.add_argument("--out", type=Path, default=Path("figure1.png"), help="output PNG (default figure1.png)")
+    parser.add_argument("--sample-every", type=int, default=100, help="last-iterate sampling (default 100)")
+    args = parser.parse_args(argv)
+    missing = [str(p) for p in args.metrics if not p.is_file()]
+    if missing:
+        parser.error(f"no such metrics file(s): {missing}")
+    if args.sample_every < 1:
+        parser.error(f"--sample-every must be >= 1, got {args.sample_every}")
+    path = gridworld_figure([Table.read_csv(p) for p in args.metrics], args.out, args.sample_every)
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,78 @@
+"""Experiment entry points behind the Hydra recipes: config in, run directory out."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from torchrl_cmdp.envs.gridworld import gridworld_model
+from torchrl_cmdp.exact.lp import check_strictly_feasible
+from torchrl_cmdp.trainers.primal_dual import TrainingDivergedError
+from torchrl_cmdp.trainers.sweep import SweepResult, run_tabular_sweep
+
+log = logging.getLogger(__name__)
+
+
+class ConfigError(ValueError):
+    """A configuration value is out of range or unknown; raised before any work starts."""
+
+
+def set_threads(threads: int) -> None:
+    """Set torch's intra-op thread count deliberately (oversubscription costs up to 20×; TORCHRL_NOTES §9)."""
+    if int(threads) != threads or threads < 1:
+        raise ConfigError(f"threads must be an integer >= 1, got {threads}.")
+    torch.set_num_threads(int(threads))
+
+
+def gridworld_experiment(cfg: Mapping[str, Any], output_dir: str | Path) -> SweepResult:
+    """Run the model-based gridworld experiment described by ``cfg`` and write its run directory.
+
+    Writes ``metrics.csv`` (one row per configuration × seed × iteration), ``policy.pt`` (final policies and
+    multipliers) and, with ``cfg["figure"]``, ``figure.png``. A run that diverges writes what it had to
+    ``metrics.partial.csv`` before raising.
+    """
+    output_dir = Path(output_dir)
+    algorithm_cfg = dict(cfg["algorithm"])
+    name = algorithm_cfg.pop("name")
+    env_cfg = cfg["env"]
+    try:
+        threshold = env_cfg.get("threshold")
+        if threshold is not None and not isinstance(threshold, (int, float)):
+            threshold = [float(b) for b in threshold]
+        model = gridworld_model(env_cfg["gamma"], threshold, bool(env_cfg.get("extra_constraints", False)))
+        check_strictly_feasible(model)
+        grid = {k: list(v) for k, v in dict(cfg.get("grid") or {}).items()}
+        sweep_kwargs = dict(
+            seeds=list(cfg["seeds"]),
+            iterations=cfg["iterations"],
+            hyperparameters=algorithm_cfg,
+            grid=grid,
+            multiplier_timing=cfg.get("multiplier_timing", "current"),
+            max_multiplier=cfg.get("max_multiplier"),
+            log_every=cfg.get("log_every", 1),
+            progress=bool(cfg.get("progress", True)),
+        )
+    except (ValueError, TypeError) as err:
+        raise ConfigError(str(err)) from err
+
+    try:
+        result = run_tabular_sweep(model, name, **sweep_kwargs)
+    except TrainingDivergedError as err:
+        path = err.table.write_csv(output_dir / "metrics.partial.csv")
+        log.error("run diverged; the iterations before it are in %s", path)
+        raise
+    except ValueError as err:  # validation inside the builders happens before any iteration runs
+        raise ConfigError(str(err)) from err
+
+    result.table.write_csv(output_dir / "metrics.csv")
+    torch.save(result.state_dict(), output_dir / "policy.pt")
+    if cfg.get("figure", True):
+        from torchrl_cmdp.analysis.figures import gridworld_figure
+
+        gridworld_figure([result.table], output_dir / "figure.png")
+    log.info("wrote %s", output_dir / "metrics.csv")
+    return result
