@@ -68,8 +68,16 @@ def test_state_dict_is_complete_and_round_trips():
     for j in ([[0.0, 3.0], [2.0, 1.0]], [[0.5, 2.5], [1.0, 4.0]]):
         lam.step(torch.tensor(j, dtype=torch.float64))
     sd = lam.state_dict()
-    assert {"value", "max_value", "rule.alpha", "rule.max_grad", "rule.sum_abs_grad", "rule.sum_grad",
-            "rule.reward", "rule.initial"} <= set(sd)
+    assert {
+        "value",
+        "max_value",
+        "rule.alpha",
+        "rule.max_grad",
+        "rule.sum_abs_grad",
+        "rule.sum_grad",
+        "rule.reward",
+        "rule.initial",
+    } <= set(sd)
     clone = LagrangeMultiplier(TWO, COCOB(torch.tensor([5.0, 50.0])), max_value=7.0, batch_shape=(2,))
     clone.load_state_dict(sd)
     nxt = torch.tensor([[1.0, 1.0], [0.0, 0.0]], dtype=torch.float64)
@@ -78,7 +86,7 @@ def test_state_dict_is_complete_and_round_trips():
 
 @pytest.mark.parametrize("bad", [-0.1, 0.0, float("nan")])
 def test_invalid_step_sizes_are_rejected(bad):
-    with pytest.raises(ValueError, match=r"multiplier lr \(alpha_lambda\) must be in \(0.0, inf\]"):
+    with pytest.raises(ValueError, match=r"multiplier lr \(alpha_lambda\) must be in \(0.0, inf\)"):
         ProjectedGradientDescent(bad)
     with pytest.raises(ValueError, match="COCOB alpha must be in"):
         COCOB(torch.tensor([1.0, bad]))

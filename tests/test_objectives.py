@@ -93,7 +93,10 @@ def test_kt_coin_betting_matches_hand_computed_steps():
     p1 = torch.tensor([[[0.25, 0.75]]], dtype=torch.float64)
     policy = TabularSoftmaxPolicy.from_probs(p1)
     update = KTPolicyUpdate(policy, gradient_bound=2.0)
-    td = lambda q: TensorDict(probs=policy.probs(), q_value=torch.tensor([[q]], dtype=torch.float64), batch_size=[1])  # noqa: E731
+
+    def td(q):
+        return TensorDict(probs=policy.probs(), q_value=torch.tensor([[q]], dtype=torch.float64), batch_size=[1])
+
     # t = 1: g = [1, 0]; <g, π> = 0.25; g̃ = [0.75, −0.25]; sum_g = g̃; wealth = 1 + g̃; w = g̃ (1 + g̃) / 1
     update(td([2.0, 0.0]))
     w = np.array([0.75 * 1.75, -0.25 * 0.75])

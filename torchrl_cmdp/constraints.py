@@ -64,6 +64,7 @@ class ConstraintSet(Sequence[Constraint]):
 
     def __init__(self, constraints: Iterable[Constraint]) -> None:
         self._constraints = tuple(constraints)
+        self._cache: dict[tuple, torch.Tensor] = {}
         if not self._constraints:
             raise ValueError("ConstraintSet needs at least one constraint.")
 
@@ -87,14 +88,20 @@ class ConstraintSet(Sequence[Constraint]):
         return [c.name for c in self._constraints]
 
     def thresholds(self, like: torch.Tensor | None = None) -> torch.Tensor:
-        """Thresholds as a ``[K]`` tensor (dtype/device of ``like`` if given, else float64)."""
-        kw = {"dtype": torch.float64} if like is None else {"dtype": like.dtype, "device": like.device}
-        return torch.tensor([c.threshold for c in self._constraints], **kw)
+        """Thresholds as a ``[K]`` tensor (dtype/device of ``like`` if given, else float64). Do not modify it."""
+        return self._tensor("thresholds", like)
 
     def signs(self, like: torch.Tensor | None = None) -> torch.Tensor:
-        """Signs ``σ`` as a ``[K]`` tensor: +1 utility, −1 cost."""
-        kw = {"dtype": torch.float64} if like is None else {"dtype": like.dtype, "device": like.device}
-        return torch.tensor([c.sign for c in self._constraints], **kw)
+        """Signs ``σ`` as a ``[K]`` tensor: +1 utility, −1 cost. Do not modify it."""
+        return self._tensor("signs", like)
+
+    def _tensor(self, what: str, like: torch.Tensor | None) -> torch.Tensor:
+        dtype, device = (torch.float64, None) if like is None else (like.dtype, like.device)
+        key = (what, dtype, device)
+        if key not in self._cache:  # the set is immutable, so the tensors can be built once per dtype/device
+            values = [c.threshold if what == "thresholds" else c.sign for c in self._constraints]
+            self._cache[key] = torch.tensor(values, dtype=dtype, device=device)
+        return self._cache[key]
 
     def slack(self, values: torch.Tensor) -> torch.Tensor:
         """``σ·(J − threshold)`` over the last dim (``[..., K]``); non-negative when satisfied."""

@@ -21,7 +21,7 @@ def as_hyperparameter(
     low: float = 0.0,
     high: float = math.inf,
     low_inclusive: bool = False,
-    high_inclusive: bool = True,
+    high_inclusive: bool = False,
     dtype: torch.dtype = torch.float64,
 ) -> torch.Tensor:
     """A scalar or per-batch hyperparameter as a tensor, checked to lie in its allowed range.
@@ -36,6 +36,6 @@ def as_hyperparameter(
     if bad.any():
         lb = "[" if low_inclusive else "("
         rb = "]" if high_inclusive else ")"
-        offending = t[bad].flatten()[:5].tolist()
+        offending = list(dict.fromkeys(t[bad].flatten().tolist()))[:5]
         raise ValueError(f"{name} must be in {lb}{low}, {high}{rb}, got {offending}.")
     return t

@@ -13,7 +13,7 @@ iterations: 1500
 seeds: [1, 2, 3, 4, 5]
 multiplier_timing: current  # current: lambda_t (seed code) | next: lambda_{t+1} (seed Algorithm 1)
 max_multiplier: null      # null: 2U from the LP (SPEC §2)
-grid: {}                  # hyperparameter -> list of values, run as one batch with the seeds
+grid: null                # {hyperparameter: [values]}: the grid x seeds run as one batched program
 log_every: 1              # keep every k-th iteration in metrics.csv (the last one always)
 threads: 1                # torch intra-op threads (TORCHRL_NOTES §9)
 progress: true

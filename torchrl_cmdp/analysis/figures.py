@@ -35,7 +35,8 @@ def mean_confidence_interval(values: np.ndarray, confidence: float = 0.95) -> tu
 
 def hyperparameter_columns(table: Table) -> list[str]:
     return [
-        n for n in table.names
+        n
+        for n in table.names
         if n not in _RESERVED and not any(n == p or n.startswith(p + "_") for p in _METRIC_PREFIXES)
     ]
 
@@ -80,12 +81,15 @@ def gridworld_figure(tables: Sequence[Table], out: str | Path, sample_every: int
 
     table = Table.concat(tables)
     cv = "cv" if "cv" in table else "cv_0"
-    panels = [("og", False, "OG (last iterate)"), (cv, False, "CV (last iterate)"),
-              ("og", True, "OG (running average)"), (cv, True, "CV (running average)")]
+    panels = [
+        ("og", False, "OG (last iterate)"),
+        (cv, False, "CV (last iterate)"),
+        ("og", True, "OG (running average)"),
+        (cv, True, "CV (running average)"),
+    ]
     data = [curves(table, metric, running) for metric, running, _ in panels]
     gammas = sorted({g for d in data for g, _ in d})
-    fig, axes = plt.subplots(len(gammas), len(panels), figsize=(4.2 * len(panels), 3.4 * len(gammas)),
-                             squeeze=False)
+    fig, axes = plt.subplots(len(gammas), len(panels), figsize=(4.2 * len(panels), 3.4 * len(gammas)), squeeze=False)
     for row, gamma in enumerate(gammas):
         for col, ((_, running, title), series) in enumerate(zip(panels, data, strict=True)):
             ax = axes[row, col]
@@ -94,8 +98,14 @@ def gridworld_figure(tables: Sequence[Table], out: str | Path, sample_every: int
                     continue
                 keep = slice(None) if running else (it % sample_every == 0) | (it == it.max())
                 color = _COLORS.get(label.split(",")[0])
-                ax.plot(it[keep], mean[keep], label=label, color=color, marker=None if running else "o",
-                        markersize=3)
+                ax.plot(
+                    it[keep],
+                    mean[keep],
+                    label=label,
+                    color=color,
+                    marker=None if running else "o",
+                    markersize=3,
+                )
                 ax.fill_between(it[keep], (mean - half)[keep], (mean + half)[keep], alpha=0.2, color=color)
             ax.axhline(0.0, color="black", linewidth=0.6, linestyle="--")
             ax.set_title(f"{title}, γ = {gamma:g}")

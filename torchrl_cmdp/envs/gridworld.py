@@ -26,8 +26,7 @@ def paired_threshold(gamma: float) -> float:
         if abs(g - gamma) < 1e-12:
             return b
     raise ValueError(
-        f"gamma={gamma} has no paired threshold (known pairs γ→b: {PAIRED_THRESHOLDS}); "
-        "pass threshold= explicitly."
+        f"gamma={gamma} has no paired threshold (known pairs γ→b: {PAIRED_THRESHOLDS}); pass threshold= explicitly."
     )
 
 

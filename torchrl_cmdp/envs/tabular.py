@@ -146,9 +146,7 @@ class TabularCMDPEnv(EnvBase):
             self.set_spec_lock_(False)
         self.observation_spec = Composite(
             observation=Categorical(self.n_states, shape=bs, device=self.device),
-            step_count=Bounded(
-                0, torch.iinfo(torch.int64).max, shape=(*bs, 1), dtype=torch.int64, device=self.device
-            ),
+            step_count=Bounded(0, torch.iinfo(torch.int64).max, shape=(*bs, 1), dtype=torch.int64, device=self.device),
             shape=bs,
             device=self.device,
         )

@@ -9,7 +9,7 @@ from tensordict import TensorDict
 from tensordict.utils import NestedKey
 
 from torchrl_cmdp.envs.tabular import TabularCMDP
-from torchrl_cmdp.exact.evaluation import evaluate_policies
+from torchrl_cmdp.exact.evaluation import PolicyEvaluator
 from torchrl_cmdp.keys import KeyedModule
 
 
@@ -61,6 +61,7 @@ class ExactEstimator(TabularEstimator):
         super().__init__()
         self.model = model
         self.occupancy = occupancy
+        self.evaluator = PolicyEvaluator(model)
 
     def forward(self, probs: torch.Tensor) -> TensorDict:
-        return self._rename(evaluate_policies(self.model, probs, occupancy=self.occupancy))
+        return self._rename(self.evaluator(probs, occupancy=self.occupancy))

@@ -1,6 +1,6 @@
 """Exact tools for known tabular CMDPs: batched policy evaluation and occupancy-measure LPs."""
 
-from torchrl_cmdp.exact.evaluation import evaluate_policies
+from torchrl_cmdp.exact.evaluation import PolicyEvaluator, evaluate_policies
 from torchrl_cmdp.exact.lp import (
     CMDPSolution,
     InfeasibleConstraintError,
@@ -16,6 +16,7 @@ from torchrl_cmdp.exact.lp import (
 __all__ = [
     "CMDPSolution",
     "InfeasibleConstraintError",
+    "PolicyEvaluator",
     "best_constraint_values",
     "check_strictly_feasible",
     "dual_bound",

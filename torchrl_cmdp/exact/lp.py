@@ -15,7 +15,6 @@ from scipy.optimize import linprog
 
 from torchrl_cmdp.envs.tabular import TabularCMDP
 
-
 #: HiGHS tolerances tighter than its 1e-7 defaults, so the optimum is exact to ~1e-10 (SPEC §2: exact values).
 _HIGHS_OPTIONS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
 
@@ -49,8 +48,16 @@ def _signals(model: TabularCMDP) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _solve(c_obj, A_ub, b_ub, A_eq, b_eq, what: str) -> np.ndarray:
-    res = linprog(c_obj, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=(0, None), method="highs",
-                  options=_HIGHS_OPTIONS)
+    res = linprog(
+        c_obj,
+        A_ub=A_ub,
+        b_ub=b_ub,
+        A_eq=A_eq,
+        b_eq=b_eq,
+        bounds=(0, None),
+        method="highs",
+        options=_HIGHS_OPTIONS,
+    )
     if res.status == 2:
         raise InfeasibleConstraintError(f"{what}: the LP is infeasible ({res.message}).")
     if res.status != 0:
@@ -94,8 +101,14 @@ def joint_slater_slack(model: TabularCMDP) -> float:
     objective = np.zeros(n + 1)
     objective[-1] = -1.0
     res = linprog(
-        objective, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq_t, b_eq=b_eq, bounds=[(0, None)] * n + [(None, None)],
-        method="highs", options=_HIGHS_OPTIONS,
+        objective,
+        A_ub=A_ub,
+        b_ub=b_ub,
+        A_eq=A_eq_t,
+        b_eq=b_eq,
+        bounds=[(0, None)] * n + [(None, None)],
+        method="highs",
+        options=_HIGHS_OPTIONS,
     )
     if res.status != 0:
         raise RuntimeError(f"joint Slater LP failed with status {res.status}: {res.message}")

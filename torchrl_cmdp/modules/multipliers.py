@@ -121,7 +121,11 @@ class LagrangeMultiplier(nn.Module):
 
     @classmethod
     def from_model(
-        cls, model: TabularCMDP, rule: MultiplierUpdateRule, batch_shape: tuple[int, ...] = (), init: float = 1.0
+        cls,
+        model: TabularCMDP,
+        rule: MultiplierUpdateRule,
+        batch_shape: tuple[int, ...] = (),
+        init: float = 1.0,
     ) -> LagrangeMultiplier:
         """``λ_max = 2U`` with ``U`` the dual bound of the model (SPEC §2: every algorithm projects on [0, 2U])."""
         from torchrl_cmdp.exact.lp import dual_bound

@@ -14,7 +14,7 @@ def tabular_softmax(logits: torch.Tensor) -> torch.Tensor:
     Same values as ``torch.softmax(logits, -1)``; torch's kernel is ~6× slower when the reduced dim is
     the innermost one of size 4, which dominates the tabular inner loops.
     """
-    return torch.softmax(logits.transpose(-1, -2), -2).transpose(-1, -2)
+    return torch.softmax(logits.transpose(-1, -2), -2).transpose(-1, -2).contiguous()
 
 
 class TabularSoftmaxPolicy(nn.Module):
@@ -64,8 +64,7 @@ class TabularSoftmaxPolicy(nn.Module):
         batch = self.batch_shape
         if observation.shape[: len(batch)] != batch:
             raise ValueError(
-                f"observation must start with the policy batch shape {tuple(batch)}, "
-                f"got {tuple(observation.shape)}."
+                f"observation must start with the policy batch shape {tuple(batch)}, got {tuple(observation.shape)}."
             )
         n = batch.numel()
         S, A = self.logits.shape[-2:]

@@ -162,9 +162,7 @@ class TabularSMDPOUpdate(PolicyUpdate):
         return tensordict
 
 
-def tabular_surrogate_samples(
-    probs: torch.Tensor, advantage: torch.Tensor, state_weight: torch.Tensor
-) -> TensorDict:
+def tabular_surrogate_samples(probs: torch.Tensor, advantage: torch.Tensor, state_weight: torch.Tensor) -> TensorDict:
     """All ``(s, a)`` pairs as weighted samples for :class:`SMDPOLoss` (the expectation form of SPEC §5.1).
 
     Returns a TensorDict of batch ``[*B, S, A]`` with ``observation = s``, ``action = a``,

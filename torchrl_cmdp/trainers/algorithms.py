@@ -29,10 +29,7 @@ def dirichlet_initial_policies(seeds: Sequence[int], n_states: int, n_actions: i
     follow the seed's trajectories number for number.
     """
     return torch.stack(
-        [
-            torch.from_numpy(np.random.RandomState(int(s)).dirichlet(np.ones(n_actions), size=n_states))
-            for s in seeds
-        ]
+        [torch.from_numpy(np.random.RandomState(int(s)).dirichlet(np.ones(n_actions), size=n_states)) for s in seeds]
     )
 
 
@@ -76,7 +73,9 @@ def _gda(model, seeds, max_multiplier, *, policy_lr, lambda_lr):
 def _cbp(model, seeds, max_multiplier, *, alpha, faithful_cocob, gradient_bound_gamma):
     policy = TabularSoftmaxPolicy.from_probs(dirichlet_initial_policies(seeds, model.n_states, model.n_actions))
     multiplier = _multiplier(model, COCOB(alpha, faithful=faithful_cocob), max_multiplier, len(seeds))
-    gamma = model.gamma if gradient_bound_gamma is None else check_discount(gradient_bound_gamma, "gradient_bound_gamma")
+    gamma = (
+        model.gamma if gradient_bound_gamma is None else check_discount(gradient_bound_gamma, "gradient_bound_gamma")
+    )
     update = KTPolicyUpdate(policy, cbp_gradient_bound(multiplier.max_value, gamma))
     return TabularAlgorithm(policy, update, multiplier)
 

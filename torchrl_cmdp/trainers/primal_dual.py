@@ -109,8 +109,15 @@ class TabularPrimalDualTrainer(KeyedModule):
             lam_t = self.multiplier.value.clone()
             for name, value in zip(
                 _LOG_KEYS,
-                (j_reward, j_cost, self.optimal_value - j_reward, constraints.violation(j_cost), lam_t,
-                 j_reward_hat, j_cost_hat),
+                (
+                    j_reward,
+                    j_cost,
+                    self.optimal_value - j_reward,
+                    constraints.violation(j_cost),
+                    lam_t,
+                    j_reward_hat,
+                    j_cost_hat,
+                ),
                 strict=True,
             ):
                 records[name].append(value)

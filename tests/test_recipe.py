@@ -1,0 +1,129 @@
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+
+from torchrl_cmdp.analysis import Table
+from torchrl_cmdp.analysis.figures import main as figure_main
+from torchrl_cmdp.trainers.experiments import ConfigError, gridworld_experiment
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG_DIR = str(ROOT / "recipes" / "config")
+
+
+def _run(*overrides, cwd):
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    return subprocess.run(
+        [sys.executable, str(ROOT / "recipes" / "gridworld.py"), *overrides],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
+
+
+def _cfg(*overrides):
+    from omegaconf import OmegaConf
+
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base=None):
+        cfg = compose(config_name="gridworld", overrides=[*overrides, "progress=false"])
+    return OmegaConf.to_container(cfg, resolve=True)
+
+
+def test_hydra_app_writes_a_tidy_run_directory(tmp_path):
+    out = tmp_path / "run"
+    proc = _run("algorithm=cbp", "iterations=20", "seeds=[1,2]", f"hydra.run.dir={out}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    table = Table.read_csv(out / "metrics.csv")
+    assert table.names[:4] == ["algorithm", "gamma", "seed", "iteration"]
+    assert {"og", "cv", "lam", "j_r", "j_c", "alpha"} <= set(table.names)
+    assert len(table) == 2 * 21 and set(table["seed"]) == {1, 2} and table["iteration"].max() == 20
+    assert (table["algorithm"] == "cbp").all() and (table["alpha"] == 100.0).all()
+    assert (out / ".hydra" / "config.yaml").is_file() and (out / "policy.pt").is_file()
+    assert (out / "figure.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "cbp: 100%" in proc.stderr  # tqdm progress
+
+
+@pytest.mark.parametrize(
+    "override,message",
+    [
+        ("algorithm=ppo", "Could not find 'algorithm/ppo'"),
+        ("algorithm.policy_lr=-1", r"policy_lr (alpha_pi) must be in (0.0, inf), got [-1.0]"),
+        ("env.gamma=1.5", "gamma must be in (0, 1), got 1.5"),
+        ("env.threshold=3.0", "no strictly feasible policy"),
+    ],
+)
+def test_hydra_app_rejects_bad_overrides_with_a_clear_message(tmp_path, override, message):
+    proc = _run(override, "iterations=5", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
+    assert proc.returncode != 0
+    assert message in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "run" / "metrics.csv").exists()
+
+
+def test_gamma_override_picks_its_threshold_and_grid_option_batches(tmp_path):
+    result = gridworld_experiment(
+        _cfg(
+            "env.gamma=0.8",
+            "iterations=30",
+            "seeds=[1,2]",
+            "grid={eta:[1.0,10.0],inner_steps:[1,10]}",
+            "figure=false",
+        ),
+        tmp_path,
+    )
+    table = Table.read_csv(tmp_path / "metrics.csv")
+    assert len(result.configs) == 4 and len(table) == 4 * 2 * 31
+    assert (table["gamma"] == 0.8).all()
+    # b = 0.7 at γ = 0.8: CV = b − J_c
+    np.testing.assert_allclose(table["cv"], 0.7 - table["j_c"], atol=1e-12)
+    assert sorted({(e, m) for e, m in zip(table["eta"], table["inner_steps"], strict=True)}) == [
+        (1.0, 1),
+        (1.0, 10),
+        (10.0, 1),
+        (10.0, 10),
+    ]
+
+
+def test_unknown_hyperparameter_via_config_is_a_config_error(tmp_path):
+    with pytest.raises(ConfigError, match="unknown hyperparameter"):
+        gridworld_experiment(_cfg("+algorithm.polcy_lr=1.0", "iterations=5"), tmp_path)
+    assert not (tmp_path / "metrics.csv").exists()
+
+
+def test_diverged_run_keeps_what_it_computed(tmp_path):
+    from torchrl_cmdp.trainers import TrainingDivergedError
+
+    with pytest.raises(TrainingDivergedError):
+        gridworld_experiment(_cfg("algorithm=gda", "iterations=50", "grid={policy_lr:[0.1,1e308]}"), tmp_path)
+    assert not (tmp_path / "metrics.csv").exists()
+    assert len(Table.read_csv(tmp_path / "metrics.partial.csv")) > 0
+
+
+def test_figure_command_turns_metrics_into_a_png(tmp_path, capsys):
+    paths = []
+    for algorithm in ("smdpo", "gda", "cbp"):
+        for gamma in ("0.9", "0.8"):
+            d = tmp_path / algorithm / gamma
+            gridworld_experiment(
+                _cfg(
+                    f"algorithm={algorithm}",
+                    f"env.gamma={gamma}",
+                    "iterations=40",
+                    "seeds=[1,2,3]",
+                    "figure=false",
+                ),
+                d,
+            )
+            paths.append(str(d / "metrics.csv"))
+    out = tmp_path / "fig1.png"
+    figure_main([*paths, "--out", str(out), "--sample-every", "10"])
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "wrote" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        figure_main([str(tmp_path / "missing.csv")])
