@@ -1,0 +1,22 @@
+import re
+from pathlib import Path
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def test_readme_starts_with_the_two_commands():
+    lines = README.read_text().splitlines()
+    block = lines[lines.index("```bash") + 1 : lines.index("```bash") + 3]
+    assert block == [
+        'pip install -e ".[dev]" && python recipes/gridworld.py',
+        'pip install -e ".[dev]" && python -m pytest -q',
+    ]
+    ci = (README.parent / ".ci" / "run").read_text()
+    assert block[1] in ci
+
+
+def test_readme_python_example_runs(capsys):
+    code = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)[0]
+    exec(compile(code, str(README), "exec"), {})
+    gaps = capsys.readouterr().out
+    assert "tensor([" in gaps
