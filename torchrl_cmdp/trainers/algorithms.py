@@ -50,10 +50,15 @@ class AlgorithmSpec:
     build: Callable[..., TabularAlgorithm]
     batchable: dict[str, float]
     structural: dict[str, Any] = field(default_factory=dict)
+    #: Table-2 values (model-free gridworld, n = 3000) that differ from Table 1.
+    model_free: dict[str, Any] = field(default_factory=dict)
 
-    @property
-    def defaults(self) -> dict[str, Any]:
-        return {**self.batchable, **self.structural}
+    def defaults(self, setting: str = "model_based") -> dict[str, Any]:
+        """The seed's defaults for ``setting``: ``"model_based"`` (Table 1) or ``"model_free"`` (Table 2)."""
+        if setting not in ("model_based", "model_free"):
+            raise ValueError(f"setting must be 'model_based' or 'model_free', got {setting!r}.")
+        out = {**self.batchable, **self.structural}
+        return {**out, **self.model_free} if setting == "model_free" else out
 
 
 def _smdpo(model, seeds, max_multiplier, *, policy_lr, lambda_lr, eta, inner_steps, state_weighting):
@@ -84,19 +89,22 @@ def _multiplier(model, rule, max_multiplier, batch):
     return LagrangeMultiplier(model.constraints, rule, max_multiplier, batch_shape=(batch,), init=1.0)
 
 
-#: The three algorithms with the seed's Table-1 (model-based gridworld, γ = 0.9) defaults.
+#: The three algorithms with the seed's Table-1 (model-based gridworld, γ = 0.9) and Table-2 (model-free,
+#: n = 3000) defaults.
 ALGORITHMS: dict[str, AlgorithmSpec] = {
     "smdpo": AlgorithmSpec(
         _smdpo,
         batchable={"policy_lr": 1.0, "lambda_lr": 0.01, "eta": 10.0},
         structural={"inner_steps": 10, "state_weighting": "initial"},
+        model_free={"lambda_lr": 0.1, "eta": 0.1, "inner_steps": 100},
     ),
-    "gda": AlgorithmSpec(_gda, batchable={"policy_lr": 0.1, "lambda_lr": 0.01}),
+    "gda": AlgorithmSpec(_gda, batchable={"policy_lr": 0.1, "lambda_lr": 0.01}, model_free={"lambda_lr": 0.1}),
     "cbp": AlgorithmSpec(
         _cbp,
         batchable={"alpha": 100.0},
         # the seed's tabular CBP fixes γ = 0.9 in G_max; None uses the model's γ
         structural={"faithful_cocob": True, "gradient_bound_gamma": 0.9},
+        model_free={"alpha": 5.0},
     ),
 }
 
@@ -108,15 +116,15 @@ def algorithm_spec(name: str) -> AlgorithmSpec:
     return ALGORITHMS[name]
 
 
-def check_hyperparameters(name: str, hyperparameters: dict[str, Any]) -> dict[str, Any]:
-    """Fill in defaults and reject unknown hyperparameter names."""
-    spec = algorithm_spec(name)
-    unknown = set(hyperparameters) - set(spec.defaults)
+def check_hyperparameters(name: str, hyperparameters: dict[str, Any], setting: str = "model_based") -> dict[str, Any]:
+    """Fill in the seed's defaults for ``setting`` and reject unknown hyperparameter names."""
+    defaults = algorithm_spec(name).defaults(setting)
+    unknown = set(hyperparameters) - set(defaults)
     if unknown:
         raise ValueError(
-            f"unknown hyperparameter(s) {sorted(unknown)} for algorithm {name!r}; accepted: {sorted(spec.defaults)}."
+            f"unknown hyperparameter(s) {sorted(unknown)} for algorithm {name!r}; accepted: {sorted(defaults)}."
         )
-    return {**spec.defaults, **hyperparameters}
+    return {**defaults, **hyperparameters}
 
 
 def build_tabular_algorithm(
@@ -133,7 +141,8 @@ def build_tabular_algorithm(
         model: the CMDP.
         seeds: one run number per batch entry (it fixes GDA's and CBP's Dirichlet ``π₀``).
         max_multiplier: ``λ_max`` (the seed: ``2U``).
-        **hyperparameters: overrides of :data:`ALGORITHMS` defaults; batchable ones may be ``[B]`` tensors.
+        **hyperparameters: overrides of the Table-1 defaults in :data:`ALGORITHMS`; batchable ones may be
+            ``[B]`` tensors.
     """
     hp = check_hyperparameters(name, hyperparameters)
     return ALGORITHMS[name].build(model, list(seeds), max_multiplier, **hp)

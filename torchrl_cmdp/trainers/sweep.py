@@ -19,7 +19,7 @@ from tensordict import TensorDict
 
 from torchrl_cmdp.analysis.tables import Table
 from torchrl_cmdp.envs.tabular import TabularCMDP
-from torchrl_cmdp.estimators.exact import ExactEstimator, TabularEstimator
+from torchrl_cmdp.estimators.config import EstimatorConfig
 from torchrl_cmdp.exact.lp import dual_bound, solve_cmdp
 from torchrl_cmdp.trainers.algorithms import (
     algorithm_spec,
@@ -27,13 +27,6 @@ from torchrl_cmdp.trainers.algorithms import (
     check_hyperparameters,
 )
 from torchrl_cmdp.trainers.primal_dual import TabularPrimalDualTrainer, TrainingDivergedError
-
-EstimatorFactory = Callable[[TabularCMDP, Sequence[int], bool], TabularEstimator]
-
-
-def exact_estimator(model: TabularCMDP, seeds: Sequence[int], occupancy: bool) -> TabularEstimator:
-    """The model-based estimator (seeds are unused: it is deterministic)."""
-    return ExactEstimator(model, occupancy=occupancy)
 
 
 @dataclass
@@ -73,7 +66,7 @@ def run_tabular_sweep(
     iterations: int = 1500,
     hyperparameters: Mapping[str, Any] | None = None,
     grid: Mapping[str, Sequence[Any]] | None = None,
-    estimator: EstimatorFactory = exact_estimator,
+    estimator: EstimatorConfig | None = None,
     multiplier_timing: str = "current",
     max_multiplier: float | torch.Tensor | None = None,
     log_every: int = 1,
@@ -86,9 +79,10 @@ def run_tabular_sweep(
         algorithm: ``"smdpo"``, ``"gda"`` or ``"cbp"``.
         seeds: run numbers (they fix the initial policies; SPEC §5).
         iterations: ``T``; the log holds ``π_0 … π_T``.
-        hyperparameters: fixed overrides of the algorithm's defaults.
+        hyperparameters: fixed overrides of the algorithm's defaults (the seed's Table 1 with the exact
+            estimator, Table 2 with TD).
         grid: hyperparameter → list of values to sweep (the cartesian product is run).
-        estimator: ``(model, seeds, occupancy) -> TabularEstimator`` for one batch.
+        estimator: how ``Q`` and ``J`` are obtained (default: exact).
         multiplier_timing: ``"current"`` (λ_t, the seed code) or ``"next"`` (λ_{t+1}).
         max_multiplier: ``λ_max``; ``None`` uses ``2U`` (SPEC §2).
         log_every: keep every ``log_every``-th iteration in the table (the last one always).
@@ -102,9 +96,11 @@ def run_tabular_sweep(
         raise ValueError(f"iterations must be an integer >= 1, got {iterations}.")
     if int(log_every) != log_every or log_every < 1:
         raise ValueError(f"log_every must be an integer >= 1, got {log_every}.")
+    estimator = EstimatorConfig() if estimator is None else estimator
     spec = algorithm_spec(algorithm)
-    hp = check_hyperparameters(algorithm, dict(hyperparameters or {}))
-    check_hyperparameters(algorithm, dict.fromkeys(grid or {}))
+    setting = "model_based" if estimator.is_exact else "model_free"
+    hp = check_hyperparameters(algorithm, dict(hyperparameters or {}), setting)
+    check_hyperparameters(algorithm, dict.fromkeys(grid or {}), setting)
     configs = expand_grid(hp, grid)
     solution = solve_cmdp(model)
     lam_max = 2.0 * dual_bound(model) if max_multiplier is None else max_multiplier
@@ -129,7 +125,7 @@ def run_tabular_sweep(
             parts.policy,
             parts.policy_update,
             parts.multiplier,
-            estimator(model, batch_seeds, parts.state_weighting == "occupancy"),
+            estimator.build(model, batch_seeds, parts.policy, occupancy=parts.state_weighting == "occupancy"),
             solution.value,
             state_weighting=parts.state_weighting,
             multiplier_timing=multiplier_timing,

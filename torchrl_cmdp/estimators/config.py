@@ -1,0 +1,70 @@
+"""Choosing an estimator by name: ``exact`` (model-based) or ``td`` (model-free, SPEC §3)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+
+from torchrl_cmdp.envs.tabular import TabularCMDP, TabularCMDPEnv
+from torchrl_cmdp.estimators.exact import ExactEstimator, TabularEstimator
+from torchrl_cmdp.estimators.samplers import CollectorSampler, GenerativeSampler
+from torchrl_cmdp.estimators.td import TDEstimator
+from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy
+from torchrl_cmdp.utils import as_hyperparameter
+
+ESTIMATORS = ("exact", "td")
+SAMPLERS = ("generative", "collector")
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """How the updates see ``Q`` and ``J``; validated on construction, built per batch with :meth:`build`.
+
+    Args:
+        name: ``"exact"`` (the model's values) or ``"td"`` (TD(0)/SARSA from samples, :class:`TDEstimator`).
+        n_samples: TD updates per state-action pair on average, ``n`` (the seed: 1000, 2000, 3000).
+        step_size: the TD step ``α`` in (0, 1] (the seed: 0.01).
+        block_size: TD updates applied together per batch entry (``None``: ``2|S||A|``).
+        chunk_size: transitions per batch entry held in the replay buffer at once.
+        sampler: ``"generative"`` (uniform ``(s, a)``, the seed) or ``"collector"`` (on-policy, TorchRL collector).
+    """
+
+    name: str = "exact"
+    n_samples: int = 3000
+    step_size: float = 0.01
+    block_size: int | None = None
+    chunk_size: int = 50_000
+    sampler: str = "generative"
+
+    def __post_init__(self) -> None:
+        if self.name not in ESTIMATORS:
+            raise ValueError(f"unknown estimator {self.name!r}; choose one of {list(ESTIMATORS)}.")
+        if self.sampler not in SAMPLERS:
+            raise ValueError(f"unknown sampler {self.sampler!r}; choose one of {list(SAMPLERS)}.")
+        for name in ("n_samples", "chunk_size") + (("block_size",) if self.block_size is not None else ()):
+            value = getattr(self, name)
+            if isinstance(value, bool) or int(value) != value or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value}.")
+        as_hyperparameter(self.step_size, "step_size (TD alpha)", high=1.0, high_inclusive=True)
+
+    @property
+    def is_exact(self) -> bool:
+        return self.name == "exact"
+
+    def build(
+        self, model: TabularCMDP, seeds: Sequence[int], policy: TabularSoftmaxPolicy, occupancy: bool = False
+    ) -> TabularEstimator:
+        """The estimator for one batch (``seeds`` fix the sampling streams; ``policy`` drives the collector)."""
+        if self.is_exact:
+            return ExactEstimator(model, occupancy=occupancy)
+        if occupancy:
+            raise ValueError("state_weighting='occupancy' needs estimator 'exact' (d^pi is not estimated by TD).")
+        if self.sampler == "generative":
+            sampler = GenerativeSampler(model, seeds)
+        else:
+            torch.manual_seed(int(seeds[0]))  # the actor samples actions with torch's global generator
+            env = TabularCMDPEnv(model, batch_size=(len(seeds),), dtype=torch.float64, seed=int(seeds[0]))
+            sampler = CollectorSampler(env, policy)
+        return TDEstimator(model, sampler, self.n_samples, self.step_size, self.block_size, self.chunk_size)

@@ -1,0 +1,156 @@
+"""Transition samplers for model-free estimation (SPEC §3).
+
+Both samplers emit the same TensorDict layout, batch ``[*B, N]`` (``B`` independent problems, ``N`` samples
+each), in TorchRL's conventions::
+
+    observation, action,
+    ("next", "observation"), ("next", "action")      # a' ~ π_t(·|s'), for SARSA targets
+    ("next", "reward"), ("next", "cost")             # r(s, a) [.., 1] and c(s, a) [.., K]
+    ("next", "done"), ("next", "terminated"), ("next", "truncated")
+
+* :class:`GenerativeSampler` — uniform ``(s, a)``, ``s' ~ P``, ``a' ~ π_t`` — is what the seed does.
+* :class:`CollectorSampler` runs ``π_t`` with a TorchRL :class:`~torchrl.collectors.Collector` on a batched
+  :class:`~torchrl_cmdp.envs.TabularCMDPEnv`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDict
+from torchrl.collectors import Collector
+
+from torchrl_cmdp.envs.tabular import TabularCMDP, TabularCMDPEnv
+from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy, make_tabular_actor
+
+
+class InverseCDFTable:
+    """Samples rows of a categorical table ``p[R, M]`` by inverse CDF over each row's support only.
+
+    The support of every row is padded to the longest one (``M' ≤ M``), so sparse rows (a deterministic
+    transition has one entry) cost one gather and dense rows ``M' − 1`` comparisons.
+    """
+
+    def __init__(self, probs: torch.Tensor) -> None:
+        probs = probs.reshape(-1, probs.shape[-1]).to(torch.float64)
+        width = int((probs > 0).sum(-1).max())
+        order = torch.argsort((probs > 0).to(torch.int8), dim=-1, descending=True, stable=True)[:, :width]
+        support_probs = probs.gather(1, order)
+        cdf = support_probs.cumsum(-1)
+        cdf[:, -1] = float("inf")  # the last support entry takes any u, whatever cumsum's rounding
+        self.support = order.reshape(-1)
+        self.width = width
+        self.cdf = cdf[:, :-1].contiguous()  # interior boundaries [R, M' − 1]
+
+    def sample(self, rows: torch.Tensor, uniform: torch.Tensor) -> torch.Tensor:
+        """Column indices drawn from ``rows`` (any shape) given matching ``uniform`` draws in [0, 1)."""
+        if self.width == 1:
+            return self.support[rows]
+        bounds = self.cdf.index_select(0, rows.reshape(-1)).reshape(*rows.shape, self.width - 1)
+        j = (uniform.unsqueeze(-1) >= bounds).sum(-1)
+        return self.support[rows * self.width + j]
+
+
+class GenerativeSampler:
+    """The seed's generative model: i.i.d. ``(s, a) ~ U(S × A)``, ``s' ~ P(·|s, a)``, ``a' ~ π_t(·|s')``.
+
+    Each batch entry draws from its own generator seeded with its run seed, so an entry's samples do not
+    depend on the rest of the batch (a batched sweep gives the same numbers as single runs).
+
+    Args:
+        model: the CMDP (``P``, ``r``, ``c``).
+        seeds: one seed per batch entry.
+    """
+
+    def __init__(self, model: TabularCMDP, seeds: Sequence[int]) -> None:
+        self.model = model
+        S, A = model.n_states, model.n_actions
+        self.transitions = InverseCDFTable(model.P.reshape(S * A, S))
+        self.signals = torch.cat([model.reward.unsqueeze(-1), model.cost], -1).reshape(S * A, -1)
+        self.generators = [torch.Generator().manual_seed(int(s) + 7919) for s in seeds]
+
+    @property
+    def batch_size(self) -> int:
+        return len(self.generators)
+
+    def sample(self, probs: torch.Tensor, n: int) -> TensorDict:
+        """``n`` transitions per batch entry under the policies ``probs[B, S, A]``; TensorDict ``[B, n]``."""
+        S, A = self.model.n_states, self.model.n_actions
+        B = self.batch_size
+        if probs.shape != (B, S, A):
+            raise ValueError(f"probs must have shape {(B, S, A)}, got {tuple(probs.shape)}.")
+        # drawn time-major ([n, B]) so that a replay buffer stores them with contiguous copies
+        u = torch.stack([torch.rand(3, n, generator=g) for g in self.generators], -1)  # float32: 2^-24 resolution
+        pair = (u[0] * (S * A)).long().clamp_max(S * A - 1)  # uniform (s, a)
+        next_state = self.transitions.sample(pair, u[1])
+        policy = InverseCDFTable(probs)  # rows b·S + s
+        next_action = policy.sample(next_state + torch.arange(B) * S, u[2])
+        signals = self.signals[pair]
+        td = _transitions(pair // A, pair % A, next_state, next_action, signals[..., :1], signals[..., 1:], [n, B])
+        return td.transpose(0, 1)
+
+
+class CollectorSampler:
+    """On-policy samples: a TorchRL ``Collector`` runs ``π_t`` on a batched tabular environment.
+
+    The policy module is shared with the collector, so in-place policy updates are seen at once. Each call
+    returns the next ``n`` consecutive transitions per batch entry, with ``("next", "action")`` drawn from
+    ``π_t(·|s')``.
+
+    Args:
+        env: a batched :class:`~torchrl_cmdp.envs.TabularCMDPEnv` (``batch_size = [B]``).
+        policy: the batched tabular policy being trained.
+    """
+
+    def __init__(self, env: TabularCMDPEnv, policy: TabularSoftmaxPolicy) -> None:
+        if env.batch_size != policy.batch_shape:
+            raise ValueError(f"env batch {tuple(env.batch_size)} != policy batch {tuple(policy.batch_shape)}.")
+        self.env = env
+        self.policy = policy
+        self.actor = make_tabular_actor(policy)
+        self._collector: Collector | None = None
+        self._frames = 0
+
+    def sample(self, probs: torch.Tensor, n: int) -> TensorDict:
+        B = self.env.batch_size.numel()
+        if self._collector is None or self._frames != n:
+            if self._collector is not None:
+                self._collector.shutdown()
+            self._collector = Collector(
+                self.env, self.actor, frames_per_batch=B * n, total_frames=-1, auto_register_policy_transforms=False
+            )
+            self._iterator, self._frames = iter(self._collector), n
+        with torch.no_grad():
+            batch = next(self._iterator)
+            state, action = batch["observation"], batch["action"]
+            next_state = batch["next", "observation"]
+            next_action = self.actor(TensorDict(observation=next_state, batch_size=batch.shape))["action"]
+        reward, cost = batch["next", "reward"].double(), batch["next", "cost"].double()
+        return _transitions(state, action, next_state, next_action, reward, cost, [B, n])
+
+    def shutdown(self) -> None:
+        if self._collector is not None:
+            self._collector.shutdown()
+            self._collector = None
+
+
+def _transitions(state, action, next_state, next_action, reward, cost, batch_size) -> TensorDict:
+    done = torch.zeros(*batch_size, 1, dtype=torch.bool)
+    return TensorDict(
+        {
+            "observation": state,
+            "action": action,
+            "next": TensorDict(
+                observation=next_state,
+                action=next_action,
+                reward=reward,
+                cost=cost,
+                done=done,
+                terminated=done.clone(),
+                truncated=done.clone(),
+                batch_size=batch_size,
+            ),
+        },
+        batch_size=batch_size,
+    )
