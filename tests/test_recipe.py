@@ -40,7 +40,7 @@ def test_hydra_app_writes_a_tidy_run_directory(tmp_path):
     proc = _run("algorithm=cbp", "iterations=20", "seeds=[1,2]", f"hydra.run.dir={out}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     table = Table.read_csv(out / "metrics.csv")
-    assert table.names[:4] == ["algorithm", "gamma", "seed", "iteration"]
+    assert table.names[:5] == ["algorithm", "estimator", "gamma", "seed", "iteration"]
     assert {"og", "cv", "lam", "j_r", "j_c", "alpha"} <= set(table.names)
     assert len(table) == 2 * 21 and set(table["seed"]) == {1, 2} and table["iteration"].max() == 20
     assert (table["algorithm"] == "cbp").all() and (table["alpha"] == 100.0).all()
@@ -127,3 +127,51 @@ def test_figure_command_turns_metrics_into_a_png(tmp_path, capsys):
     assert "wrote" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         figure_main([str(tmp_path / "missing.csv")])
+
+
+@pytest.mark.parametrize("algorithm", ["smdpo", "gda", "cbp"])
+@pytest.mark.parametrize("estimator,setting", [("exact", "model_based"), ("td", "model_free")])
+def test_config_defaults_are_the_seed_tables(algorithm, estimator, setting):
+    from torchrl_cmdp.trainers.algorithms import algorithm_spec
+
+    cfg = _cfg(f"algorithm={algorithm}", f"estimator={estimator}")
+    hp = {k: v for k, v in cfg["algorithm"].items() if k != "name"}
+    assert hp == algorithm_spec(algorithm).defaults(setting)
+
+
+def test_model_free_run_through_hydra(tmp_path):
+    out = tmp_path / "run"
+    proc = _run("estimator=td", "n_samples=40", "iterations=10", "seeds=[1,2]", f"hydra.run.dir={out}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    table = Table.read_csv(out / "metrics.csv")
+    assert {"j_r_hat", "j_c_hat"} <= set(table.names)
+    assert (table["estimator"] == "td").all() and (table["n_samples"] == 40).all()
+    assert (table["eta"] == 0.1).all() and (table["inner_steps"] == 100).all()  # Table 2
+
+
+@pytest.mark.parametrize(
+    "override,message",
+    [
+        ("estimator=mc", "Could not find 'estimator/mc'"),
+        ("n_samples=0", "n_samples must be an integer >= 1, got 0"),
+        ("estimator.step_size=1.5", "step_size (TD alpha) must be in (0.0, 1.0], got [1.5]"),
+    ],
+)
+def test_bad_model_free_overrides(tmp_path, override, message):
+    proc = _run("estimator=td", override, "iterations=2", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
+    assert proc.returncode != 0 and message in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_figure_two_is_faceted_by_n_samples(tmp_path):
+    paths = []
+    for n in (20, 40):
+        d = tmp_path / str(n)
+        gridworld_experiment(
+            _cfg("estimator=td", f"n_samples={n}", "iterations=10", "seeds=[1,2]", "figure=false", "algorithm=gda"), d
+        )
+        paths.append(str(d / "metrics.csv"))
+    out = tmp_path / "fig2.png"
+    figure_main([*paths, "--facet", "n_samples", "--out", str(out), "--sample-every", "5"])
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(SystemExit):
+        figure_main([*paths, "--facet", "nope"])

@@ -1,8 +1,11 @@
-# Model-based gridworld CMDP (seed Table 1 / Figure 1; SPEC §2, §5, §6).
+# Gridworld CMDP, model-based (seed Table 1 / Figure 1) or model-free (Table 2 / Figure 2); SPEC §2, §3, §5, §6.
 # python recipes/gridworld.py algorithm=gda env.gamma=0.8 iterations=500 seeds=[1,2]
+# python recipes/gridworld.py estimator=td n_samples=3000        # Table-2 defaults for the chosen algorithm
 # A batched sweep inside one process: python recipes/gridworld.py grid='{eta:[0.1,1,10],policy_lr:[0.1,1]}'
 defaults:
   - algorithm: smdpo
+  - estimator: exact
+  - hyperparameters@algorithm: ${algorithm}_${estimator}  # the seed's table for this algorithm and setting
   - _self_
 
 env:
@@ -10,6 +13,7 @@ env:
   threshold: null         # an explicit b overrides the pairing
   extra_constraints: false  # add the seed code's two unused constraints (3 in all)
 iterations: 1500
+n_samples: 3000           # estimator=td: TD updates per state-action pair and iteration (seed: 1000/2000/3000)
 seeds: [1, 2, 3, 4, 5]
 multiplier_timing: current  # current: lambda_t (seed code) | next: lambda_{t+1} (seed Algorithm 1)
 max_multiplier: null      # null: 2U from the LP (SPEC §2)
@@ -21,7 +25,7 @@ figure: true              # also write figure.png (OG, CV, running-average OG)
 
 hydra:
   run:
-    dir: outputs/gridworld/${algorithm.name}/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/gridworld/${estimator.name}/${algorithm.name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: multirun/gridworld/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}_${algorithm.name}

@@ -1,8 +1,9 @@
 """The seed's figures from tidy ``metrics.csv`` tables (mean and 95% CI over seeds).
 
-Command line (the seed's Figure 1 from any number of gridworld runs)::
+Command line (the seed's Figure 1 or 2 from any number of gridworld runs)::
 
-    python -m torchrl_cmdp.analysis.figures outputs/gridworld/*/*/metrics.csv --out figure1.png
+    python -m torchrl_cmdp.analysis.figures outputs/gridworld/exact/*/*/metrics.csv --out figure1.png
+    python -m torchrl_cmdp.analysis.figures outputs/gridworld/td/*/*/metrics.csv --facet n_samples --out figure2.png
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from scipy import stats
 from torchrl_cmdp.analysis.tables import Table
 
 #: Columns that are not hyperparameters.
-_RESERVED = {"algorithm", "gamma", "seed", "iteration"}
+_RESERVED = {"algorithm", "estimator", "gamma", "seed", "iteration"}
 _METRIC_PREFIXES = ("og", "cv", "lam", "j_r", "j_c", "return", "episode_length")
 _COLORS = {"smdpo": "tab:blue", "gda": "tab:orange", "cbp": "tab:green"}
 
@@ -41,18 +42,22 @@ def hyperparameter_columns(table: Table) -> list[str]:
     ]
 
 
-def curves(table: Table, metric: str, running_average: bool = False) -> dict[tuple, tuple[np.ndarray, ...]]:
-    """``{(gamma, label): (iterations, mean, half_width)}`` of ``metric`` over seeds.
+def curves(
+    table: Table, metric: str, running_average: bool = False, facet: str = "gamma"
+) -> dict[tuple, tuple[np.ndarray, ...]]:
+    """``{(facet value, label): (iterations, mean, half_width)}`` of ``metric`` over seeds.
 
-    ``label`` is the algorithm plus every hyperparameter that varies within it. With ``running_average``
+    ``label`` is the algorithm plus every other hyperparameter that varies within it. With ``running_average``
     the metric is first replaced by its running mean over the logged iterations, per seed.
     """
-    hp_cols = hyperparameter_columns(table)
+    hp_cols = [c for c in hyperparameter_columns(table) if c != facet]
     out = {}
-    gammas = table["gamma"] if "gamma" in table else np.zeros(len(table))
-    for gamma in np.unique(gammas):
+    facets = table[facet] if facet in table else np.zeros(len(table))
+    for value in np.unique(facets):
         for algorithm in np.unique(table["algorithm"].astype(str)):
-            sub = table.where((gammas == gamma) & (table["algorithm"].astype(str) == algorithm))
+            sub = table.where((facets == value) & (table["algorithm"].astype(str) == algorithm))
+            if len(sub) == 0:
+                continue
             varying = [c for c in hp_cols if len({str(v) for v in sub[c]}) > 1]
             keys = [tuple(str(sub[c][i]) for c in varying) for i in range(len(sub))]
             for key in sorted(set(keys)):
@@ -67,13 +72,19 @@ def curves(table: Table, metric: str, running_average: bool = False) -> dict[tup
                     grid = np.cumsum(grid, 1) / np.arange(1, grid.shape[1] + 1)
                 mean, half = mean_confidence_interval(grid)
                 label = algorithm + "".join(f", {c}={v}" for c, v in zip(varying, key, strict=True))
-                out[(float(gamma), label)] = (iterations, mean, half)
+                out[(float(value), label)] = (iterations, mean, half)
     return out
 
 
-def gridworld_figure(tables: Sequence[Table], out: str | Path, sample_every: int = 100) -> Path:
-    """The seed's Figure 1: OG and CV against iteration (last iterate, sampled every ``sample_every``
-    iterations as the seed plots them) plus running-average OG and CV; one row per γ; mean ± 95% CI."""
+_FACET_NAMES = {"gamma": "γ", "n_samples": "n"}
+
+
+def gridworld_figure(tables: Sequence[Table], out: str | Path, sample_every: int = 100, facet: str = "gamma") -> Path:
+    """The seed's Figures 1 and 2: OG and CV against iteration (last iterate, sampled every ``sample_every``
+    iterations as the seed plots them) plus running-average OG and CV; mean ± 95% CI over seeds.
+
+    One row per value of ``facet``: ``"gamma"`` (Figure 1) or ``"n_samples"`` (Figure 2, model-free runs).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -87,14 +98,16 @@ def gridworld_figure(tables: Sequence[Table], out: str | Path, sample_every: int
         ("og", True, "OG (running average)"),
         (cv, True, "CV (running average)"),
     ]
-    data = [curves(table, metric, running) for metric, running, _ in panels]
-    gammas = sorted({g for d in data for g, _ in d})
-    fig, axes = plt.subplots(len(gammas), len(panels), figsize=(4.2 * len(panels), 3.4 * len(gammas)), squeeze=False)
-    for row, gamma in enumerate(gammas):
+    data = [curves(table, metric, running, facet) for metric, running, _ in panels]
+    values = sorted({g for d in data for g, _ in d})
+    if not values:
+        raise ValueError("no rows to plot: the metrics tables are empty.")
+    fig, axes = plt.subplots(len(values), len(panels), figsize=(4.2 * len(panels), 3.4 * len(values)), squeeze=False)
+    for row, value in enumerate(values):
         for col, ((_, running, title), series) in enumerate(zip(panels, data, strict=True)):
             ax = axes[row, col]
             for (g, label), (it, mean, half) in series.items():
-                if g != gamma:
+                if g != value:
                     continue
                 keep = slice(None) if running else (it % sample_every == 0) | (it == it.max())
                 color = _COLORS.get(label.split(",")[0])
@@ -108,7 +121,7 @@ def gridworld_figure(tables: Sequence[Table], out: str | Path, sample_every: int
                 )
                 ax.fill_between(it[keep], (mean - half)[keep], (mean + half)[keep], alpha=0.2, color=color)
             ax.axhline(0.0, color="black", linewidth=0.6, linestyle="--")
-            ax.set_title(f"{title}, γ = {gamma:g}")
+            ax.set_title(f"{title}, {_FACET_NAMES.get(facet, facet)} = {value:g}")
             ax.set_xlabel("iteration")
             ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=7)
@@ -121,17 +134,23 @@ def gridworld_figure(tables: Sequence[Table], out: str | Path, sample_every: int
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description="The seed's Figure 1 from gridworld metrics.csv files.")
+    parser = argparse.ArgumentParser(description="The seed's Figure 1 (or 2) from gridworld metrics.csv files.")
     parser.add_argument("metrics", nargs="+", type=Path, help="one or more metrics.csv files")
     parser.add_argument("--out", type=Path, default=Path("figure1.png"), help="output PNG (default figure1.png)")
     parser.add_argument("--sample-every", type=int, default=100, help="last-iterate sampling (default 100)")
+    parser.add_argument(
+        "--facet", default="gamma", help="column giving one row of panels per value: gamma (Fig. 1), n_samples (Fig. 2)"
+    )
     args = parser.parse_args(argv)
     missing = [str(p) for p in args.metrics if not p.is_file()]
     if missing:
         parser.error(f"no such metrics file(s): {missing}")
     if args.sample_every < 1:
         parser.error(f"--sample-every must be >= 1, got {args.sample_every}")
-    path = gridworld_figure([Table.read_csv(p) for p in args.metrics], args.out, args.sample_every)
+    tables = [Table.read_csv(p) for p in args.metrics]
+    if not any(args.facet in t for t in tables):
+        parser.error(f"--facet {args.facet!r} is not a column of these metrics files")
+    path = gridworld_figure(tables, args.out, args.sample_every, args.facet)
     print(f"wrote {path}")
 
 

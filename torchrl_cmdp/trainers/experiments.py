@@ -10,6 +10,7 @@ from typing import Any
 import torch
 
 from torchrl_cmdp.envs.gridworld import gridworld_model
+from torchrl_cmdp.estimators.config import EstimatorConfig
 from torchrl_cmdp.exact.lp import check_strictly_feasible
 from torchrl_cmdp.trainers.primal_dual import TrainingDivergedError
 from torchrl_cmdp.trainers.sweep import SweepResult, run_tabular_sweep
@@ -29,7 +30,8 @@ def set_threads(threads: int) -> None:
 
 
 def gridworld_experiment(cfg: Mapping[str, Any], output_dir: str | Path) -> SweepResult:
-    """Run the model-based gridworld experiment described by ``cfg`` and write its run directory.
+    """Run the gridworld experiment described by ``cfg`` (model-based or, with ``estimator.name = "td"``,
+    model-free) and write its run directory.
 
     Writes ``metrics.csv`` (one row per configuration × seed × iteration), ``policy.pt`` (final policies and
     multipliers) and, with ``cfg["figure"]``, ``figure.png``. A run that diverges writes what it had to
@@ -46,7 +48,11 @@ def gridworld_experiment(cfg: Mapping[str, Any], output_dir: str | Path) -> Swee
         model = gridworld_model(env_cfg["gamma"], threshold, bool(env_cfg.get("extra_constraints", False)))
         check_strictly_feasible(model)
         grid = {k: list(v) for k, v in dict(cfg.get("grid") or {}).items()}
+        estimator_cfg = dict(cfg.get("estimator") or {"name": "exact"})
+        if estimator_cfg.get("name") == "td":
+            estimator_cfg["n_samples"] = cfg.get("n_samples", EstimatorConfig.n_samples)
         sweep_kwargs = dict(
+            estimator=EstimatorConfig(**estimator_cfg),
             seeds=list(cfg["seeds"]),
             iterations=cfg["iterations"],
             hyperparameters=algorithm_cfg,

@@ -9,7 +9,7 @@ one configuration.
 from __future__ import annotations
 
 import itertools
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -142,10 +142,10 @@ def run_tabular_sweep(
         try:
             log = trainer.train(iterations, description=desc)
         except TrainingDivergedError as err:
-            tables.append(_tidy(err.log, algorithm, model, [configs[i] for i in members], seeds, 1, trainer))
+            tables.append(_tidy(err.log, algorithm, model, [configs[i] for i in members], seeds, 1, estimator))
             err.table = Table.concat(tables)
             raise
-        tables.append(_tidy(log, algorithm, model, [configs[i] for i in members], seeds, log_every, trainer))
+        tables.append(_tidy(log, algorithm, model, [configs[i] for i in members], seeds, log_every, estimator))
         idx = torch.tensor(members)
         final_probs[idx] = trainer.policy.probs().reshape(len(members), n_seeds, model.n_states, model.n_actions)
         final_lam[idx] = trainer.multiplier.value.reshape(len(members), n_seeds, -1)
@@ -159,7 +159,7 @@ def _tidy(
     configs: list[dict],
     seeds: list[int],
     log_every: int,
-    trainer: TabularPrimalDualTrainer,
+    estimator: EstimatorConfig,
 ) -> Table:
     """``log[T+1, B]`` → one row per (configuration, seed, kept iteration)."""
     n_iter = log.shape[0]
@@ -176,17 +176,20 @@ def _tidy(
 
     columns: dict[str, np.ndarray] = {
         "algorithm": np.full(len(entry), algorithm, dtype=object),
+        "estimator": np.full(len(entry), estimator.name, dtype=object),
         "gamma": np.full(len(entry), model.gamma),
         "seed": np.asarray(seeds)[seed_index],
         "iteration": iteration,
     }
+    if not estimator.is_exact:
+        columns["n_samples"] = np.full(len(entry), estimator.n_samples)
     for key in configs[0]:
         columns[key] = np.asarray([configs[i][key] for i in config_index], dtype=object)
     columns["og"] = column(log["optimality_gap"])
     columns["j_r"] = column(log["j_reward"])
     K = model.n_constraints
     per_constraint = {"cv": "violation", "lam": "multiplier", "j_c": "j_cost"}
-    if not trainer.estimator.is_exact:
+    if not estimator.is_exact:
         columns["j_r_hat"] = column(log["j_reward_hat"])
         per_constraint["j_c_hat"] = "j_cost_hat"
     for name, key in per_constraint.items():

@@ -1,4 +1,2 @@
-# GDA (NPG primal-dual, Ding et al. 2020), seed Table 1; SPEC §5.2
+# GDA (NPG primal-dual, Ding et al. 2020; SPEC §5.2); step sizes in hyperparameters/gda_<estimator>.yaml
 name: gda
-policy_lr: 0.1          # alpha_pi
-lambda_lr: 0.01         # alpha_lambda

@@ -1,7 +1,3 @@
-# sMDPO, seed Table 1 (model-based gridworld, gamma = 0.9); SPEC §5.1
+# sMDPO (constrained FMA-PG, SPEC §5.1); its step sizes come from hyperparameters/smdpo_<estimator>.yaml
 name: smdpo
-policy_lr: 1.0          # alpha_pi, inner gradient-ascent step
-lambda_lr: 0.01         # alpha_lambda, projected gradient descent on lambda
-eta: 10.0               # functional step size (1/eta weighs the divergence)
-inner_steps: 10         # m
-state_weighting: initial  # initial: rho (seed code) | occupancy: normalised d^pi (FMA-PG theory)
+state_weighting: initial  # initial: rho (seed code) | occupancy: normalised d^pi (FMA-PG theory; exact estimator only)
