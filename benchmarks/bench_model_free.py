@@ -1,0 +1,72 @@
+"""Wall time of the model-free gridworld runs and the samplers' throughput (issue #3 targets).
+
+    python benchmarks/bench_model_free.py                         # n = 3000, T = 1500, 5 seeds, all 3 algorithms
+    python benchmarks/bench_model_free.py --iterations 100        # a quicker estimate (time scales with T)
+
+The seed's TD loop takes ≈3.3 s per iteration at n = 1000 on one core (SPEC §7), i.e. ≈10 s at n = 3000.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+
+from torchrl_cmdp.envs import GridWorldCMDP, gridworld_model
+from torchrl_cmdp.estimators import CollectorSampler, EstimatorConfig, GenerativeSampler
+from torchrl_cmdp.modules import TabularSoftmaxPolicy
+from torchrl_cmdp.trainers import run_tabular_sweep
+
+SEED_SECONDS_PER_ITERATION_PER_1000 = 3.3
+
+
+def throughput(sampler, probs, n: int, repeats: int = 3) -> float:
+    sampler.sample(probs, n)  # warm-up (collector start-up)
+    start = time.perf_counter()
+    for _ in range(repeats):
+        sampler.sample(probs, n)
+    return repeats * probs.shape[0] * n / (time.perf_counter() - start)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--n-samples", type=int, default=3000)
+    parser.add_argument("--iterations", type=int, default=1500)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--algorithms", nargs="+", default=["smdpo", "gda", "cbp"])
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    model = gridworld_model(0.9)
+    seeds = [1, 2, 3, 4, 5]
+    seed_per_iteration = SEED_SECONDS_PER_ITERATION_PER_1000 * args.n_samples / 1000
+    print(f"n = {args.n_samples}, T = {args.iterations}, seeds = {seeds}, torch threads = {args.threads}")
+    print("\n# one model-free run per algorithm, 5 seeds batched (target < 300 s for T = 1500)")
+    estimator = EstimatorConfig("td", n_samples=args.n_samples)
+    for algorithm in args.algorithms:
+        start = time.perf_counter()
+        run_tabular_sweep(
+            model, algorithm, seeds=seeds, iterations=args.iterations, estimator=estimator, progress=False
+        )
+        seconds = time.perf_counter() - start
+        seed_seconds = seed_per_iteration * args.iterations * len(seeds)
+        print(
+            f"{algorithm:6s} ours {seconds:7.1f} s   seed {seed_seconds:8.0f} s (5 seeds, one core each)   "
+            f"speed-up per seed {seed_seconds / seconds:6.0f}x"
+        )
+
+    print("\n# sampler throughput (transitions per second)")
+    for batch in (5, 1024):
+        probs = torch.full((batch, 25, 4), 0.25, dtype=torch.float64)
+        generative = throughput(GenerativeSampler(model, range(batch)), probs, 50_000 if batch == 5 else 1000)
+        env = GridWorldCMDP(batch_size=(batch,), seed=0, dtype=torch.float64)
+        collector = CollectorSampler(env, TabularSoftmaxPolicy.uniform((batch,), 25, 4))
+        on_policy = throughput(collector, probs, 1000 if batch == 5 else 100)
+        collector.shutdown()
+        print(
+            f"batch {batch:5d}: generative {generative / 1e6:7.2f} M/s   on-policy collector {on_policy / 1e3:8.1f} k/s"
+        )
+
+
+if __name__ == "__main__":
+    main()

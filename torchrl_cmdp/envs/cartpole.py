@@ -1,0 +1,116 @@
+"""A torch-native, batched CartPole with the seed's start distribution, termination and horizon (SPEC §4)."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+#: The classic constants, as in gymnasium's CartPole-v1.
+GRAVITY, MASS_CART, MASS_POLE, HALF_LENGTH, FORCE, TAU = 9.8, 1.0, 0.1, 0.5, 10.0, 0.02
+X_LIMIT, THETA_LIMIT = 2.4, 12 * 2 * math.pi / 360
+
+
+class CartPoleCMDP(EnvBase):
+    """CartPole (explicit Euler, gymnasium ``CartPole-v1``'s equations) as a batched TorchRL environment.
+
+    * ``observation = (x, ẋ, θ, θ̇)``, float64 by default (gymnasium's internal state precision);
+    * ``action`` 0 pushes left, 1 right; ``reward = 1`` every step, as gymnasium;
+    * start state uniform in ``[−0.05, 0.05]⁴``; ``terminated`` when ``|x| > 2.4`` or ``|θ| > 12°``;
+      ``truncated`` after ``max_episode_steps`` (the seed: 200).
+
+    The constraint signals are added by transforms (:mod:`torchrl_cmdp.transforms.constraints`), so the
+    same constraints also wrap ``GymEnv("CartPole-v1")``. The seed drops each episode's terminating
+    transition; the CartPole recipe does the same.
+    """
+
+    def __init__(
+        self,
+        *,
+        batch_size: torch.Size | tuple[int, ...] = (),
+        max_episode_steps: int = 200,
+        dtype: torch.dtype = torch.float64,
+        seed: int | None = None,
+        device: torch.device | str | None = None,
+    ) -> None:
+        super().__init__(device=device, batch_size=batch_size)
+        if int(max_episode_steps) != max_episode_steps or max_episode_steps < 1:
+            raise ValueError(f"max_episode_steps must be an integer >= 1, got {max_episode_steps}.")
+        self.max_episode_steps = int(max_episode_steps)
+        self.dtype = dtype
+        bs = self.batch_size
+        high = torch.tensor([4.8, torch.finfo(dtype).max, 0.42, torch.finfo(dtype).max], dtype=dtype)
+        self.observation_spec = Composite(
+            observation=Bounded(-high.expand(*bs, 4), high.expand(*bs, 4), shape=(*bs, 4), dtype=dtype),
+            step_count=Bounded(0, self.max_episode_steps, shape=(*bs, 1), dtype=torch.int64),
+            shape=bs,
+        )
+        self.action_spec = Categorical(2, shape=bs)
+        self.reward_spec = Unbounded(shape=(*bs, 1), dtype=dtype)
+        self.done_spec = Composite(
+            {k: Categorical(2, shape=(*bs, 1), dtype=torch.bool) for k in ("done", "terminated", "truncated")},
+            shape=bs,
+        )
+        self._state = torch.zeros(*bs, 4, dtype=dtype)
+        self._step_count = torch.zeros(*bs, 1, dtype=torch.long)
+        self.set_seed(seed)
+
+    def _set_seed(self, seed: int | None) -> None:
+        self._rng = torch.Generator()
+        if seed is None:
+            self._rng.seed()
+        else:
+            self._rng.manual_seed(int(seed))
+
+    def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
+        bs = self.batch_size
+        start = torch.rand(*bs, 4, generator=self._rng, dtype=self.dtype) * 0.1 - 0.05
+        zeros = torch.zeros_like(self._step_count)
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict.get("_reset").reshape(*bs, 1)
+            self._state = torch.where(mask, start, self._state)
+            self._step_count = torch.where(mask, zeros, self._step_count)
+        else:
+            self._state, self._step_count = start, zeros
+        done = torch.zeros(*bs, 1, dtype=torch.bool)
+        return TensorDict(
+            observation=self._state.clone(),
+            step_count=self._step_count.clone(),
+            done=done,
+            terminated=done.clone(),
+            truncated=done.clone(),
+            batch_size=bs,
+        )
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        self._state = cartpole_dynamics(self._state, tensordict.get("action").reshape(self.batch_size))
+        self._step_count = self._step_count + 1
+        x, theta = self._state[..., 0:1], self._state[..., 2:3]
+        terminated = (x < -X_LIMIT) | (x > X_LIMIT) | (theta < -THETA_LIMIT) | (theta > THETA_LIMIT)
+        truncated = (self._step_count >= self.max_episode_steps) & ~terminated
+        return TensorDict(
+            observation=self._state.clone(),
+            step_count=self._step_count.clone(),
+            reward=torch.ones(*self.batch_size, 1, dtype=self.dtype),
+            done=terminated | truncated,
+            terminated=terminated,
+            truncated=truncated,
+            batch_size=self.batch_size,
+        )
+
+
+def cartpole_dynamics(state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+    """One explicit-Euler step of the cart-pole: ``state[..., 4]``, ``action[...]`` in {0, 1} (SPEC §4)."""
+    x, x_dot, theta, theta_dot = state.unbind(-1)
+    force = torch.where(action == 1, FORCE, -FORCE).to(state.dtype)
+    cos, sin = torch.cos(theta), torch.sin(theta)
+    total_mass, pole_mass_length = MASS_CART + MASS_POLE, MASS_POLE * HALF_LENGTH
+    temp = (force + pole_mass_length * theta_dot**2 * sin) / total_mass
+    theta_acc = (GRAVITY * sin - cos * temp) / (HALF_LENGTH * (4.0 / 3.0 - MASS_POLE * cos**2 / total_mass))
+    x_acc = temp - pole_mass_length * theta_acc * cos / total_mass
+    return torch.stack(
+        [x + TAU * x_dot, x_dot + TAU * x_acc, theta + TAU * theta_dot, theta_dot + TAU * theta_acc], -1
+    )

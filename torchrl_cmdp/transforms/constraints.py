@@ -1,0 +1,164 @@
+"""Transforms that add a ``cost`` entry (``[..., K]``) computed from the next observation (SPEC §4).
+
+The entry sits in the reward spec, beside ``reward`` (TORCHRL_NOTES §2): it only exists under ``"next"``,
+needs no reset placeholder, and ``RewardSum()`` turns it into an ``episode_cost``. Put transforms that read
+``parent.reward_key`` (a single key) before this one.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+from torch import nn
+from torchrl.data import Composite, Unbounded
+from torchrl.envs.transforms import Transform
+
+from torchrl_cmdp.constraints import Constraint, ConstraintSet, Sense
+
+
+class ConstraintSignal(nn.Module):
+    """One constraint: a per-step signal of the observation ``[..., D] -> [...]`` and its declaration."""
+
+    constraint: Constraint
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+
+class PositionBands(ConstraintSignal):
+    """The cart must avoid position bands ``[low_j, high_j]`` (edges included).
+
+    ``sense="utility"``: ``c = 0`` inside a band, else 1 (the seed's ``c1``, ``J ≥ b``);
+    ``sense="cost"``: ``c = 1`` inside a band, else 0 (an indicator cost, ``J ≤ d``).
+    """
+
+    SEED_BANDS = ((-2.4, -2.2), (-1.3, -1.1), (1.1, 1.3), (2.2, 2.4))
+
+    def __init__(
+        self,
+        threshold: float,
+        sense: Sense = "utility",
+        bands: Sequence[tuple[float, float]] = SEED_BANDS,
+        index: int = 0,
+        name: str = "position",
+    ) -> None:
+        super().__init__()
+        bands = [tuple(map(float, b)) for b in bands]
+        for low, high in bands:
+            if not low <= high:
+                raise ValueError(f"{name}: every band needs low <= high, got ({low}, {high}).")
+        self.register_buffer("bands", torch.tensor(bands, dtype=torch.float64).reshape(-1, 2))
+        self.index = index
+        self.constraint = Constraint(threshold, sense, name)
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        x = observation[..., self.index : self.index + 1].to(torch.float64)
+        inside = ((x >= self.bands[:, 0]) & (x <= self.bands[:, 1])).any(-1)
+        return inside if self.constraint.sense == "cost" else ~inside
+
+
+class PoleAngle(ConstraintSignal):
+    """The pole must stay within ``max_degrees`` of upright (``|θ| ≤ limit`` is allowed, edge included).
+
+    ``sense="utility"``: ``c = 1`` within the limit (the seed's ``c2``); ``sense="cost"``: ``c = 1`` beyond it.
+    """
+
+    def __init__(
+        self, threshold: float, sense: Sense = "utility", max_degrees: float = 4.0, index: int = 2, name: str = "angle"
+    ) -> None:
+        super().__init__()
+        if not 0.0 < max_degrees < 180.0:
+            raise ValueError(f"{name}: max_degrees must be in (0, 180), got {max_degrees}.")
+        self.limit = math.radians(max_degrees)
+        self.index = index
+        self.constraint = Constraint(threshold, sense, name)
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        within = observation[..., self.index].to(torch.float64).abs() <= self.limit
+        return ~within if self.constraint.sense == "cost" else within
+
+
+class ConstraintTransform(Transform):
+    """Writes ``cost[..., K]`` (float) from the next observation, one column per :class:`ConstraintSignal`.
+
+    ``transform.constraints`` is the :class:`~torchrl_cmdp.constraints.ConstraintSet` the rest of the package
+    reads thresholds and senses from.
+
+    Args:
+        signals: the constraints, in column order.
+        in_key: the observation key.
+        out_key: the cost key (registered in the reward spec).
+    """
+
+    def __init__(
+        self,
+        signals: Sequence[ConstraintSignal],
+        in_key: NestedKey = "observation",
+        out_key: NestedKey = "cost",
+        dtype: torch.dtype = torch.float32,
+    ) -> None:
+        if not signals:
+            raise ValueError("ConstraintTransform needs at least one constraint signal.")
+        super().__init__(in_keys=[in_key], out_keys=[out_key])
+        self.signals = nn.ModuleList(signals)
+        self.constraints = ConstraintSet(s.constraint for s in signals)
+        self.dtype = dtype
+
+    def costs(self, observation: torch.Tensor) -> torch.Tensor:
+        return torch.stack([s(observation) for s in self.signals], -1).to(self.dtype)
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        next_tensordict.set(self.out_keys[0], self.costs(next_tensordict.get(self.in_keys[0])))
+        return next_tensordict
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Offline relabelling of stored transitions (writes ``("next", cost)``)."""
+        self._call(tensordict.get("next"))
+        return tensordict
+
+    def transform_reward_spec(self, reward_spec: Composite) -> Composite:
+        reward_spec[self.out_keys[0]] = Unbounded(
+            shape=(*reward_spec.shape, len(self.signals)), dtype=self.dtype, device=reward_spec.device
+        )
+        return reward_spec
+
+
+#: The seed's CartPole constraints by name: utility thresholds b (SPEC §4) and, for the indicator-cost form,
+#: the budgets d that the utility thresholds leave to an episode that survives all 200 steps:
+#: Σ_t γ^t = 86.60 at γ = 0.99, so J_c1 ≥ 79 ⇔ cost1 ≤ 7.6 and J_c2 ≥ 80 ⇔ cost2 ≤ 6.6 there.
+CARTPOLE_CONSTRAINTS = {
+    "position": (PositionBands, 79.0, 7.6),
+    "angle": (PoleAngle, 80.0, 6.6),
+}
+
+
+def cartpole_constraints(
+    names: Sequence[str] = ("position", "angle"),
+    form: Sense = "utility",
+    thresholds: Sequence[float] | None = None,
+    dtype: torch.dtype = torch.float32,
+) -> ConstraintTransform:
+    """The seed's CartPole constraints as a :class:`ConstraintTransform` (SPEC §4).
+
+    Args:
+        names: which constraints, among ``"position"`` (the four bands) and ``"angle"`` (|θ| ≤ 4°).
+        form: ``"utility"`` (the seed's, ``J ≥ b`` with ``b = [79, 80]``) or ``"cost"`` (indicator costs).
+        thresholds: override the thresholds (one per name).
+    """
+    unknown = [n for n in names if n not in CARTPOLE_CONSTRAINTS]
+    if unknown or not names:
+        raise ValueError(f"unknown CartPole constraint(s) {unknown}; choose among {list(CARTPOLE_CONSTRAINTS)}.")
+    if form not in ("utility", "cost"):
+        raise ValueError(f"form must be 'utility' or 'cost', got {form!r}.")
+    if thresholds is not None and len(thresholds) != len(names):
+        raise ValueError(f"thresholds needs one value per constraint {list(names)}, got {list(thresholds)}.")
+    signals = []
+    for i, name in enumerate(names):
+        cls, b, d = CARTPOLE_CONSTRAINTS[name]
+        threshold = (b if form == "utility" else d) if thresholds is None else float(thresholds[i])
+        signals.append(cls(threshold, form))
+    return ConstraintTransform(signals, dtype=dtype)
