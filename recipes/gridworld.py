@@ -17,7 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl_cmdp.trainers.experiments import ConfigError, gridworld_experiment, set_threads
 
 
-@hydra.main(config_path="config", config_name="gridworld", version_base=None)
+@hydra.main(config_path="config/gridworld", config_name="gridworld", version_base=None)
 def main(cfg: DictConfig) -> None:
     try:
         set_threads(cfg.threads)

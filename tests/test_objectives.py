@@ -85,7 +85,7 @@ def test_gda_is_the_multiplicative_npg_update_exactly():
     expected = probs.numpy() * np.exp(lr.numpy()[:, None, None] * q.numpy())
     expected /= expected.sum(-1, keepdims=True)
     np.testing.assert_allclose(policy.probs().numpy(), expected, atol=1e-14)
-    assert policy.logits.max().item() == 0.0  # re-centred
+    assert torch.allclose(torch.logsumexp(policy.logits, -1), torch.zeros(B, S, dtype=torch.float64))  # log-probs
 
 
 def test_kt_coin_betting_matches_hand_computed_steps():

@@ -12,7 +12,7 @@ from torchrl_cmdp.analysis.figures import main as figure_main
 from torchrl_cmdp.trainers.experiments import ConfigError, gridworld_experiment
 
 ROOT = Path(__file__).resolve().parents[1]
-CONFIG_DIR = str(ROOT / "recipes" / "config")
+CONFIG_DIR = str(ROOT / "recipes" / "config" / "gridworld")
 
 
 def _run(*overrides, cwd):

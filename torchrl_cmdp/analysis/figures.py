@@ -1,9 +1,10 @@
 """The seed's figures from tidy ``metrics.csv`` tables (mean and 95% CI over seeds).
 
-Command line (the seed's Figure 1 or 2 from any number of gridworld runs)::
+Command line (the seed's Figure 1 or 2 from any number of gridworld runs, Figure 3 from CartPole runs)::
 
     python -m torchrl_cmdp.analysis.figures outputs/gridworld/exact/*/*/metrics.csv --out figure1.png
     python -m torchrl_cmdp.analysis.figures outputs/gridworld/td/*/*/metrics.csv --facet n_samples --out figure2.png
+    python -m torchrl_cmdp.analysis.figures outputs/cartpole/*/*/metrics.csv --out figure3.png
 """
 
 from __future__ import annotations
@@ -133,8 +134,41 @@ def gridworld_figure(tables: Sequence[Table], out: str | Path, sample_every: int
     return out
 
 
+def cartpole_figure(tables: Sequence[Table], out: str | Path) -> Path:
+    """The seed's Figure 3: Monte-Carlo return, CV₁ and CV₂ against iteration; mean ± 95% CI over seeds."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    table = Table.concat(tables)
+    panels = [("return", "return"), ("cv_0", "CV₁ (position)"), ("cv_1", "CV₂ (angle)")]
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.4 * len(panels), 3.4), squeeze=False)
+    for ax, (metric, title) in zip(axes[0], panels, strict=True):
+        for (_, label), (it, mean, half) in curves(table, metric, facet="").items():
+            color = _COLORS.get(label.split(",")[0])
+            ax.plot(it, mean, label=label, color=color)
+            ax.fill_between(it, mean - half, mean + half, alpha=0.2, color=color)
+        if metric == "return":
+            ax.axhline((1 - 0.99**200) / 0.01, color="black", linewidth=0.6, linestyle=":", label="max 86.6")
+        else:
+            ax.axhline(0.0, color="black", linewidth=0.6, linestyle="--")
+        ax.set_title(title)
+        ax.set_xlabel("iteration")
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description="The seed's Figure 1 (or 2) from gridworld metrics.csv files.")
+    parser = argparse.ArgumentParser(
+        description="The seed's Figure 1 or 2 from gridworld metrics.csv files, Figure 3 from CartPole ones."
+    )
     parser.add_argument("metrics", nargs="+", type=Path, help="one or more metrics.csv files")
     parser.add_argument("--out", type=Path, default=Path("figure1.png"), help="output PNG (default figure1.png)")
     parser.add_argument("--sample-every", type=int, default=100, help="last-iterate sampling (default 100)")
@@ -148,6 +182,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     if args.sample_every < 1:
         parser.error(f"--sample-every must be >= 1, got {args.sample_every}")
     tables = [Table.read_csv(p) for p in args.metrics]
+    if all("return" in t for t in tables):  # CartPole runs: the seed's Figure 3
+        print(f"wrote {cartpole_figure(tables, args.out)}")
+        return
     if not any(args.facet in t for t in tables):
         parser.error(f"--facet {args.facet!r} is not a column of these metrics files")
     path = gridworld_figure(tables, args.out, args.sample_every, args.facet)

@@ -111,6 +111,4 @@ def cartpole_dynamics(state: torch.Tensor, action: torch.Tensor) -> torch.Tensor
     temp = (force + pole_mass_length * theta_dot**2 * sin) / total_mass
     theta_acc = (GRAVITY * sin - cos * temp) / (HALF_LENGTH * (4.0 / 3.0 - MASS_POLE * cos**2 / total_mass))
     x_acc = temp - pole_mass_length * theta_acc * cos / total_mass
-    return torch.stack(
-        [x + TAU * x_dot, x_dot + TAU * x_acc, theta + TAU * theta_dot, theta_dot + TAU * theta_acc], -1
-    )
+    return torch.stack([x + TAU * x_dot, x_dot + TAU * x_acc, theta + TAU * theta_dot, theta_dot + TAU * theta_acc], -1)

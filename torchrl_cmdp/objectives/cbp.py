@@ -9,6 +9,7 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
 from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy
+from torchrl_cmdp.modules.policy_steps import kt_step
 from torchrl_cmdp.objectives.common import PolicyUpdate
 from torchrl_cmdp.utils import as_hyperparameter, expand_right
 
@@ -50,14 +51,9 @@ class KTPolicyUpdate(PolicyUpdate):
         q = tensordict.get(self.tensor_keys.q_value)
         self.step_count += 1
         g = q / expand_right(self.gradient_bound.to(q), q.ndim)
-        g_tilde = g - (g * probs).sum(-1, keepdim=True)
-        g_tilde = torch.where(self.bet <= 0, g_tilde.clamp_min(0.0), g_tilde)
-        self.sum_grad += g_tilde
-        self.wealth += g_tilde * self.bet
-        self.bet = self.sum_grad * self.wealth / self.step_count
-        p_hat = self.initial_probs * self.bet.clamp_min(0.0)
-        norm = p_hat.sum(-1, keepdim=True)
-        new_probs = torch.where(norm > 0, p_hat / norm.clamp_min(torch.finfo(q.dtype).tiny), self.initial_probs)
+        self.sum_grad, self.wealth, self.bet, new_probs = kt_step(
+            self.sum_grad, self.wealth, self.bet, g, probs, self.step_count, self.initial_probs
+        )
         self.policy.set_probs_(new_probs)
         return tensordict
 

@@ -1,4 +1,4 @@
-"""GDA's primal step: natural policy gradient for the softmax policy (Ding et al. 2020; SPEC §5.2)."""
+"""GDA's primal step: natural policy gradient for softmax policies (Ding et al. 2020; SPEC §5.2)."""
 
 from __future__ import annotations
 
@@ -9,15 +9,16 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
 from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy
+from torchrl_cmdp.modules.policy_steps import npg_step
 from torchrl_cmdp.objectives.common import PolicyUpdate
-from torchrl_cmdp.utils import as_hyperparameter, expand_right
+from torchrl_cmdp.utils import as_hyperparameter
 
 
 class NPGPolicyUpdate(PolicyUpdate):
     """``π_{t+1}(a|s) ∝ π_t(a|s) · exp(α_π Q_L(s, a))`` — i.e. ``θ ← θ + α_π Q_L`` on softmax logits.
 
     As coded in the seed (SPEC §5.2): no ``1/(1−γ)`` factor; ``Q_L`` and ``A_L`` give the same update per state.
-    The logits are re-centred per state after each step (``π`` unchanged) so they stay bounded.
+    The logits are kept as normalised log-probabilities (:func:`npg_step` with ``τ = 0``), so they stay bounded.
 
     Args:
         policy: the tabular policy to update in place.
@@ -36,7 +37,5 @@ class NPGPolicyUpdate(PolicyUpdate):
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         q = tensordict.get(self.tensor_keys.q_value)
-        logits = self.policy.logits
-        logits.add_(expand_right(self.policy_lr.to(q), q.ndim) * q)
-        self.policy.recenter_()
+        self.policy.logits.copy_(npg_step(self.policy.logits, q, self.policy_lr))
         return tensordict

@@ -9,6 +9,7 @@ from typing import Any
 
 import torch
 
+from torchrl_cmdp.analysis.tables import Table
 from torchrl_cmdp.envs.gridworld import gridworld_model
 from torchrl_cmdp.estimators.config import EstimatorConfig
 from torchrl_cmdp.exact.lp import check_strictly_feasible
@@ -82,3 +83,41 @@ def gridworld_experiment(cfg: Mapping[str, Any], output_dir: str | Path) -> Swee
         gridworld_figure([result.table], output_dir / "figure.png")
     log.info("wrote %s", output_dir / "metrics.csv")
     return result
+
+
+def cartpole_experiment(cfg: Mapping[str, Any], output_dir: str | Path) -> Table:
+    """Run the CartPole experiment described by ``cfg``; writes ``metrics.csv``, ``policy.pt`` and ``figure.png``."""
+    from torchrl_cmdp.trainers.cartpole import CartPolePrimalDualTrainer
+
+    output_dir = Path(output_dir)
+    algorithm_cfg = dict(cfg["algorithm"])
+    name = algorithm_cfg.pop("name")
+    try:
+        trainer = CartPolePrimalDualTrainer(
+            name,
+            list(cfg["seeds"]),
+            cfg.get("trajectories", 50),
+            algorithm_cfg,
+            gamma=cfg.get("gamma", 0.99),
+            constraint_form=cfg.get("constraint_form", "utility"),
+            ridge=cfg.get("ridge", 0.0),
+            max_multiplier=cfg.get("max_multiplier", 140.0),
+            progress=bool(cfg.get("progress", True)),
+        )
+        iterations = cfg.get("iterations", 150)
+        if int(iterations) != iterations or iterations < 1:
+            raise ValueError(f"iterations must be an integer >= 1, got {iterations}.")
+    except (ValueError, TypeError) as err:
+        raise ConfigError(str(err)) from err
+    table = trainer.train(int(iterations))
+    table.write_csv(output_dir / "metrics.csv")
+    torch.save(
+        {"policy": trainer.policy.state_dict(), "multiplier": trainer.multiplier.state_dict(), "seeds": trainer.seeds},
+        output_dir / "policy.pt",
+    )
+    if cfg.get("figure", True):
+        from torchrl_cmdp.analysis.figures import cartpole_figure
+
+        cartpole_figure([table], output_dir / "figure.png")
+    log.info("wrote %s", output_dir / "metrics.csv")
+    return table

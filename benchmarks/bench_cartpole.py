@@ -1,0 +1,75 @@
+"""CartPole timings (issue #4 targets): one full run per algorithm and the collector throughput of the envs.
+
+    python benchmarks/bench_cartpole.py                     # 150 iterations, 50 trajectories, 5 seeds, 3 algorithms
+    python benchmarks/bench_cartpole.py --skip-runs         # only the throughput comparison
+
+The seed's code needs ≈2 min per iteration per seed (≈5 h per run; SPEC §7). Prints each run's last-20-iteration
+return and CVs (mean of the 5 seeds) beside its time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+from torchrl.collectors import Collector
+from torchrl.envs import GymEnv, TransformedEnv
+from torchrl.envs.utils import RandomPolicy
+
+from torchrl_cmdp.envs.cartpole import CartPoleCMDP
+from torchrl_cmdp.trainers.cartpole import CartPolePrimalDualTrainer
+from torchrl_cmdp.transforms import cartpole_constraints
+
+SEED_SECONDS_PER_ITERATION = 120.0
+
+
+def collector_rate(env, frames: int, batches: int = 3) -> float:
+    collector = Collector(env, RandomPolicy(env.action_spec), frames_per_batch=frames, total_frames=-1)
+    iterator = iter(collector)
+    next(iterator)  # warm-up
+    start = time.perf_counter()
+    for _ in range(batches):
+        next(iterator)
+    rate = batches * frames / (time.perf_counter() - start)
+    collector.shutdown()
+    return rate
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--iterations", type=int, default=150)
+    parser.add_argument("--trajectories", type=int, default=50)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--algorithms", nargs="+", default=["smdpo", "gda", "cbp"])
+    parser.add_argument("--skip-runs", action="store_true")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    seeds = [1, 2, 3, 4, 5]
+    if not args.skip_runs:
+        print(f"# full runs: T = {args.iterations}, N = {args.trajectories}, seeds = {seeds} (target < 180 s)")
+        for algorithm in args.algorithms:
+            start = time.perf_counter()
+            trainer = CartPolePrimalDualTrainer(algorithm, seeds, args.trajectories, progress=False)
+            table = trainer.train(args.iterations)
+            seconds = time.perf_counter() - start
+            last = table.where(table["iteration"] >= args.iterations - 20)
+            seed_seconds = SEED_SECONDS_PER_ITERATION * args.iterations * len(seeds)
+            print(
+                f"{algorithm:6s} ours {seconds:6.1f} s   seed {seed_seconds:7.0f} s   speed-up per seed "
+                f"{seed_seconds / seconds:6.0f}x   last-20 return {last['return'].mean():5.1f}  "
+                f"CV1 {last['cv_0'].mean():5.2f}  CV2 {last['cv_1'].mean():5.2f}"
+            )
+    print("\n# collector throughput with the same constraint transform, random actions (target ratio >= 100)")
+    torch_env = TransformedEnv(CartPoleCMDP(batch_size=(1024,), seed=0), cartpole_constraints())
+    torch_rate = collector_rate(torch_env, 1024 * 100)
+    gym_env = TransformedEnv(GymEnv("CartPole-v1"), cartpole_constraints())
+    gym_rate = collector_rate(gym_env, 2000)
+    print(
+        f"CartPoleCMDP [1024]: {torch_rate / 1e3:8.1f} k/s   GymEnv: {gym_rate / 1e3:6.2f} k/s   "
+        f"ratio {torch_rate / gym_rate:6.0f}x"
+    )
+
+
+if __name__ == "__main__":
+    main()

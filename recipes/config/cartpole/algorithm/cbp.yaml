@@ -1,0 +1,5 @@
+# CBP, KT coin betting replayed from past LSTDQ weights and multipliers, seed Table 3; SPEC §5.3
+name: cbp
+alpha: 50.0            # COCOB's alpha
+entropy: 0.005         # tau
+faithful_cocob: true   # false: textbook COCOB

@@ -1,0 +1,6 @@
+# sMDPO with a linear softmax policy, seed Table 3; SPEC §5.1
+name: smdpo
+policy_lr: 1.0     # alpha_pi
+lambda_lr: 10.0    # alpha_lambda
+inner_steps: 10    # m: gradient steps reusing one batch
+eta: 1.0

@@ -1,0 +1,23 @@
+# CartPole with two constraints, tile-coded linear policies and LSTDQ (seed Table 3 / Figure 3; SPEC §3-§6).
+# python recipes/cartpole.py algorithm=gda iterations=50 trajectories=20
+defaults:
+  - algorithm: smdpo
+  - _self_
+
+iterations: 150           # T
+trajectories: 50          # whole trajectories per seed and iteration (seed: 10, 20, 50)
+seeds: [1, 2, 3, 4, 5]
+gamma: 0.99
+constraint_form: utility  # utility: the seed's J_c >= b = [79, 80] | cost: indicator costs, J <= d = [7.6, 6.6]
+ridge: 0.0                # LSTDQ ridge; 0: minimum-norm least squares (the seed)
+max_multiplier: 140.0     # lambda_max = 2U with the seed's U = 70
+threads: 2                # torch intra-op threads (TORCHRL_NOTES §9)
+progress: true
+figure: true              # also write figure.png (return, CV_1, CV_2)
+
+hydra:
+  run:
+    dir: outputs/cartpole/${algorithm.name}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/cartpole/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}_${algorithm.name}

@@ -1,0 +1,252 @@
+"""CartPole with two constraints: tile-coded linear policies, LSTDQ and sMDPO/GDA/CBP (SPEC §3–§6).
+
+Each iteration, for every seed at once:
+
+1. a TorchRL ``Collector`` runs ``π_t`` on a ``[B, N]``-batched :class:`~torchrl_cmdp.envs.CartPoleCMDP` with the
+   constraint transform: ``N`` whole trajectories per seed; each episode's terminating transition is dropped
+   (the seed's handling; SPEC §4), truncation at 200 steps is kept;
+2. ``Q̂_r, Q̂_c`` by :class:`~torchrl_cmdp.estimators.LSTDQEstimator`; ``V̂_r, V̂_c`` are the Monte-Carlo discounted
+   returns of the same trajectories (the reported Return and ``CV = b − V̂_c``);
+3. the dual step with ``V̂_c``, then the primal step with ``λ_t`` (SPEC §5).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+from torchrl.collectors import Collector
+from torchrl.envs import TransformedEnv
+from torchrl.modules import ProbabilisticActor
+from tqdm.auto import tqdm
+
+from torchrl_cmdp.analysis.tables import Table
+from torchrl_cmdp.envs.cartpole import CartPoleCMDP
+from torchrl_cmdp.estimators.lstdq import LSTDQEstimator
+from torchrl_cmdp.modules.linear import LinearSoftmaxPolicy, ReplayedPolicy, gather_features, make_linear_actor
+from torchrl_cmdp.modules.multipliers import COCOB, LagrangeMultiplier, ProjectedGradientDescent
+from torchrl_cmdp.objectives.smdpo import SMDPOLoss, SMDPOPolicyUpdate
+from torchrl_cmdp.transforms.constraints import cartpole_constraints
+from torchrl_cmdp.transforms.tile_coding import TileCoder
+from torchrl_cmdp.utils import as_hyperparameter
+
+#: The seed's Table 3 (CartPole, linear policies) per algorithm.
+CARTPOLE_DEFAULTS: dict[str, dict[str, Any]] = {
+    "smdpo": {"policy_lr": 1.0, "lambda_lr": 10.0, "inner_steps": 10, "eta": 1.0},
+    "gda": {"policy_lr": 0.001, "lambda_lr": 0.1, "entropy": 5e-3},
+    "cbp": {"alpha": 50.0, "entropy": 5e-3, "faithful_cocob": True},
+}
+#: The seed hard-codes the dual bound U = 70 for CartPole, so λ ∈ [0, 140] per constraint (SPEC §4).
+CARTPOLE_DUAL_BOUND = 70.0
+
+
+def cartpole_hyperparameters(algorithm: str, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Table-3 defaults for ``algorithm`` updated with ``overrides`` (unknown names are rejected)."""
+    if algorithm not in CARTPOLE_DEFAULTS:
+        raise ValueError(f"unknown algorithm {algorithm!r}; choose one of {sorted(CARTPOLE_DEFAULTS)}.")
+    defaults = CARTPOLE_DEFAULTS[algorithm]
+    unknown = set(overrides or {}) - set(defaults)
+    if unknown:
+        raise ValueError(
+            f"unknown hyperparameter(s) {sorted(unknown)} for algorithm {algorithm!r}; accepted: {sorted(defaults)}."
+        )
+    return {**defaults, **(overrides or {})}
+
+
+class CartPolePrimalDualTrainer:
+    """sMDPO, GDA or CBP with tile-coded linear policies on CartPole, ``B`` seeds batched.
+
+    Args:
+        algorithm: ``"smdpo"``, ``"gda"`` or ``"cbp"``.
+        seeds: run numbers (they seed the environment, the actions and sMDPO's ``θ₀ ~ N(0, 1)``).
+        trajectories: whole trajectories per seed and iteration, ``N`` (the seed: 50).
+        hyperparameters: overrides of :data:`CARTPOLE_DEFAULTS`.
+        gamma: discount (0.99).
+        constraint_form: ``"utility"`` (the seed's, ``b = [79, 80]``) or ``"cost"`` (indicator costs).
+        ridge: LSTDQ's ridge (0: minimum-norm least squares, the seed).
+        max_multiplier: ``λ_max`` (the seed: 2U = 140).
+        max_episode_steps: the horizon (200).
+    """
+
+    def __init__(
+        self,
+        algorithm: str,
+        seeds: Sequence[int],
+        trajectories: int = 50,
+        hyperparameters: Mapping[str, Any] | None = None,
+        *,
+        gamma: float = 0.99,
+        constraint_form: str = "utility",
+        ridge: float = 0.0,
+        max_multiplier: float = 2 * CARTPOLE_DUAL_BOUND,
+        max_episode_steps: int = 200,
+        progress: bool = True,
+    ) -> None:
+        hp = cartpole_hyperparameters(algorithm, hyperparameters)
+        seeds = [int(s) for s in seeds]
+        if not seeds:
+            raise ValueError("seeds must be a non-empty list of integers.")
+        if int(trajectories) != trajectories or trajectories < 1:
+            raise ValueError(f"trajectories must be an integer >= 1, got {trajectories}.")
+        self.algorithm, self.seeds, self.hp = algorithm, seeds, hp
+        self.trajectories, self.horizon, self.progress = int(trajectories), int(max_episode_steps), progress
+        self.gamma = float(as_hyperparameter(gamma, "gamma", high=1.0))
+        B, N = len(seeds), self.trajectories
+        torch.manual_seed(seeds[0])  # the actor samples with torch's global generator
+        self.transform = cartpole_constraints(form=constraint_form, dtype=torch.float64)
+        self.constraints = self.transform.constraints
+        self.env = TransformedEnv(
+            CartPoleCMDP(batch_size=(B, N), max_episode_steps=max_episode_steps, seed=seeds[0]), self.transform
+        )
+        self.coder = TileCoder()
+        d, A = self.coder.n_features, self.coder.n_actions
+        batch = (B,)
+        if algorithm == "smdpo":
+            self.policy = LinearSoftmaxPolicy.normal(seeds, d)
+            rule = ProjectedGradientDescent(hp["lambda_lr"])
+            loss = SMDPOLoss(self._feature_actor(), eta=hp["eta"])
+            self.policy_update = SMDPOPolicyUpdate(loss, hp["policy_lr"], hp["inner_steps"])
+        elif algorithm == "gda":
+            self.policy = ReplayedPolicy(B, d, A, self.constraints, "npg", lr=hp["policy_lr"], entropy=hp["entropy"])
+            rule = ProjectedGradientDescent(hp["lambda_lr"])
+        else:
+            K = len(self.constraints)
+            bound = (1.0 + K * max_multiplier) / (1.0 - self.gamma) + 25.0 * hp["entropy"]
+            self.policy = ReplayedPolicy(B, d, A, self.constraints, "kt", gradient_bound=bound, entropy=hp["entropy"])
+            rule = COCOB(hp["alpha"], faithful=hp["faithful_cocob"])
+        self.multiplier = LagrangeMultiplier(self.constraints, rule, max_multiplier, batch_shape=batch)
+        self.actor = make_linear_actor(self.policy, self.coder)
+        self.lstdq = LSTDQEstimator(d, self.gamma, ridge)
+        self.collector = Collector(
+            self.env,
+            self.actor,
+            frames_per_batch=B * N * self.horizon,
+            total_frames=-1,
+            auto_register_policy_transforms=False,
+        )
+        self._iterator = iter(self.collector)
+
+    def _feature_actor(self) -> ProbabilisticActor:
+        """π over precomputed ``tile_indices`` (the surrogate reuses one batch of samples, SPEC §5.1)."""
+        module = TensorDictModule(self.policy, in_keys=["tile_indices"], out_keys=["logits"])
+        return ProbabilisticActor(module, in_keys=["logits"], distribution_class=torch.distributions.Categorical)
+
+    # ------------------------------------------------------------------------------------------------ data
+    @torch.no_grad()
+    def collect(self) -> tuple[TensorDict, torch.Tensor, torch.Tensor]:
+        """``N`` fresh trajectories per seed: the padded samples ``[B, N·H]`` (with a ``mask``), the Monte-Carlo
+        discounted returns ``[B, 1 + K]`` of reward and constraints, and the mean kept episode length ``[B]``."""
+        self.collector.reset()
+        data = next(self._iterator)  # [B, N, H]
+        done = data["next", "done"][..., 0]
+        first_done_before = (done.cumsum(-1) - done.long()) > 0
+        valid = ~first_done_before & ~data["next", "terminated"][..., 0]
+        discount = self.gamma ** data["step_count"][..., 0].to(torch.float64)
+        signals = torch.cat([data["next", "reward"], data["next", "cost"]], -1).to(torch.float64)
+        returns = (valid.unsqueeze(-1) * discount.unsqueeze(-1) * signals).sum(-2).mean(-2)  # [B, 1+K]
+        next_action = data["action"].roll(-1, -1)
+        needs_fresh = valid & data["next", "truncated"][..., 0]  # the horizon: a' ~ π_t(·|s') as the seed does
+        if needs_fresh.any():
+            # per seed, the (at most N) truncated steps, padded to a common count
+            order = needs_fresh.reshape(data.shape[0], -1).to(torch.int8).argsort(dim=-1, descending=True, stable=True)
+            width = int(needs_fresh.reshape(data.shape[0], -1).sum(-1).max())
+            pick = order[:, :width]
+            next_obs = (
+                data["next", "observation"]
+                .reshape(data.shape[0], -1, 4)
+                .gather(1, pick.unsqueeze(-1).expand(-1, -1, 4))
+            )
+            fresh = self.actor(TensorDict(observation=next_obs, batch_size=pick.shape))["action"]
+            flat_next = next_action.reshape(data.shape[0], -1)
+            chosen = torch.where(
+                needs_fresh.reshape(data.shape[0], -1).gather(1, pick), fresh, flat_next.gather(1, pick)
+            )
+            next_action = flat_next.scatter(1, pick, chosen).reshape(data.shape)
+        B = data.shape[0]
+        flat = data.reshape(B, -1)
+        obs, action = flat["observation"], flat["action"]
+        next_obs = flat["next", "observation"]
+        return (
+            TensorDict(
+                observation=obs,
+                action=action,
+                tile_indices=self.coder(obs),  # [B, M, A, T] for the policy
+                features=self.coder(obs, action),
+                next_features=self.coder(next_obs, next_action.reshape(B, -1)),
+                next=TensorDict(
+                    reward=signals[..., :1].reshape(B, -1, 1),
+                    cost=signals[..., 1:].reshape(B, -1, signals.shape[-1] - 1),
+                    batch_size=flat.shape,
+                ),
+                mask=valid.reshape(B, -1),
+                batch_size=flat.shape,
+            ),
+            returns,
+            valid.sum(-1).to(torch.float64).mean(-1),
+        )
+
+    # ------------------------------------------------------------------------------------------------ loop
+    def train(self, iterations: int = 150) -> Table:
+        """Run ``iterations`` iterations; one row per (seed, iteration) with the sampled performance of ``π_t``."""
+        if int(iterations) != iterations or iterations < 1:
+            raise ValueError(f"iterations must be an integer >= 1, got {iterations}.")
+        logs: dict[str, list[torch.Tensor]] = {"return": [], "cv": [], "lam": [], "episode_length": []}
+        for _ in tqdm(range(iterations), desc=f"cartpole {self.algorithm}", disable=not self.progress):
+            samples, returns, lengths = self.collect()
+            weights = self.lstdq(samples)  # [B, d, 1+K]
+            j_cost = returns[:, 1:]
+            lam_t = self.multiplier.value.clone()
+            for key, value in zip(
+                logs, (returns[:, 0], self.constraints.violation(j_cost), lam_t, lengths), strict=True
+            ):
+                logs[key].append(value)
+            if not torch.isfinite(weights).all() or not torch.isfinite(returns).all():
+                raise FloatingPointError("non-finite LSTDQ weights or returns: a step size is too large.")
+            self.multiplier.step(j_cost)
+            if self.algorithm == "smdpo":
+                self._smdpo_step(samples, weights, lam_t)
+            else:
+                self.policy.append_(weights, lam_t)
+        self.collector.shutdown()
+        return self._table(logs)
+
+    def _smdpo_step(self, samples: TensorDict, weights: torch.Tensor, lam: torch.Tensor) -> None:
+        with torch.no_grad():
+            q = gather_features(weights, samples["tile_indices"])  # [B, M, A, 1+K]
+            q_l = self.constraints.lagrangian(q[..., 0], q[..., 1:], lam)  # [B, M, A]
+            log_probs = torch.log_softmax(self.policy(samples["tile_indices"]), -1)
+            advantage = q_l - (log_probs.exp() * q_l).sum(-1, keepdim=True)
+            a = samples["action"].unsqueeze(-1)
+            mask = samples["mask"].to(torch.float64)
+            batch = TensorDict(
+                tile_indices=samples["tile_indices"],
+                action=samples["action"],
+                advantage=advantage.gather(-1, a).squeeze(-1),
+                action_log_prob=log_probs.gather(-1, a).squeeze(-1),
+                sample_weight=mask / mask.sum(-1, keepdim=True).clamp_min(1.0),
+                batch_size=samples.shape,
+            )
+        self.policy_update(batch)
+
+    def _table(self, logs: dict[str, list[torch.Tensor]]) -> Table:
+        stacked = {k: torch.stack(v, 0) for k, v in logs.items()}  # [T, B, ...]
+        T, B = stacked["return"].shape
+        columns: dict[str, np.ndarray] = {
+            "algorithm": np.full(T * B, self.algorithm, dtype=object),
+            "seed": np.repeat(np.asarray(self.seeds), T),
+            "iteration": np.tile(np.arange(T), B),
+        }
+        for key, value in self.hp.items():
+            columns[key] = np.full(T * B, value, dtype=object)
+        columns["trajectories"] = np.full(T * B, self.trajectories)
+        columns["return"] = stacked["return"].T.reshape(-1).numpy()
+        for k in range(len(self.constraints)):
+            columns[f"cv_{k}"] = stacked["cv"][..., k].T.reshape(-1).numpy()
+        for k in range(len(self.constraints)):
+            columns[f"lam_{k}"] = stacked["lam"][..., k].T.reshape(-1).numpy()
+        columns["episode_length"] = stacked["episode_length"].T.reshape(-1).numpy()
+        return Table(columns)
