@@ -20,11 +20,11 @@ from torchrl_cmdp.utils import as_hyperparameter
 
 def gather_features(weights: torch.Tensor, tile_indices: torch.Tensor) -> torch.Tensor:
     """``Σ_j w[b, idx_j, ...]`` over the active features: ``weights[B, d, *E]``, indices ``[B, ..., T]``."""
-    B = weights.shape[0]
-    flat = tile_indices.reshape(B, -1)
+    B, d = weights.shape[:2]
     extra = weights.shape[2:]
-    index = flat.view(B, -1, *([1] * len(extra))).expand(B, flat.shape[1], *extra)
-    return weights.gather(1, index).reshape(*tile_indices.shape, *extra).sum(tile_indices.ndim - 1)
+    rows = (tile_indices.reshape(B, -1) + torch.arange(B, device=weights.device).view(B, 1) * d).reshape(-1)
+    picked = weights.reshape(B * d, *extra).index_select(0, rows)  # one contiguous row per active feature
+    return picked.reshape(*tile_indices.shape, *extra).sum(tile_indices.ndim - 1)
 
 
 class LinearSoftmaxPolicy(nn.Module):
@@ -133,10 +133,9 @@ class ReplayedPolicy(nn.Module):
         out = intermediate[..., -1]
         if binding.any():
             rows = binding.nonzero(as_tuple=True)
-            exact = log_probs[rows]
-            lr_rows = lr[rows[0]]
+            exact, q_rows, lr_rows = log_probs[rows], q_hist[rows], lr[rows[0]]
             for step in range(t):
-                exact = npg_step(exact, q_hist[rows][..., step], lr_rows, self.entropy)
+                exact = npg_step(exact, q_rows[..., step], lr_rows, self.entropy)
             out = out.index_put(rows, exact)
         return out
 

@@ -9,6 +9,7 @@ from typing import Any
 
 import torch
 
+from torchrl_cmdp.analysis.store import RunStore
 from torchrl_cmdp.analysis.tables import Table
 from torchrl_cmdp.envs.gridworld import gridworld_model
 from torchrl_cmdp.estimators.config import EstimatorConfig
@@ -30,15 +31,26 @@ def set_threads(threads: int) -> None:
     torch.set_num_threads(int(threads))
 
 
-def gridworld_experiment(cfg: Mapping[str, Any], output_dir: str | Path) -> SweepResult:
+def _already_complete(cfg: Mapping[str, Any], store: RunStore) -> bool:
+    if cfg.get("resume", True) and store.is_complete(cfg):
+        log.info("%s is complete for this configuration: skipped (resume=false reruns it)", store.directory)
+        return True
+    return False
+
+
+def gridworld_experiment(cfg: Mapping[str, Any], output_dir: str | Path) -> SweepResult | None:
     """Run the gridworld experiment described by ``cfg`` (model-based or, with ``estimator.name = "td"``,
     model-free) and write its run directory.
 
     Writes ``metrics.csv`` (one row per configuration × seed × iteration), ``policy.pt`` (final policies and
-    multipliers) and, with ``cfg["figure"]``, ``figure.png``. A run that diverges writes what it had to
-    ``metrics.partial.csv`` before raising.
+    multipliers), ``complete.json`` and, with ``cfg["figure"]``, ``figure.png``. A run that diverges writes what
+    it had to ``metrics.partial.csv`` before raising. With ``cfg["resume"]`` (default) a directory that already
+    holds the complete results of the same configuration is left alone and ``None`` is returned.
     """
     output_dir = Path(output_dir)
+    store = RunStore(output_dir)
+    if _already_complete(cfg, store):
+        return None
     algorithm_cfg = dict(cfg["algorithm"])
     name = algorithm_cfg.pop("name")
     env_cfg = cfg["env"]
@@ -75,21 +87,25 @@ def gridworld_experiment(cfg: Mapping[str, Any], output_dir: str | Path) -> Swee
     except ValueError as err:  # validation inside the builders happens before any iteration runs
         raise ConfigError(str(err)) from err
 
-    result.table.write_csv(output_dir / "metrics.csv")
+    output_dir.mkdir(parents=True, exist_ok=True)
     torch.save(result.state_dict(), output_dir / "policy.pt")
     if cfg.get("figure", True):
         from torchrl_cmdp.analysis.figures import gridworld_figure
 
         gridworld_figure([result.table], output_dir / "figure.png")
-    log.info("wrote %s", output_dir / "metrics.csv")
+    log.info("wrote %s", store.write(result.table, cfg))
     return result
 
 
-def cartpole_experiment(cfg: Mapping[str, Any], output_dir: str | Path) -> Table:
-    """Run the CartPole experiment described by ``cfg``; writes ``metrics.csv``, ``policy.pt`` and ``figure.png``."""
+def cartpole_experiment(cfg: Mapping[str, Any], output_dir: str | Path) -> Table | None:
+    """Run the CartPole experiment described by ``cfg``; writes ``metrics.csv``, ``policy.pt``, ``complete.json``
+    and ``figure.png`` (skipped, returning ``None``, when the directory already holds this run complete)."""
     from torchrl_cmdp.trainers.cartpole import CartPolePrimalDualTrainer
 
     output_dir = Path(output_dir)
+    store = RunStore(output_dir)
+    if _already_complete(cfg, store):
+        return None
     algorithm_cfg = dict(cfg["algorithm"])
     name = algorithm_cfg.pop("name")
     try:
@@ -110,7 +126,7 @@ def cartpole_experiment(cfg: Mapping[str, Any], output_dir: str | Path) -> Table
     except (ValueError, TypeError) as err:
         raise ConfigError(str(err)) from err
     table = trainer.train(int(iterations))
-    table.write_csv(output_dir / "metrics.csv")
+    output_dir.mkdir(parents=True, exist_ok=True)
     torch.save(
         {"policy": trainer.policy.state_dict(), "multiplier": trainer.multiplier.state_dict(), "seeds": trainer.seeds},
         output_dir / "policy.pt",
@@ -119,5 +135,5 @@ def cartpole_experiment(cfg: Mapping[str, Any], output_dir: str | Path) -> Table
         from torchrl_cmdp.analysis.figures import cartpole_figure
 
         cartpole_figure([table], output_dir / "figure.png")
-    log.info("wrote %s", output_dir / "metrics.csv")
+    log.info("wrote %s", store.write(table, cfg))
     return table

@@ -13,9 +13,14 @@ ridge: 0.0                # LSTDQ ridge; 0: minimum-norm least squares (the seed
 max_multiplier: 140.0     # lambda_max = 2U with the seed's U = 70
 threads: 2                # torch intra-op threads (TORCHRL_NOTES §9)
 progress: true
+resume: true              # skip when the run directory already holds this configuration's complete results
 figure: true              # also write figure.png (return, CV_1, CV_2)
 
 hydra:
+  job:
+    config:
+      override_dirname:  # sweep sub-directories are named by the overrides that change results
+        exclude_keys: [progress, threads, resume, figure, hydra.launcher.n_jobs]
   run:
     dir: outputs/cartpole/${algorithm.name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

@@ -21,9 +21,14 @@ grid: null                # {hyperparameter: [values]}: the grid x seeds run as 
 log_every: 1              # keep every k-th iteration in metrics.csv (the last one always)
 threads: 1                # torch intra-op threads (TORCHRL_NOTES §9)
 progress: true
+resume: true              # skip when the run directory already holds this configuration's complete results
 figure: true              # also write figure.png (OG, CV, running-average OG)
 
 hydra:
+  job:
+    config:
+      override_dirname:  # sweep sub-directories are named by the overrides that change results
+        exclude_keys: [progress, threads, resume, figure, hydra.launcher.n_jobs]
   run:
     dir: outputs/gridworld/${estimator.name}/${algorithm.name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

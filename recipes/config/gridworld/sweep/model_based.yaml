@@ -1,0 +1,31 @@
+# @package _global_
+# The seed's model-based grid searches (SPEC §6): one Hydra job per algorithm (and gamma), each running its
+# whole hyperparameter grid x seeds as one batched program.
+#   python recipes/gridworld.py +sweep=model_based                         # local, one job after the other
+#   python recipes/gridworld.py +sweep=model_based hydra/launcher=joblib   # jobs in parallel processes
+#   python recipes/gridworld.py +sweep=model_based hydra/launcher=slurm    # a Slurm cluster (submitit)
+# Re-running skips finished jobs and redoes interrupted ones (complete.json in each job directory).
+seed_grids:
+  smdpo:
+    eta: [0.1, 1.0, 10.0]
+    lambda_lr: [0.0001, 0.001, 0.01, 0.1, 1.0]
+    policy_lr: [0.001, 0.01, 0.1, 1.0]
+    inner_steps: [1, 10, 100]
+  gda:
+    policy_lr: [0.0001, 0.001, 0.01, 0.1, 1.0]
+    lambda_lr: [0.0001, 0.001, 0.01, 0.1, 1.0]
+  cbp:
+    alpha: [1.0, 2.0, 5.0, 8.0, 15.0, 50.0, 100.0, 300.0, 500.0]
+grid: ${seed_grids.${algorithm.name}}
+log_every: 10
+figure: false
+
+hydra:
+  mode: MULTIRUN
+  sweeper:
+    params:
+      algorithm: smdpo,gda,cbp
+      env.gamma: 0.9,0.8,0.7
+  sweep:
+    dir: sweeps/gridworld/model_based
+    subdir: ${hydra.job.override_dirname}

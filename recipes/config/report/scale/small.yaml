@@ -1,0 +1,27 @@
+name: small
+seeds: [1, 2, 3]
+model_based:
+  gammas: [0.9, 0.8, 0.7]
+  iterations: 300
+  log_every: 5
+  sample_every: 50
+  grids:
+    smdpo: {eta: [1.0, 10.0], lambda_lr: [0.01, 0.1], inner_steps: [10]}
+    gda: {policy_lr: [0.1, 1.0], lambda_lr: [0.01, 0.1]}
+    cbp: {alpha: [5.0, 100.0]}
+model_free:
+  n_samples: [20, 50]
+  iterations: 60
+  log_every: 2
+  sample_every: 10
+  grids:
+    smdpo: {eta: [0.1, 1.0], inner_steps: [10]}
+    gda: {lambda_lr: [0.01, 0.1]}
+    cbp: {alpha: [5.0, 100.0]}
+cartpole:
+  iterations: 4
+  trajectories: 4
+  configs:
+    smdpo: [{}]
+    gda: [{}]
+    cbp: [{}]

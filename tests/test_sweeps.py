@@ -1,0 +1,126 @@
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from torchrl_cmdp.analysis import Table
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _gridworld(*overrides, cwd):
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    return subprocess.run(
+        [sys.executable, str(ROOT / "recipes" / "gridworld.py"), *overrides],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+    )
+
+
+def test_joblib_multirun_resumes_and_redoes_incomplete_runs(tmp_path):
+    sweep = tmp_path / "sweep"
+    args = [
+        "-m",
+        "hydra/launcher=joblib",
+        "hydra.launcher.n_jobs=2",
+        "algorithm=gda,cbp",
+        "iterations=5",
+        "seeds=[1,2]",
+        "progress=false",
+        f"hydra.sweep.dir={sweep}",
+    ]
+    first = _gridworld(*args, cwd=tmp_path)
+    assert first.returncode == 0, first.stderr
+    runs = {p.name: p for p in sweep.iterdir() if p.is_dir()}
+    assert set(runs) == {"algorithm=cbp,iterations=5,seeds=[1,2]", "algorithm=gda,iterations=5,seeds=[1,2]"}
+    for run in runs.values():
+        assert (run / "complete.json").is_file() and len(Table.read_csv(run / "metrics.csv")) == 2 * 6
+    gda, cbp = runs["algorithm=gda,iterations=5,seeds=[1,2]"], runs["algorithm=cbp,iterations=5,seeds=[1,2]"]
+    stamp = (cbp / "metrics.csv").stat().st_mtime_ns
+    # an interrupted gda run: its metrics were cut short and it never wrote its marker
+    lines = (gda / "metrics.csv").read_text().splitlines(keepends=True)
+    (gda / "metrics.csv").write_text("".join(lines[:4]))
+    second = _gridworld(*args, cwd=tmp_path)
+    assert second.returncode == 0, second.stderr
+    assert "complete for this configuration: skipped" in second.stdout + second.stderr
+    assert (cbp / "metrics.csv").stat().st_mtime_ns == stamp  # finished run left alone
+    assert len(Table.read_csv(gda / "metrics.csv")) == 2 * 6  # truncated file detected and redone
+    (cbp / "complete.json").unlink()  # killed between the metrics and the marker: redone
+    third = _gridworld(*args, cwd=tmp_path)
+    assert third.returncode == 0 and (cbp / "complete.json").is_file()
+    assert (cbp / "metrics.csv").stat().st_mtime_ns != stamp
+
+
+def test_submitit_local_launcher_runs_a_job(tmp_path):
+    sweep = tmp_path / "sweep"
+    proc = _gridworld(
+        "-m",
+        "hydra/launcher=submitit_local",
+        "hydra.launcher.timeout_min=5",
+        "algorithm=gda",
+        "iterations=3",
+        "seeds=[1]",
+        "progress=false",
+        "figure=false",
+        f"hydra.sweep.dir={sweep}",
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr
+    (run,) = [p for p in sweep.iterdir() if p.is_dir() and (p / "metrics.csv").exists()]
+    assert len(Table.read_csv(run / "metrics.csv")) == 4
+
+
+def test_sweep_configs_hold_the_seed_grids():
+    config_dir = str(ROOT / "recipes" / "config" / "gridworld")
+    with initialize_config_dir(config_dir=config_dir, version_base=None):
+        for algorithm, size in (("smdpo", 180), ("gda", 25), ("cbp", 9)):
+            cfg = compose(
+                config_name="gridworld",
+                overrides=["+sweep=model_based", f"algorithm={algorithm}"],
+                return_hydra_config=True,
+            )
+            grid = OmegaConf.to_container(cfg, resolve=True)["grid"]
+            n = 1
+            for values in grid.values():
+                n *= len(values)
+            assert n == size
+            assert cfg.hydra.mode.name == "MULTIRUN"
+        cfg = compose(config_name="gridworld", overrides=["+sweep=model_free", "algorithm=smdpo"])
+        assert cfg.estimator.name == "td" and len(cfg.seed_grids.smdpo.eta) == 5
+
+
+def test_report_at_small_scale(tmp_path):
+    out = tmp_path / "out"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "recipes" / "report.py"),
+            "scale=small",
+            f"root={tmp_path / 'runs'}",
+            f"hydra.run.dir={out}",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=900,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
+    assert proc.returncode == 0, proc.stderr
+    report = (out / "report.md").read_text()
+    for title in ("Model-based gridworld (Table 1)", "Model-free gridworld (Table 2)", "CartPole with two constraints"):
+        assert title in report
+    assert report.count("| smdpo |") == 3 and report.count("| cbp |") == 3
+    for figure in (
+        "figure1_gamma_0.9_0.8.png",
+        "figure1_gamma_0.8_0.7.png",
+        "figure2.png",
+        "figure3.png",
+        "figure4_ablation.png",
+    ):
+        assert figure in report and (out / figure).read_bytes()[:4] == b"\x89PNG"
