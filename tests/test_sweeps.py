@@ -85,12 +85,13 @@ def test_sweep_configs_hold_the_seed_grids():
                 overrides=["+sweep=model_based", f"algorithm={algorithm}"],
                 return_hydra_config=True,
             )
-            grid = OmegaConf.to_container(cfg, resolve=True)["grid"]
+            grid = OmegaConf.to_container(cfg.grid, resolve=True)
             n = 1
             for values in grid.values():
                 n *= len(values)
             assert n == size
-            assert cfg.hydra.mode.name == "MULTIRUN"
+        cfg = compose(config_name="gridworld", overrides=["+sweep=model_based"], return_hydra_config=True)
+        assert cfg.hydra.mode.name == "MULTIRUN" and cfg.hydra.sweeper.params["env.gamma"] == "0.9,0.8,0.7"
         cfg = compose(config_name="gridworld", overrides=["+sweep=model_free", "algorithm=smdpo"])
         assert cfg.estimator.name == "td" and len(cfg.seed_grids.smdpo.eta) == 5
 

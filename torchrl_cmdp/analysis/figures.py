@@ -24,6 +24,25 @@ _METRIC_PREFIXES = ("og", "cv", "lam", "j_r", "j_c", "return", "episode_length")
 _COLORS = {"smdpo": "tab:blue", "gda": "tab:orange", "cbp": "tab:green"}
 
 
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, axes, out: str | Path) -> Path:
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    _pyplot().close(fig)
+    return out
+
+
 def mean_confidence_interval(values: np.ndarray, confidence: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
     """Mean over axis 0 and the half-width of its Student-t confidence interval (0 for a single seed)."""
     values = np.asarray(values, dtype=np.float64)
@@ -86,11 +105,7 @@ def gridworld_figure(tables: Sequence[Table], out: str | Path, sample_every: int
 
     One row per value of ``facet``: ``"gamma"`` (Figure 1) or ``"n_samples"`` (Figure 2, model-free runs).
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     table = Table.concat(tables)
     cv = "cv" if "cv" in table else "cv_0"
     panels = [
@@ -125,22 +140,12 @@ def gridworld_figure(tables: Sequence[Table], out: str | Path, sample_every: int
             ax.set_title(f"{title}, {_FACET_NAMES.get(facet, facet)} = {value:g}")
             ax.set_xlabel("iteration")
             ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=7)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return _save(fig, axes, out)
 
 
 def cartpole_figure(tables: Sequence[Table], out: str | Path) -> Path:
     """The seed's Figure 3: Monte-Carlo return, CV₁ and CV₂ against iteration; mean ± 95% CI over seeds."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     table = Table.concat(tables)
     panels = [("return", "return"), ("cv_0", "CV₁ (position)"), ("cv_1", "CV₂ (angle)")]
     fig, axes = plt.subplots(1, len(panels), figsize=(4.4 * len(panels), 3.4), squeeze=False)
@@ -156,13 +161,7 @@ def cartpole_figure(tables: Sequence[Table], out: str | Path) -> Path:
         ax.set_title(title)
         ax.set_xlabel("iteration")
         ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=7)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return _save(fig, axes, out)
 
 
 def main(argv: Sequence[str] | None = None) -> None:

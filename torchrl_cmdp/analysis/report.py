@@ -9,13 +9,21 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from torchrl_cmdp.analysis.figures import cartpole_figure, gridworld_figure
-from torchrl_cmdp.analysis.selection import CARTPOLE_RULE, GRIDWORLD_RULE, Selection, markdown_table, select
+from torchrl_cmdp.analysis.figures import cartpole_figure, gridworld_figure, hyperparameter_columns
+from torchrl_cmdp.analysis.selection import (
+    CARTPOLE_RULE,
+    GRIDWORLD_RULE,
+    Selection,
+    SelectionRule,
+    markdown_table,
+    select,
+)
 from torchrl_cmdp.analysis.tables import Table
 from torchrl_cmdp.trainers.experiments import cartpole_experiment, gridworld_experiment
 
@@ -40,8 +48,15 @@ def _gridworld_cfg(algorithm: str, gamma: float, scale: Mapping[str, Any], **ext
     }
 
 
-def _chosen_rows(table: Table, selections: list[Selection]) -> Table:
-    """The rows of each algorithm's selected configuration."""
+def _chosen_rows(table: Table, selections: list[Selection], rule: SelectionRule) -> tuple[Table, list[str]]:
+    """The rows of each algorithm's selected configuration, for the figures.
+
+    An algorithm with no feasible configuration is shown with its best configuration ignoring the constraints;
+    the returned list names those algorithms.
+    """
+    unconstrained = {s.algorithm: s for s in select(table, replace(rule, bounds={}))}
+    fallback = [s.algorithm for s in selections if s.config is None]
+    selections = [unconstrained[s.algorithm] if s.config is None else s for s in selections]
     keep = np.zeros(len(table), dtype=bool)
     for s in selections:
         if s.config is None:
@@ -50,7 +65,25 @@ def _chosen_rows(table: Table, selections: list[Selection]) -> Table:
         for key, value in s.config.items():
             mask &= np.asarray([str(v) == value for v in table[key]])
         keep |= mask
-    return table.where(keep)
+    return table.where(keep), fallback
+
+
+def _chosen_rows_all_gammas(table: Table, chosen: Table, facet: str = "gamma") -> Table:
+    """Every ``facet`` value's rows of the configurations chosen at one value (selection at γ = 0.9 / largest n)."""
+    hp = [c for c in hyperparameter_columns(table) if c != facet]
+    picked = {(str(a), *(str(chosen[c][i]) for c in hp)) for i, a in enumerate(chosen["algorithm"])}
+    keys = [(str(a), *(str(table[c][i]) for c in hp)) for i, a in enumerate(table["algorithm"])]
+    return table.where(np.asarray([k in picked for k in keys]))
+
+
+def _fallback_note(fallback: list[str]) -> list[str]:
+    if not fallback:
+        return []
+    return [
+        f"No feasible configuration for {', '.join(fallback)}: the figure shows its best configuration "
+        "ignoring the constraints.",
+        "",
+    ]
 
 
 def build_report(scale: Mapping[str, Any], root: str | Path, out_dir: str | Path) -> Path:
@@ -78,7 +111,9 @@ def build_report(scale: Mapping[str, Any], root: str | Path, out_dir: str | Path
     at_first_gamma = table.where(table["gamma"] == mb["gammas"][0])
     chosen = select(at_first_gamma, GRIDWORLD_RULE)
     sections += [markdown_table(chosen, GRIDWORLD_RULE, f"Model-based gridworld (Table 1), γ = {mb['gammas'][0]}"), ""]
-    selected = _chosen_rows(table, chosen)
+    selected, fallback = _chosen_rows(at_first_gamma, chosen, GRIDWORLD_RULE)
+    selected = _chosen_rows_all_gammas(table, selected)
+    sections += _fallback_note(fallback)
     for pair in ([0.9, 0.8], [0.8, 0.7]):
         rows = selected.where(np.isin(selected["gamma"], pair))
         if len(rows):
@@ -131,10 +166,11 @@ def build_report(scale: Mapping[str, Any], root: str | Path, out_dir: str | Path
         markdown_table(chosen, GRIDWORLD_RULE, f"Model-free gridworld (Table 2), n = {max(mf['n_samples'])}"),
         "",
     ]
-    rows = _chosen_rows(table, chosen)
-    if len(rows):
-        gridworld_figure([rows], out_dir / "figure2.png", sample_every=mf["sample_every"], facet="n_samples")
-        sections += ["![Figure 2](figure2.png)", ""]
+    rows, fallback = _chosen_rows(top, chosen, GRIDWORLD_RULE)
+    rows = _chosen_rows_all_gammas(table, rows, facet="n_samples")
+    sections += _fallback_note(fallback)
+    gridworld_figure([rows], out_dir / "figure2.png", sample_every=mf["sample_every"], facet="n_samples")
+    sections += ["![Figure 2](figure2.png)", ""]
 
     # ----------------------------------------------------------------- CartPole (Table 3, Fig. 3)
     cp = scale["cartpole"]
@@ -155,10 +191,10 @@ def build_report(scale: Mapping[str, Any], root: str | Path, out_dir: str | Path
     table = Table.concat(tables)
     chosen = select(table, CARTPOLE_RULE)
     sections += [markdown_table(chosen, CARTPOLE_RULE, "CartPole with two constraints (Table 3)"), ""]
-    rows = _chosen_rows(table, chosen)
-    if len(rows):
-        cartpole_figure([rows], out_dir / "figure3.png")
-        sections += ["![Figure 3](figure3.png)", ""]
+    rows, fallback = _chosen_rows(table, chosen, CARTPOLE_RULE)
+    sections += _fallback_note(fallback)
+    cartpole_figure([rows], out_dir / "figure3.png")
+    sections += ["![Figure 3](figure3.png)", ""]
     path = out_dir / "report.md"
     path.write_text("\n".join(sections))
     log.info("wrote %s", path)

@@ -25,4 +25,4 @@ hydra:
     dir: outputs/cartpole/${algorithm.name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: multirun/cartpole/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}_${algorithm.name}
+    subdir: ${hydra.job.override_dirname}  # named by its overrides, so a re-run finds its finished jobs

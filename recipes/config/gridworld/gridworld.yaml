@@ -33,4 +33,4 @@ hydra:
     dir: outputs/gridworld/${estimator.name}/${algorithm.name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: multirun/gridworld/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}_${algorithm.name}
+    subdir: ${hydra.job.override_dirname}  # named by its overrides, so a re-run finds its finished jobs
