@@ -129,7 +129,9 @@ def test_tile_coder_features():
     far = coder(obs.flip(0))
     shared_far = (far.unsqueeze(-1) == idx.unsqueeze(-2)).any(-1).sum(-1).float().mean()
     assert shared > 7.9 and shared_far < 2.0
-    assert not set(idx[:, 0].flatten().tolist()) & set(idx[:, 1].flatten().tolist()) or True
+    # the action is hashed in: the two actions of a state share (almost) no feature
+    across_actions = (idx[:, 0].unsqueeze(-1) == idx[:, 1].unsqueeze(-2)).any(-1).sum(-1).float().mean()
+    assert across_actions < 0.5
 
 
 def test_tile_coder_is_deterministic_across_processes():
