@@ -112,6 +112,17 @@ class ReplayedPolicy(nn.Module):
             )
         return probs.log()
 
+    def _decay_weights(self, lr: torch.Tensor, t: int) -> torch.Tensor:
+        """``W[b, k, j] = α_b (1 − α_b τ)^{k−j}`` for ``j ≤ k`` (cached: it only changes when the history grows)."""
+        cached = getattr(self, "_decay_cache", None)
+        if cached is not None and cached[0] == t and torch.equal(cached[1], lr):
+            return cached[2]
+        k = torch.arange(t, dtype=lr.dtype)
+        gap = (k.view(-1, 1) - k.view(1, -1)).clamp_min(0)  # k − j
+        weights = lr.view(-1, 1, 1) * torch.tril((1.0 - lr * self.entropy).view(-1, 1, 1) ** gap)
+        self._decay_cache = (t, lr.clone(), weights)
+        return weights
+
     def _replay_npg(self, log_probs: torch.Tensor, q_hist: torch.Tensor) -> torch.Tensor:
         """The NPG recursion, in closed form where it is linear, step by step where the clips bind.
 
@@ -122,10 +133,7 @@ class ReplayedPolicy(nn.Module):
         """
         B, t = q_hist.shape[0], q_hist.shape[-1]
         lr = self.lr.to(q_hist).expand(B)
-        k = torch.arange(t, dtype=q_hist.dtype)
-        gap = (k.view(-1, 1) - k.view(1, -1)).clamp_min(0)  # k − j
-        decay = (1.0 - lr * self.entropy).view(B, 1, 1) ** gap  # [B, k, j]
-        weights = lr.view(B, 1, 1) * torch.tril(decay)
+        weights = self._decay_weights(lr, t)
         flat = q_hist.reshape(B, -1, t)
         logits = (flat @ weights.transpose(1, 2)).reshape(q_hist.shape) + log_probs.unsqueeze(-1)  # after step k
         intermediate = logits - torch.logsumexp(logits, -2, keepdim=True)  # log π_{k+1}
