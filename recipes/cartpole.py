@@ -7,22 +7,15 @@ python recipes/cartpole.py -m algorithm=smdpo,gda,cbp   # Hydra multirun, one jo
 
 from __future__ import annotations
 
-import sys
-
 import hydra
-from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
-from torchrl_cmdp.trainers.experiments import ConfigError, cartpole_experiment, set_threads
+from torchrl_cmdp.trainers.experiments import cartpole_experiment, run_job
 
 
 @hydra.main(config_path="config/cartpole", config_name="cartpole", version_base=None)
 def main(cfg: DictConfig) -> None:
-    try:
-        set_threads(cfg.threads)
-        cartpole_experiment(OmegaConf.to_container(cfg, resolve=True), HydraConfig.get().runtime.output_dir)
-    except ConfigError as err:
-        sys.exit(f"cartpole: invalid configuration: {err}")
+    run_job("cartpole", cartpole_experiment, cfg)
 
 
 if __name__ == "__main__":

@@ -8,22 +8,15 @@ python recipes/gridworld.py -m algorithm=smdpo,gda,cbp       # Hydra multirun, o
 
 from __future__ import annotations
 
-import sys
-
 import hydra
-from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
-from torchrl_cmdp.trainers.experiments import ConfigError, gridworld_experiment, set_threads
+from torchrl_cmdp.trainers.experiments import gridworld_experiment, run_job
 
 
 @hydra.main(config_path="config/gridworld", config_name="gridworld", version_base=None)
 def main(cfg: DictConfig) -> None:
-    try:
-        set_threads(cfg.threads)
-        gridworld_experiment(OmegaConf.to_container(cfg, resolve=True), HydraConfig.get().runtime.output_dir)
-    except ConfigError as err:
-        sys.exit(f"gridworld: invalid configuration: {err}")
+    run_job("gridworld", gridworld_experiment, cfg)
 
 
 if __name__ == "__main__":

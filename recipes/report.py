@@ -6,25 +6,20 @@ python recipes/report.py scale=paper      # the seed's grids (model-free and Car
 
 from __future__ import annotations
 
-import sys
-
 import hydra
-from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from torchrl_cmdp.analysis.report import build_report
-from torchrl_cmdp.trainers.experiments import ConfigError, set_threads
+from torchrl_cmdp.trainers.experiments import run_job
+
+
+def report(cfg: dict, output_dir) -> None:
+    print(f"wrote {build_report(cfg['scale'], cfg['root'], output_dir)}")
 
 
 @hydra.main(config_path="config/report", config_name="report", version_base=None)
 def main(cfg: DictConfig) -> None:
-    try:
-        set_threads(cfg.threads)
-        cfg = OmegaConf.to_container(cfg, resolve=True)
-        path = build_report(cfg["scale"], cfg["root"], HydraConfig.get().runtime.output_dir)
-    except ConfigError as err:
-        sys.exit(f"report: invalid configuration: {err}")
-    print(f"wrote {path}")
+    run_job("report", report, cfg)
 
 
 if __name__ == "__main__":

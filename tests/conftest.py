@@ -1,5 +1,25 @@
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_recipe(script: str, *overrides: str, cwd, timeout: int = 600) -> subprocess.CompletedProcess:
+    """Run ``recipes/<script>.py`` with Hydra overrides in a fresh process (one torch thread)."""
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    return subprocess.run(
+        [sys.executable, str(ROOT / "recipes" / f"{script}.py"), *overrides],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=timeout,
+    )
 
 
 @pytest.fixture(autouse=True)

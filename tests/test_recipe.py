@@ -1,12 +1,10 @@
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 
+from tests.conftest import run_recipe
 from torchrl_cmdp.analysis import Table
 from torchrl_cmdp.analysis.figures import main as figure_main
 from torchrl_cmdp.trainers.experiments import ConfigError, gridworld_experiment
@@ -16,15 +14,7 @@ CONFIG_DIR = str(ROOT / "recipes" / "config" / "gridworld")
 
 
 def _run(*overrides, cwd):
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    return subprocess.run(
-        [sys.executable, str(ROOT / "recipes" / "gridworld.py"), *overrides],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=300,
-    )
+    return run_recipe("gridworld", *overrides, cwd=cwd)
 
 
 def _cfg(*overrides):

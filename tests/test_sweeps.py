@@ -1,26 +1,16 @@
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
+from tests.conftest import run_recipe
 from torchrl_cmdp.analysis import Table
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _gridworld(*overrides, cwd):
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    return subprocess.run(
-        [sys.executable, str(ROOT / "recipes" / "gridworld.py"), *overrides],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=600,
-    )
+    return run_recipe("gridworld", *overrides, cwd=cwd)
 
 
 def test_joblib_multirun_resumes_and_redoes_incomplete_runs(tmp_path):
@@ -98,19 +88,8 @@ def test_sweep_configs_hold_the_seed_grids():
 
 def test_report_at_small_scale(tmp_path):
     out = tmp_path / "out"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "recipes" / "report.py"),
-            "scale=small",
-            f"root={tmp_path / 'runs'}",
-            f"hydra.run.dir={out}",
-        ],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=900,
-        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    proc = run_recipe(
+        "report", "scale=small", f"root={tmp_path / 'runs'}", f"hydra.run.dir={out}", cwd=tmp_path, timeout=900
     )
     assert proc.returncode == 0, proc.stderr
     report = (out / "report.md").read_text()

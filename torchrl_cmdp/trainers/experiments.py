@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping
+import sys
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +23,19 @@ log = logging.getLogger(__name__)
 
 class ConfigError(ValueError):
     """A configuration value is out of range or unknown; raised before any work starts."""
+
+
+def run_job(name: str, experiment: Callable[[Mapping[str, Any], Path], Any], cfg: Any) -> Any:
+    """The body of a Hydra recipe: set the threads, run ``experiment`` in the job's directory, and turn a
+    :class:`ConfigError` into a one-line message and a non-zero exit instead of a traceback."""
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import OmegaConf
+
+    try:
+        set_threads(cfg.threads)
+        return experiment(OmegaConf.to_container(cfg, resolve=True), Path(HydraConfig.get().runtime.output_dir))
+    except ConfigError as err:
+        sys.exit(f"{name}: invalid configuration: {err}")
 
 
 def set_threads(threads: int) -> None:

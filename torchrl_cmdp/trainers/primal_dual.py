@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Literal
 
 import torch
 from tensordict import TensorDict
-from tensordict.utils import NestedKey
 from tqdm.auto import tqdm
 
 from torchrl_cmdp.envs.tabular import TabularCMDP
@@ -55,12 +53,8 @@ class TabularPrimalDualTrainer(KeyedModule):
             ``d^{π_t}``, FMA-PG theory).
     """
 
-    @dataclass
-    class _AcceptedKeys:
-        probs: NestedKey = "probs"
-        q_value: NestedKey = "q_value"
-        advantage: NestedKey = "advantage"
-        state_weight: NestedKey = "state_weight"
+    #: the keys it writes for the primal update (those of :class:`PolicyUpdate`)
+    _AcceptedKeys = PolicyUpdate._AcceptedKeys
 
     def __init__(
         self,
