@@ -104,3 +104,33 @@ def test_report_at_small_scale(tmp_path):
         "figure4_ablation.png",
     ):
         assert figure in report and (out / figure).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_cartpole_sweep_configs_hold_the_seed_grids():
+    config_dir = str(ROOT / "recipes" / "config" / "cartpole")
+    with initialize_config_dir(config_dir=config_dir, version_base=None):
+        for algorithm, size in (("smdpo", 5 * 5 * 5 * 3 * 3), ("gda", 16), ("cbp", 8)):
+            cfg = compose(config_name="cartpole", overrides=[f"+sweep={algorithm}"], return_hydra_config=True)
+            assert cfg.algorithm.name == algorithm and cfg.hydra.mode.name == "MULTIRUN"
+            n = 1
+            for values in cfg.hydra.sweeper.params.values():
+                n *= len(str(values).split(","))
+            assert n == size
+
+
+def test_a_cartpole_sweep_point_runs_through_the_sweep_config(tmp_path):
+    sweep = tmp_path / "sweep"
+    proc = run_recipe(
+        "cartpole",
+        "+sweep=cbp",
+        "algorithm.alpha=50.0",
+        "iterations=2",
+        "trajectories=2",
+        "seeds=[1]",
+        "progress=false",
+        f"hydra.sweep.dir={sweep}",
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr
+    (run,) = [p for p in sweep.iterdir() if p.is_dir()]
+    assert "algorithm.alpha=50.0" in run.name and len(Table.read_csv(run / "metrics.csv")) == 2

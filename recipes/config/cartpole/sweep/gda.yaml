@@ -1,0 +1,16 @@
+# @package _global_
+# The seed's CartPole grid for GDA (SPEC §6).
+#   python recipes/cartpole.py +sweep=gda hydra/launcher=joblib
+defaults:
+  - override /algorithm: gda
+
+figure: false
+hydra:
+  mode: MULTIRUN
+  sweeper:
+    params:
+      algorithm.lambda_lr: 0.0001,0.001,0.01,0.1
+      algorithm.policy_lr: 0.0001,0.001,0.01,0.1
+  sweep:
+    dir: sweeps/cartpole/gda
+    subdir: ${hydra.job.override_dirname}
