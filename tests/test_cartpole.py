@@ -134,6 +134,25 @@ def test_tile_coder_features():
     assert across_actions < 0.5
 
 
+def test_tile_coder_equals_the_documented_hash_in_plain_integers():
+    # tiles3's tilings, then Horner's rule h <- (h*M + c + S) mod P over the coordinates and the action
+    M, P, S = 1_000_003, 2_147_483_629, 1 << 20
+    coder = TileCoder()
+    states = [[0.3, -0.2, 0.05, 1.1], [-2.39, 2.9, -0.2, -2.5], [0.0, 0.0, 0.0, 0.0]]
+    widths = [9.6, 6.0, 0.5, 6.0]
+    for state in states:
+        q = [math.floor(s * 4 / w * 8) for s, w in zip(state, widths, strict=True)]
+        for action in (0, 1):
+            expected = []
+            for t in range(8):
+                h = 0
+                for c in [(qi + t * (2 * i + 1)) // 8 for i, qi in enumerate(q)] + [action]:
+                    h = (h * M + c + S) % P
+                expected.append(t * 512 + (h * 2_654_435_761 % P) % 512)
+            got = coder(torch.tensor([state], dtype=torch.float64), torch.tensor([action]))
+            assert got.flatten().tolist() == expected
+
+
 def test_tile_coder_is_deterministic_across_processes():
     code = (
         "import torch; from torchrl_cmdp.transforms.tile_coding import TileCoder; "
@@ -251,6 +270,20 @@ def test_short_cartpole_runs(algorithm):
         assert table["return"][last].mean() > table["return"][first].mean() + 10
     again = CartPolePrimalDualTrainer(algorithm, [1, 2], trajectories=10, progress=False).train(6)
     assert np.array_equal(again["return"], table["return"])
+
+
+def test_smdpo_initial_policy_scale():
+    from torchrl_cmdp.modules import LinearSoftmaxPolicy
+
+    seeded = LinearSoftmaxPolicy.normal([3, 4], 100)
+    assert torch.equal(
+        seeded.weights[0], torch.randn(100, generator=torch.Generator().manual_seed(3), dtype=torch.float64)
+    )
+    assert torch.equal(LinearSoftmaxPolicy.normal([3], 100, std=0.5).weights, 0.5 * seeded.weights[:1])
+    uniform = CartPolePrimalDualTrainer("smdpo", [1], 5, {"init_std": 0.0}, progress=False)
+    assert not uniform.policy.weights.any()
+    with pytest.raises(ValueError, match=r"init_std must be in \[0.0, inf\), got \[-1.0\]"):
+        CartPolePrimalDualTrainer("smdpo", [1], 5, {"init_std": -1.0}, progress=False)
 
 
 def test_cartpole_recipe_writes_metrics_and_figure(tmp_path):

@@ -7,12 +7,15 @@ of the indices is the problem batch ``B`` (one parameter vector per problem).
 
 from __future__ import annotations
 
+import math
+
 import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
 from torchrl.modules import ProbabilisticActor
 
 from torchrl_cmdp.constraints import ConstraintSet
+from torchrl_cmdp.modules.memo import FeatureRowMemo
 from torchrl_cmdp.modules.policy_steps import kt_step, npg_step
 from torchrl_cmdp.transforms.tile_coding import TileCoder
 from torchrl_cmdp.utils import as_hyperparameter
@@ -35,9 +38,16 @@ class LinearSoftmaxPolicy(nn.Module):
         self.weights = nn.Parameter(weights.detach().clone())
 
     @classmethod
-    def normal(cls, seeds: list[int], n_features: int, dtype: torch.dtype = torch.float64) -> LinearSoftmaxPolicy:
-        """``θ₀ ~ N(0, 1)^d`` per problem, drawn from a generator seeded with its run seed (SPEC §5.1, §7)."""
-        rows = [torch.randn(n_features, generator=torch.Generator().manual_seed(int(s)), dtype=dtype) for s in seeds]
+    def normal(
+        cls, seeds: list[int], n_features: int, std: float = 1.0, dtype: torch.dtype = torch.float64
+    ) -> LinearSoftmaxPolicy:
+        """``θ₀ ~ N(0, std²)^d`` per problem, drawn from a generator seeded with its run seed (SPEC §5.1, §7).
+
+        ``std = 1`` is the seed's initialisation; ``std = 0`` gives ``θ₀ = 0``, the uniform policy.
+        """
+        std = float(as_hyperparameter(std, "init_std", low=0.0, low_inclusive=True))
+        gens = [torch.Generator().manual_seed(int(s)) for s in seeds]
+        rows = [std * torch.randn(n_features, generator=g, dtype=dtype) for g in gens]
         return cls(torch.stack(rows))
 
     def forward(self, tile_indices: torch.Tensor) -> torch.Tensor:
@@ -52,6 +62,11 @@ class ReplayedPolicy(nn.Module):
     * ``rule="npg"`` (GDA, SPEC §5.2): ``π_{k+1} ∝ π_k exp(α [Q_{L,k} − τ max(log π_k, −25)])``;
     * ``rule="kt"`` (CBP, SPEC §5.3): the KT coin-betting step on ``g = (Q_{L,k} − τ max(log π_k, −25)) / G_max``.
 
+    The policy at a state depends only on its active features, so the recursion state of every distinct
+    feature row met so far is kept in a :class:`~torchrl_cmdp.modules.memo.FeatureRowMemo` and advanced by one
+    step in :meth:`append_`; only rows never seen before are replayed from ``k = 0``. The outputs are the
+    replay's (the memo is exact; ``memo_capacity=0`` replays every query).
+
     Args:
         batch: number of problems ``B``.
         n_features: ``d``.
@@ -61,6 +76,7 @@ class ReplayedPolicy(nn.Module):
         lr: GDA's ``α_π`` (float or ``[B]``); unused by ``"kt"``.
         gradient_bound: CBP's ``G_max``; unused by ``"npg"``.
         entropy: ``τ`` (the seed: 5e-3).
+        memo_capacity: the most feature rows memoised (0: none).
     """
 
     def __init__(
@@ -73,15 +89,19 @@ class ReplayedPolicy(nn.Module):
         lr: float | torch.Tensor = 1.0,
         gradient_bound: float = 1.0,
         entropy: float = 5e-3,
+        memo_capacity: int = 1_000_000,
     ) -> None:
         super().__init__()
         if rule not in ("npg", "kt"):
             raise ValueError(f"rule must be 'npg' or 'kt', got {rule!r}.")
         self.rule, self.n_actions, self.constraints = rule, n_actions, constraints
         self.entropy = float(as_hyperparameter(entropy, "entropy (tau)", low=0.0, low_inclusive=True))
-        self.register_buffer("lr", as_hyperparameter(lr, "policy_lr (alpha_pi)"))
+        self.register_buffer("lr", as_hyperparameter(lr, "policy_lr (alpha_pi)").expand(batch).clone())
         self.gradient_bound = float(as_hyperparameter(gradient_bound, "gradient_bound (G_max)"))
         self.register_buffer("mixed_weights", torch.zeros(batch, n_features, 0, dtype=torch.float64))
+        self.memo_capacity = memo_capacity
+        self._memo: FeatureRowMemo | None = None
+        self._memo_steps = 0
 
     @property
     def n_steps(self) -> int:
@@ -92,38 +112,66 @@ class ReplayedPolicy(nn.Module):
         """Add ``(W_t[B, d, 1+K], λ_t[B, K])``: the policy becomes ``π_{t+1}``."""
         mixed = self.constraints.lagrangian(weights[..., 0], weights[..., 1:], multipliers)  # [B, d]
         self.mixed_weights = torch.cat([self.mixed_weights, mixed.unsqueeze(-1)], -1)
+        if self._memo is not None and self._memo_steps == self.n_steps - 1:
+            t = self.n_steps
+            self._memo.map_(lambda problem, rows, state: self._step(state, self._q(problem, rows, t - 1), t, problem))
+            self._memo_steps = t
 
-    def forward(self, tile_indices: torch.Tensor) -> torch.Tensor:
-        shape = (*tile_indices.shape[:-2], self.n_actions)
-        log_probs = torch.full(shape, -torch.log(torch.tensor(float(self.n_actions))).item(), dtype=torch.float64)
-        if self.n_steps == 0:
-            return log_probs
-        q_hist = gather_features(self.mixed_weights, tile_indices)  # [B, ..., A, t]
+    def _load_from_state_dict(self, *args, **kwargs) -> None:  # noqa: ANN002, ANN003
+        super()._load_from_state_dict(*args, **kwargs)
+        self._memo = None  # a new history: the memoised states no longer apply
+
+    # ------------------------------------------------------------------------------------------ the recursion
+    def _q(self, problem: torch.Tensor, rows: torch.Tensor, steps: int | slice) -> torch.Tensor:
+        """``Q_{L,k}`` of flat rows: ``problem[M]``, ``rows[M, A·T]`` → ``[M, A]`` (``[M, A, k]`` for a slice)."""
+        B, d, _ = self.mixed_weights.shape
+        columns = self.mixed_weights[..., steps].reshape(B * d, -1)
+        picked = columns.index_select(0, (rows + problem.unsqueeze(-1) * d).reshape(-1))
+        q = picked.reshape(rows.shape[0], self.n_actions, -1, picked.shape[-1]).sum(2)
+        return q if isinstance(steps, slice) else q.squeeze(-1)
+
+    def _initial_state(self, n: int) -> tuple[torch.Tensor, ...]:
+        log_uniform = torch.full((n, self.n_actions), -math.log(self.n_actions), dtype=torch.float64)
         if self.rule == "npg":
-            return self._replay_npg(log_probs, q_hist)
-        initial = log_probs.exp()
-        sum_grad, wealth, bet = torch.zeros_like(initial), torch.ones_like(initial), torch.ones_like(initial)
-        probs = initial
-        for k in range(self.n_steps):
-            probs = probs.clamp_min(1e-11)
-            q = q_hist[..., k] - self.entropy * probs.log().clamp_min(-25.0)
-            sum_grad, wealth, bet, probs = kt_step(
-                sum_grad, wealth, bet, q / self.gradient_bound, probs, k + 1, initial
-            )
-        return probs.log()
+            return (log_uniform,)
+        probs = log_uniform.exp()
+        return torch.zeros_like(probs), torch.ones_like(probs), torch.ones_like(probs), probs
 
-    def _decay_weights(self, lr: torch.Tensor, t: int) -> torch.Tensor:
+    def _step(
+        self, state: tuple[torch.Tensor, ...], q: torch.Tensor, step: int, problem: torch.Tensor
+    ) -> tuple[torch.Tensor, ...]:
+        """One step ``k → k + 1`` (``step = k + 1``) of the recursion for rows of ``problem`` given ``Q_{L,k}``."""
+        if self.rule == "npg":
+            return (npg_step(state[0], q, self.lr[problem], self.entropy),)
+        sum_grad, wealth, bet, probs = state
+        probs = probs.clamp_min(1e-11)
+        grad = (q - self.entropy * probs.log().clamp_min(-25.0)) / self.gradient_bound
+        uniform = torch.full_like(probs, 1.0 / self.n_actions)
+        return kt_step(sum_grad, wealth, bet, grad, probs, step, uniform)
+
+    def _replay(self, problem: torch.Tensor, rows: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """The recursion state after all ``t`` steps, from ``π_0`` (NPG in closed form where no clip binds)."""
+        q_hist = self._q(problem, rows, slice(None))  # [M, A, t]
+        state = self._initial_state(rows.shape[0])
+        if self.rule == "npg":
+            return (self._replay_npg(state[0], q_hist, problem),)
+        for k in range(self.n_steps):
+            state = self._step(state, q_hist[..., k], k + 1, problem)
+        return state
+
+    def _decay_weights(self, t: int) -> torch.Tensor:
         """``W[b, k, j] = α_b (1 − α_b τ)^{k−j}`` for ``j ≤ k`` (cached: it only changes when the history grows)."""
         cached = getattr(self, "_decay_cache", None)
-        if cached is not None and cached[0] == t and torch.equal(cached[1], lr):
+        if cached is not None and cached[0] == t and torch.equal(cached[1], self.lr):
             return cached[2]
+        lr = self.lr
         k = torch.arange(t, dtype=lr.dtype)
         gap = (k.view(-1, 1) - k.view(1, -1)).clamp_min(0)  # k − j
         weights = lr.view(-1, 1, 1) * torch.tril((1.0 - lr * self.entropy).view(-1, 1, 1) ** gap)
         self._decay_cache = (t, lr.clone(), weights)
         return weights
 
-    def _replay_npg(self, log_probs: torch.Tensor, q_hist: torch.Tensor) -> torch.Tensor:
+    def _replay_npg(self, log_probs: torch.Tensor, q_hist: torch.Tensor, problem: torch.Tensor) -> torch.Tensor:
         """The NPG recursion, in closed form where it is linear, step by step where the clips bind.
 
         While every ``log π_k ≥ −25`` neither clip acts and, up to a per-state constant that softmax ignores,
@@ -131,21 +179,55 @@ class ReplayedPolicy(nn.Module):
         decay weights ``α (1 − ατ)^{k−j}``. Rows where some intermediate ``log π_k`` falls below −25 are
         replayed with :func:`npg_step` exactly as the seed does.
         """
-        B, t = q_hist.shape[0], q_hist.shape[-1]
-        lr = self.lr.to(q_hist).expand(B)
-        weights = self._decay_weights(lr, t)
-        flat = q_hist.reshape(B, -1, t)
-        logits = (flat @ weights.transpose(1, 2)).reshape(q_hist.shape) + log_probs.unsqueeze(-1)  # after step k
+        M, A, t = q_hist.shape
+        weights = self._decay_weights(t)
+        logits = torch.empty_like(q_hist)
+        for b in problem.unique().tolist():
+            rows = (problem == b).nonzero().squeeze(-1)
+            logits[rows] = (q_hist[rows].reshape(-1, t) @ weights[b].T).reshape(-1, A, t)
+        logits = logits + log_probs.unsqueeze(-1)  # after step k
         intermediate = logits - torch.logsumexp(logits, -2, keepdim=True)  # log π_{k+1}
-        binding = (intermediate[..., :-1] < -25.0).flatten(-2).any(-1)  # [B, ...]: a clip would act
         out = intermediate[..., -1]
+        binding = (intermediate[..., :-1] < -25.0).flatten(-2).any(-1)  # [M]: a clip would act
         if binding.any():
-            rows = binding.nonzero(as_tuple=True)
-            exact, q_rows, lr_rows = log_probs[rows], q_hist[rows], lr[rows[0]]
-            for step in range(t):
-                exact = npg_step(exact, q_rows[..., step], lr_rows, self.entropy)
-            out = out.index_put(rows, exact)
+            rows = binding.nonzero().squeeze(-1)
+            exact = log_probs[rows]
+            for k in range(t):
+                (exact,) = self._step((exact,), q_hist[rows, :, k], k + 1, problem[rows])
+            out = out.index_put((rows,), exact)
         return out
+
+    def _log_probs(self, state: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        return state[0] if self.rule == "npg" else state[-1].log()
+
+    # ------------------------------------------------------------------------------------------------ query
+    def forward(self, tile_indices: torch.Tensor) -> torch.Tensor:
+        """``tile_indices[B, ..., A, T]`` → ``log π_t(·|s)`` ``[B, ..., A]``."""
+        *lead, A, T = tile_indices.shape
+        rows = tile_indices.reshape(-1, A * T)
+        if self.n_steps == 0:
+            return self._log_probs(self._initial_state(rows.shape[0])).reshape(*lead, A)
+        B = self.mixed_weights.shape[0]
+        if lead[0] != B:
+            raise ValueError(
+                f"tile_indices must lead with the problem batch {B}, got shape {list(tile_indices.shape)}."
+            )
+        problem = torch.arange(B).repeat_interleave(rows.shape[0] // B)
+        if self._memo is None or self._memo_steps != self.n_steps:
+            self._memo, self._memo_steps = FeatureRowMemo(A * T, self.memo_capacity), self.n_steps
+        slots = self._memo.lookup(problem, rows)
+        miss = slots < 0
+        if not miss.any():
+            return self._log_probs(self._memo.gather(slots)).reshape(*lead, A)
+        out = torch.empty(rows.shape[0], A, dtype=torch.float64)
+        hit = ~miss
+        if hit.any():
+            out[hit] = self._log_probs(self._memo.gather(slots[hit]))
+        keyed, inverse = torch.unique(torch.cat([problem[miss, None], rows[miss]], -1), dim=0, return_inverse=True)
+        state = self._replay(keyed[:, 0], keyed[:, 1:])
+        self._memo.insert(keyed[:, 0], keyed[:, 1:], state)
+        out[miss] = self._log_probs(state)[inverse]
+        return out.reshape(*lead, A)
 
 
 def make_linear_actor(

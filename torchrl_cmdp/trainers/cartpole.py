@@ -36,7 +36,7 @@ from torchrl_cmdp.utils import as_hyperparameter
 
 #: The seed's Table 3 (CartPole, linear policies) per algorithm.
 CARTPOLE_DEFAULTS: dict[str, dict[str, Any]] = {
-    "smdpo": {"policy_lr": 1.0, "lambda_lr": 10.0, "inner_steps": 10, "eta": 1.0},
+    "smdpo": {"policy_lr": 1.0, "lambda_lr": 10.0, "inner_steps": 10, "eta": 1.0, "init_std": 1.0},
     "gda": {"policy_lr": 0.001, "lambda_lr": 0.1, "entropy": 5e-3},
     "cbp": {"alpha": 50.0, "entropy": 5e-3, "faithful_cocob": True},
 }
@@ -106,7 +106,7 @@ class CartPolePrimalDualTrainer:
         d, A = self.coder.n_features, self.coder.n_actions
         batch = (B,)
         if algorithm == "smdpo":
-            self.policy = LinearSoftmaxPolicy.normal(seeds, d)
+            self.policy = LinearSoftmaxPolicy.normal(seeds, d, hp["init_std"])
             rule = ProjectedGradientDescent(hp["lambda_lr"])
             loss = SMDPOLoss(self._feature_actor(), eta=hp["eta"])
             self.policy_update = SMDPOPolicyUpdate(loss, hp["policy_lr"], hp["inner_steps"])

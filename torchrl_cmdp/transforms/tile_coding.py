@@ -64,6 +64,11 @@ class TileCoder(nn.Module):
         self.register_buffer("scale", tiles / widths)
         t = torch.arange(n_tilings).unsqueeze(-1)
         self.register_buffer("offsets", t * (2 * torch.arange(len(bounds)) + 1))  # [n_tilings, D]
+        # Horner's rule h ← (h·M + c + S) mod P over the D coordinates is Σ_i (c_i + S)·(M^{D−1−i} mod P) mod P;
+        # every term is < 2^52, so the sum is exact in int64 and one reduction suffices
+        powers = [pow(_MULTIPLIER, len(bounds) - 1 - i, _PRIME) for i in range(len(bounds))]
+        self.register_buffer("powers", torch.tensor(powers, dtype=torch.long))
+        self.register_buffer("block_starts", torch.arange(n_tilings) * self.block)
 
     @property
     def n_features(self) -> int:
@@ -72,9 +77,7 @@ class TileCoder(nn.Module):
     def forward(self, observation: torch.Tensor, action: torch.Tensor | None = None) -> torch.Tensor:
         q = torch.floor(observation.to(torch.float64) * self.scale * self.n_tilings).long()  # [..., D]
         coords = torch.div(q.unsqueeze(-2) + self.offsets, self.n_tilings, rounding_mode="floor")  # [..., T, D]
-        h = torch.zeros(coords.shape[:-1], dtype=torch.long, device=coords.device)
-        for i in range(coords.shape[-1]):
-            h = (h * _MULTIPLIER + coords[..., i] + _SHIFT) % _PRIME
+        h = ((coords + _SHIFT) * self.powers).sum(-1) % _PRIME  # [..., T]
         if action is None:
             actions = torch.arange(self.n_actions, device=h.device).view(*([1] * (h.ndim - 1)), -1, 1)
             h = h.unsqueeze(-2)  # [..., 1, T]
@@ -82,7 +85,7 @@ class TileCoder(nn.Module):
             actions = action.long().unsqueeze(-1)  # [..., 1]
         h = (h * _MULTIPLIER + actions + _SHIFT) % _PRIME
         h = (h * 2_654_435_761) % _PRIME  # final mix
-        return torch.arange(self.n_tilings, device=h.device) * self.block + h % self.block
+        return self.block_starts + h % self.block
 
 
 class TileCoding(Transform):

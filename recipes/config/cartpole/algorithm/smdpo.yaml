@@ -4,3 +4,4 @@ policy_lr: 1.0     # alpha_pi
 lambda_lr: 10.0    # alpha_lambda
 inner_steps: 10    # m: gradient steps reusing one batch
 eta: 1.0
+init_std: 1.0      # theta_0 ~ N(0, init_std^2): 1 is the seed's; 0 starts from the uniform policy (see README)
