@@ -286,6 +286,19 @@ def test_smdpo_initial_policy_scale():
         CartPolePrimalDualTrainer("smdpo", [1], 5, {"init_std": -1.0}, progress=False)
 
 
+@pytest.mark.parametrize(
+    ("algorithm", "overrides", "iterations"), [("gda", {}, 16), ("cbp", {}, 10), ("smdpo", {"init_std": 0.0}, 12)]
+)
+def test_shortened_table_3_runs_reach_the_level(algorithm, overrides, iterations):
+    # the end-to-end check (return >= 75 of 86.6, both CVs <= 0; full length in benchmarks/bench_cartpole.py)
+    # shortened: GDA and CBP get there within 16 and 10 iterations; sMDPO's return does, its angle CV later
+    table = CartPolePrimalDualTrainer(algorithm, [1, 2, 3, 4, 5], 50, overrides, progress=False).train(iterations)
+    end = table.where(table["iteration"] >= iterations - 3)
+    assert end["return"].mean() >= 75
+    if algorithm != "smdpo":
+        assert end["cv_0"].mean() <= 0 and end["cv_1"].mean() <= 0
+
+
 def test_cartpole_recipe_writes_metrics_and_figure(tmp_path):
     import os
     from pathlib import Path
