@@ -70,6 +70,7 @@ class CartPolePrimalDualTrainer:
         ridge: LSTDQ's ridge (0: minimum-norm least squares, the seed).
         max_multiplier: ``λ_max`` (the seed: 2U = 140).
         max_episode_steps: the horizon (200).
+        coder: the tile coder (default: the seed's 8 tilings × 4 tiles, 4096 features; SPEC §4).
     """
 
     def __init__(
@@ -84,6 +85,7 @@ class CartPolePrimalDualTrainer:
         ridge: float = 0.0,
         max_multiplier: float = 2 * CARTPOLE_DUAL_BOUND,
         max_episode_steps: int = 200,
+        coder: TileCoder | None = None,
         progress: bool = True,
     ) -> None:
         hp = cartpole_hyperparameters(algorithm, hyperparameters)
@@ -102,7 +104,7 @@ class CartPolePrimalDualTrainer:
         self.env = TransformedEnv(
             CartPoleCMDP(batch_size=(B, N), max_episode_steps=max_episode_steps, seed=seeds[0]), self.transform
         )
-        self.coder = TileCoder()
+        self.coder = coder if coder is not None else TileCoder()
         d, A = self.coder.n_features, self.coder.n_actions
         batch = (B,)
         if algorithm == "smdpo":

@@ -115,6 +115,7 @@ def cartpole_experiment(cfg: Mapping[str, Any], output_dir: str | Path) -> Table
     """Run the CartPole experiment described by ``cfg``; writes ``metrics.csv``, ``policy.pt``, ``complete.json``
     and ``figure.png`` (skipped, returning ``None``, when the directory already holds this run complete)."""
     from torchrl_cmdp.trainers.cartpole import CartPolePrimalDualTrainer
+    from torchrl_cmdp.transforms.tile_coding import TileCoder
 
     output_dir = Path(output_dir)
     store = RunStore(output_dir)
@@ -123,6 +124,10 @@ def cartpole_experiment(cfg: Mapping[str, Any], output_dir: str | Path) -> Table
     algorithm_cfg = dict(cfg["algorithm"])
     name = algorithm_cfg.pop("name")
     try:
+        tiles = dict(cfg.get("tile_coding") or {})
+        coder = TileCoder(
+            n_tilings=tiles.get("tilings", 8), tiles=tiles.get("tiles", 4), table_size=tiles.get("table_size", 4096)
+        )
         trainer = CartPolePrimalDualTrainer(
             name,
             list(cfg["seeds"]),
@@ -132,6 +137,7 @@ def cartpole_experiment(cfg: Mapping[str, Any], output_dir: str | Path) -> Table
             constraint_form=cfg.get("constraint_form", "utility"),
             ridge=cfg.get("ridge", 0.0),
             max_multiplier=cfg.get("max_multiplier", 140.0),
+            coder=coder,
             progress=bool(cfg.get("progress", True)),
         )
         iterations = cfg.get("iterations", 150)

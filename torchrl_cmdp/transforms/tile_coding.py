@@ -52,8 +52,14 @@ class TileCoder(nn.Module):
         table_size: int = 4096,
     ) -> None:
         super().__init__()
-        if n_tilings < 1 or tiles < 1 or n_actions < 1:
-            raise ValueError("n_tilings, tiles and n_actions must be >= 1.")
+        for name, value in (
+            ("n_tilings", n_tilings),
+            ("tiles", tiles),
+            ("n_actions", n_actions),
+            ("table_size", table_size),
+        ):
+            if int(value) != value or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value}.")
         if table_size % n_tilings:
             raise ValueError(f"table_size ({table_size}) must be a multiple of n_tilings ({n_tilings}).")
         widths = torch.tensor([high - low for low, high in bounds], dtype=torch.float64)
