@@ -8,6 +8,7 @@ of the indices is the problem batch ``B`` (one parameter vector per problem).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import torch
 from tensordict.nn import TensorDictModule, TensorDictSequential
@@ -117,7 +118,7 @@ class ReplayedPolicy(nn.Module):
             self._memo.map_(lambda problem, rows, state: self._step(state, self._q(problem, rows, t - 1), t, problem))
             self._memo_steps = t
 
-    def _load_from_state_dict(self, *args, **kwargs) -> None:  # noqa: ANN002, ANN003
+    def _load_from_state_dict(self, *args: Any, **kwargs: Any) -> None:
         super()._load_from_state_dict(*args, **kwargs)
         self._memo = None  # a new history: the memoised states no longer apply
 
