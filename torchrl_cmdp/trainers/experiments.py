@@ -124,10 +124,7 @@ def cartpole_experiment(cfg: Mapping[str, Any], output_dir: str | Path) -> Table
     algorithm_cfg = dict(cfg["algorithm"])
     name = algorithm_cfg.pop("name")
     try:
-        tiles = dict(cfg.get("tile_coding") or {})
-        coder = TileCoder(
-            n_tilings=tiles.get("tilings", 8), tiles=tiles.get("tiles", 4), table_size=tiles.get("table_size", 4096)
-        )
+        coder = TileCoder(**dict(cfg.get("tile_coding") or {}))
         trainer = CartPolePrimalDualTrainer(
             name,
             list(cfg["seeds"]),

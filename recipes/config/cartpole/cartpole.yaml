@@ -11,8 +11,8 @@ gamma: 0.99
 constraint_form: utility  # utility: the seed's J_c >= b = [79, 80] | cost: indicator costs, J <= d = [7.6, 6.6]
 ridge: 0.0                # LSTDQ ridge; 0: minimum-norm least squares (the seed)
 max_multiplier: 140.0     # lambda_max = 2U with the seed's U = 70
-tile_coding:              # SPEC §4: tiles3's tilings, hashed into table_size features (a multiple of tilings)
-  tilings: 8
+tile_coding:              # SPEC §4: tiles3's tilings, hashed into table_size features (a multiple of n_tilings)
+  n_tilings: 8
   tiles: 4                # per dimension
   table_size: 4096
 threads: 2                # torch intra-op threads (TORCHRL_NOTES §9)
