@@ -359,6 +359,8 @@ def test_tile_coding_is_configurable_and_checked(tmp_path):
         cartpole_experiment(_cartpole_cfg(*base, "tile_coding.table_size=100"), tmp_path / "bad")
     with pytest.raises(ConfigError, match=r"tiles must be an integer >= 1, got 0"):
         cartpole_experiment(_cartpole_cfg(*base, "tile_coding.tiles=0"), tmp_path / "bad")
+    with pytest.raises(ConfigError, match=r"unknown tile_coding key\(s\) \['tilings'\]; accepted: n_tilings"):
+        cartpole_experiment(_cartpole_cfg(*base, "+tile_coding.tilings=4"), tmp_path / "bad")
     assert not (tmp_path / "bad").exists()
     table = cartpole_experiment(_cartpole_cfg(*base, "tile_coding.n_tilings=4", "tile_coding.table_size=512"), tmp_path)
     assert len(table) == 2 and len(Table.read_csv(tmp_path / "metrics.csv")) == 2

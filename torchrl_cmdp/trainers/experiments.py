@@ -124,7 +124,11 @@ def cartpole_experiment(cfg: Mapping[str, Any], output_dir: str | Path) -> Table
     algorithm_cfg = dict(cfg["algorithm"])
     name = algorithm_cfg.pop("name")
     try:
-        coder = TileCoder(**dict(cfg.get("tile_coding") or {}))
+        tile_coding = dict(cfg.get("tile_coding") or {})
+        unknown = set(tile_coding) - {"n_tilings", "tiles", "table_size"}
+        if unknown:
+            raise ValueError(f"unknown tile_coding key(s) {sorted(unknown)}; accepted: n_tilings, tiles, table_size.")
+        coder = TileCoder(**tile_coding)
         trainer = CartPolePrimalDualTrainer(
             name,
             list(cfg["seeds"]),
