@@ -22,6 +22,15 @@ def run_recipe(script: str, *overrides: str, cwd, timeout: int = 600) -> subproc
     )
 
 
+def compose_recipe(recipe: str, *overrides: str) -> dict:
+    """``recipes/config/<recipe>/<recipe>.yaml`` composed with Hydra ``overrides``, as a resolved plain dict."""
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    with initialize_config_dir(config_dir=str(ROOT / "recipes" / "config" / recipe), version_base=None):
+        return OmegaConf.to_container(compose(config_name=recipe, overrides=list(overrides)), resolve=True)
+
+
 @pytest.fixture(autouse=True)
 def _one_thread():
     """Deterministic, non-oversubscribed torch on the 2-core CI machines (TORCHRL_NOTES §9)."""

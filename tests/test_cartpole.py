@@ -10,6 +10,7 @@ import torch
 from torchrl.envs import GymEnv, RewardSum, SerialEnv, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
+from tests.conftest import compose_recipe
 from torchrl_cmdp.envs.cartpole import CartPoleCMDP, cartpole_dynamics
 from torchrl_cmdp.estimators.lstdq import LSTDQEstimator
 from torchrl_cmdp.modules import ReplayedPolicy, gather_features
@@ -339,30 +340,20 @@ def test_cartpole_recipe_writes_metrics_and_figure(tmp_path):
     assert "Traceback" not in bad.stderr
 
 
-def _cartpole_cfg(*overrides):
-    from pathlib import Path
-
-    from hydra import compose, initialize_config_dir
-    from omegaconf import OmegaConf
-
-    config_dir = str(Path(__file__).resolve().parents[1] / "recipes" / "config" / "cartpole")
-    with initialize_config_dir(config_dir=config_dir, version_base=None):
-        return OmegaConf.to_container(compose(config_name="cartpole", overrides=list(overrides)))
-
-
 def test_tile_coding_is_configurable_and_checked(tmp_path):
     from torchrl_cmdp.analysis import Table
     from torchrl_cmdp.trainers.experiments import ConfigError, cartpole_experiment
 
     base = ("algorithm=gda", "iterations=2", "trajectories=2", "seeds=[1]", "progress=false", "figure=false")
     with pytest.raises(ConfigError, match=r"table_size \(100\) must be a multiple of n_tilings \(8\)"):
-        cartpole_experiment(_cartpole_cfg(*base, "tile_coding.table_size=100"), tmp_path / "bad")
+        cartpole_experiment(compose_recipe("cartpole", *base, "tile_coding.table_size=100"), tmp_path / "bad")
     with pytest.raises(ConfigError, match=r"tiles must be an integer >= 1, got 0"):
-        cartpole_experiment(_cartpole_cfg(*base, "tile_coding.tiles=0"), tmp_path / "bad")
+        cartpole_experiment(compose_recipe("cartpole", *base, "tile_coding.tiles=0"), tmp_path / "bad")
     with pytest.raises(ConfigError, match=r"unknown tile_coding key\(s\) \['tilings'\]; accepted: n_tilings"):
-        cartpole_experiment(_cartpole_cfg(*base, "+tile_coding.tilings=4"), tmp_path / "bad")
+        cartpole_experiment(compose_recipe("cartpole", *base, "+tile_coding.tilings=4"), tmp_path / "bad")
     assert not (tmp_path / "bad").exists()
-    table = cartpole_experiment(_cartpole_cfg(*base, "tile_coding.n_tilings=4", "tile_coding.table_size=512"), tmp_path)
+    small = compose_recipe("cartpole", *base, "tile_coding.n_tilings=4", "tile_coding.table_size=512")
+    table = cartpole_experiment(small, tmp_path)
     assert len(table) == 2 and len(Table.read_csv(tmp_path / "metrics.csv")) == 2
     policy = torch.load(tmp_path / "policy.pt")["policy"]
     assert policy["mixed_weights"].shape == (1, 512, 2)
@@ -372,7 +363,7 @@ def test_tile_coding_is_configurable_and_checked(tmp_path):
 def test_cartpole_config_defaults_are_table_3(algorithm):
     from torchrl_cmdp.trainers.cartpole import CARTPOLE_DEFAULTS
 
-    cfg = _cartpole_cfg(f"algorithm={algorithm}")
+    cfg = compose_recipe("cartpole", f"algorithm={algorithm}")
     assert {k: v for k, v in cfg["algorithm"].items() if k != "name"} == CARTPOLE_DEFAULTS[algorithm]
 
 

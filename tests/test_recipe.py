@@ -1,16 +1,10 @@
-from pathlib import Path
-
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
 
-from tests.conftest import run_recipe
+from tests.conftest import compose_recipe, run_recipe
 from torchrl_cmdp.analysis import Table
 from torchrl_cmdp.analysis.figures import main as figure_main
 from torchrl_cmdp.trainers.experiments import ConfigError, gridworld_experiment
-
-ROOT = Path(__file__).resolve().parents[1]
-CONFIG_DIR = str(ROOT / "recipes" / "config" / "gridworld")
 
 
 def _run(*overrides, cwd):
@@ -18,11 +12,7 @@ def _run(*overrides, cwd):
 
 
 def _cfg(*overrides):
-    from omegaconf import OmegaConf
-
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base=None):
-        cfg = compose(config_name="gridworld", overrides=[*overrides, "progress=false"])
-    return OmegaConf.to_container(cfg, resolve=True)
+    return compose_recipe("gridworld", *overrides, "progress=false")
 
 
 def test_hydra_app_writes_a_tidy_run_directory(tmp_path):
