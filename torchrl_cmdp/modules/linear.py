@@ -100,6 +100,7 @@ class ReplayedPolicy(nn.Module):
         self.register_buffer("lr", as_hyperparameter(lr, "policy_lr (alpha_pi)").expand(batch).clone())
         self.gradient_bound = float(as_hyperparameter(gradient_bound, "gradient_bound (G_max)"))
         self.register_buffer("mixed_weights", torch.zeros(batch, n_features, 0, dtype=torch.float64))
+        self._uniform = torch.full((n_actions,), 1.0 / n_actions, dtype=torch.float64)  # π_0, broadcast per row
         self.memo_capacity = memo_capacity
         self._memo: FeatureRowMemo | None = None
         self._memo_steps = 0
@@ -147,8 +148,7 @@ class ReplayedPolicy(nn.Module):
         sum_grad, wealth, bet, probs = state
         probs = probs.clamp_min(1e-11)
         grad = (q - self.entropy * probs.log().clamp_min(-25.0)) / self.gradient_bound
-        uniform = torch.full_like(probs, 1.0 / self.n_actions)
-        return kt_step(sum_grad, wealth, bet, grad, probs, step, uniform)
+        return kt_step(sum_grad, wealth, bet, grad, probs, step, self._uniform)
 
     def _replay(self, problem: torch.Tensor, rows: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """The recursion state after all ``t`` steps, from ``π_0`` (NPG in closed form where no clip binds)."""
