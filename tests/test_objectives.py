@@ -36,7 +36,7 @@ def test_smdpo_closed_form_gradient_equals_autograd_of_the_loss():
     lr = torch.tensor([0.1, 1.0, 0.3], dtype=torch.float64)
     fast, slow = TabularSoftmaxPolicy(logits), TabularSoftmaxPolicy(logits)
     TabularSMDPOUpdate(fast, eta, lr, inner_steps=7)(_td(probs, q, adv, weight))
-    loss = SMDPOLoss(make_tabular_actor(slow), eta)
+    loss = SMDPOLoss(make_tabular_actor(slow), eta, reduction="sum")
     SMDPOPolicyUpdate(loss, lr, inner_steps=7)(tabular_surrogate_samples(probs, adv, weight))
     assert torch.allclose(fast.probs(), slow.probs(), atol=1e-12)
 
@@ -44,7 +44,7 @@ def test_smdpo_closed_form_gradient_equals_autograd_of_the_loss():
 def test_smdpo_loss_vanishes_at_the_current_policy_and_its_gradient_is_w_pi_A():
     logits, probs, _, adv, weight = _problem(1)
     policy = TabularSoftmaxPolicy(logits)
-    loss = SMDPOLoss(make_tabular_actor(policy), eta=2.0)
+    loss = SMDPOLoss(make_tabular_actor(policy), eta=2.0, reduction="sum")
     out = loss(tabular_surrogate_samples(probs, adv, weight))
     assert out["loss_objective"].item() == pytest.approx(0.0, abs=1e-12)
     assert out["surrogate"].shape == (B,) or out["surrogate"].shape == ()

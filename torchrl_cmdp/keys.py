@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torch import nn
 
@@ -30,3 +31,38 @@ class KeyedModule(nn.Module):
     @property
     def in_keys(self) -> list[NestedKey]:
         return [getattr(self.tensor_keys, f) for f in self._AcceptedKeys.__dataclass_fields__]
+
+
+class KeyedTensorDictModule(TensorDictModuleBase):
+    """A ``TensorDictModuleBase`` whose keys are declared in ``_AcceptedKeys`` and renamed with :meth:`set_keys`.
+
+    The fields named in ``_output_fields`` are what it writes (``out_keys``); every other field is read
+    (``in_keys``), so the two lists never overlap.
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        pass
+
+    _output_fields: tuple[str, ...] = ()
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.tensor_keys = self._AcceptedKeys()
+
+    def set_keys(self, **kwargs: NestedKey | None) -> None:
+        """Rename keys, e.g. ``module.set_keys(advantage="reward_advantage")``; ``None`` restores the default."""
+        fields = self._AcceptedKeys.__dataclass_fields__
+        for name, value in kwargs.items():
+            if name not in fields:
+                raise ValueError(f"{name} is not an accepted tensordict key. Accepted keys are: {list(fields)}.")
+            setattr(self.tensor_keys, name, getattr(self._AcceptedKeys(), name) if value is None else value)
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        fields = self._AcceptedKeys.__dataclass_fields__
+        return [getattr(self.tensor_keys, f) for f in fields if f not in self._output_fields]
+
+    @property
+    def out_keys(self) -> list[NestedKey]:
+        return [getattr(self.tensor_keys, f) for f in self._output_fields]

@@ -39,3 +39,26 @@ def as_hyperparameter(
         offending = list(dict.fromkeys(t[bad].flatten().tolist()))[:5]
         raise ValueError(f"{name} must be in {lb}{low}, {high}{rb}, got {offending}.")
     return t
+
+
+def check_count(value: object, name: str, minimum: int = 1) -> int:
+    """An integer ``≥ minimum`` (counts, sizes, horizons); anything else raises a ``ValueError`` naming ``name``."""
+    try:
+        ok = not isinstance(value, bool) and float(value) == int(value) and int(value) >= minimum  # type: ignore[arg-type]
+    except (TypeError, ValueError, OverflowError):
+        ok = False
+    if not ok:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}.")
+    return int(value)  # type: ignore[arg-type]
+
+
+def check_seeds(seeds: object, name: str = "seeds") -> list[int]:
+    """A non-empty list of distinct non-negative integer run numbers."""
+    if isinstance(seeds, (str, bytes)) or not hasattr(seeds, "__iter__"):
+        raise ValueError(f"{name} must be a list of integers, got {seeds!r}.")
+    values = [check_count(s, name, minimum=0) for s in seeds]  # type: ignore[union-attr]
+    if not values:
+        raise ValueError(f"{name} must be a non-empty list of integers.")
+    if len(set(values)) != len(values):
+        raise ValueError(f"{name} must be distinct, got {values}.")
+    return values

@@ -20,7 +20,26 @@ from torchrl_cmdp.analysis.tables import Table
 
 #: Columns that are not hyperparameters.
 _RESERVED = {"algorithm", "estimator", "gamma", "seed", "iteration"}
-_METRIC_PREFIXES = ("og", "cv", "lam", "j_r", "j_c", "return", "episode_length")
+_METRIC_PREFIXES = (
+    "og",
+    "cv",
+    "lam",
+    "j_r",
+    "j_c",
+    "return",
+    "episode_length",
+    "episode_return",
+    "episode_cost",
+    "episodes",
+    "frames",
+    "cost_estimate",
+    "entropy",
+    "seconds",
+    "loss",
+    "kl_approx",
+    "epochs_run",
+    "env",
+)
 _COLORS = {"smdpo": "tab:blue", "gda": "tab:orange", "cbp": "tab:green"}
 
 
@@ -160,6 +179,36 @@ def cartpole_figure(tables: Sequence[Table], out: str | Path) -> Path:
             ax.axhline(0.0, color="black", linewidth=0.6, linestyle="--")
         ax.set_title(title)
         ax.set_xlabel("iteration")
+        ax.grid(alpha=0.3)
+    return _save(fig, axes, out)
+
+
+def learning_curves(paths: str | Path | Sequence[str | Path], out: str | Path, budgets: Sequence[float]) -> Path:
+    """Neural runs: return, episode return, each episode cost (its budget dashed) and λ against env steps;
+    mean ± 95% CI over seeds, one line per algorithm."""
+    plt = _pyplot()
+    paths = [paths] if isinstance(paths, (str, Path)) else list(paths)
+    table = Table.concat([Table.read_csv(p) for p in paths])
+    K = len(budgets)
+    panels = [("return", "discounted return"), ("episode_return", "episode return")]
+    panels += [(f"episode_cost_{k}", f"episode cost {k}") for k in range(K)]
+    panels += [(f"lam_{k}", f"λ_{k}") for k in range(K)]
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 3.2), squeeze=False)
+    frames_per_iteration = {
+        str(a): float(np.max(table.where(table["algorithm"].astype(str) == str(a))["frames"]))
+        / (1 + float(np.max(table.where(table["algorithm"].astype(str) == str(a))["iteration"])))
+        for a in np.unique(table["algorithm"].astype(str))
+    }
+    for ax, (metric, title) in zip(axes[0], panels, strict=True):
+        for (_, label), (it, mean, half) in curves(table, metric, facet="").items():
+            algorithm = label.split(",")[0]
+            steps = (it + 1) * frames_per_iteration[algorithm]
+            ax.plot(steps, mean, label=label)
+            ax.fill_between(steps, mean - half, mean + half, alpha=0.2)
+        if metric.startswith("episode_cost_"):
+            ax.axhline(budgets[int(metric.rsplit("_", 1)[1])], color="black", linewidth=0.8, linestyle="--")
+        ax.set_title(title)
+        ax.set_xlabel("env steps (all seeds)")
         ax.grid(alpha=0.3)
     return _save(fig, axes, out)
 

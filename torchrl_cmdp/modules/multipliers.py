@@ -8,18 +8,25 @@ gradient it sees is ``∂L/∂λ = slack``. An update rule maps ``(λ_t, slack_t
 
 from __future__ import annotations
 
+import copy
+from collections.abc import Callable
+from typing import Any
+
 import torch
 from torch import nn
 
 from torchrl_cmdp.constraints import ConstraintSet
 from torchrl_cmdp.envs.tabular import TabularCMDP
-from torchrl_cmdp.utils import as_hyperparameter, expand_right
+from torchrl_cmdp.utils import as_hyperparameter, check_count, expand_right
 
 
 class MultiplierUpdateRule(nn.Module):
-    """Base class: ``forward(multipliers, slack) -> unprojected new multipliers`` (both ``[*B, K]``)."""
+    """Base class: ``forward(multipliers, slack) -> unprojected new multipliers`` (both ``[*B, K]``).
 
-    def reset_state(self, initial: torch.Tensor) -> None:  # noqa: B027 - optional hook
+    Every piece of state a rule keeps is a buffer or in its extra state, so ``state_dict()`` resumes it exactly.
+    """
+
+    def reset_state(self, initial: torch.Tensor, constraints: ConstraintSet | None = None) -> None:  # noqa: B027
         """(Re)create any per-coordinate state for multipliers starting at ``initial`` (``[*B, K]``)."""
 
     def forward(self, multipliers: torch.Tensor, slack: torch.Tensor) -> torch.Tensor:
@@ -63,7 +70,7 @@ class COCOB(MultiplierUpdateRule):
         for name in ("max_grad", "sum_abs_grad", "sum_grad", "reward", "initial"):
             self.register_buffer(name, torch.zeros(0))
 
-    def reset_state(self, initial: torch.Tensor) -> None:
+    def reset_state(self, initial: torch.Tensor, constraints: ConstraintSet | None = None) -> None:
         for name in ("max_grad", "sum_abs_grad", "sum_grad", "reward"):
             setattr(self, name, torch.zeros_like(initial))
         self.initial = initial.clone()
@@ -82,13 +89,113 @@ class COCOB(MultiplierUpdateRule):
         return self.initial + beta * (L + self.reward)
 
 
+class PIDLagrangian(MultiplierUpdateRule):
+    """PID control of ``λ`` (Stooke, Achiam & Abbeel 2020; OmniSafe's ``PIDLagrangian``; docs/algorithms.md §dual).
+
+    With the error ``δ = Ĉ − d = −slack`` and the cost-form value ``Ĉ = d − slack`` (a utility ``J ≥ b`` reads
+    ``Ĉ = −J``, ``d = −b``), each step::
+
+        I ← max(0, I + k_i δ);   P ← a_p P + (1 − a_p) δ;   D_ema ← a_d D_ema + (1 − a_d) Ĉ
+        D = max(0, D_ema − D_ema[oldest of the last d_delay])
+        λ = max(0, k_p P + I + k_d D)       (then projected onto [0, λ_max] by the multiplier)
+
+    The history starts as ``[0]`` and holds at most ``d_delay`` values, as OmniSafe's deque; ``I₀`` is the
+    multiplier's initial value (OmniSafe: 0.001). Defaults are OmniSafe's CPPOPID ones.
+    """
+
+    def __init__(
+        self,
+        k_p: float = 0.1,
+        k_i: float = 0.01,
+        k_d: float = 0.01,
+        d_delay: int = 10,
+        p_ema: float = 0.95,
+        d_ema: float = 0.95,
+    ) -> None:
+        super().__init__()
+        for name, value in (("k_p", k_p), ("k_i", k_i), ("k_d", k_d)):
+            self.register_buffer(name, as_hyperparameter(value, name, low_inclusive=True))
+        for name, value in (("p_ema", p_ema), ("d_ema", d_ema)):
+            self.register_buffer(name, as_hyperparameter(value, name, high=1.0, low_inclusive=True))
+        self.d_delay = check_count(d_delay, "d_delay")
+        for name in ("integral", "p_value", "d_value", "history", "filled", "cost_threshold"):
+            self.register_buffer(name, torch.zeros(0))
+
+    def reset_state(self, initial: torch.Tensor, constraints: ConstraintSet | None = None) -> None:
+        if constraints is None:
+            raise ValueError("PIDLagrangian needs the constraints (it is given them by LagrangeMultiplier).")
+        self.integral = initial.clone()
+        self.p_value = torch.zeros_like(initial)
+        self.d_value = torch.zeros_like(initial)
+        self.history = torch.zeros(self.d_delay, *initial.shape, dtype=initial.dtype)
+        self.filled = torch.ones((), dtype=torch.long)
+        self.cost_threshold = constraints.as_cost().thresholds(initial).clone()
+
+    def forward(self, multipliers: torch.Tensor, slack: torch.Tensor) -> torch.Tensor:
+        delta = -slack
+        cost = self.cost_threshold.to(slack) - slack
+        k_p, k_i, k_d, a_p, a_d = (b.to(slack) for b in (self.k_p, self.k_i, self.k_d, self.p_ema, self.d_ema))
+        self.integral = (self.integral + k_i * delta).clamp_min(0.0)
+        self.p_value = a_p * self.p_value + (1 - a_p) * delta
+        self.d_value = a_d * self.d_value + (1 - a_d) * cost
+        derivative = (self.d_value - self.history[0]).clamp_min(0.0)
+        n = int(self.filled)
+        if n < self.d_delay:
+            self.history[n] = self.d_value
+            self.filled = self.filled + 1
+        else:
+            self.history = torch.cat([self.history[1:], self.d_value.unsqueeze(0)])
+        return (k_p * self.p_value + self.integral + k_d * derivative).clamp_min(0.0)
+
+
+class OptimizerRule(MultiplierUpdateRule):
+    """Drives ``λ`` with any ``torch.optim`` optimiser on the loss ``λ · slack`` (``= −λ·(Ĉ − d)`` for a cost):
+    OmniSafe's ``Lagrange`` uses Adam with lr 0.035 (docs/algorithms.md §dual).
+
+    The optimiser sees ``λ`` as played (after projection), so its gradient is ``slack``; its state (Adam's
+    moments, step count) is in ``state_dict()``.
+
+    Args:
+        optimizer: a factory ``params -> torch.optim.Optimizer`` (e.g. ``functools.partial(torch.optim.Adam,
+            lr=0.035)``); default Adam with lr 0.035.
+    """
+
+    def __init__(self, optimizer: Callable[[list[torch.Tensor]], torch.optim.Optimizer] | None = None) -> None:
+        super().__init__()
+        self.make_optimizer = optimizer if optimizer is not None else _default_lambda_optimizer
+        self.register_buffer("parameter", torch.zeros(0))
+        self.optimizer = self.make_optimizer([self.parameter])
+
+    def reset_state(self, initial: torch.Tensor, constraints: ConstraintSet | None = None) -> None:
+        self.parameter = initial.clone()
+        self.optimizer = self.make_optimizer([self.parameter])
+
+    def forward(self, multipliers: torch.Tensor, slack: torch.Tensor) -> torch.Tensor:
+        self.parameter.copy_(multipliers)
+        self.parameter.grad = slack.to(self.parameter).clone()
+        self.optimizer.step()
+        self.parameter.grad = None
+        return self.parameter.clone()
+
+    def get_extra_state(self) -> Any:  # copies: an optimiser's state_dict holds its live moment tensors
+        return {"optimizer": copy.deepcopy(self.optimizer.state_dict())}
+
+    def set_extra_state(self, state: Any) -> None:
+        self.optimizer = self.make_optimizer([self.parameter])
+        self.optimizer.load_state_dict(copy.deepcopy(state["optimizer"]))
+
+
+def _default_lambda_optimizer(params: list[torch.Tensor]) -> torch.optim.Optimizer:
+    return torch.optim.Adam(params, lr=0.035)
+
+
 class LagrangeMultiplier(nn.Module):
     """A vector of Lagrange multipliers ``λ[*B, K]`` projected onto ``[0, λ_max]`` after every update.
 
     Args:
         constraints: the declared constraints (``K = len(constraints)``).
         rule: the update rule (:class:`ProjectedGradientDescent` or :class:`COCOB`).
-        max_value: ``λ_max`` (float or ``[K]``); the seed uses ``2U`` (see :meth:`from_model`).
+        max_value: ``λ_max`` (float or ``[K]``, ``math.inf`` allowed); the paper uses ``2U`` (:meth:`from_model`).
         batch_shape: the batch of independent problems ``B``.
         init: ``λ₀`` (the seed: 1).
 
@@ -107,7 +214,7 @@ class LagrangeMultiplier(nn.Module):
         super().__init__()
         self.constraints = constraints
         K = len(constraints)
-        max_value = as_hyperparameter(max_value, "max_value (lambda_max)", dtype=dtype)
+        max_value = as_hyperparameter(max_value, "max_value (lambda_max)", dtype=dtype, high_inclusive=True)
         if max_value.ndim > 1 or max_value.numel() not in (1, K):
             raise ValueError(f"max_value must be a float or have {K} entries, got shape {tuple(max_value.shape)}.")
         max_value = max_value.expand(K).clone()
@@ -117,7 +224,7 @@ class LagrangeMultiplier(nn.Module):
         self.register_buffer("max_value", max_value)
         self.register_buffer("value", init_t)
         self.rule = rule
-        rule.reset_state(init_t)
+        rule.reset_state(init_t, constraints)
 
     @classmethod
     def from_model(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
@@ -33,3 +34,8 @@ class PolicyUpdate(KeyedModule):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         raise NotImplementedError
+
+
+def total_loss(losses: TensorDictBase) -> torch.Tensor:
+    """The sum of a loss TensorDict's ``loss_*`` entries (TorchRL's convention for what to back-propagate)."""
+    return sum(value for key, value in losses.items() if isinstance(key, str) and key.startswith("loss_"))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
@@ -14,23 +15,33 @@ from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy, tabular_softmax
 from torchrl_cmdp.objectives.common import PolicyUpdate
 from torchrl_cmdp.utils import as_hyperparameter, expand_right
 
+Reduction = Literal["mean", "sum", "none"]
+KLEstimator = Literal["log_ratio", "ratio"]
+
 
 class SMDPOLoss(LossModule):
-    """The sMDPO surrogate over weighted samples ``i`` of the current policy ``π_t``:
+    """The sMDPO surrogate over weighted samples ``i`` of the current policy ``π_t`` (docs/algorithms.md §sMDPO):
 
-    ``ℓ_t(ω) = Σ_i w_i · (A_L(s_i, a_i) + 1/η) · log(π_ω(a_i|s_i) / π_t(a_i|s_i))``  (SPEC §5.1)
+    ``ℓ_t(ω) = Σ_i w_i · [A_L(s_i, a_i) · ℓ_i(ω) − (1/η) · k_i(ω)]``,  ``ℓ_i = log π_ω(a_i|s_i) − log π_t(a_i|s_i)``
 
-    and ``loss_objective = −Σ_problems ℓ_t`` (independent problems sum, so each gets its own gradient).
+    with the KL term ``k_i`` estimated by ``−ℓ_i`` (``kl_estimator="log_ratio"``, the paper's
+    ``(A_L + 1/η)·ℓ`` form) or by ``(r_i − 1) − ℓ_i`` with ``r_i = exp(ℓ_i)`` (``"ratio"``: non-negative per
+    sample and of lower variance, SPMA); both have expectation ``KL(π_t ‖ π_ω)`` under ``π_t``.
+    ``loss_objective = −Σ_problems ℓ_t``: independent problems (the leading dims, the shape of ``eta``) sum, so
+    each gets its own gradient.
 
-    * Tabular (expectation form): the samples are all ``(s, a)`` with ``w = w(s) π_t(a|s)``
-      (see :func:`tabular_surrogate_samples`); ``w(s)`` is ρ (the seed) or ``d^{π_t}``.
-    * Sample form (CartPole): the ``N`` collected transitions with ``w_i = 1/N``.
-
-    The input TensorDict has batch ``[*B, *N]`` where ``B`` (the shape of ``eta``) indexes independent problems.
+    * Tabular (expectation form): every ``(s, a)`` with ``w = w(s) π_t(a|s)`` (:func:`tabular_surrogate_samples`).
+    * Sample form: collected transitions (``w_i = 1`` and ``reduction="mean"``, or ``w_i = 1/N`` and ``"sum"``).
 
     Args:
-        actor_network: a probabilistic actor (``get_dist``) for ``π_ω``.
-        eta: the functional step size ``η > 0`` (float or ``[*B]``).
+        actor_network: a probabilistic actor (``get_dist``) for ``π_ω``: Categorical, Normal, TanhNormal, ...
+        eta: the functional step size ``η > 0`` (float or ``[*B]``, one per independent problem).
+        reduction: over the samples of a problem, as in TorchRL's losses: ``"mean"`` (``(1/N) Σ_i w_i x_i``,
+            ``w = 1`` without a ``sample_weight`` entry), ``"sum"`` (``Σ_i w_i x_i``: use it when the weights are
+            the measure, as in the tabular expectation form) or ``"none"`` (the per-sample terms ``−w_i x_i``).
+        kl_estimator: ``"log_ratio"`` (default, the paper) or ``"ratio"``.
+
+    The advantage may be ``[...]`` or TorchRL's ``[..., 1]`` (what ``GAE`` writes): both give the same loss.
     """
 
     @dataclass
@@ -46,10 +57,23 @@ class SMDPOLoss(LossModule):
     actor_network_params: TensorDictParams
     target_actor_network_params: TensorDictParams
 
-    def __init__(self, actor_network: ProbabilisticTensorDictSequential, eta: float | torch.Tensor) -> None:
+    def __init__(
+        self,
+        actor_network: ProbabilisticTensorDictSequential,
+        eta: float | torch.Tensor,
+        *,
+        reduction: Reduction = "mean",
+        kl_estimator: KLEstimator = "log_ratio",
+    ) -> None:
         super().__init__()
+        if reduction not in ("mean", "sum", "none"):
+            raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}.")
+        if kl_estimator not in ("log_ratio", "ratio"):
+            raise ValueError(f"kl_estimator must be 'log_ratio' or 'ratio', got {kl_estimator!r}.")
         self.convert_to_functional(actor_network, "actor_network")
         self.register_buffer("eta", as_hyperparameter(eta, "eta"))
+        self.reduction = reduction
+        self.kl_estimator = kl_estimator
 
     @property
     def in_keys(self) -> list[NestedKey]:
@@ -58,19 +82,48 @@ class SMDPOLoss(LossModule):
 
     @property
     def out_keys(self) -> list[NestedKey]:
-        return ["loss_objective", "surrogate"]
+        return ["loss_objective", "surrogate", "kl_approx"]
+
+    def _get(self, tensordict: TensorDictBase, name: str) -> torch.Tensor:
+        key = getattr(self.tensor_keys, name)
+        value = tensordict.get(key, None)
+        if value is None:
+            raise KeyError(f"SMDPOLoss needs the key {key!r} ({name}) in its input tensordict.")
+        return value
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         with self.actor_network_params.to_module(self.actor_network):
             dist = self.actor_network.get_dist(tensordict)
-        log_ratio = dist.log_prob(tensordict.get(self.tensor_keys.action)) - tensordict.get(
-            self.tensor_keys.sample_log_prob
-        )
-        advantage = tensordict.get(self.tensor_keys.advantage)
+        log_prob = dist.log_prob(self._get(tensordict, "action"))
+        log_ratio = log_prob - self._get(tensordict, "sample_log_prob").reshape(log_prob.shape)
+        advantage = _match_advantage(self._get(tensordict, "advantage"), log_ratio)
         eta = expand_right(self.eta.to(advantage), advantage.ndim)
-        weighted = tensordict.get(self.tensor_keys.sample_weight) * (advantage + 1.0 / eta) * log_ratio
-        surrogate = weighted.flatten(self.eta.ndim).sum(-1) if weighted.ndim > self.eta.ndim else weighted
-        return TensorDict(loss_objective=-surrogate.sum(), surrogate=surrogate.detach(), batch_size=[])
+        ratio_term = log_ratio.exp() - 1.0 if self.kl_estimator == "ratio" else 0.0
+        per_sample = advantage * log_ratio - (ratio_term - log_ratio) / eta
+        weight = tensordict.get(self.tensor_keys.sample_weight, None)
+        weight = torch.ones_like(per_sample) if weight is None else weight.reshape(per_sample.shape)
+        weighted = weight * per_sample
+        with torch.no_grad():
+            kl = ((log_ratio.exp() - 1.0) - log_ratio).mean()
+        if self.reduction == "none":
+            return TensorDict(loss_objective=-weighted, surrogate=weighted.detach(), kl_approx=kl, batch_size=[])
+        n = self.eta.ndim
+        samples = weighted.flatten(n) if weighted.ndim > n else weighted.unsqueeze(-1)
+        surrogate = samples.sum(-1) if self.reduction == "sum" else samples.mean(-1)
+        return TensorDict(loss_objective=-surrogate.sum(), surrogate=surrogate.detach(), kl_approx=kl, batch_size=[])
+
+
+def _match_advantage(advantage: torch.Tensor, log_ratio: torch.Tensor) -> torch.Tensor:
+    """``advantage`` as ``log_ratio``'s shape: a trailing singleton (TorchRL's ``[..., 1]``) is dropped; any
+    other mismatch is an error rather than a silent broadcast."""
+    if advantage.shape == log_ratio.shape:
+        return advantage
+    if advantage.shape[-1:] == (1,) and advantage.shape[:-1] == log_ratio.shape:
+        return advantage.squeeze(-1)
+    raise ValueError(
+        f"advantage of shape {tuple(advantage.shape)} does not match the log-probabilities "
+        f"{tuple(log_ratio.shape)} (expected that shape, or that shape with a trailing 1)."
+    )
 
 
 class SMDPOPolicyUpdate(PolicyUpdate):

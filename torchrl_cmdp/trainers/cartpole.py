@@ -110,7 +110,7 @@ class CartPolePrimalDualTrainer:
         if algorithm == "smdpo":
             self.policy = LinearSoftmaxPolicy.normal(seeds, d, hp["init_std"])
             rule = ProjectedGradientDescent(hp["lambda_lr"])
-            loss = SMDPOLoss(self._feature_actor(), eta=hp["eta"])
+            loss = SMDPOLoss(self._feature_actor(), eta=hp["eta"], reduction="sum")
             self.policy_update = SMDPOPolicyUpdate(loss, hp["policy_lr"], hp["inner_steps"])
         elif algorithm == "gda":
             self.policy = ReplayedPolicy(B, d, A, self.constraints, "npg", lr=hp["policy_lr"], entropy=hp["entropy"])

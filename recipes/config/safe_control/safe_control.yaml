@@ -1,0 +1,32 @@
+# Neural-network policies on constrained envs: one on-policy primal-dual trainer, algorithm = primal loss × dual rule.
+# python recipes/safe_control.py env=cartpole algorithm=ppo_lag     (docs/neural.md)
+defaults:
+  - env: cartpole
+  - algorithm: smdpo
+  - _self_
+
+seeds: [1, 2, 3, 4, 5]      # run numbers; on a torch-native env they train as one batch (stacked networks)
+iterations: 40              # collection + update rounds
+device: cpu                 # cpu | cuda: networks, losses, advantages and the replay buffer
+threads: 1                  # torch intra-op threads (measured fastest on 2 cores for this recipe)
+checkpoint_every: 0         # k > 0: write checkpoint.pt every k iterations
+resume: false               # true: continue from checkpoint.pt in the run directory (set hydra.run.dir)
+progress: true
+figure: true
+network:
+  num_cells: [64, 64]
+  activation: tanh
+  distribution: tanh_normal # continuous actions: tanh_normal | normal
+critic:
+  lr: 1.0e-3
+gae:
+  gamma: 0.99
+  lmbda: 0.95
+cost_window: 10             # batches of the running episode-cost window (used when no episode ended)
+
+hydra:
+  run:
+    dir: outputs/safe_control/${env.name}/${algorithm.name}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/safe_control/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.override_dirname}

@@ -1,0 +1,135 @@
+"""Neural-network policies under constraints: sMDPO, sMDPO-COCOB, PPO-Lagrangian and CPPO-PID (docs/neural.md).
+
+python recipes/safe_control.py                                  # sMDPO on CartPole with two costs, 5 seeds
+python recipes/safe_control.py algorithm=ppo_lag iterations=60
+python recipes/safe_control.py -m algorithm=smdpo,smdpo_cocob,ppo_lag,ppo_pid
+python recipes/safe_control.py checkpoint_every=10 hydra.run.dir=runs/a   # then resume=true to continue a kill
+
+Reads top to bottom: env → actor and critics → primal loss and dual rule → trainer → the loop.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import hydra
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+from tqdm.auto import tqdm
+
+from torchrl_cmdp.envs.safe import constraints_of, make_safe_env
+from torchrl_cmdp.estimators.advantages import ConstrainedGAE
+from torchrl_cmdp.io.checkpoint import MetricsCSV, load_checkpoint, save_checkpoint
+from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
+from torchrl_cmdp.modules.multipliers import LagrangeMultiplier
+from torchrl_cmdp.modules.networks import make_actor, make_critic
+from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
+from torchrl_cmdp.trainers.experiments import set_threads
+from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDualTrainer
+from torchrl_cmdp.trainers.presets import make_dual_rule, make_primal_loss
+from torchrl_cmdp.trainers.primal_dual import TrainingDivergedError
+from torchrl_cmdp.utils import check_count, check_seeds
+
+
+def main(cfg: DictConfig, run_dir: Path) -> None:
+    algo, env_cfg = cfg.algorithm, cfg.env
+    seeds = check_seeds(cfg.seeds)
+    iterations = check_count(cfg.iterations, "iterations")
+    device = torch.device(cfg.device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device={cfg.device} but CUDA is not available on this machine (use device=cpu).")
+
+    # env: torch-native envs batch the seeds ([seeds, envs]); the seeds' networks are stacked to match
+    env = make_safe_env(
+        env_cfg.name,
+        problems=len(seeds),
+        envs_per_problem=env_cfg.envs_per_seed,
+        budgets=list(env_cfg.budgets),
+        max_episode_steps=env_cfg.max_episode_steps,
+        normalize_observations=env_cfg.normalize_observations,
+        device=device,
+    )
+    constraints = constraints_of(env)
+    obs_dim = env.observation_spec["observation"].shape[-1]
+    net = {"num_cells": list(cfg.network.num_cells), "activation": cfg.network.activation, "seeds": seeds}
+
+    # actor and critics (one reward critic, one K-headed cost critic)
+    actor = make_actor(obs_dim, env.action_spec, distribution=cfg.network.distribution, **net).to(device)
+    critic = make_critic(obs_dim, 1, "state_value", stream=1, **net).to(device)
+    cost_critic = make_critic(obs_dim, len(constraints), "cost_value", stream=2, **net).to(device)
+    gae = ConstrainedGAE(critic, cost_critic, gamma=cfg.gae.gamma, lmbda=cfg.gae.lmbda)
+    critic_loss = ConstrainedCriticLoss(critic, cost_critic)
+
+    # the algorithm: a primal loss on the Lagrangian advantage × a dual rule
+    primal = dict(algo.primal)
+    primal_loss = make_primal_loss(primal.pop("loss"), actor, primal)
+    primal_loss.set_keys(advantage="lagrangian_advantage")
+    dual = dict(algo.dual)
+    rule = make_dual_rule(dual.pop("rule"), dual)
+    multiplier = LagrangeMultiplier(
+        constraints, rule, algo.max_multiplier, batch_shape=(len(seeds),), init=algo.lambda_init
+    ).to(device)
+    lagrangian = LagrangianAdvantage(constraints, multiplier, **algo.lagrangian)
+
+    trainer = OnPolicyPrimalDualTrainer(
+        env,
+        actor,
+        primal_loss,
+        critic_loss,
+        gae,
+        multiplier,
+        lagrangian,
+        torch.optim.Adam(actor.parameters(), lr=algo.lr),
+        torch.optim.Adam(critic_loss.parameters(), lr=cfg.critic.lr),
+        steps_per_env=env_cfg.steps_per_env,
+        epochs=algo.epochs,
+        minibatch_size=algo.minibatch_size,
+        seeds=seeds,
+        max_grad_norm=algo.max_grad_norm,
+        target_kl=algo.target_kl,
+        gamma=cfg.gae.gamma,
+        multiplier_timing=algo.multiplier_timing,
+        cost_window=cfg.cost_window,
+        device=device,
+    )
+
+    # the loop: one row per seed and iteration in metrics.csv, a checkpoint every k iterations
+    metrics = MetricsCSV(
+        run_dir / "metrics.csv", {"algorithm": algo.name, "env": env_cfg.name}, [{"seed": s} for s in seeds]
+    )
+    checkpoint_path, start = run_dir / "checkpoint.pt", 0
+    if cfg.resume and checkpoint_path.is_file():
+        state = load_checkpoint(checkpoint_path)
+        trainer.load_state_dict(state["trainer"])
+        metrics.restore(state["rows"])
+        start = state["iteration"]
+    try:
+        for iteration in tqdm(range(start, iterations), desc=f"{env_cfg.name} {algo.name}", disable=not cfg.progress):
+            metrics.append(iteration, trainer.step(iteration))
+            if cfg.checkpoint_every and (iteration + 1) % cfg.checkpoint_every == 0:
+                save_checkpoint(
+                    checkpoint_path, {"trainer": trainer.state_dict(), "rows": metrics.rows, "iteration": iteration + 1}
+                )
+    except TrainingDivergedError as error:
+        sys.exit(f"safe_control: {error} The {len(metrics.rows)} rows so far are in {metrics.path}.")
+    finally:
+        trainer.shutdown()
+    if cfg.figure:
+        from torchrl_cmdp.analysis.figures import learning_curves
+
+        learning_curves(metrics.path, run_dir / "figure.png", budgets=list(env_cfg.budgets))
+
+
+@hydra.main(config_path="config/safe_control", config_name="safe_control", version_base=None)
+def app(cfg: DictConfig) -> None:
+    set_threads(cfg.threads)
+    try:
+        main(cfg, Path(HydraConfig.get().runtime.output_dir))
+    except ValueError as error:  # a bad value: one line naming the parameter, no traceback
+        sys.exit(f"safe_control: invalid configuration: {error}")
+
+
+if __name__ == "__main__":
+    app()

@@ -1,0 +1,160 @@
+"""The neural-network recipe end to end: every preset, exact resume after SIGKILL, bad input, levels."""
+
+import csv
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+
+from tests.conftest import ROOT, run_recipe
+
+#: a small, fast configuration (2 seeds × 4 envs × 50 steps per iteration)
+SMALL = (
+    "seeds=[1,2]",
+    "env.envs_per_seed=4",
+    "env.steps_per_env=50",
+    "algorithm.minibatch_size=50",
+    "algorithm.epochs=2",
+    "figure=false",
+    "progress=false",
+)
+
+
+def _rows(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def _without_time(rows):
+    return [{k: v for k, v in r.items() if k != "seconds"} for r in rows]
+
+
+@pytest.mark.parametrize("preset", ["smdpo", "smdpo_cocob", "ppo_lag", "ppo_pid"])
+def test_every_preset_runs_and_writes_tidy_metrics(tmp_path, preset):
+    out = tmp_path / "run"
+    proc = run_recipe(
+        "safe_control", f"algorithm={preset}", "iterations=3", *SMALL, f"hydra.run.dir={out}", cwd=tmp_path
+    )
+    assert proc.returncode == 0, proc.stderr
+    rows = _rows(out / "metrics.csv")
+    assert len(rows) == 2 * 3 and {r["seed"] for r in rows} == {"1", "2"}
+    expected = {
+        "algorithm",
+        "env",
+        "seed",
+        "iteration",
+        "frames",
+        "return",
+        "episode_return",
+        "episode_cost_0",
+        "episode_cost_1",
+        "cv_0",
+        "cv_1",
+        "lam_0",
+        "lam_1",
+        "loss_objective",
+        "loss_critic",
+        "loss_cost_critic",
+        "kl_approx",
+        "entropy",
+        "seconds",
+    }
+    assert expected <= set(rows[0])
+    assert all(r["algorithm"] == preset for r in rows)
+    assert [int(r["frames"]) for r in rows if r["seed"] == "1"] == [200, 400, 600]  # 4 envs × 50 steps
+    for r in rows:  # cv is the cost-form violation Ĉ − d, λ stays in [0, λ_max]
+        assert float(r["cv_1"]) == pytest.approx(float(r["cost_estimate_1"]) - 6.6, abs=1e-9)
+        assert 0.0 <= float(r["lam_0"]) <= 100.0
+
+
+def test_a_killed_run_resumes_to_the_same_metrics(tmp_path):
+    """2k iterations straight vs k + SIGKILL (at a random later iteration) + resume: identical metrics."""
+    args = ("iterations=8", "checkpoint_every=4", "algorithm=smdpo_cocob", *SMALL)
+    straight = tmp_path / "straight"
+    assert run_recipe("safe_control", *args, f"hydra.run.dir={straight}", cwd=tmp_path).returncode == 0
+    killed = tmp_path / "killed"
+    cmd = [sys.executable, str(ROOT / "recipes" / "safe_control.py"), *args, f"hydra.run.dir={killed}"]
+    proc = subprocess.Popen(
+        cmd,
+        cwd=tmp_path,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    kill_after = random.Random().choice([5, 6])  # iterations 4, 5 (0-based) run after the checkpoint at 4
+    deadline = time.time() + 300
+    while time.time() < deadline:
+        if (killed / "metrics.csv").is_file() and len(_rows(killed / "metrics.csv")) >= 2 * kill_after:
+            break
+        time.sleep(0.01)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert len(_rows(killed / "metrics.csv")) < 2 * 8
+    resumed = run_recipe("safe_control", *args, "resume=true", f"hydra.run.dir={killed}", cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr
+    assert _without_time(_rows(killed / "metrics.csv")) == _without_time(_rows(straight / "metrics.csv"))
+
+
+@pytest.mark.parametrize(
+    "override,message",
+    [
+        ("algorithm=foo", "Could not find 'algorithm/foo'"),
+        ("algorithm.dual.rule=bar", "unknown dual rule 'bar'"),
+        ("algorithm=ppo_pid algorithm.dual.k_p=-1", "k_p must be in [0.0, inf), got [-1.0]"),
+        ("env.budgets=[nan,1]", "env.budgets must be >= 0"),
+        ("algorithm.minibatch_size=30", "minibatch_size (30) must divide the samples per problem"),
+        ("seeds=[1,1]", "seeds must be distinct"),
+        ("iterations=abc", "iterations must be an integer >= 1, got 'abc'"),
+    ],
+)
+def test_bad_input_gets_one_line_naming_the_parameter(tmp_path, override, message):
+    proc = run_recipe(
+        "safe_control", *SMALL, "iterations=1", *override.split(), f"hydra.run.dir={tmp_path}/r", cwd=tmp_path
+    )
+    assert proc.returncode != 0
+    assert message in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_a_diverging_run_stops_with_its_iterations_written(tmp_path):
+    out = tmp_path / "run"
+    # λ_1 ≈ 1e38 · (Ĉ − d) overflows float32 in the Lagrangian advantage of iteration 1 (λ_0 = 0 at iteration 0)
+    overflow = (
+        "algorithm.multiplier_timing=current",
+        "algorithm.dual.lr=1e38",
+        "algorithm.max_multiplier=inf",
+        "algorithm.lagrangian.standardize=false",
+    )
+    proc = run_recipe("safe_control", *SMALL, "iterations=5", *overflow, f"hydra.run.dir={out}", cwd=tmp_path)
+    assert proc.returncode != 0 and "non-finite" in proc.stderr and "Traceback" not in proc.stderr
+    rows = _rows(out / "metrics.csv")
+    assert len(rows) >= 2 and len(rows) % 2 == 0  # whole iterations, both seeds
+
+
+def test_actor_for_another_action_space_is_rejected():
+    from torchrl.data import Categorical
+
+    from torchrl_cmdp.envs.safe import make_cartpole
+    from torchrl_cmdp.modules.networks import make_actor
+    from torchrl_cmdp.trainers.on_policy import _check_action_spec
+
+    env = make_cartpole(problems=2, envs_per_problem=3)
+    _check_action_spec(make_actor(4, env.action_spec, seeds=[1, 2]), env)
+    with pytest.raises(ValueError, match="does not match the env's action_spec"):
+        _check_action_spec(make_actor(4, Categorical(3, shape=(2, 3)), seeds=[1, 2]), env)
+
+
+def test_device_option_puts_the_networks_and_buffer_on_it(tmp_path):
+    proc = run_recipe("safe_control", *SMALL, "iterations=1", "device=cpu", f"hydra.run.dir={tmp_path}/r", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    if not torch.cuda.is_available():
+        bad = run_recipe(
+            "safe_control", *SMALL, "iterations=1", "device=cuda", f"hydra.run.dir={tmp_path}/c", cwd=tmp_path
+        )
+        assert bad.returncode != 0 and "device" in bad.stderr.lower()

@@ -1,0 +1,107 @@
+"""Per-iteration metrics rows and checkpoints of the on-policy trainer (docs/neural.md §resume).
+
+``metrics.csv`` gets one row per (problem, iteration), appended and flushed as each iteration ends, so a run
+that fails keeps every finished iteration. A checkpoint (``checkpoint.pt``, written atomically) holds the
+trainer's state, the next iteration and the rows so far; resuming rewrites ``metrics.csv`` from those rows, so
+rows written after the checkpoint by a killed process are dropped and recomputed identically.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+
+
+class MetricsCSV:
+    """A tidy CSV of per-(problem, iteration) rows.
+
+    Args:
+        path: the file.
+        static: columns with one value for the whole run (algorithm, env, hyperparameters).
+        problem_columns: per problem, its identifying columns (e.g. ``[{"seed": 1}, {"seed": 2}]``).
+    """
+
+    def __init__(self, path: str | os.PathLike, static: Mapping[str, Any], problem_columns: Sequence[Mapping]) -> None:
+        self.path = Path(path)
+        self.static = dict(static)
+        self.problem_columns = [dict(c) for c in problem_columns]
+        self.rows: list[dict[str, Any]] = []
+        self._fields: list[str] | None = None
+
+    def append(self, iteration: int, metrics: TensorDictBase) -> list[dict[str, Any]]:
+        """Add one iteration's metrics (a TensorDict of batch ``[P]`` or ``[]``) and flush them to the file."""
+        flat = metrics.reshape(-1) if metrics.batch_dims else metrics.unsqueeze(0)
+        new = []
+        for p, columns in enumerate(self.problem_columns):
+            row: dict[str, Any] = {**self.static, **columns, "iteration": int(iteration)}
+            for key, value in flat[p].items():
+                _put(row, key, value)
+            new.append(row)
+        self.rows.extend(new)
+        self._write(new, append=self._fields is not None)
+        return new
+
+    def restore(self, rows: list[dict[str, Any]]) -> None:
+        """Rewrite the file with ``rows`` (from a checkpoint)."""
+        self.rows = list(rows)
+        self._fields = None
+        self._write(self.rows, append=False)
+
+    def _write(self, rows: list[dict[str, Any]], append: bool) -> None:
+        if not rows and append:
+            return
+        if self._fields is None:
+            self._fields = list(rows[0]) if rows else []
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with open(self.path, "a" if append else "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=self._fields)
+            if not append:
+                writer.writeheader()
+            writer.writerows(rows)
+
+
+def _put(row: dict[str, Any], key: str, value: torch.Tensor) -> None:
+    """One scalar column per entry; a ``[K]`` vector becomes ``key_0 … key_{K−1}``; metric names as logged."""
+    name = _COLUMN_NAMES.get(key, key)
+    value = value.detach().cpu()
+    if value.ndim == 0:
+        row[name] = _scalar(value)
+    else:
+        for k, v in enumerate(value.reshape(-1)):
+            row[f"{name}_{k}"] = _scalar(v)
+
+
+def _scalar(value: torch.Tensor) -> float | int:
+    item = value.item()
+    return item if isinstance(item, int) or not math.isfinite(item) else float(item)
+
+
+#: trainer metric → CSV column (the other recipes' names: ``return``, ``cv_k``, ``lam_k``)
+_COLUMN_NAMES = {"discounted_return": "return", "violation": "cv", "multiplier": "lam"}
+
+
+def save_checkpoint(path: str | os.PathLike, state: Mapping[str, Any]) -> None:
+    """``torch.save`` to a temporary file beside ``path``, then an atomic rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        torch.save(dict(state), tmp)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
+    return torch.load(path, weights_only=False)

@@ -1,0 +1,85 @@
+"""The Lagrangian advantage: one module mixes the reward and constraint advantages with the multipliers."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+
+from torchrl_cmdp.constraints import ConstraintSet
+from torchrl_cmdp.keys import KeyedTensorDictModule
+from torchrl_cmdp.modules.multipliers import LagrangeMultiplier
+
+
+class LagrangianAdvantage(KeyedTensorDictModule):
+    """``A_L = A_r + Σ_k λ_k σ_k A_{c,k}`` (docs/algorithms.md §protocol), written to ``lagrangian_advantage``.
+
+    ``σ_k`` comes from the :class:`~torchrl_cmdp.constraints.ConstraintSet` (−1 for a cost, so
+    ``A_L = A_r − Σ λ_k A_{c,k}``; +1 for the paper's utility). The same mixing applies to Q-values (the tabular
+    trainers rename the keys to ``q_reward``/``q_cost``).
+
+    Shapes: ``advantage`` ``[*P, *E]`` or ``[*P, *E, 1]`` (TorchRL's), ``cost_advantage`` ``[*P, *E, K]`` and
+    ``λ`` ``[*P, K]`` with ``P`` the independent problems (seeds); the output has ``advantage``'s shape.
+
+    Args:
+        constraints: the declared constraints (their senses give ``σ``).
+        multiplier: read ``λ`` from this module (by reference); without one, ``λ`` is read from the
+            ``multiplier`` key of the input.
+        standardize: standardise ``A_r`` and centre each ``A_{c,k}`` over each problem's samples first
+            (OmniSafe's defaults; off for the paper's algorithms).
+        rescale: divide ``A_L`` by ``1 + Σ_k λ_k`` (OmniSafe, FSRL; off for the paper's algorithms).
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        advantage: NestedKey = "advantage"
+        cost_advantage: NestedKey = "cost_advantage"
+        multiplier: NestedKey = "lagrange_multiplier"
+        lagrangian_advantage: NestedKey = "lagrangian_advantage"
+
+    _output_fields = ("lagrangian_advantage",)
+
+    def __init__(
+        self,
+        constraints: ConstraintSet,
+        multiplier: LagrangeMultiplier | None = None,
+        *,
+        standardize: bool = False,
+        rescale: bool = False,
+        eps: float = 1e-8,
+    ) -> None:
+        super().__init__()
+        self.constraints = constraints
+        self.__dict__["multiplier"] = multiplier  # by reference: λ is not a parameter of whoever holds this
+        self.standardize, self.rescale, self.eps = bool(standardize), bool(rescale), float(eps)
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        keys = super().in_keys
+        return keys if self.multiplier is None else [k for k in keys if k != self.tensor_keys.multiplier]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        keys = self.tensor_keys
+        advantage, cost_advantage = tensordict.get(keys.advantage), tensordict.get(keys.cost_advantage)
+        lam = self.multiplier.value if self.multiplier is not None else tensordict.get(keys.multiplier)
+        lam = lam.to(cost_advantage)
+        squeeze = advantage.shape == (*cost_advantage.shape[:-1], 1)
+        reward_term = advantage.squeeze(-1) if squeeze else advantage
+        if reward_term.shape != cost_advantage.shape[:-1]:
+            raise ValueError(
+                f"advantage {tuple(advantage.shape)} and cost_advantage {tuple(cost_advantage.shape)} do not match "
+                "(expected [..., K] costs beside a [...] or [..., 1] advantage)."
+            )
+        if self.standardize:
+            dims = tuple(range(lam.ndim - 1, reward_term.ndim))
+            reward_term = (reward_term - reward_term.mean(dims, keepdim=True)) / (
+                reward_term.std(dims, keepdim=True) + self.eps
+            )
+            cost_advantage = cost_advantage - cost_advantage.mean(dims, keepdim=True)
+        mixed = self.constraints.lagrangian(reward_term, cost_advantage, lam)
+        if self.rescale:
+            total = 1.0 + lam.sum(-1)
+            mixed = mixed / total.reshape(*total.shape, *([1] * (mixed.ndim - total.ndim)))
+        tensordict.set(keys.lagrangian_advantage, mixed.unsqueeze(-1) if squeeze else mixed)
+        return tensordict

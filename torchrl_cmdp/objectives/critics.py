@@ -1,0 +1,59 @@
+"""The regression loss of the reward critic and the K-headed cost critic (docs/neural.md §critics)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict.nn import TensorDictModule
+from tensordict.utils import NestedKey
+from torchrl.objectives import LossModule
+
+
+class ConstrainedCriticLoss(LossModule):
+    """``loss_critic = mean_i (V(s_i) − V̂_i)²`` and ``loss_cost_critic = Σ_k mean_i (V_{c,k}(s_i) − V̂_{c,k,i})²``
+    against the targets :class:`~torchrl_cmdp.estimators.ConstrainedGAE` wrote (``value_target``,
+    ``cost_value_target``). Each cost head weighs as much as the reward head.
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        value: NestedKey = "state_value"
+        value_target: NestedKey = "value_target"
+        cost_value: NestedKey = "cost_value"
+        cost_value_target: NestedKey = "cost_value_target"
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+    critic_network: TensorDictModule
+    cost_critic_network: TensorDictModule
+    critic_network_params: TensorDictParams
+    cost_critic_network_params: TensorDictParams
+    target_critic_network_params: TensorDictParams
+    target_cost_critic_network_params: TensorDictParams
+
+    def __init__(self, critic: TensorDictModule, cost_critic: TensorDictModule) -> None:
+        super().__init__()
+        self.convert_to_functional(critic, "critic_network")
+        self.convert_to_functional(cost_critic, "cost_critic_network")
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        keys = [self.tensor_keys.value_target, self.tensor_keys.cost_value_target]
+        return keys + [k for k in (*self.critic_network.in_keys, *self.cost_critic_network.in_keys) if k not in keys]
+
+    @property
+    def out_keys(self) -> list[NestedKey]:
+        return ["loss_critic", "loss_cost_critic"]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        td = tensordict.select(*self.critic_network.in_keys, *self.cost_critic_network.in_keys, strict=False)
+        with self.critic_network_params.to_module(self.critic_network):
+            value = self.critic_network(td).get(self.tensor_keys.value)
+        with self.cost_critic_network_params.to_module(self.cost_critic_network):
+            cost_value = self.cost_critic_network(td).get(self.tensor_keys.cost_value)
+        target = tensordict.get(self.tensor_keys.value_target).to(value)
+        cost_target = tensordict.get(self.tensor_keys.cost_value_target).to(cost_value)
+        loss = (value - target).pow(2).mean()
+        cost_loss = (cost_value - cost_target).pow(2).flatten(0, -2).mean(0).sum()
+        return TensorDict(loss_critic=loss, loss_cost_critic=cost_loss, batch_size=[])
