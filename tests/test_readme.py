@@ -20,3 +20,10 @@ def test_readme_python_example_runs(capsys):
     exec(compile(code, str(README), "exec"), {})
     gaps = capsys.readouterr().out
     assert "tensor([" in gaps
+
+
+def test_readme_neural_snippet_runs(capsys):
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
+    snippet = next(b for b in blocks if "ClipPPOLoss" in b)
+    exec(compile(snippet, str(README), "exec"), {})
+    assert "λ = tensor([" in capsys.readouterr().out

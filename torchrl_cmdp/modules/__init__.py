@@ -1,26 +1,38 @@
 """Policies and Lagrange multipliers."""
 
+from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
 from torchrl_cmdp.modules.linear import LinearSoftmaxPolicy, ReplayedPolicy, gather_features, make_linear_actor
 from torchrl_cmdp.modules.multipliers import (
     COCOB,
     LagrangeMultiplier,
     MultiplierUpdateRule,
+    OptimizerRule,
+    PIDLagrangian,
     ProjectedGradientDescent,
 )
+from torchrl_cmdp.modules.networks import ProblemLinear, StateIndependentScale, make_actor, make_critic, make_mlp
 from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy, make_tabular_actor, tabular_softmax
 from torchrl_cmdp.modules.policy_steps import kt_step, npg_step
 
 __all__ = [
     "COCOB",
     "LagrangeMultiplier",
+    "LagrangianAdvantage",
     "LinearSoftmaxPolicy",
     "MultiplierUpdateRule",
+    "OptimizerRule",
+    "PIDLagrangian",
+    "ProblemLinear",
     "ProjectedGradientDescent",
     "ReplayedPolicy",
+    "StateIndependentScale",
     "TabularSoftmaxPolicy",
     "gather_features",
-    "make_linear_actor",
     "kt_step",
+    "make_actor",
+    "make_critic",
+    "make_linear_actor",
+    "make_mlp",
     "make_tabular_actor",
     "npg_step",
     "tabular_softmax",

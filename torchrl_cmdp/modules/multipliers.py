@@ -246,6 +246,8 @@ class LagrangeMultiplier(nn.Module):
     @torch.no_grad()
     def step(self, constraint_values: torch.Tensor) -> torch.Tensor:
         """One dual step from the (estimated) constraint values ``J_c[*B, K]``; returns the new ``λ``."""
+        if not torch.isfinite(constraint_values).all():
+            raise ValueError(f"constraint_values must be finite, got {constraint_values.tolist()}.")
         slack = self.constraints.slack(constraint_values.to(self.value))
         self.value = self.project(self.rule(self.value, slack))
         return self.value

@@ -1,7 +1,8 @@
 """Primal updates and losses of sMDPO, GDA and CBP."""
 
 from torchrl_cmdp.objectives.cbp import KTPolicyUpdate, cbp_gradient_bound
-from torchrl_cmdp.objectives.common import PolicyUpdate
+from torchrl_cmdp.objectives.common import PolicyUpdate, total_loss
+from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
 from torchrl_cmdp.objectives.gda import NPGPolicyUpdate
 from torchrl_cmdp.objectives.smdpo import (
     SMDPOLoss,
@@ -11,6 +12,7 @@ from torchrl_cmdp.objectives.smdpo import (
 )
 
 __all__ = [
+    "ConstrainedCriticLoss",
     "KTPolicyUpdate",
     "NPGPolicyUpdate",
     "PolicyUpdate",
@@ -19,4 +21,5 @@ __all__ = [
     "TabularSMDPOUpdate",
     "cbp_gradient_bound",
     "tabular_surrogate_samples",
+    "total_loss",
 ]

@@ -7,11 +7,16 @@ from torchrl_cmdp.trainers.algorithms import (
     build_tabular_algorithm,
     dirichlet_initial_policies,
 )
+from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDualTrainer
+from torchrl_cmdp.trainers.presets import DUAL_RULES, PRIMAL_LOSSES, make_dual_rule, make_primal_loss
 from torchrl_cmdp.trainers.primal_dual import TabularPrimalDualTrainer, TrainingDivergedError
 from torchrl_cmdp.trainers.sweep import SweepResult, expand_grid, run_tabular_sweep
 
 __all__ = [
     "ALGORITHMS",
+    "DUAL_RULES",
+    "OnPolicyPrimalDualTrainer",
+    "PRIMAL_LOSSES",
     "SweepResult",
     "TabularAlgorithm",
     "TabularPrimalDualTrainer",
@@ -20,5 +25,7 @@ __all__ = [
     "build_tabular_algorithm",
     "dirichlet_initial_policies",
     "expand_grid",
+    "make_dual_rule",
+    "make_primal_loss",
     "run_tabular_sweep",
 ]

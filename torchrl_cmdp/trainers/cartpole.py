@@ -27,6 +27,7 @@ from tqdm.auto import tqdm
 from torchrl_cmdp.analysis.tables import Table
 from torchrl_cmdp.envs.cartpole import CartPoleCMDP
 from torchrl_cmdp.estimators.lstdq import LSTDQEstimator
+from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
 from torchrl_cmdp.modules.linear import LinearSoftmaxPolicy, ReplayedPolicy, gather_features, make_linear_actor
 from torchrl_cmdp.modules.multipliers import COCOB, LagrangeMultiplier, ProjectedGradientDescent
 from torchrl_cmdp.objectives.smdpo import SMDPOLoss, SMDPOPolicyUpdate
@@ -122,6 +123,7 @@ class CartPolePrimalDualTrainer:
             rule = COCOB(hp["alpha"], faithful=hp["faithful_cocob"])
         self.multiplier = LagrangeMultiplier(self.constraints, rule, max_multiplier, batch_shape=batch)
         self.actor = make_linear_actor(self.policy, self.coder)
+        self.lagrangian = LagrangianAdvantage(self.constraints)
         self.lstdq = LSTDQEstimator(d, self.gamma, ridge)
         self.collector = Collector(
             self.env,
@@ -219,7 +221,10 @@ class CartPolePrimalDualTrainer:
     def _smdpo_step(self, samples: TensorDict, weights: torch.Tensor, lam: torch.Tensor) -> None:
         with torch.no_grad():
             q = gather_features(weights, samples["tile_indices"])  # [B, M, A, 1+K]
-            q_l = self.constraints.lagrangian(q[..., 0], q[..., 1:], lam)  # [B, M, A]
+            mix = TensorDict(
+                advantage=q[..., 0], cost_advantage=q[..., 1:], lagrange_multiplier=lam, batch_size=lam.shape[:1]
+            )
+            q_l = self.lagrangian(mix).get("lagrangian_advantage")  # Q_L [B, M, A]
             log_probs = torch.log_softmax(self.policy(samples["tile_indices"]), -1)
             advantage = q_l - (log_probs.exp() * q_l).sum(-1, keepdim=True)
             a = samples["action"].unsqueeze(-1)

@@ -11,6 +11,7 @@ from tqdm.auto import tqdm
 from torchrl_cmdp.envs.tabular import TabularCMDP
 from torchrl_cmdp.estimators.exact import ExactEstimator, TabularEstimator
 from torchrl_cmdp.keys import KeyedModule
+from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
 from torchrl_cmdp.modules.multipliers import LagrangeMultiplier
 from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy
 from torchrl_cmdp.objectives.common import PolicyUpdate
@@ -84,6 +85,11 @@ class TabularPrimalDualTrainer(KeyedModule):
         self.state_weighting = state_weighting
         self.multiplier_timing = multiplier_timing
         self.progress = progress
+        #: Q_L = Q_r + Σ_k λ_k σ_k Q_{c,k}: the Lagrangian-advantage module on Q-values (docs/algorithms.md §protocol)
+        self.lagrangian = LagrangianAdvantage(model.constraints)
+        self.lagrangian.set_keys(
+            advantage="q_reward", cost_advantage="q_cost", multiplier="multiplier", lagrangian_advantage="q_value"
+        )
 
     def train(self, iterations: int, description: str = "") -> TensorDict:
         """Run ``iterations`` updates; returns the log, a TensorDict of batch ``[iterations + 1, *B]``."""
@@ -121,7 +127,8 @@ class TabularPrimalDualTrainer(KeyedModule):
             if t < iterations:
                 self.multiplier.step(j_cost_hat)
                 lam = lam_t if self.multiplier_timing == "current" else self.multiplier.value
-                q_value = constraints.lagrangian(q_reward, q_cost, lam)
+                mixed = TensorDict(q_reward=q_reward, q_cost=q_cost, multiplier=lam, batch_size=probs.shape[:-2])
+                q_value = self.lagrangian(mixed).get("q_value")
                 advantage = q_value - (probs * q_value).sum(-1, keepdim=True)
                 self.policy_update(
                     TensorDict(

@@ -6,7 +6,7 @@ defaults:
   - _self_
 
 seeds: [1, 2, 3, 4, 5]      # run numbers; on a torch-native env they train as one batch (stacked networks)
-iterations: 40              # collection + update rounds
+iterations: 60              # collection + update rounds (60 × 16 envs × 200 steps = 192k steps per seed)
 device: cpu                 # cpu | cuda: networks, losses, advantages and the replay buffer
 threads: 1                  # torch intra-op threads (measured fastest on 2 cores for this recipe)
 checkpoint_every: 0         # k > 0: write checkpoint.pt every k iterations

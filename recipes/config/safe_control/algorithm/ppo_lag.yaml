@@ -4,9 +4,9 @@ primal:
   loss: ppo_clip
   clip_epsilon: 0.2
   entropy_coeff: 0.0
-lr: 3.0e-4
+lr: 1.0e-3
 epochs: 10
-minibatch_size: 400
+minibatch_size: 200
 max_grad_norm: 0.5
 target_kl: 0.02
 dual:

@@ -2,11 +2,11 @@
 name: smdpo_cocob
 primal:
   loss: smdpo
-  eta: 1.0                  # functional step size; 1/eta weighs the KL(pi_t || pi) term
-  kl_estimator: log_ratio   # log_ratio (the paper) | ratio ((r - 1) - log r, SPMA)
-lr: 3.0e-4
+  eta: 0.3                  # functional step size; 1/eta weighs the KL term (large eta collapses policies)
+  kl_estimator: ratio       # ratio: (r - 1) - log r (SPMA) | log_ratio: the paper's (A + 1/eta) log r
+lr: 1.0e-3
 epochs: 10
-minibatch_size: 400
+minibatch_size: 200
 max_grad_norm: 0.5
 target_kl: null
 dual:

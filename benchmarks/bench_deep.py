@@ -1,0 +1,135 @@
+"""Neural-network trainer on CartPoleCMDP: every preset's level and time, trainer frames/s, batched vs sequential seeds.
+
+python benchmarks/bench_deep.py                      # all presets with the recipe's defaults (5 seeds), then seeds
+python benchmarks/bench_deep.py --presets ppo_lag --skip-seeds
+python benchmarks/bench_deep.py --skip-presets --seed-iterations 10
+
+Writes ``benchmarks/results/safe_control_cartpole.{csv,md}`` (one row per preset) and
+``benchmarks/results/safe_control_seeds.md``. Levels: mean over seeds of the last 10 % of iterations.
+Each run is a fresh ``recipes/safe_control.py`` process with one torch thread (the recipe's default).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+PRESETS = ("smdpo", "smdpo_cocob", "ppo_lag", "ppo_pid")
+BUDGETS = (7.6, 6.6)
+
+
+def run(overrides: list[str], out: Path) -> tuple[float, list[dict[str, str]]]:
+    start = time.perf_counter()
+    cmd = [
+        sys.executable,
+        str(ROOT / "recipes" / "safe_control.py"),
+        *overrides,
+        "figure=false",
+        "progress=false",
+        f"hydra.run.dir={out}",
+    ]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode:
+        raise SystemExit(f"{' '.join(overrides)} failed:\n{proc.stderr[-2000:]}")
+    with open(out / "metrics.csv") as f:
+        return time.perf_counter() - start, list(csv.DictReader(f))
+
+
+def level(rows: list[dict[str, str]]) -> dict[str, float]:
+    iterations = sorted({int(r["iteration"]) for r in rows})
+    last = set(iterations[-max(1, len(iterations) // 10) :])
+    tail = [r for r in rows if int(r["iteration"]) in last]
+
+    def mean(key: str) -> float:
+        return sum(float(r[key]) for r in tail) / len(tail)
+
+    frames = sum(int(r["frames"]) for r in rows if int(r["iteration"]) == iterations[-1])
+    train = sum(float(r["seconds"]) for r in rows) / len({r["seed"] for r in rows})
+    return {
+        "return": mean("return"),
+        "episode_return": mean("episode_return"),
+        "episode_cost_0": mean("episode_cost_0"),
+        "episode_cost_1": mean("episode_cost_1"),
+        "frames": frames,
+        "train_seconds": train,
+    }
+
+
+def presets(names: list[str]) -> None:
+    table = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in names:
+            wall, rows = run([f"algorithm={name}"], Path(tmp) / name)
+            row = {"preset": name, **level(rows), "wall_seconds": wall}
+            row["within_budgets"] = row["episode_cost_0"] <= BUDGETS[0] and row["episode_cost_1"] <= BUDGETS[1]
+            row["frames_per_second"] = row["frames"] / row["train_seconds"]
+            table.append(row)
+            print(
+                f"{name:12s} return {row['return']:6.2f}  costs {row['episode_cost_0']:.2f} / {row['episode_cost_1']:.2f}"
+                f"  (budgets {BUDGETS[0]} / {BUDGETS[1]})  wall {wall:6.1f} s  {row['frames_per_second']:,.0f} frames/s",
+                flush=True,
+            )
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    with open(RESULTS / "safe_control_cartpole.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(table[0]))
+        writer.writeheader()
+        writer.writerows(table)
+    lines = [
+        "`python benchmarks/bench_deep.py` — `python recipes/safe_control.py env=cartpole algorithm=<preset>`, defaults,"
+        " seeds 1–5 batched, one thread; mean over seeds of the last 10 % of iterations.",
+        "",
+        "| preset | discounted return (max 86.6) | episode cost 0 (budget 7.6) | episode cost 1 (budget 6.6) |"
+        " within budgets | wall s (5 seeds) | trainer frames/s |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in table:
+        lines.append(
+            f"| {r['preset']} | {r['return']:.2f} | {r['episode_cost_0']:.2f} | {r['episode_cost_1']:.2f} |"
+            f" {'yes' if r['within_budgets'] else 'no'} | {r['wall_seconds']:.0f} | {r['frames_per_second']:,.0f} |"
+        )
+    (RESULTS / "safe_control_cartpole.md").write_text("\n".join(lines) + "\n")
+
+
+def seeds(iterations: int) -> None:
+    """The same 5 seeds as one batched run vs 5 runs of one seed (training seconds from metrics.csv)."""
+    common = ["algorithm=ppo_lag", f"iterations={iterations}", "checkpoint_every=0"]
+    with tempfile.TemporaryDirectory() as tmp:
+        _, rows = run([*common, "seeds=[1,2,3,4,5]"], Path(tmp) / "batched")
+        batched = sum(float(r["seconds"]) for r in rows if r["seed"] == "1")
+        sequential = 0.0
+        for s in range(1, 6):
+            _, rows = run([*common, f"seeds=[{s}]"], Path(tmp) / f"seed{s}")
+            sequential += sum(float(r["seconds"]) for r in rows)
+    ratio = sequential / batched
+    text = (
+        f"`python benchmarks/bench_deep.py --skip-presets --seed-iterations {iterations}` (ppo_lag, CartPoleCMDP,"
+        f" 16 envs × 200 steps per seed and iteration, one thread): 5 seeds batched {batched:.1f} s,"
+        f" 5 × 1 seed {sequential:.1f} s — **{ratio:.2f}×** (training seconds, process start-up excluded).\n"
+    )
+    print(text, end="")
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "safe_control_seeds.md").write_text(text)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--presets", nargs="+", default=list(PRESETS), choices=PRESETS)
+    parser.add_argument("--skip-presets", action="store_true")
+    parser.add_argument("--skip-seeds", action="store_true")
+    parser.add_argument("--seed-iterations", type=int, default=10)
+    args = parser.parse_args()
+    if not args.skip_presets:
+        presets(args.presets)
+    if not args.skip_seeds:
+        seeds(args.seed_iterations)
+
+
+if __name__ == "__main__":
+    main()
