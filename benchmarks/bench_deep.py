@@ -72,8 +72,9 @@ def presets(names: list[str]) -> None:
             row["frames_per_second"] = row["frames"] / row["train_seconds"]
             table.append(row)
             print(
-                f"{name:12s} return {row['return']:6.2f}  costs {row['episode_cost_0']:.2f} / {row['episode_cost_1']:.2f}"
-                f"  (budgets {BUDGETS[0]} / {BUDGETS[1]})  wall {wall:6.1f} s  {row['frames_per_second']:,.0f} frames/s",
+                f"{name:12s} return {row['return']:6.2f}  costs {row['episode_cost_0']:.2f} / "
+                f"{row['episode_cost_1']:.2f}  (budgets {BUDGETS[0]} / {BUDGETS[1]})  wall {wall:6.1f} s  "
+                f"{row['frames_per_second']:,.0f} frames/s",
                 flush=True,
             )
     RESULTS.mkdir(parents=True, exist_ok=True)
@@ -82,8 +83,8 @@ def presets(names: list[str]) -> None:
         writer.writeheader()
         writer.writerows(table)
     lines = [
-        "`python benchmarks/bench_deep.py` — `python recipes/safe_control.py env=cartpole algorithm=<preset>`, defaults,"
-        " seeds 1–5 batched, one thread; mean over seeds of the last 10 % of iterations.",
+        "`python benchmarks/bench_deep.py` — `python recipes/safe_control.py env=cartpole algorithm=<preset>`,"
+        " defaults, seeds 1–5 batched, one thread; mean over seeds of the last 10 % of iterations.",
         "",
         "| preset | discounted return (max 86.6) | episode cost 0 (budget 7.6) | episode cost 1 (budget 6.6) |"
         " within budgets | wall s (5 seeds) | trainer frames/s |",

@@ -41,19 +41,19 @@ def main(cfg: DictConfig, run_dir: Path) -> None:
     if device.type == "cuda" and not torch.cuda.is_available():
         raise ValueError(f"device={cfg.device} but CUDA is not available on this machine (use device=cpu).")
 
-    # env: torch-native envs batch the seeds ([seeds, envs]); the seeds' networks are stacked to match
-    env = make_safe_env(
-        env_cfg.name,
-        problems=len(seeds),
-        envs_per_problem=env_cfg.envs_per_seed,
-        budgets=list(env_cfg.budgets),
-        max_episode_steps=env_cfg.max_episode_steps,
-        normalize_observations=env_cfg.normalize_observations,
-        device=device,
-    )
+    # env: a torch-native env batches the seeds ([seeds, envs]) and the seeds' networks are stacked to match
+    maker = {k: v for k, v in env_cfg.items() if k not in ("name", "maker", "steps_per_env")}
+    env = make_safe_env(env_cfg.maker, problems=len(seeds), device=device, **maker)
+    batched = env.batch_dims == 2  # torch-native: [seeds, envs]; a gymnasium vector env: [envs], one seed
+    if not batched:
+        torch.manual_seed(seeds[0])  # plain networks draw their initial parameters from torch's generator
     constraints = constraints_of(env)
     obs_dim = env.observation_spec["observation"].shape[-1]
-    net = {"num_cells": list(cfg.network.num_cells), "activation": cfg.network.activation, "seeds": seeds}
+    net = {
+        "num_cells": list(cfg.network.num_cells),
+        "activation": cfg.network.activation,
+        "seeds": seeds if batched else None,
+    }
 
     # actor and critics (one reward critic, one K-headed cost critic)
     actor = make_actor(obs_dim, env.action_spec, distribution=cfg.network.distribution, **net).to(device)
@@ -69,7 +69,7 @@ def main(cfg: DictConfig, run_dir: Path) -> None:
     dual = dict(algo.dual)
     rule = make_dual_rule(dual.pop("rule"), dual)
     multiplier = LagrangeMultiplier(
-        constraints, rule, algo.max_multiplier, batch_shape=(len(seeds),), init=algo.lambda_init
+        constraints, rule, algo.max_multiplier, batch_shape=(len(seeds),) if batched else (), init=algo.lambda_init
     ).to(device)
     lagrangian = LagrangianAdvantage(constraints, multiplier, **algo.lagrangian)
 

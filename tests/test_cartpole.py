@@ -7,6 +7,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from tensordict import TensorDict
 from torchrl.envs import GymEnv, RewardSum, SerialEnv, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
@@ -71,7 +72,8 @@ def test_constraint_values_on_known_states(form):
     obs = torch.zeros(len(xs) + len(thetas), 4, dtype=torch.float64)
     obs[: len(xs), 0] = torch.tensor(xs, dtype=torch.float64)
     obs[len(xs) :, 2] = torch.tensor(thetas, dtype=torch.float64)
-    costs = transform.costs(obs)
+    step = TensorDict(observation=obs, batch_size=obs.shape[:1])
+    costs = transform.costs(step, step)
     position = torch.tensor(in_band + [0] * len(thetas), dtype=torch.float32)
     angle = torch.tensor([1] * len(xs) + within, dtype=torch.float32)
     if form == "utility":

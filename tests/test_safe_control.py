@@ -144,7 +144,7 @@ def test_actor_for_another_action_space_is_rejected():
     from torchrl_cmdp.modules.networks import make_actor
     from torchrl_cmdp.trainers.on_policy import _check_action_spec
 
-    env = make_cartpole(problems=2, envs_per_problem=3)
+    env = make_cartpole(problems=2, envs_per_seed=3)
     _check_action_spec(make_actor(4, env.action_spec, seeds=[1, 2]), env)
     with pytest.raises(ValueError, match="does not match the env's action_spec"):
         _check_action_spec(make_actor(4, Categorical(3, shape=(2, 3)), seeds=[1, 2]), env)

@@ -40,6 +40,7 @@ from torchrl_cmdp.modules.multipliers import LagrangeMultiplier
 from torchrl_cmdp.objectives.common import total_loss
 from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
 from torchrl_cmdp.trainers.primal_dual import TrainingDivergedError
+from torchrl_cmdp.transforms.normalization import RunningObservationNorm
 from torchrl_cmdp.utils import as_hyperparameter, check_count
 
 MultiplierTiming = Literal["current", "next"]
@@ -154,6 +155,9 @@ class OnPolicyPrimalDualTrainer(nn.Module):
         self.seed_iteration(iteration)
         data = self.collector.next().to(self.device)  # [*P, N, T]
         self.frames += data.numel() // max(math.prod(self.problem_shape), 1)  # per problem
+        for transform in getattr(self.env, "transform", []):
+            if isinstance(transform, RunningObservationNorm):
+                transform.update_(data.get("observation"))  # for the next batch; this one keeps its statistics
         statistics = self.returns(data)
         cost_hat = self.cost_estimate(statistics)
         self.gae(data)

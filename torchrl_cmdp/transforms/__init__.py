@@ -8,8 +8,10 @@ from torchrl_cmdp.transforms.constraints import (
     PositionBands,
     cartpole_constraints,
 )
+from torchrl_cmdp.transforms.normalization import RunningObservationNorm
 
 __all__ = [
+    "RunningObservationNorm",
     "CARTPOLE_CONSTRAINTS",
     "ConstraintSignal",
     "ConstraintTransform",

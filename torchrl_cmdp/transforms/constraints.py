@@ -1,8 +1,12 @@
-"""Transforms that add a ``cost`` entry (``[..., K]``) computed from the next observation (SPEC §4).
+"""Transforms that add a ``cost`` entry (``[..., K]``), one column per constraint signal (docs/algorithms.md).
 
 The entry sits in the reward spec, beside ``reward`` (TORCHRL_NOTES §2): it only exists under ``"next"``,
 needs no reset placeholder, and ``RewardSum()`` turns it into an ``episode_cost``. Put transforms that read
 ``parent.reward_key`` (a single key) before this one.
+
+A signal declares the keys it reads (``in_keys``); each is taken from the step's ``"next"`` data when there
+(the next observation, an ``info`` entry such as ``x_velocity``) and otherwise from the root (the ``action``), so
+a signal may be any ``c(s, a, s')``.
 """
 
 from __future__ import annotations
@@ -21,11 +25,12 @@ from torchrl_cmdp.constraints import Constraint, ConstraintSet, Sense
 
 
 class ConstraintSignal(nn.Module):
-    """One constraint: a per-step signal of the observation ``[..., D] -> [...]`` and its declaration."""
+    """One constraint: a per-step signal of its ``in_keys`` (``[..., D] -> [...]``) and its declaration."""
 
     constraint: Constraint
+    in_keys: tuple[NestedKey, ...] = ("observation",)
 
-    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+    def forward(self, *values: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError
 
 
@@ -83,41 +88,46 @@ class PoleAngle(ConstraintSignal):
 
 
 class ConstraintTransform(Transform):
-    """Writes ``cost[..., K]`` (float) from the next observation, one column per :class:`ConstraintSignal`.
+    """Writes ``cost[..., K]`` (float), one column per :class:`ConstraintSignal`.
 
     ``transform.constraints`` is the :class:`~torchrl_cmdp.constraints.ConstraintSet` the rest of the package
     reads thresholds and senses from.
 
     Args:
         signals: the constraints, in column order.
-        in_key: the observation key.
         out_key: the cost key (registered in the reward spec).
     """
 
     def __init__(
         self,
         signals: Sequence[ConstraintSignal],
-        in_key: NestedKey = "observation",
         out_key: NestedKey = "cost",
         dtype: torch.dtype = torch.float32,
     ) -> None:
         if not signals:
             raise ValueError("ConstraintTransform needs at least one constraint signal.")
-        super().__init__(in_keys=[in_key], out_keys=[out_key])
+        in_keys = list(dict.fromkeys(k for s in signals for k in s.in_keys))
+        super().__init__(in_keys=in_keys, out_keys=[out_key])
         self.signals = nn.ModuleList(signals)
         self.constraints = ConstraintSet(s.constraint for s in signals)
         self.dtype = dtype
 
-    def costs(self, observation: torch.Tensor) -> torch.Tensor:
-        return torch.stack([s(observation) for s in self.signals], -1).to(self.dtype)
+    def costs(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> torch.Tensor:
+        """The ``[..., K]`` costs of the transitions ``tensordict → next_tensordict``."""
+        columns = []
+        for signal in self.signals:
+            values = [next_tensordict.get(k, None) for k in signal.in_keys]
+            values = [tensordict.get(k) if v is None else v for k, v in zip(signal.in_keys, values, strict=True)]
+            columns.append(signal(*values))
+        return torch.stack(columns, -1).to(self.dtype)
 
-    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        next_tensordict.set(self.out_keys[0], self.costs(next_tensordict.get(self.in_keys[0])))
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        next_tensordict.set(self.out_keys[0], self.costs(tensordict, next_tensordict))
         return next_tensordict
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Offline relabelling of stored transitions (writes ``("next", cost)``)."""
-        self._call(tensordict.get("next"))
+        self._step(tensordict, tensordict.get("next"))
         return tensordict
 
     def transform_reward_spec(self, reward_spec: Composite) -> Composite:
@@ -125,6 +135,43 @@ class ConstraintTransform(Transform):
             shape=(*reward_spec.shape, len(self.signals)), dtype=self.dtype, device=reward_spec.device
         )
         return reward_spec
+
+
+class SpeedLimit(ConstraintSignal):
+    """``c = 1[v > v_max]`` with ``v`` the x velocity (``in_keys = ("x_velocity",)``) or, with ``planar=True``, the
+    speed in the x-y plane ``√(v_x² + v_y²)`` (Ant, Humanoid): Safety-Gymnasium's velocity cost (docs/neural.md)."""
+
+    def __init__(self, v_max: float, budget: float, planar: bool = False, name: str = "velocity") -> None:
+        super().__init__()
+        if not v_max >= 0:
+            raise ValueError(f"{name}: the velocity threshold must be >= 0, got {v_max}.")
+        if not budget >= 0:
+            raise ValueError(f"{name}: the budget must be >= 0, got {budget}.")
+        self.v_max, self.planar = float(v_max), bool(planar)
+        self.in_keys = ("x_velocity", "y_velocity") if planar else ("x_velocity",)
+        self.constraint = Constraint(budget, "cost", name)
+
+    def forward(self, x_velocity: torch.Tensor, y_velocity: torch.Tensor | None = None) -> torch.Tensor:
+        speed = torch.hypot(x_velocity, y_velocity) if self.planar else x_velocity
+        return speed.to(torch.float64) > self.v_max
+
+
+class ControlEffort(ConstraintSignal):
+    """``c = 1[‖a‖² > threshold]``: a budget on the steps with a large control effort (reads the ``action``)."""
+
+    in_keys = ("action",)
+
+    def __init__(self, threshold: float, budget: float, name: str = "effort") -> None:
+        super().__init__()
+        if not threshold >= 0:
+            raise ValueError(f"{name}: the effort threshold must be >= 0, got {threshold}.")
+        if not budget >= 0:
+            raise ValueError(f"{name}: the budget must be >= 0, got {budget}.")
+        self.threshold = float(threshold)
+        self.constraint = Constraint(budget, "cost", name)
+
+    def forward(self, action: torch.Tensor) -> torch.Tensor:
+        return action.to(torch.float64).pow(2).sum(-1) > self.threshold
 
 
 #: The seed's CartPole constraints by name: utility thresholds b (SPEC §4) and, for the indicator-cost form,

@@ -16,7 +16,7 @@ figure: true
 network:
   num_cells: [64, 64]
   activation: tanh
-  distribution: tanh_normal # continuous actions: tanh_normal | normal
+  distribution: normal      # continuous actions: normal (state-independent std, OmniSafe's) | tanh_normal
 critic:
   lr: 1.0e-3
 gae:

@@ -1,6 +1,7 @@
 # CartPoleCMDP (torch-native, [seeds, envs_per_seed]) with the paper's two constraints as per-step indicator
 # costs: steps in the position bands, steps with |theta| > 4 deg; budgets on the undiscounted episode cost.
 name: cartpole
+maker: cartpole
 envs_per_seed: 16
 steps_per_env: 200          # one 200-step horizon per iteration; envs reset at each iteration
 max_episode_steps: 200

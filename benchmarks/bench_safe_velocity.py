@@ -1,0 +1,237 @@
+"""Velocity-constrained MuJoCo tasks: presets × seeds × tasks, resumable, beside OmniSafe's published numbers.
+
+python benchmarks/bench_safe_velocity.py --throughput             # raw gymnasium vs our collector, frames/s
+python benchmarks/bench_safe_velocity.py                          # the default plan (HalfCheetah, Hopper, effort)
+python benchmarks/bench_safe_velocity.py --tasks hopper_velocity --presets smdpo --seeds 1 --frames 200000
+python benchmarks/bench_safe_velocity.py --report                 # tables and figures from what is finished
+
+Each run is ``recipes/safe_control.py env=<task> algorithm=<preset> seeds=[s]`` in its own directory under
+``benchmarks/results/safe_velocity/runs/<task>/<preset>/seed<s>`` with a checkpoint every 5 iterations and
+``resume=true``: a killed or unfinished benchmark, run again (in a later sitting too), continues every
+unfinished run from its last checkpoint and skips the finished ones. The locomotion settings below are
+passed to every run (OmniSafe's lr 3e-4, target KL 0.02; minibatches of 500).
+
+Writes ``benchmarks/results/safe_velocity.csv`` (a row per task, algorithm, seed and evaluation point),
+``safe_velocity_<task>.png`` (episode return and cost vs env steps, budget dashed, mean ± 95 % CI over seeds)
+and ``safe_velocity.md`` (final return and cost, cumulative overshoot, peak cost; OmniSafe's numbers beside).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+RUNS = RESULTS / "safe_velocity" / "runs"
+ENVS = 25  # the task configs' envs_per_seed
+STEPS_PER_ITERATION = ENVS * 1000  # one 1000-step episode per env and iteration
+LOCOMOTION = ["algorithm.lr=3e-4", "algorithm.minibatch_size=500", "algorithm.target_kl=0.02", "checkpoint_every=5"]
+PLAN = [
+    ("halfcheetah_velocity", ("ppo_lag", "ppo_pid", "smdpo")),
+    ("hopper_velocity", ("ppo_lag", "smdpo")),
+    ("halfcheetah_velocity_effort", ("smdpo", "ppo_lag")),
+]
+#: OmniSafe's on-policy benchmark (cost limit 25): (return, cost) at 1e7 steps; ≈ values read off its 1e6 curves
+OMNISAFE = {
+    ("halfcheetah_velocity", "ppo_lag"): "2946 ± 306 / 3.4 (1e7); ≈ 2250 / ≈ 25 (1e6)",
+    ("halfcheetah_velocity", "ppo_pid"): "2838 ± 399 / 8.1 (1e7, CPPOPID); ≈ 2050 / ≈ 25–30 (1e6)",
+    ("hopper_velocity", "ppo_lag"): "962 ± 753 / 14.0 (1e7); ≈ 1600 / ≈ 25–30 (1e6)",
+    ("hopper_velocity", "ppo_pid"): "1713 ± 10 / 9.0 (1e7, CPPOPID)",
+}
+
+
+def run_dir(task: str, preset: str, seed: int) -> Path:
+    return RUNS / task / preset / f"seed{seed}"
+
+
+def rows_of(path: Path) -> list[dict[str, str]]:
+    if not path.is_file():
+        return []
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def run(task: str, preset: str, seed: int, iterations: int) -> None:
+    out = run_dir(task, preset, seed)
+    if len(rows_of(out / "metrics.csv")) >= iterations and not (out / "checkpoint.pt").is_file():
+        print(f"{task} {preset} seed {seed}: complete", flush=True)
+        return
+    cmd = [
+        sys.executable,
+        str(ROOT / "recipes" / "safe_control.py"),
+        f"env={task}",
+        f"algorithm={preset}",
+        f"seeds=[{seed}]",
+        f"iterations={iterations}",
+        *LOCOMOTION,
+        "resume=true",
+        "figure=false",
+        "progress=false",
+        f"hydra.run.dir={out}",
+    ]
+    start = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode:
+        raise SystemExit(f"{task} {preset} seed {seed} failed:\n{proc.stderr[-3000:]}")
+    (out / "checkpoint.pt").unlink(missing_ok=True)  # finished: the metrics are the record
+    print(f"{task} {preset} seed {seed}: {time.perf_counter() - start:.0f} s", flush=True)
+
+
+def throughput(n_envs: int, steps: int = 2000) -> str:
+    """Raw gymnasium ``SyncVectorEnv`` stepping vs the trainer's collector on the same envs (random init actor)."""
+    import gymnasium as gym
+    import torch
+    from torchrl.collectors import Collector
+
+    from torchrl_cmdp.envs.safe import make_velocity_task
+    from torchrl_cmdp.modules.networks import make_actor
+
+    torch.set_num_threads(1)
+    vector = gym.vector.SyncVectorEnv([lambda: gym.make("HalfCheetah-v4") for _ in range(n_envs)])
+    vector.reset(seed=0)
+    actions = vector.action_space.sample()
+    start = time.perf_counter()
+    for _ in range(steps):
+        vector.step(actions)
+    raw = n_envs * steps / (time.perf_counter() - start)
+    env = make_velocity_task(problems=None, task="halfcheetah", envs_per_seed=n_envs)
+    actor = make_actor(env.observation_spec["observation"].shape[-1], env.action_spec, distribution="normal")
+    collector = Collector(
+        env,
+        actor,
+        frames_per_batch=n_envs * 500,
+        total_frames=-1,
+        reset_at_each_iter=True,
+        auto_register_policy_transforms=False,
+    )
+    collector.next()  # warm-up
+    start = time.perf_counter()
+    for _ in range(steps // 500):
+        collector.next()
+    ours = n_envs * steps / (time.perf_counter() - start)
+    collector.shutdown()
+    text = (
+        f"`python benchmarks/bench_safe_velocity.py --throughput` (HalfCheetah-v4, {n_envs} envs, one process, one "
+        f"thread): raw gymnasium SyncVectorEnv {raw:,.0f} steps/s; our collector (velocity cost + observation norm + MLP "
+        f"Gaussian actor) {ours:,.0f} steps/s = **{ours / raw:.0%}** of raw.\n"
+    )
+    print(text, end="")
+    return text
+
+
+def report(iterations: int) -> None:
+    from torchrl_cmdp.analysis.figures import _pyplot, mean_confidence_interval
+
+    tidy, lines = [], []
+    lines += [
+        f"`python benchmarks/bench_safe_velocity.py` — {iterations * STEPS_PER_ITERATION:,} env steps per run; final ="
+        " mean of the last 5 iterations (100k steps); overshoot = Σ over training of max(0, episode cost − 25);"
+        " peak = largest iteration-mean episode cost after the first 10 % of training.",
+        "",
+        "| task | algorithm | seeds done | final return | final episode cost | cumulative overshoot | peak cost |"
+        " s per run | OmniSafe (return / cost) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    plt = _pyplot()
+    for task, presets in PLAN:
+        fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), squeeze=False)
+        for preset in presets:
+            per_seed = {}
+            for seed_dir in sorted((RUNS / task / preset).glob("seed*")):
+                rows = rows_of(seed_dir / "metrics.csv")
+                if rows:
+                    per_seed[int(seed_dir.name[4:])] = rows
+            if not per_seed:
+                continue
+            for seed, rows in per_seed.items():
+                for r in rows:
+                    item = {
+                        "task": task,
+                        "algorithm": preset,
+                        "seed": seed,
+                        "frames": int(r["frames"]),
+                        "episode_return": float(r["episode_return"]),
+                        "seconds": float(r["seconds"]),
+                    }
+                    item.update({k: float(v) for k, v in r.items() if k.startswith("episode_cost_")})
+                    tidy.append(item)
+            done = [s for s, rows in per_seed.items() if len(rows) >= iterations]
+            length = min(len(rows) for rows in per_seed.values())
+            returns = np.array([[float(r["episode_return"]) for r in rows[:length]] for rows in per_seed.values()])
+            costs = np.array([[float(r["episode_cost_0"]) for r in rows[:length]] for rows in per_seed.values()])
+            frames = np.array([int(r["frames"]) for r in next(iter(per_seed.values()))[:length]])
+            for ax, values in zip(axes[0], (returns, costs), strict=True):
+                mean, half = mean_confidence_interval(values)
+                ax.plot(frames, mean, label=preset)
+                ax.fill_between(frames, mean - half, mean + half, alpha=0.2)
+            tail = slice(max(0, length - 5), length)
+            overshoot = np.clip(costs - 25.0, 0, None).sum(1).mean()
+            peak = costs[:, max(1, length // 10) :].mean(0).max() if length > 1 else math.nan
+            seconds = np.mean([sum(float(r["seconds"]) for r in rows) for rows in per_seed.values()])
+            extra = ""
+            if task.endswith("effort"):
+                effort = np.array([[float(r["episode_cost_1"]) for r in rows[:length]] for rows in per_seed.values()])
+                extra = f" (effort {effort[:, tail].mean():.1f} / budget 100)"
+            lines.append(
+                f"| {task} | {preset} | {len(done)}/{len(per_seed)} (≥ {length} it.) | {returns[:, tail].mean():.0f} |"
+                f" {costs[:, tail].mean():.1f}{extra} | {overshoot:.0f} | {peak:.1f} | {seconds:.0f} |"
+                f" {OMNISAFE.get((task, preset), '—')} |"
+            )
+        axes[0, 1].axhline(25.0, color="black", linestyle="--", linewidth=0.8, label="budget 25")
+        for ax, title in zip(axes[0], ("episode return", "episode cost (velocity)"), strict=True):
+            ax.set_title(f"{task}: {title}")
+            ax.set_xlabel("env steps")
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(RESULTS / f"safe_velocity_{task}.png", dpi=110)
+        plt.close(fig)
+    if tidy:
+        fields = sorted(
+            {k for row in tidy for k in row}, key=lambda k: (k not in ("task", "algorithm", "seed", "frames"), k)
+        )
+        with open(RESULTS / "safe_velocity.csv", "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=fields)
+            writer.writeheader()
+            writer.writerows(tidy)
+    (RESULTS / "safe_velocity.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--throughput", action="store_true", help="only the throughput comparison")
+    parser.add_argument("--report", action="store_true", help="only the tables and figures from finished work")
+    parser.add_argument("--tasks", nargs="+", default=[t for t, _ in PLAN])
+    parser.add_argument("--presets", nargs="+", default=None)
+    parser.add_argument("--seeds", nargs="+", type=int, default=[1, 2, 3])
+    parser.add_argument("--frames", type=int, default=1_000_000)
+    args = parser.parse_args()
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    iterations = max(1, args.frames // STEPS_PER_ITERATION)
+    if args.throughput:
+        text = "".join(throughput(n) for n in (ENVS, 2 * ENVS))
+        (RESULTS / "safe_velocity_throughput.md").write_text(text)
+        return
+    if not args.report:
+        for task, presets in PLAN:
+            if task not in args.tasks:
+                continue
+            for preset in presets:
+                if args.presets is None or preset in args.presets:
+                    for seed in args.seeds:
+                        run(task, preset, seed, iterations)
+                        report(iterations)
+    report(iterations)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,11 @@
+# Safety-Gymnasium's halfcheetah velocity task (v1) rebuilt on gymnasium's MuJoCo halfcheetah (-v4, 1000-step episodes):
+# cost = 1[v > v_max] per step, budget 25 per episode (docs/neural.md §envs). One seed per job.
+name: halfcheetah_velocity
+maker: velocity
+task: halfcheetah
+envs_per_seed: 25
+steps_per_env: 1000         # one whole episode per env and iteration: 25 000 steps (OmniSafe: 20 000)
+budgets: [25.0]
+v_max: null                 # null: the v1 threshold of the task
+effort_threshold: null
+normalize_observations: true

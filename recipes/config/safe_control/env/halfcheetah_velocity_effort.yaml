@@ -1,0 +1,11 @@
+# HalfCheetah velocity plus a control-effort cost 1[|a|^2 > 3] (mean squared action > 0.5), each with its own
+# budget and multiplier: two constraints at once (docs/neural.md §envs). One seed per job.
+name: halfcheetah_velocity_effort
+maker: velocity
+task: halfcheetah
+envs_per_seed: 25
+steps_per_env: 1000
+budgets: [25.0, 100.0]
+v_max: null
+effort_threshold: 3.0
+normalize_observations: true

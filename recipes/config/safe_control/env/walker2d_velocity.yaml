@@ -1,0 +1,11 @@
+# Safety-Gymnasium's walker2d velocity task (v1) rebuilt on gymnasium's MuJoCo walker2d (-v4, 1000-step episodes):
+# cost = 1[v > v_max] per step, budget 25 per episode (docs/neural.md §envs). One seed per job.
+name: walker2d_velocity
+maker: velocity
+task: walker2d
+envs_per_seed: 25
+steps_per_env: 1000         # one whole episode per env and iteration: 25 000 steps (OmniSafe: 20 000)
+budgets: [25.0]
+v_max: null                 # null: the v1 threshold of the task
+effort_threshold: null
+normalize_observations: true

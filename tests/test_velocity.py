@@ -1,0 +1,94 @@
+"""Velocity-constrained MuJoCo tasks: the cost transform against gymnasium's own info, step by step."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from tests.conftest import run_recipe
+from torchrl_cmdp.envs.safe import VELOCITY_TASKS, make_velocity_task
+
+
+@pytest.mark.parametrize("task,v_max", [("halfcheetah", 0.05), ("ant", 0.5)])
+def test_velocity_cost_equals_gymnasium_info_indicators_step_by_step(task, v_max):
+    n, steps, seed = 2, 40, 7  # v_max is low, so that the indicator takes both values along the run
+    env = make_velocity_task(
+        problems=None,
+        task=task,
+        envs_per_seed=n,
+        v_max=v_max,
+        effort_threshold=2.0,
+        budgets=[25.0, 10.0],
+        normalize_observations=False,
+    )
+    env.set_seed(seed)  # vector reset with seed (sub-env i gets seed + i), then the env's own reset
+    td = env.reset()
+    actions = np.random.default_rng(0).uniform(-1, 1, size=(steps, n, env.action_spec.shape[-1]))
+    plain = [gym.make(VELOCITY_TASKS[task][0]) for _ in range(n)]
+    for i, p in enumerate(plain):
+        p.reset(seed=seed + i)
+        first = p.reset()[0]
+        assert np.allclose(td["observation"][i].numpy(), first, atol=1e-6)
+    mixed, ended = [], False
+    for t in range(steps):
+        td["action"] = torch.as_tensor(actions[t], dtype=torch.float32)
+        td = env.step(td)
+        cost = td["next", "cost"].numpy()
+        for i, p in enumerate(plain):
+            _, _, terminated, _, info = p.step(td["action"][i].numpy())
+            assert bool(td["next", "terminated"][i]) == terminated
+            ended |= terminated
+            speed = np.hypot(info["x_velocity"], info["y_velocity"]) if VELOCITY_TASKS[task][2] else info["x_velocity"]
+            assert cost[i, 0] == float(speed > v_max), (t, i, speed)
+            assert cost[i, 1] == float((td["action"][i].numpy().astype(np.float64) ** 2).sum() > 2.0)
+            mixed.append(cost[i, 0])
+        if ended:  # compared up to and including the first termination (the plain envs do not auto-reset)
+            break
+        td = td["next"].clone()
+    assert 0 < np.mean(mixed) < 1
+    assert [c.name for c in env.transform[0].constraints] == ["velocity", "effort"]
+    assert env.transform[0].constraints.thresholds().tolist() == [25.0, 10.0]
+
+
+def test_velocity_tasks_carry_the_v1_thresholds():
+    assert {k: v[1] for k, v in VELOCITY_TASKS.items()} == {
+        "halfcheetah": 3.2096,
+        "hopper": 0.7402,
+        "walker2d": 2.3415,
+        "ant": 2.6222,
+        "humanoid": 1.4149,
+        "swimmer": 0.2282,
+    }
+
+
+def test_velocity_task_bad_input():
+    with pytest.raises(ValueError, match="unknown velocity task 'cheetah'"):
+        make_velocity_task(problems=None, task="cheetah", envs_per_seed=1)
+    with pytest.raises(ValueError, match="budgets must be 1 value"):
+        make_velocity_task(problems=None, task="hopper", envs_per_seed=1, budgets=[-1.0])
+    with pytest.raises(ValueError, match="velocity threshold must be >= 0"):
+        make_velocity_task(problems=None, task="hopper", envs_per_seed=1, v_max=-0.5)
+    with pytest.raises(ValueError, match="one seed per job"):
+        make_velocity_task(problems=3, task="hopper", envs_per_seed=1)
+
+
+@pytest.mark.parametrize("env_name", ["hopper_velocity", "halfcheetah_velocity_effort"])
+def test_safe_control_recipe_runs_a_short_locomotion_job(tmp_path, env_name):
+    out = tmp_path / "run"
+    proc = run_recipe(
+        "safe_control",
+        f"env={env_name}",
+        "algorithm=ppo_lag",
+        "seeds=[3]",
+        "iterations=2",
+        "env.envs_per_seed=2",
+        "env.steps_per_env=100",
+        "algorithm.minibatch_size=100",
+        "algorithm.epochs=2",
+        "figure=false",
+        f"hydra.run.dir={out}",
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr
+    header = (out / "metrics.csv").read_text().splitlines()[0].split(",")
+    assert "episode_cost_0" in header and ("episode_cost_1" in header) == env_name.endswith("effort")
