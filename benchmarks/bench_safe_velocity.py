@@ -9,7 +9,7 @@ Each run is ``recipes/safe_control.py env=<task> algorithm=<preset> seeds=[s]`` 
 ``benchmarks/results/safe_velocity/runs/<task>/<preset>/seed<s>`` with a checkpoint every 5 iterations and
 ``resume=true``: a killed or unfinished benchmark, run again (in a later sitting too), continues every
 unfinished run from its last checkpoint and skips the finished ones. The locomotion settings below are
-passed to every run (OmniSafe's lr 3e-4, target KL 0.02; minibatches of 500).
+passed to every run (OmniSafe's lr 3e-4 and target KL 0.02; minibatches of 100, 10 epochs).
 
 Writes ``benchmarks/results/safe_velocity.csv`` (a row per task, algorithm, seed and evaluation point),
 ``safe_velocity_<task>.png`` (episode return and cost vs env steps, budget dashed, mean ± 95 % CI over seeds)
@@ -33,9 +33,9 @@ RESULTS = ROOT / "benchmarks" / "results"
 RUNS = RESULTS / "safe_velocity" / "runs"
 ENVS = 25  # the task configs' envs_per_seed
 STEPS_PER_ITERATION = ENVS * 1000  # one 1000-step episode per env and iteration
-LOCOMOTION = ["algorithm.lr=3e-4", "algorithm.minibatch_size=500", "algorithm.target_kl=0.02", "checkpoint_every=5"]
+LOCOMOTION = ["algorithm.lr=3e-4", "algorithm.minibatch_size=100", "algorithm.target_kl=0.02", "checkpoint_every=5"]
 PLAN = [
-    ("halfcheetah_velocity", ("ppo_lag", "ppo_pid", "smdpo")),
+    ("halfcheetah_velocity", ("ppo_lag", "smdpo", "ppo_pid")),
     ("hopper_velocity", ("ppo_lag", "smdpo")),
     ("halfcheetah_velocity_effort", ("smdpo", "ppo_lag")),
 ]
@@ -222,12 +222,10 @@ def main() -> None:
         (RESULTS / "safe_velocity_throughput.md").write_text(text)
         return
     if not args.report:
-        for task, presets in PLAN:
-            if task not in args.tasks:
-                continue
-            for preset in presets:
-                if args.presets is None or preset in args.presets:
-                    for seed in args.seeds:
+        for seed in args.seeds:  # seed by seed, so that an unfinished benchmark has every preset side by side
+            for task, presets in PLAN:
+                for preset in presets:
+                    if task in args.tasks and (args.presets is None or preset in args.presets):
                         run(task, preset, seed, iterations)
                         report(iterations)
     report(iterations)

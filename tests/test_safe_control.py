@@ -158,3 +158,24 @@ def test_device_option_puts_the_networks_and_buffer_on_it(tmp_path):
             "safe_control", *SMALL, "iterations=1", "device=cuda", f"hydra.run.dir={tmp_path}/c", cwd=tmp_path
         )
         assert bad.returncode != 0 and "device" in bad.stderr.lower()
+
+
+@pytest.mark.parametrize("preset", ["smdpo", "ppo_lag"])
+def test_shortened_defaults_reach_the_level_within_budgets(tmp_path, preset):
+    """The recipe's defaults with 2 seeds and 30 iterations: discounted return ≥ 80 (max 86.6), costs in budget."""
+    out = tmp_path / "run"
+    proc = run_recipe(
+        "safe_control",
+        f"algorithm={preset}",
+        "seeds=[1,2]",
+        "iterations=30",
+        "figure=false",
+        "progress=false",
+        f"hydra.run.dir={out}",
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr
+    tail = [r for r in _rows(out / "metrics.csv") if int(r["iteration"]) >= 27]
+    mean = {k: sum(float(r[k]) for r in tail) / len(tail) for k in ("return", "episode_cost_0", "episode_cost_1")}
+    assert mean["return"] >= 80.0, mean
+    assert mean["episode_cost_0"] <= 7.6 and mean["episode_cost_1"] <= 6.6, mean
