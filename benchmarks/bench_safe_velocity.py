@@ -120,8 +120,8 @@ def throughput(n_envs: int, steps: int = 2000) -> str:
     collector.shutdown()
     text = (
         f"`python benchmarks/bench_safe_velocity.py --throughput` (HalfCheetah-v4, {n_envs} envs, one process, one "
-        f"thread): raw gymnasium SyncVectorEnv {raw:,.0f} steps/s; our collector (velocity cost + observation norm + MLP "
-        f"Gaussian actor) {ours:,.0f} steps/s = **{ours / raw:.0%}** of raw.\n"
+        f"thread): raw gymnasium SyncVectorEnv {raw:,.0f} steps/s; our collector (velocity cost + observation norm "
+        f"+ MLP Gaussian actor) {ours:,.0f} steps/s = **{ours / raw:.0%}** of raw.\n"
     )
     print(text, end="")
     return text

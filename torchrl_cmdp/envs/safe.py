@@ -71,7 +71,7 @@ def make_velocity_task(
     v_max: float | None = None,
     effort_threshold: float | None = None,
     normalize_observations: bool = True,
-    device: str | torch.device = "cpu",
+    device: str | torch.device = "cpu",  # noqa: ARG001 - gymnasium envs stay on the CPU
 ) -> TransformedEnv:
     """A velocity-constrained MuJoCo task: ``envs_per_seed`` gymnasium envs in one ``SyncVectorEnv`` (one
     process, TorchRL resets the finished ones), ``cost_0 = 1[v > v_max]`` from ``info["x_velocity"]`` (and
@@ -102,7 +102,7 @@ def make_velocity_task(
     vector = gym.vector.SyncVectorEnv(
         [functools.partial(gym.make, env_id) for _ in range(n)], autoreset_mode=gym.vector.AutoresetMode.DISABLED
     )
-    base = GymWrapper(vector, device=device)
+    base = GymWrapper(vector, device="cpu")  # gymnasium steps on the CPU; the collector moves data to the policy
     velocity_keys = ["x_velocity", "y_velocity"] if planar else ["x_velocity"]
     spec = Composite(
         {k: Unbounded(shape=base.batch_size, dtype=torch.float64) for k in velocity_keys}, shape=base.batch_size

@@ -49,7 +49,8 @@ class MonteCarloReturns(KeyedModule):
         T, K = done.shape[-1], cost.shape[-1]
         rows = done.reshape(-1, T)
         R = rows.shape[0]
-        t = torch.arange(T).expand(R, T)
+        device = rows.device
+        t = torch.arange(T, device=device).expand(R, T)
         starts = torch.ones_like(rows)
         starts[:, 1:] = rows[:, :-1]
         episode = starts.long().cumsum(-1) - 1  # [R, T]: index of the episode each step belongs to
@@ -60,15 +61,17 @@ class MonteCarloReturns(KeyedModule):
                 (discount * reward.reshape(R, T)).unsqueeze(-1),
                 reward.reshape(R, T, 1),
                 cost.reshape(R, T, K),
-                torch.ones(R, T, 1, dtype=torch.float64),
+                torch.ones(R, T, 1, dtype=torch.float64, device=device),
             ],
             -1,
         )  # [R, T, 3 + K]
         sums = torch.zeros_like(signals).scatter_add_(1, episode.unsqueeze(-1).expand_as(signals), signals)
-        ended = torch.zeros(R, T, dtype=torch.float64).scatter_add_(1, episode, rows.to(torch.float64)) > 0
+        ended = (
+            torch.zeros(R, T, dtype=torch.float64, device=device).scatter_add_(1, episode, rows.to(torch.float64)) > 0
+        )
         last = episode[:, -1]
-        running = torch.zeros(R, T, dtype=torch.bool)
-        running[torch.arange(R), last] = ~rows[:, -1]
+        running = torch.zeros(R, T, dtype=torch.bool, device=device)
+        running[torch.arange(R, device=device), last] = ~rows[:, -1]
         n_ended = ended.reshape(*problems, -1).sum(-1)
         totals = (sums * ended.unsqueeze(-1)).reshape(*problems, -1, sums.shape[-1]).sum(-2)
         mean = totals / n_ended.unsqueeze(-1)

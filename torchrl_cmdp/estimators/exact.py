@@ -32,6 +32,7 @@ class TabularEstimator(KeyedModule):
         j_cost: NestedKey = "j_cost"
         state_occupancy: NestedKey = "state_occupancy"
 
+    _output_fields = ("q_reward", "q_cost", "v_reward", "v_cost", "j_reward", "j_cost", "state_occupancy")
     is_exact: bool = False
 
     def forward(self, probs: torch.Tensor) -> TensorDict:

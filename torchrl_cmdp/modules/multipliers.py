@@ -177,6 +177,14 @@ class OptimizerRule(MultiplierUpdateRule):
         self.parameter.grad = None
         return self.parameter.clone()
 
+    def _apply(self, fn: Callable, recurse: bool = True) -> OptimizerRule:  # type: ignore[override]
+        """``.to(device)`` replaces the buffer: rebuild the optimiser on the new tensor, keeping its state."""
+        state = copy.deepcopy(self.optimizer.state_dict())
+        super()._apply(fn, recurse)
+        self.optimizer = self.make_optimizer([self.parameter])
+        self.optimizer.load_state_dict(state)
+        return self
+
     def get_extra_state(self) -> Any:  # copies: an optimiser's state_dict holds its live moment tensors
         return {"optimizer": copy.deepcopy(self.optimizer.state_dict())}
 

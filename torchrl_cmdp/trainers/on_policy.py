@@ -123,7 +123,9 @@ class OnPolicyPrimalDualTrainer(nn.Module):
         self.multiplier_timing = multiplier_timing
         self.device = torch.device(device)
         self.returns = MonteCarloReturns(gamma, problem_dims=n_problem_dims)
-        self.cost_estimate = EpisodeCostWindow(self.problem_shape, len(multiplier.constraints), cost_window)
+        self.cost_estimate = EpisodeCostWindow(self.problem_shape, len(multiplier.constraints), cost_window).to(
+            self.device
+        )
         self.collector = Collector(
             env,
             actor,
