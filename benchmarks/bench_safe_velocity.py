@@ -31,7 +31,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 RUNS = RESULTS / "safe_velocity" / "runs"
-ENVS = 25  # the task configs' envs_per_seed
+ENVS = 8  # the task configs' envs_per_seed
 STEPS_PER_ITERATION = ENVS * 1000  # one 1000-step episode per env and iteration
 LOCOMOTION = ["algorithm.lr=3e-4", "algorithm.minibatch_size=100", "algorithm.target_kl=0.02", "checkpoint_every=5"]
 PLAN = [

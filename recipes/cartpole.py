@@ -10,6 +10,7 @@ from __future__ import annotations
 import hydra
 from omegaconf import DictConfig
 
+from torchrl_cmdp.launchers import exit_if_launcher_unavailable
 from torchrl_cmdp.trainers.experiments import cartpole_experiment, run_job
 
 
@@ -19,4 +20,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    exit_if_launcher_unavailable("cartpole")
     main()

@@ -11,6 +11,7 @@ from __future__ import annotations
 import hydra
 from omegaconf import DictConfig
 
+from torchrl_cmdp.launchers import exit_if_launcher_unavailable
 from torchrl_cmdp.trainers.experiments import gridworld_experiment, run_job
 
 
@@ -20,4 +21,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    exit_if_launcher_unavailable("gridworld")
     main()

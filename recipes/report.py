@@ -10,6 +10,7 @@ import hydra
 from omegaconf import DictConfig
 
 from torchrl_cmdp.analysis.report import build_report
+from torchrl_cmdp.launchers import exit_if_launcher_unavailable
 from torchrl_cmdp.trainers.experiments import run_job
 
 
@@ -23,4 +24,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    exit_if_launcher_unavailable("report")
     main()

@@ -10,6 +10,7 @@ Reads top to bottom: env → actor and critics → primal loss and dual rule →
 
 from __future__ import annotations
 
+import functools
 import sys
 from pathlib import Path
 
@@ -22,6 +23,7 @@ from tqdm.auto import tqdm
 from torchrl_cmdp.envs.safe import constraints_of, make_safe_env
 from torchrl_cmdp.estimators.advantages import ConstrainedGAE
 from torchrl_cmdp.io.checkpoint import MetricsCSV, load_checkpoint, save_checkpoint
+from torchrl_cmdp.launchers import exit_if_launcher_unavailable
 from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
 from torchrl_cmdp.modules.multipliers import LagrangeMultiplier
 from torchrl_cmdp.modules.networks import make_actor, make_critic
@@ -44,6 +46,16 @@ def main(cfg: DictConfig, run_dir: Path) -> None:
     # env: a torch-native env batches the seeds ([seeds, envs]) and the seeds' networks are stacked to match
     maker = {k: v for k, v in env_cfg.items() if k not in ("name", "maker", "steps_per_env")}
     env = make_safe_env(env_cfg.maker, problems=len(seeds), device=device, **maker)
+    workers = check_count(cfg.collector.workers, "collector.workers")
+    if check_count(env_cfg.envs_per_seed, "env.envs_per_seed") % workers:
+        raise ValueError(f"collector.workers ({workers}) must divide env.envs_per_seed ({env_cfg.envs_per_seed}).")
+    worker_env = functools.partial(  # one worker's share of the envs (collector.kind=multi|ray)
+        make_safe_env,
+        env_cfg.maker,
+        problems=len(seeds),
+        device="cpu",
+        **{**maker, "envs_per_seed": env_cfg.envs_per_seed // workers},
+    )
     batched = env.batch_dims == 2  # torch-native: [seeds, envs]; a gymnasium vector env: [envs], one seed
     if not batched:
         torch.manual_seed(seeds[0])  # plain networks draw their initial parameters from torch's generator
@@ -93,6 +105,10 @@ def main(cfg: DictConfig, run_dir: Path) -> None:
         multiplier_timing=algo.multiplier_timing,
         cost_window=cfg.cost_window,
         device=device,
+        collector=cfg.collector.kind,
+        env_maker=worker_env,
+        workers=workers,
+        ray_address=cfg.collector.ray_address,
     )
 
     # the loop: one row per seed and iteration in metrics.csv, a checkpoint every k iterations
@@ -132,4 +148,5 @@ def app(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    exit_if_launcher_unavailable("safe_control")
     app()

@@ -179,3 +179,64 @@ def test_shortened_defaults_reach_the_level_within_budgets(tmp_path, preset):
     mean = {k: sum(float(r[k]) for r in tail) / len(tail) for k in ("return", "episode_cost_0", "episode_cost_1")}
     assert mean["return"] >= 80.0, mean
     assert mean["episode_cost_0"] <= 7.6 and mean["episode_cost_1"] <= 6.6, mean
+
+
+def collected_log_probs_match_the_local_actor(kind, ray_address=None):
+    """Train two iterations with the ``kind`` collector, then check that a freshly collected batch was sampled by
+    the trainer's current weights: the workers' ``action_log_prob`` equals the local actor's log-probability."""
+    import functools
+
+    from tests.conftest import compose_recipe
+    from torchrl_cmdp.envs.safe import make_cartpole
+    from torchrl_cmdp.estimators.advantages import ConstrainedGAE
+    from torchrl_cmdp.modules import LagrangeMultiplier, LagrangianAdvantage, ProjectedGradientDescent
+    from torchrl_cmdp.modules.networks import make_actor, make_critic
+    from torchrl_cmdp.objectives import ConstrainedCriticLoss, SMDPOLoss
+    from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDualTrainer
+
+    assert compose_recipe("safe_control", f"collector.kind={kind}")["collector"]["kind"] == kind
+    seeds = [1, 2]
+    env = make_cartpole(problems=2, envs_per_seed=4)
+    maker = functools.partial(make_cartpole, problems=2, envs_per_seed=2)
+    actor = make_actor(4, env.action_spec, seeds=seeds, num_cells=[16])
+    critic, cost_critic = make_critic(4, 1, "state_value", seeds=seeds), make_critic(4, 2, "cost_value", seeds=seeds)
+    constraints = env.transform[0].constraints
+    multiplier = LagrangeMultiplier(constraints, ProjectedGradientDescent(0.05), 100.0, batch_shape=(2,), init=0.0)
+    loss = SMDPOLoss(actor, eta=0.3)
+    loss.set_keys(advantage="lagrangian_advantage")
+    critic_loss = ConstrainedCriticLoss(critic, cost_critic)
+    trainer = OnPolicyPrimalDualTrainer(
+        env,
+        actor,
+        loss,
+        critic_loss,
+        ConstrainedGAE(critic, cost_critic),
+        multiplier,
+        LagrangianAdvantage(constraints, multiplier),
+        torch.optim.Adam(actor.parameters(), lr=1e-2),
+        torch.optim.Adam(critic_loss.parameters(), lr=1e-3),
+        steps_per_env=25,
+        epochs=2,
+        minibatch_size=50,
+        seeds=seeds,
+        collector=kind,
+        env_maker=maker,
+        workers=2,
+        ray_address=ray_address,
+    )
+    try:
+        first = [p.detach().clone() for p in actor.parameters()]
+        for iteration in range(2):
+            trainer.step(iteration)
+        assert any(not torch.equal(a, p) for a, p in zip(first, actor.parameters(), strict=True))  # it learnt
+        data = trainer.collect()  # [P, N, T]
+        assert data.shape == (2, 4, 25)
+        with torch.no_grad():
+            log_prob = actor.get_dist(data.select("observation").clone()).log_prob(data["action"])
+        assert torch.allclose(log_prob.reshape(-1), data["action_log_prob"].reshape(-1), atol=1e-5)
+    finally:
+        trainer.shutdown()
+
+
+def test_multi_process_collector_workers_act_with_the_trainers_current_weights():
+    collected_log_probs_match_the_local_actor("multi")

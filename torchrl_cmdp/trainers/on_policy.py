@@ -19,16 +19,17 @@ exactly.
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Literal
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
-from torchrl.collectors import Collector
+from torchrl.collectors import BaseCollector, Collector, MultiSyncCollector
 from torchrl.data import LazyTensorStorage, SamplerWithoutReplacement, TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 from torchrl.objectives import LossModule
@@ -44,6 +45,7 @@ from torchrl_cmdp.transforms.normalization import RunningObservationNorm
 from torchrl_cmdp.utils import as_hyperparameter, check_count
 
 MultiplierTiming = Literal["current", "next"]
+CollectorKind = Literal["single", "multi", "ray"]
 
 
 class OnPolicyPrimalDualTrainer(nn.Module):
@@ -69,6 +71,10 @@ class OnPolicyPrimalDualTrainer(nn.Module):
         seeds: the problems' run numbers (they seed every random stream).
         cost_window: batches of the running episode-cost window.
         device: where the networks, losses, advantages and the replay buffer live.
+        collector: ``"single"`` (TorchRL's ``Collector`` in this process, on ``env``), ``"multi"``
+            (``MultiSyncCollector``: ``workers`` processes) or ``"ray"`` (``RayCollector``: ``workers`` Ray actors,
+            on the cluster at ``ray_address`` or a local one); see :func:`make_collector`.
+        env_maker: for ``multi``/``ray``, a picklable factory of one worker's env (``N / workers`` envs per problem).
     """
 
     def __init__(
@@ -93,6 +99,10 @@ class OnPolicyPrimalDualTrainer(nn.Module):
         multiplier_timing: MultiplierTiming = "next",
         cost_window: int = 10,
         device: torch.device | str = "cpu",
+        collector: CollectorKind = "single",
+        env_maker: Callable[[], EnvBase] | None = None,
+        workers: int = 1,
+        ray_address: str | None = None,
     ) -> None:
         super().__init__()
         if multiplier_timing not in ("current", "next"):
@@ -126,16 +136,22 @@ class OnPolicyPrimalDualTrainer(nn.Module):
         self.cost_estimate = EpisodeCostWindow(self.problem_shape, len(multiplier.constraints), cost_window).to(
             self.device
         )
-        self.collector = Collector(
-            env,
+        self.collector_kind = collector
+        self.collector = make_collector(
+            collector,
+            env if collector == "single" else env_maker,
             actor,
             frames_per_batch=env.batch_size.numel() * self.steps_per_env,
-            total_frames=-1,
-            reset_at_each_iter=True,
-            policy_device=self.device,
-            storing_device=self.device,
-            auto_register_policy_transforms=False,
+            workers=workers,
+            env_dim=n_problem_dims,
+            device=self.device,
+            ray_address=ray_address,
         )
+        if collector != "single" and any(isinstance(t, RunningObservationNorm) for t in getattr(env, "transform", [])):
+            raise ValueError(
+                f"collector.kind={collector} needs env.normalize_observations=false: the statistics would live in "
+                "the worker processes."
+            )
         self.buffer = TensorDictReplayBuffer(
             storage=LazyTensorStorage(self.samples_per_problem, device=self.device),
             sampler=SamplerWithoutReplacement(drop_last=True),
@@ -148,14 +164,14 @@ class OnPolicyPrimalDualTrainer(nn.Module):
         """Seed torch's generator (actions, minibatches) and the env for ``iteration`` from ``(seeds, iteration)``."""
         seed = hash((*self.seeds, int(iteration))) % (2**31 - 1)
         torch.manual_seed(seed)
-        self.env.set_seed(seed)
+        self.collector.set_seed(seed)
 
     # ------------------------------------------------------------------------------------------------ one step
     def step(self, iteration: int) -> TensorDict:
         """Run iteration ``iteration``; returns its metrics, a TensorDict of batch ``P`` (one entry per problem)."""
         start = time.perf_counter()
         self.seed_iteration(iteration)
-        data = self.collector.next().to(self.device)  # [*P, N, T]
+        data = self.collect()
         self.frames += data.numel() // max(math.prod(self.problem_shape), 1)  # per problem
         for transform in getattr(self.env, "transform", []):
             if isinstance(transform, RunningObservationNorm):
@@ -188,6 +204,15 @@ class OnPolicyPrimalDualTrainer(nn.Module):
             **losses,
             batch_size=self.problem_shape,
         )
+
+    def collect(self) -> TensorDictBase:
+        """One batch of ``π_t``: ``[*P, N, T]`` on the trainer's device, whatever the collector kind."""
+        data = self.collector.next()
+        if self.collector_kind == "ray":  # the workers' batches stacked first: [w, *P, N/w, T] → [*P, N, T]
+            n = len(self.problem_shape)
+            data = data.permute(*range(1, n + 1), 0, *range(n + 1, data.batch_dims)) if n else data
+            data = data.reshape(*self.problem_shape, -1, data.shape[-1])
+        return data.to(self.device)
 
     def _primal_epochs(self, data: TensorDictBase, iteration: int) -> dict[str, torch.Tensor]:
         n = len(self.problem_shape)
@@ -267,6 +292,82 @@ class OnPolicyPrimalDualTrainer(nn.Module):
 
     def shutdown(self) -> None:
         self.collector.shutdown()
+
+
+def make_collector(
+    kind: CollectorKind,
+    env: EnvBase | Callable[[], EnvBase],
+    actor: TensorDictModuleBase,
+    *,
+    frames_per_batch: int,
+    workers: int = 1,
+    env_dim: int = 0,
+    device: torch.device | str = "cpu",
+    ray_address: str | None = None,
+) -> BaseCollector:
+    """TorchRL's collector of ``kind`` for on-policy batches of ``frames_per_batch`` frames, envs reset at each
+    batch; the policy's weights reach the workers through TorchRL's own weight updaters
+    (``collector.update_policy_weights_()``).
+
+    * ``single``: ``Collector`` on ``env`` (an env or a factory);
+    * ``multi``: ``MultiSyncCollector`` over ``workers`` processes, each running ``env()`` (``N / workers`` envs
+      per problem), batches concatenated along the env dim ``env_dim``;
+    * ``ray``: ``RayCollector`` with ``workers`` remote collectors (``ray_address``: an existing cluster, else a
+      local Ray instance); batches stacked by worker (the trainer folds them back).
+
+    Seeds: the env streams are seeded through ``collector.set_seed``; in ``multi`` and ``ray`` the actions are
+    sampled in the workers with their own generators, so those runs are not bit-reproducible (docs/scaling.md).
+    """
+    check_count(workers, "collector.workers")
+    common = {"total_frames": -1, "reset_at_each_iter": True}
+    if kind == "single":
+        return Collector(
+            env,
+            actor,
+            frames_per_batch=frames_per_batch,
+            policy_device=device,
+            storing_device=device,
+            auto_register_policy_transforms=False,
+            **common,
+        )
+    if not callable(env) or isinstance(env, EnvBase):
+        raise ValueError(f"collector.kind={kind} needs an env factory (env_maker), not an env instance.")
+    if frames_per_batch % workers:
+        raise ValueError(f"collector.workers ({workers}) must divide the frames per batch ({frames_per_batch}).")
+    if kind == "multi":
+        return MultiSyncCollector(
+            [env] * workers,
+            actor,
+            frames_per_batch=frames_per_batch,
+            cat_results=env_dim,
+            storing_device=device,
+            auto_register_policy_transforms=False,
+            **common,
+        )
+    if kind == "ray":
+        try:
+            from torchrl.collectors.distributed import RayCollector
+        except ImportError as error:  # pragma: no cover - torchrl ships it; ray itself is the extra
+            raise ValueError(f"collector.kind=ray needs the Ray extra: pip install -e '.[ray]' ({error})") from None
+        if importlib.util.find_spec("ray") is None:
+            raise ValueError("collector.kind=ray needs the Ray extra: pip install -e '.[ray]'.")
+        return RayCollector(
+            [env] * workers,
+            actor,
+            frames_per_batch=frames_per_batch,  # RayCollector splits it between its collectors
+            num_collectors=workers,
+            sync=True,
+            collector_class=Collector,
+            collector_kwargs={"auto_register_policy_transforms": False},
+            # no address: a local Ray instance on the loopback interface
+            ray_init_config={"address": ray_address}
+            if ray_address
+            else {"num_cpus": workers, "_node_ip_address": "127.0.0.1"},
+            remote_configs={"num_cpus": 1, "num_gpus": 0},
+            total_frames=2**62,  # RayCollector does not read -1 as endless
+            reset_at_each_iter=True,
+        )
+    raise ValueError(f"collector.kind must be 'single', 'multi' or 'ray', got {kind!r}.")
 
 
 def _check_action_spec(actor: TensorDictModuleBase, env: EnvBase) -> None:

@@ -25,6 +25,8 @@ resume: true              # skip when the run directory already holds this confi
 figure: true              # also write figure.png (OG, CV, running-average OG)
 
 hydra:
+  searchpath:             # launchers shared by every recipe: hydra/launcher=joblib|submitit_local|slurm|ray|ray_cluster
+    - pkg://torchrl_cmdp.conf
   job:
     config:
       override_dirname:  # sweep sub-directories are named by the overrides that change results

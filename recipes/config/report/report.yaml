@@ -10,5 +10,7 @@ root: sweeps/report/${scale.name}   # run directories, reused by later reports (
 threads: 2
 
 hydra:
+  searchpath:             # launchers shared by every recipe: hydra/launcher=joblib|submitit_local|slurm|ray|ray_cluster
+    - pkg://torchrl_cmdp.conf
   run:
     dir: outputs/report/${scale.name}/${now:%Y-%m-%d_%H-%M-%S}

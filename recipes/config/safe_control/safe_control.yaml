@@ -22,9 +22,15 @@ critic:
 gae:
   gamma: 0.99
   lmbda: 0.95
+collector:
+  kind: single              # single: this process | multi: MultiSyncCollector processes | ray: RayCollector
+  workers: 1                # processes / Ray actors; must divide env.envs_per_seed
+  ray_address: null         # collector.kind=ray: an existing cluster (host:port), null: a local Ray instance
 cost_window: 10             # batches of the running episode-cost window (used when no episode ended)
 
 hydra:
+  searchpath:             # launchers shared by every recipe: hydra/launcher=joblib|submitit_local|slurm|ray|ray_cluster
+    - pkg://torchrl_cmdp.conf
   run:
     dir: outputs/safe_control/${env.name}/${algorithm.name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

@@ -3,8 +3,8 @@
 name: halfcheetah_velocity
 maker: velocity
 task: halfcheetah
-envs_per_seed: 25
-steps_per_env: 1000         # one whole episode per env and iteration: 25 000 steps (OmniSafe: 20 000)
+envs_per_seed: 8
+steps_per_env: 1000         # one whole episode per env and iteration: 8 000 steps, 125 updates per 1e6 steps
 budgets: [25.0]
 v_max: null                 # null: the v1 threshold of the task
 effort_threshold: null

@@ -3,7 +3,7 @@
 name: halfcheetah_velocity_effort
 maker: velocity
 task: halfcheetah
-envs_per_seed: 25
+envs_per_seed: 8
 steps_per_env: 1000
 budgets: [25.0, 100.0]
 v_max: null

@@ -2,7 +2,7 @@ env:
   name: halfcheetah_velocity
   maker: velocity
   task: halfcheetah
-  envs_per_seed: 25
+  envs_per_seed: 8
   steps_per_env: 1000
   budgets:
   - 25.0
@@ -31,11 +31,11 @@ algorithm:
     rescale: true
 seeds:
 - 1
-iterations: 40
+iterations: 125
 device: cpu
 threads: 1
-checkpoint_every: 5
-resume: true
+checkpoint_every: 0
+resume: false
 progress: false
 figure: false
 network:

@@ -1,6 +1,6 @@
 hydra:
   run:
-    dir: /work/main/benchmarks/results/safe_velocity/runs/halfcheetah_velocity/ppo_lag/seed1
+    dir: /tmp/probe8
   sweep:
     dir: multirun/safe_control/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.override_dirname}
@@ -110,24 +110,23 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.run.dir=/work/main/benchmarks/results/safe_velocity/runs/halfcheetah_velocity/ppo_lag/seed1
+    - hydra.run.dir=/tmp/probe8
     - hydra.mode=RUN
     task:
     - env=halfcheetah_velocity
     - algorithm=ppo_lag
     - seeds=[1]
-    - iterations=40
+    - env.envs_per_seed=8
     - algorithm.lr=3e-4
     - algorithm.minibatch_size=100
     - algorithm.target_kl=0.02
-    - checkpoint_every=5
-    - resume=true
+    - iterations=125
     - figure=false
     - progress=false
   job:
     name: safe_control
     chdir: null
-    override_dirname: algorithm.lr=3e-4,algorithm.minibatch_size=100,algorithm.target_kl=0.02,algorithm=ppo_lag,checkpoint_every=5,env=halfcheetah_velocity,figure=false,iterations=40,progress=false,resume=true,seeds=[1]
+    override_dirname: algorithm.lr=3e-4,algorithm.minibatch_size=100,algorithm.target_kl=0.02,algorithm=ppo_lag,env.envs_per_seed=8,env=halfcheetah_velocity,figure=false,iterations=125,progress=false,seeds=[1]
     id: ???
     num: ???
     config_name: safe_control
@@ -152,7 +151,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/main/benchmarks/results/safe_velocity/runs/halfcheetah_velocity/ppo_lag/seed1
+    output_dir: /tmp/probe8
     choices:
       algorithm: ppo_lag
       env: halfcheetah_velocity

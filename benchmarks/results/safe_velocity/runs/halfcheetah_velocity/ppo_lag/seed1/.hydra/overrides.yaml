@@ -1,11 +1,10 @@
 - env=halfcheetah_velocity
 - algorithm=ppo_lag
 - seeds=[1]
-- iterations=40
+- env.envs_per_seed=8
 - algorithm.lr=3e-4
 - algorithm.minibatch_size=100
 - algorithm.target_kl=0.02
-- checkpoint_every=5
-- resume=true
+- iterations=125
 - figure=false
 - progress=false

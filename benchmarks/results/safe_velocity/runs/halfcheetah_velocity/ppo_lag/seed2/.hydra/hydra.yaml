@@ -1,6 +1,6 @@
 hydra:
   run:
-    dir: /work/main/benchmarks/results/safe_velocity/runs/hopper_velocity/ppo_lag/seed1
+    dir: /work/main/benchmarks/results/safe_velocity/runs/halfcheetah_velocity/ppo_lag/seed2
   sweep:
     dir: multirun/safe_control/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.override_dirname}
@@ -105,18 +105,19 @@ hydra:
     disable_existing_loggers: false
   env: {}
   mode: RUN
-  searchpath: []
+  searchpath:
+  - pkg://torchrl_cmdp.conf
   callbacks: {}
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.run.dir=/work/main/benchmarks/results/safe_velocity/runs/hopper_velocity/ppo_lag/seed1
+    - hydra.run.dir=/work/main/benchmarks/results/safe_velocity/runs/halfcheetah_velocity/ppo_lag/seed2
     - hydra.mode=RUN
     task:
-    - env=hopper_velocity
+    - env=halfcheetah_velocity
     - algorithm=ppo_lag
-    - seeds=[1]
-    - iterations=40
+    - seeds=[2]
+    - iterations=125
     - algorithm.lr=3e-4
     - algorithm.minibatch_size=100
     - algorithm.target_kl=0.02
@@ -127,7 +128,7 @@ hydra:
   job:
     name: safe_control
     chdir: null
-    override_dirname: algorithm.lr=3e-4,algorithm.minibatch_size=100,algorithm.target_kl=0.02,algorithm=ppo_lag,checkpoint_every=5,env=hopper_velocity,figure=false,iterations=40,progress=false,resume=true,seeds=[1]
+    override_dirname: algorithm.lr=3e-4,algorithm.minibatch_size=100,algorithm.target_kl=0.02,algorithm=ppo_lag,checkpoint_every=5,env=halfcheetah_velocity,figure=false,iterations=125,progress=false,resume=true,seeds=[2]
     id: ???
     num: ???
     config_name: safe_control
@@ -149,13 +150,16 @@ hydra:
     - path: /work/main/recipes/config/safe_control
       schema: file
       provider: main
+    - path: torchrl_cmdp.conf
+      schema: pkg
+      provider: hydra.searchpath in main
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/main/benchmarks/results/safe_velocity/runs/hopper_velocity/ppo_lag/seed1
+    output_dir: /work/main/benchmarks/results/safe_velocity/runs/halfcheetah_velocity/ppo_lag/seed2
     choices:
       algorithm: ppo_lag
-      env: hopper_velocity
+      env: halfcheetah_velocity
       hydra/env: default
       hydra/callbacks: null
       hydra/job_logging: default

@@ -1,8 +1,8 @@
 env:
-  name: hopper_velocity
+  name: halfcheetah_velocity
   maker: velocity
-  task: hopper
-  envs_per_seed: 25
+  task: halfcheetah
+  envs_per_seed: 8
   steps_per_env: 1000
   budgets:
   - 25.0
@@ -10,11 +10,11 @@ env:
   effort_threshold: null
   normalize_observations: true
 algorithm:
-  name: ppo_lag
+  name: smdpo
   primal:
-    loss: ppo_clip
-    clip_epsilon: 0.2
-    entropy_coeff: 0.0
+    loss: smdpo
+    eta: 0.3
+    kl_estimator: ratio
   lr: 0.0003
   epochs: 10
   minibatch_size: 100
@@ -28,10 +28,10 @@ algorithm:
   multiplier_timing: next
   lagrangian:
     standardize: true
-    rescale: true
+    rescale: false
 seeds:
-- 1
-iterations: 40
+- 2
+iterations: 125
 device: cpu
 threads: 1
 checkpoint_every: 5
@@ -49,4 +49,8 @@ critic:
 gae:
   gamma: 0.99
   lmbda: 0.95
+collector:
+  kind: single
+  workers: 1
+  ray_address: null
 cost_window: 10

@@ -1,7 +1,7 @@
-- env=hopper_velocity
-- algorithm=ppo_lag
+- env=halfcheetah_velocity
+- algorithm=ppo_pid
 - seeds=[1]
-- iterations=40
+- iterations=125
 - algorithm.lr=3e-4
 - algorithm.minibatch_size=100
 - algorithm.target_kl=0.02

@@ -1,0 +1,112 @@
+"""Scale-out on a local Ray cluster (127.0.0.1, 2 CPUs): Hydra's Ray launcher and TorchRL's Ray collector.
+
+Skipped only when the ``ray`` extra (``pip install -e ".[ray]"``) is not installed; ``.ci/run`` installs it.
+"""
+
+import csv
+import os
+import shutil
+import socket
+import subprocess
+
+import pytest
+
+from tests.conftest import run_recipe
+
+pytest.importorskip("ray")
+pytest.importorskip("hydra_plugins.hydra_ray_launcher")
+
+from torchrl_cmdp.launchers import LOCAL_ONLY  # noqa: E402
+
+SWEEP = ("-m", "algorithm=smdpo,gda", "iterations=30", "seeds=[1,2]", "figure=false", "progress=false")
+
+
+@pytest.fixture(scope="module")
+def ray_head():
+    # keep Ray on the loopback interface: without this, Ray replaces 127.0.0.1 by the machine's network address
+    previous = os.environ.get(LOCAL_ONLY)
+    os.environ[LOCAL_ONLY] = "0"
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    ray = shutil.which("ray")
+    subprocess.run(
+        [
+            ray,
+            "start",
+            "--head",
+            f"--port={port}",
+            "--num-cpus=2",
+            "--node-ip-address=127.0.0.1",
+            "--include-dashboard=false",
+            "--disable-usage-stats",
+        ],
+        check=True,
+        capture_output=True,
+        timeout=180,
+    )
+    yield f"127.0.0.1:{port}"
+    subprocess.run([ray, "stop", "--force"], capture_output=True, timeout=120)
+    if previous is None:
+        os.environ.pop(LOCAL_ONLY)
+    else:
+        os.environ[LOCAL_ONLY] = previous
+
+
+def _tables(sweep_dir):
+    return {p.parent.name: p.read_text() for p in sorted(sweep_dir.glob("*/metrics.csv"))}
+
+
+def test_gridworld_sweep_on_ray_equals_joblib_and_the_store_skips_and_redoes(tmp_path, ray_head):
+    on_ray = ("hydra/launcher=ray_cluster", f"hydra.launcher.ray.init.address={ray_head}")
+    ray_dir, joblib_dir = tmp_path / "ray", tmp_path / "joblib"
+    proc = run_recipe("gridworld", *SWEEP, *on_ray, f"hydra.sweep.dir={ray_dir}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    proc = run_recipe("gridworld", *SWEEP, "hydra/launcher=joblib", f"hydra.sweep.dir={joblib_dir}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    ray_tables = _tables(ray_dir)
+    assert len(ray_tables) == 2 and ray_tables == _tables(joblib_dir)  # model-based runs: the same numbers
+    # a re-run skips the complete jobs; a job whose marker is gone (a killed job) is redone
+    jobs = sorted(p.parent for p in ray_dir.glob("*/complete.json"))
+    stamps = {j.name: (j / "metrics.csv").stat().st_mtime_ns for j in jobs}
+    (jobs[0] / "complete.json").unlink()
+    proc = run_recipe("gridworld", *SWEEP, *on_ray, f"hydra.sweep.dir={ray_dir}", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert (jobs[0] / "metrics.csv").stat().st_mtime_ns != stamps[jobs[0].name]
+    assert (jobs[1] / "metrics.csv").stat().st_mtime_ns == stamps[jobs[1].name]
+    assert (jobs[0] / "complete.json").is_file() and _tables(ray_dir) == ray_tables
+
+
+def _rows(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def test_neural_run_with_the_ray_collector_matches_the_single_collector_in_distribution(tmp_path, ray_head):
+    """Worker processes sample actions with their own generators (not bit-reproducible): compare statistics."""
+    common = ("seeds=[1,2]", "iterations=1", "figure=false", "progress=false")
+    single = run_recipe("safe_control", *common, f"hydra.run.dir={tmp_path}/single", cwd=tmp_path)
+    assert single.returncode == 0, single.stderr
+    remote = run_recipe(
+        "safe_control",
+        *common,
+        "collector.kind=ray",
+        "collector.workers=2",
+        f"collector.ray_address={ray_head}",
+        f"hydra.run.dir={tmp_path}/ray",
+        cwd=tmp_path,
+    )
+    assert remote.returncode == 0, remote.stderr
+    a, b = _rows(tmp_path / "single" / "metrics.csv"), _rows(tmp_path / "ray" / "metrics.csv")
+    assert [r["frames"] for r in a] == [r["frames"] for r in b] == ["3200", "3200"]
+    # the same initial policy (seeded networks) on a random-ish CartPole: ≈ 22-step episodes, ≈ 145 per seed
+    for key, tolerance in (("episode_length", 0.2), ("episode_cost_1", 0.25)):
+        mean_a = sum(float(r[key]) for r in a) / 2
+        mean_b = sum(float(r[key]) for r in b) / 2
+        assert abs(mean_a - mean_b) <= tolerance * mean_a, (key, mean_a, mean_b)
+
+
+def test_ray_collector_workers_act_with_the_trainers_current_weights(ray_head):
+    from tests.test_safe_control import collected_log_probs_match_the_local_actor
+
+    collected_log_probs_match_the_local_actor("ray", ray_address=ray_head)

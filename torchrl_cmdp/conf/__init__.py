@@ -1,0 +1,1 @@
+"""Hydra configs shared by every recipe (``hydra.searchpath: [pkg://torchrl_cmdp.conf]``): the launchers."""

@@ -1,0 +1,79 @@
+"""Checks a recipe runs on its command line before Hydra starts a launcher (docs/scaling.md).
+
+Hydra reports a missing launcher plugin or an unreachable Ray cluster deep inside its own stack (or, for a
+cluster nobody listens on, after Ray's connection retries); these checks turn both into one line within seconds.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import socket
+import sys
+from collections.abc import Sequence
+
+RAY_LAUNCHERS = ("ray", "ray_cluster")
+#: Ray's switch for "local instances only": with it at 0, Ray keeps a local instance on the loopback interface
+#: (otherwise it resolves 127.0.0.1 to the machine's network address).
+LOCAL_ONLY = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+RAY_EXTRA = "pip install -e '.[ray]'"
+
+
+def _override(argv: Sequence[str], key: str) -> str | None:
+    for arg in argv:
+        name, sep, value = arg.lstrip("+").partition("=")
+        if sep and name == key:
+            return value
+    return None
+
+
+def check_launcher(argv: Sequence[str]) -> str | None:
+    """The problem with the launcher requested in ``argv`` (Hydra overrides), or ``None`` when it can run.
+
+    * ``hydra/launcher=ray|ray_cluster`` without ``hydra-ray-launcher`` and ``ray`` installed;
+    * ``hydra.launcher.ray.init.address=host:port`` where nothing listens (checked with a 3 s TCP connect);
+    * ``hydra/launcher=ray_cluster`` (``address: auto``) with no Ray cluster started on this machine.
+    """
+    launcher = _override(argv, "hydra/launcher")
+    if launcher not in RAY_LAUNCHERS:
+        return None
+    if importlib.util.find_spec("ray") is None or importlib.util.find_spec("hydra_plugins.hydra_ray_launcher") is None:
+        return f"hydra/launcher={launcher} needs the Ray extra (hydra-ray-launcher and ray): {RAY_EXTRA}"
+    address = _override(argv, "hydra.launcher.ray.init.address")
+    if address is None and launcher == "ray_cluster":
+        address = "auto"
+    if address in (None, "null", "local", ""):
+        os.environ.setdefault(LOCAL_ONLY, "0")  # the launcher starts a local instance: keep it on 127.0.0.1
+        return None
+    if address == "auto":
+        if os.environ.get("RAY_ADDRESS") or os.path.exists(os.path.join(_ray_temp_dir(), "ray_current_cluster")):
+            return None
+        return (
+            "hydra.launcher.ray.init.address=auto but no Ray cluster runs on this machine: start one with "
+            "`ray start --head`, give its address, or use hydra/launcher=ray for a local Ray instance."
+        )
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    try:
+        socket.create_connection((host, int(port)), timeout=3.0).close()
+    except (OSError, ValueError) as error:
+        return (
+            f"cannot reach the Ray cluster at hydra.launcher.ray.init.address={address} ({error}); "
+            "start it with `ray start --head --port=<port>` or fix the address."
+        )
+    if launcher == "ray":
+        return (
+            "hydra/launcher=ray starts a local Ray instance; for the cluster at "
+            f"{address} use hydra/launcher=ray_cluster hydra.launcher.ray.init.address={address}."
+        )
+    return None
+
+
+def _ray_temp_dir() -> str:
+    return os.environ.get("RAY_TMPDIR", "/tmp/ray")
+
+
+def exit_if_launcher_unavailable(recipe: str, argv: Sequence[str] | None = None) -> None:
+    """For a recipe's ``__main__``: exit with one line naming the problem (and the extra to install)."""
+    problem = check_launcher(sys.argv[1:] if argv is None else argv)
+    if problem:
+        sys.exit(f"{recipe}: {problem}")
