@@ -8,6 +8,10 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 
+# Ray, if a test uses it, stays on the loopback interface (read by Ray when it is first imported): without this
+# it replaces 127.0.0.1 by the machine's network address (torchrl_cmdp.launchers.LOCAL_ONLY).
+os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+
 
 def run_recipe(script: str, *overrides: str, cwd, timeout: int = 600) -> subprocess.CompletedProcess:
     """Run ``recipes/<script>.py`` with Hydra overrides in a fresh process (one torch thread)."""

@@ -23,9 +23,7 @@ SWEEP = ("-m", "algorithm=smdpo,gda", "iterations=30", "seeds=[1,2]", "figure=fa
 
 @pytest.fixture(scope="module")
 def ray_head():
-    # keep Ray on the loopback interface: without this, Ray replaces 127.0.0.1 by the machine's network address
-    previous = os.environ.get(LOCAL_ONLY)
-    os.environ[LOCAL_ONLY] = "0"
+    assert os.environ.get(LOCAL_ONLY) == "0"  # set in conftest, before Ray is imported: Ray stays on 127.0.0.1
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -47,10 +45,6 @@ def ray_head():
     )
     yield f"127.0.0.1:{port}"
     subprocess.run([ray, "stop", "--force"], capture_output=True, timeout=120)
-    if previous is None:
-        os.environ.pop(LOCAL_ONLY)
-    else:
-        os.environ[LOCAL_ONLY] = previous
 
 
 def _tables(sweep_dir):

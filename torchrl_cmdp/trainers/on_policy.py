@@ -347,11 +347,15 @@ def make_collector(
     if kind == "ray":
         try:
             from torchrl.collectors.distributed import RayCollector
+            from torchrl.collectors.weight_update import RayWeightUpdater
         except ImportError as error:  # pragma: no cover - torchrl ships it; ray itself is the extra
             raise ValueError(f"collector.kind=ray needs the Ray extra: pip install -e '.[ray]' ({error})") from None
         if importlib.util.find_spec("ray") is None:
             raise ValueError("collector.kind=ray needs the Ray extra: pip install -e '.[ray]'.")
-        return RayCollector(
+        # TorchRL's RayWeightUpdater ships the weights through Ray's object store: it works wherever Ray does (the
+        # default RayWeightSyncScheme opens a torch.distributed group at the host name's address instead)
+        updater = RayWeightUpdater(policy_weights=TensorDict.from_module(actor).data, remote_collectors=[])
+        collector = RayCollector(
             [env] * workers,
             actor,
             frames_per_batch=frames_per_batch,  # RayCollector splits it between its collectors
@@ -366,7 +370,11 @@ def make_collector(
             remote_configs={"num_cpus": 1, "num_gpus": 0},
             total_frames=2**62,  # RayCollector does not read -1 as endless
             reset_at_each_iter=True,
+            weight_updater=updater,
         )
+        updater.remote_collectors = collector.remote_collectors
+        updater._batches_since_weight_update = [0] * len(collector.remote_collectors)
+        return collector
     raise ValueError(f"collector.kind must be 'single', 'multi' or 'ray', got {kind!r}.")
 
 
