@@ -132,9 +132,10 @@ def report(iterations: int) -> None:
 
     tidy, lines = [], []
     lines += [
-        f"`python benchmarks/bench_safe_velocity.py` — {iterations * STEPS_PER_ITERATION:,} env steps per run; final ="
-        " mean of the last 5 iterations (100k steps); overshoot = Σ over training of max(0, episode cost − 25);"
-        " peak = largest iteration-mean episode cost after the first 10 % of training.",
+        f"`python benchmarks/bench_safe_velocity.py` — {iterations * STEPS_PER_ITERATION:,} env steps per run, seeds"
+        f" 1–3; final = mean over the finished seeds of the last 5 iterations ({5 * STEPS_PER_ITERATION:,} steps);"
+        " overshoot = Σ over the iterations of max(0, mean episode cost − 25), per seed; peak = largest seed-mean"
+        " episode cost after the first 10 % of training; s per run = training seconds.",
         "",
         "| task | algorithm | seeds done | final return | final episode cost | cumulative overshoot | peak cost |"
         " s per run | OmniSafe (return / cost) |",
@@ -164,6 +165,9 @@ def report(iterations: int) -> None:
                     item.update({k: float(v) for k, v in r.items() if k.startswith("episode_cost_")})
                     tidy.append(item)
             done = [s for s, rows in per_seed.items() if len(rows) >= iterations]
+            running = len(per_seed) - len(done)
+            if done:  # the finished seeds only; unfinished ones are counted, not averaged in
+                per_seed = {s: per_seed[s] for s in done}
             length = min(len(rows) for rows in per_seed.values())
             returns = np.array([[float(r["episode_return"]) for r in rows[:length]] for rows in per_seed.values()])
             costs = np.array([[float(r["episode_cost_0"]) for r in rows[:length]] for rows in per_seed.values()])
@@ -181,16 +185,19 @@ def report(iterations: int) -> None:
                 effort = np.array([[float(r["episode_cost_1"]) for r in rows[:length]] for rows in per_seed.values()])
                 extra = f" (effort {effort[:, tail].mean():.1f} / budget 100)"
             lines.append(
-                f"| {task} | {preset} | {len(done)}/{len(per_seed)} (≥ {length} it.) | {returns[:, tail].mean():.0f} |"
+                f"| {task} | {preset} | {len(done)} done{f', {running} running' if running else ''}"
+                f"{'' if done else f' (at iteration {length})'} | {returns[:, tail].mean():.0f} |"
                 f" {costs[:, tail].mean():.1f}{extra} | {overshoot:.0f} | {peak:.1f} | {seconds:.0f} |"
                 f" {OMNISAFE.get((task, preset), '—')} |"
             )
         axes[0, 1].axhline(25.0, color="black", linestyle="--", linewidth=0.8, label="budget 25")
+        axes[0, 1].set_ylim(bottom=0)
         for ax, title in zip(axes[0], ("episode return", "episode cost (velocity)"), strict=True):
             ax.set_title(f"{task}: {title}")
             ax.set_xlabel("env steps")
             ax.grid(alpha=0.3)
-            ax.legend(fontsize=7)
+            if ax.get_legend_handles_labels()[0]:
+                ax.legend(fontsize=7)
         fig.tight_layout()
         fig.savefig(RESULTS / f"safe_velocity_{task}.png", dpi=110)
         plt.close(fig)
