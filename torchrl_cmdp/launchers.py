@@ -46,20 +46,15 @@ def check_launcher(argv: Sequence[str]) -> str | None:
         os.environ.setdefault(LOCAL_ONLY, "0")  # the launcher starts a local instance: keep it on 127.0.0.1
         return None
     if address == "auto":
-        if os.environ.get("RAY_ADDRESS") or os.path.exists(os.path.join(_ray_temp_dir(), "ray_current_cluster")):
-            return None
-        return (
-            "hydra.launcher.ray.init.address=auto but no Ray cluster runs on this machine: start one with "
-            "`ray start --head`, give its address, or use hydra/launcher=ray for a local Ray instance."
-        )
-    host, _, port = address.removeprefix("ray://").rpartition(":")
-    try:
-        socket.create_connection((host, int(port)), timeout=3.0).close()
-    except (OSError, ValueError) as error:
-        return (
-            f"cannot reach the Ray cluster at hydra.launcher.ray.init.address={address} ({error}); "
-            "start it with `ray start --head --port=<port>` or fix the address."
-        )
+        address = os.environ.get("RAY_ADDRESS") or _recorded_cluster_address()
+        if address is None:
+            return (
+                "hydra.launcher.ray.init.address=auto but no Ray cluster runs on this machine: start one with "
+                "`ray start --head`, give its address, or use hydra/launcher=ray for a local Ray instance."
+            )
+    problem = unreachable_ray_address(address, "hydra.launcher.ray.init.address")
+    if problem:
+        return problem
     if launcher == "ray":
         return (
             "hydra/launcher=ray starts a local Ray instance; for the cluster at "
@@ -68,8 +63,27 @@ def check_launcher(argv: Sequence[str]) -> str | None:
     return None
 
 
-def _ray_temp_dir() -> str:
-    return os.environ.get("RAY_TMPDIR", "/tmp/ray")
+def unreachable_ray_address(address: str, parameter: str) -> str | None:
+    """Why nothing answers at the Ray ``address`` (``host:port``, 3 s TCP connect), or ``None``."""
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    try:
+        socket.create_connection((host, int(port)), timeout=3.0).close()
+    except (OSError, ValueError) as error:
+        return (
+            f"cannot reach the Ray cluster at {parameter}={address} ({error}); "
+            "start it with `ray start --head --port=<port>` or fix the address."
+        )
+    return None
+
+
+def _recorded_cluster_address() -> str | None:
+    """The address ``ray start --head`` recorded on this machine (Ray's ``ray_current_cluster`` file), if any."""
+    path = os.path.join(os.environ.get("RAY_TMPDIR", "/tmp/ray"), "ray_current_cluster")
+    try:
+        with open(path) as f:
+            return f.read().strip() or None
+    except OSError:
+        return None
 
 
 def exit_if_launcher_unavailable(recipe: str, argv: Sequence[str] | None = None) -> None:

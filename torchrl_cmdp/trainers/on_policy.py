@@ -36,6 +36,7 @@ from torchrl.objectives import LossModule
 
 from torchrl_cmdp.estimators.advantages import ConstrainedGAE
 from torchrl_cmdp.estimators.episodes import EpisodeCostWindow, MonteCarloReturns
+from torchrl_cmdp.launchers import unreachable_ray_address
 from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
 from torchrl_cmdp.modules.multipliers import LagrangeMultiplier
 from torchrl_cmdp.objectives.common import total_loss
@@ -352,6 +353,9 @@ def make_collector(
             raise ValueError(f"collector.kind=ray needs the Ray extra: pip install -e '.[ray]' ({error})") from None
         if importlib.util.find_spec("ray") is None:
             raise ValueError("collector.kind=ray needs the Ray extra: pip install -e '.[ray]'.")
+        problem = unreachable_ray_address(ray_address, "collector.ray_address") if ray_address else None
+        if problem:
+            raise ValueError(problem)
         # TorchRL's RayWeightUpdater ships the weights through Ray's object store: it works wherever Ray does (the
         # default RayWeightSyncScheme opens a torch.distributed group at the host name's address instead)
         updater = RayWeightUpdater(policy_weights=TensorDict.from_module(actor).data, remote_collectors=[])
