@@ -107,7 +107,7 @@ def test_a_killed_run_resumes_to_the_same_metrics(tmp_path):
         ("algorithm=foo", "Could not find 'algorithm/foo'"),
         ("algorithm.dual.rule=bar", "unknown dual rule 'bar'"),
         ("algorithm=ppo_pid algorithm.dual.k_p=-1", "k_p must be in [0.0, inf), got [-1.0]"),
-        ("env.budgets=[nan,1]", "env.budgets must be >= 0"),
+        ("env.budgets=[nan,1]", "env.budgets must be 2 value(s) >= 0"),
         ("algorithm.minibatch_size=30", "minibatch_size (30) must divide the samples per problem"),
         ("seeds=[1,1]", "seeds must be distinct"),
         ("iterations=abc", "iterations must be an integer >= 1, got 'abc'"),

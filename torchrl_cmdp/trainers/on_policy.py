@@ -137,6 +137,11 @@ class OnPolicyPrimalDualTrainer(nn.Module):
         self.cost_estimate = EpisodeCostWindow(self.problem_shape, len(multiplier.constraints), cost_window).to(
             self.device
         )
+        if collector != "single" and any(isinstance(t, RunningObservationNorm) for t in getattr(env, "transform", [])):
+            raise ValueError(
+                f"collector.kind={collector} needs env.normalize_observations=false: the statistics would live in "
+                "the worker processes."
+            )
         self.collector_kind = collector
         self.collector = make_collector(
             collector,
@@ -148,11 +153,6 @@ class OnPolicyPrimalDualTrainer(nn.Module):
             device=self.device,
             ray_address=ray_address,
         )
-        if collector != "single" and any(isinstance(t, RunningObservationNorm) for t in getattr(env, "transform", [])):
-            raise ValueError(
-                f"collector.kind={collector} needs env.normalize_observations=false: the statistics would live in "
-                "the worker processes."
-            )
         self.buffer = TensorDictReplayBuffer(
             storage=LazyTensorStorage(self.samples_per_problem, device=self.device),
             sampler=SamplerWithoutReplacement(drop_last=True),
