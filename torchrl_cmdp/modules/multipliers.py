@@ -127,8 +127,8 @@ class PIDLagrangian(MultiplierUpdateRule):
         self.integral = initial.clone()
         self.p_value = torch.zeros_like(initial)
         self.d_value = torch.zeros_like(initial)
-        self.history = torch.zeros(self.d_delay, *initial.shape, dtype=initial.dtype)
-        self.filled = torch.ones((), dtype=torch.long)
+        self.history = torch.zeros(self.d_delay, *initial.shape, dtype=initial.dtype, device=initial.device)
+        self.filled = torch.ones((), dtype=torch.long, device=initial.device)
         self.cost_threshold = constraints.as_cost().thresholds(initial).clone()
 
     def forward(self, multipliers: torch.Tensor, slack: torch.Tensor) -> torch.Tensor:

@@ -8,7 +8,7 @@ defaults:
 seeds: [1, 2, 3, 4, 5]      # run numbers; on a torch-native env they train as one batch (stacked networks)
 iterations: 60              # collection + update rounds (60 × 16 envs × 200 steps = 192k steps per seed)
 device: cpu                 # cpu | cuda: networks, losses, advantages and the replay buffer
-threads: 1                  # torch intra-op threads (measured fastest on 2 cores for this recipe)
+threads: 1                  # torch intra-op threads: small per-call tensors; oversubscribed threads cost up to 20×
 checkpoint_every: 0         # k > 0: write checkpoint.pt every k iterations
 resume: false               # true: continue from checkpoint.pt in the run directory (set hydra.run.dir)
 progress: true
