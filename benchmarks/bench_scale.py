@@ -17,8 +17,6 @@ from __future__ import annotations
 import argparse
 import functools
 import os
-import shutil
-import socket
 import subprocess
 import sys
 import tempfile
@@ -46,47 +44,21 @@ def _sweep(launcher: list[str], out: Path) -> float:
 
 
 def sweeps() -> list[str]:
-    from torchrl_cmdp.launchers import LOCAL_ONLY
+    from torchrl_cmdp.launchers import local_ray_cluster
 
-    os.environ[LOCAL_ONLY] = "0"  # the local cluster stays on 127.0.0.1
-    ray = shutil.which("ray")
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    lines = []
     with tempfile.TemporaryDirectory() as tmp:
         joblib = _sweep(["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"], Path(tmp) / "joblib")
         start = time.perf_counter()
-        subprocess.run(
-            [
-                ray,
-                "start",
-                "--head",
-                f"--port={port}",
-                "--num-cpus=2",
-                "--node-ip-address=127.0.0.1",
-                "--include-dashboard=false",
-                "--disable-usage-stats",
-            ],
-            check=True,
-            capture_output=True,
-        )
-        startup = time.perf_counter() - start
-        try:
-            on_ray = _sweep(
-                ["hydra/launcher=ray_cluster", f"hydra.launcher.ray.init.address=127.0.0.1:{port}"], Path(tmp) / "ray"
-            )
-            rerun = _sweep(
-                ["hydra/launcher=ray_cluster", f"hydra.launcher.ray.init.address=127.0.0.1:{port}"], Path(tmp) / "ray"
-            )
-        finally:
-            subprocess.run([ray, "stop", "--force"], capture_output=True)
-    lines.append(
+        with local_ray_cluster(num_cpus=2) as address:
+            startup = time.perf_counter() - start
+            on_ray = ["hydra/launcher=ray_cluster", f"hydra.launcher.ray.init.address={address}"]
+            ray_seconds = _sweep(on_ray, Path(tmp) / "ray")
+            rerun = _sweep(on_ray, Path(tmp) / "ray")
+    return [
         f"- `+sweep=model_based` (9 jobs), 2 cores: joblib (2 processes) **{joblib:.0f} s**; Ray cluster "
-        f"(2 CPUs) **{on_ray:.0f} s** plus {startup:.0f} s to start the cluster (`ray start --head`); the re-run "
-        f"on Ray with every job complete (all skipped) {rerun:.0f} s."
-    )
-    return lines
+        f"(2 CPUs) **{ray_seconds:.0f} s** plus {startup:.0f} s to start the cluster (`ray start --head`); the "
+        f"re-run on Ray with every job complete (all skipped) {rerun:.0f} s."
+    ]
 
 
 def collectors(steps: int = 3) -> list[str]:

@@ -5,9 +5,6 @@ Skipped only when the ``ray`` extra (``pip install -e ".[ray]"``) is not install
 
 import csv
 import os
-import shutil
-import socket
-import subprocess
 
 import pytest
 
@@ -16,7 +13,7 @@ from tests.conftest import run_recipe
 pytest.importorskip("ray")
 pytest.importorskip("hydra_plugins.hydra_ray_launcher")
 
-from torchrl_cmdp.launchers import LOCAL_ONLY  # noqa: E402
+from torchrl_cmdp.launchers import LOCAL_ONLY, local_ray_cluster  # noqa: E402
 
 SWEEP = ("-m", "algorithm=smdpo,gda", "iterations=30", "seeds=[1,2]", "figure=false", "progress=false")
 
@@ -24,27 +21,8 @@ SWEEP = ("-m", "algorithm=smdpo,gda", "iterations=30", "seeds=[1,2]", "figure=fa
 @pytest.fixture(scope="module")
 def ray_head():
     assert os.environ.get(LOCAL_ONLY) == "0"  # set in conftest, before Ray is imported: Ray stays on 127.0.0.1
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    ray = shutil.which("ray")
-    subprocess.run(
-        [
-            ray,
-            "start",
-            "--head",
-            f"--port={port}",
-            "--num-cpus=2",
-            "--node-ip-address=127.0.0.1",
-            "--include-dashboard=false",
-            "--disable-usage-stats",
-        ],
-        check=True,
-        capture_output=True,
-        timeout=180,
-    )
-    yield f"127.0.0.1:{port}"
-    subprocess.run([ray, "stop", "--force"], capture_output=True, timeout=120)
+    with local_ray_cluster(num_cpus=2) as address:
+        yield address
 
 
 def _tables(sweep_dir):

@@ -6,11 +6,14 @@ cluster nobody listens on, after Ray's connection retries); these checks turn bo
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import os
+import shutil
 import socket
+import subprocess
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 RAY_LAUNCHERS = ("ray", "ray_cluster")
 #: Ray's switch for "local instances only": with it at 0, Ray keeps a local instance on the loopback interface
@@ -91,3 +94,38 @@ def exit_if_launcher_unavailable(recipe: str, argv: Sequence[str] | None = None)
     problem = check_launcher(sys.argv[1:] if argv is None else argv)
     if problem:
         sys.exit(f"{recipe}: {problem}")
+
+
+@contextlib.contextmanager
+def local_ray_cluster(num_cpus: int = 2) -> Iterator[str]:
+    """A Ray head on 127.0.0.1 with ``num_cpus`` CPUs (``ray start --head``), stopped on exit; yields its address.
+
+    Ray stays on the loopback interface only if ``LOCAL_ONLY`` is ``"0"`` before Ray is first imported in the
+    processes that connect (the tests set it in ``conftest``); it is set here for the head and its children.
+    """
+    os.environ[LOCAL_ONLY] = "0"
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    ray = shutil.which("ray")
+    if ray is None:
+        raise RuntimeError(f"the `ray` command is missing: {RAY_EXTRA}")
+    subprocess.run(
+        [
+            ray,
+            "start",
+            "--head",
+            f"--port={port}",
+            f"--num-cpus={num_cpus}",
+            "--node-ip-address=127.0.0.1",
+            "--include-dashboard=false",
+            "--disable-usage-stats",
+        ],
+        check=True,
+        capture_output=True,
+        timeout=180,
+    )
+    try:
+        yield f"127.0.0.1:{port}"
+    finally:
+        subprocess.run([ray, "stop", "--force"], capture_output=True, timeout=120)
