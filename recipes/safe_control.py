@@ -11,13 +11,11 @@ Reads top to bottom: env → actor and critics → primal loss and dual rule →
 from __future__ import annotations
 
 import functools
-import sys
 from pathlib import Path
 
 import hydra
 import torch
-from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
 from torchrl_cmdp.envs.safe import constraints_of, make_safe_env
@@ -28,7 +26,7 @@ from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
 from torchrl_cmdp.modules.multipliers import LagrangeMultiplier
 from torchrl_cmdp.modules.networks import make_actor, make_critic
 from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
-from torchrl_cmdp.trainers.experiments import set_threads
+from torchrl_cmdp.trainers.experiments import ConfigError, run_job
 from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDualTrainer
 from torchrl_cmdp.trainers.presets import make_dual_rule, make_primal_loss
 from torchrl_cmdp.trainers.primal_dual import TrainingDivergedError
@@ -129,7 +127,8 @@ def main(cfg: DictConfig, run_dir: Path) -> None:
                     checkpoint_path, {"trainer": trainer.state_dict(), "rows": metrics.rows, "iteration": iteration + 1}
                 )
     except TrainingDivergedError as error:
-        sys.exit(f"safe_control: {error} The {len(metrics.rows)} rows so far are in {metrics.path}.")
+        message = f"{error} The {len(metrics.rows)} rows so far are in {metrics.path}."
+        raise TrainingDivergedError(message, error.log) from error
     finally:
         trainer.shutdown()
     if cfg.figure:
@@ -138,13 +137,16 @@ def main(cfg: DictConfig, run_dir: Path) -> None:
         learning_curves(metrics.path, run_dir / "figure.png", budgets=list(env_cfg.budgets))
 
 
+def experiment(cfg: dict, run_dir: Path) -> None:
+    try:
+        main(OmegaConf.create(cfg), run_dir)
+    except ValueError as error:  # a bad value: one line naming the parameter, no traceback
+        raise ConfigError(str(error)) from error
+
+
 @hydra.main(config_path="config/safe_control", config_name="safe_control", version_base=None)
 def app(cfg: DictConfig) -> None:
-    set_threads(cfg.threads)
-    try:
-        main(cfg, Path(HydraConfig.get().runtime.output_dir))
-    except ValueError as error:  # a bad value: one line naming the parameter, no traceback
-        sys.exit(f"safe_control: invalid configuration: {error}")
+    run_job("safe_control", experiment, cfg)
 
 
 if __name__ == "__main__":

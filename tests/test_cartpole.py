@@ -306,7 +306,7 @@ def test_cartpole_recipe_writes_metrics_and_figure(tmp_path):
     import os
     from pathlib import Path
 
-    from torchrl_cmdp.analysis import Table
+    from torchrl_cmdp.io import Table
 
     root = Path(__file__).resolve().parents[1]
     out = tmp_path / "run"
@@ -343,7 +343,7 @@ def test_cartpole_recipe_writes_metrics_and_figure(tmp_path):
 
 
 def test_tile_coding_is_configurable_and_checked(tmp_path):
-    from torchrl_cmdp.analysis import Table
+    from torchrl_cmdp.io import Table
     from torchrl_cmdp.trainers.experiments import ConfigError, cartpole_experiment
 
     base = ("algorithm=gda", "iterations=2", "trajectories=2", "seeds=[1]", "progress=false", "figure=false")

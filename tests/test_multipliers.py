@@ -95,5 +95,11 @@ def test_invalid_step_sizes_are_rejected(bad):
 def test_invalid_bounds_are_rejected():
     with pytest.raises(ValueError, match="max_value"):
         LagrangeMultiplier(UTILITY, ProjectedGradientDescent(0.1), max_value=-1.0)
-    with pytest.raises(ValueError, match="init must be in"):
-        LagrangeMultiplier(UTILITY, ProjectedGradientDescent(0.1), max_value=0.5, init=1.0)
+    with pytest.raises(ValueError, match=r"init \(lambda_0.*must be in \[0.0, inf\)"):
+        LagrangeMultiplier(UTILITY, ProjectedGradientDescent(0.1), max_value=0.5, init=-1.0)
+
+
+def test_initial_multiplier_above_the_bound_is_clipped_with_a_warning():
+    with pytest.warns(UserWarning, match="exceeds lambda_max"):
+        lam = LagrangeMultiplier(UTILITY, ProjectedGradientDescent(0.1), max_value=0.5, init=1.0)
+    assert torch.equal(lam.value, torch.full_like(lam.value, 0.5))

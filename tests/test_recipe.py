@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from tests.conftest import compose_recipe, run_recipe
-from torchrl_cmdp.analysis import Table
 from torchrl_cmdp.analysis.figures import main as figure_main
+from torchrl_cmdp.io import Table
 from torchrl_cmdp.trainers.experiments import ConfigError, gridworld_experiment
 
 

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from torchrl_cmdp.analysis import Table
 from torchrl_cmdp.analysis.selection import CARTPOLE_RULE, GRIDWORLD_RULE, SelectionRule, markdown_table, select
+from torchrl_cmdp.io import Table
 
 
 def _grid_table(rows):

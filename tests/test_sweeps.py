@@ -4,7 +4,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from tests.conftest import run_recipe
-from torchrl_cmdp.analysis import Table
+from torchrl_cmdp.io import Table
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from torchrl_cmdp.analysis import Table
 from torchrl_cmdp.analysis.figures import mean_confidence_interval
+from torchrl_cmdp.io import Table
 
 
 def test_csv_round_trip_is_exact(tmp_path):

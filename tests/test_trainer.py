@@ -224,10 +224,20 @@ def test_infeasible_threshold_fails_before_any_work():
         run_tabular_sweep(gridworld_model(0.9, threshold=2.6), "gda", progress=False)
 
 
-def test_divergence_raises_with_the_iterations_before_it():
-    with pytest.raises(
-        TrainingDivergedError, match=r"non-finite estimates .* at iteration \d+ in batch entries \[1\]"
-    ) as err:
-        run_tabular_sweep(MODEL, "gda", seeds=[1], iterations=400, progress=False, grid={"policy_lr": [0.1, 1e308]})
-    partial = err.value.table
-    assert 0 < len(partial) and np.isfinite(partial["og"].astype(float)).all()
+def test_a_diverging_configuration_never_costs_the_healthy_ones():
+    # issue #11.1: policy_lr = 1e308 overflows GDA; the policy_lr = 0.1 entries must run to the end, unchanged
+    mixed = run_tabular_sweep(
+        MODEL, "gda", seeds=[1, 2], iterations=30, progress=False, grid={"policy_lr": [0.1, 1e308]}
+    )
+    alone = run_tabular_sweep(MODEL, "gda", seeds=[1, 2], iterations=30, progress=False, grid={"policy_lr": [0.1]})
+    lr = mixed.table["policy_lr"].astype(float)
+    healthy = mixed.table.where(lr == 0.1)
+    assert len(healthy) == len(alone.table) == 2 * 31
+    for name in ("og", "cv", "lam", "iteration", "seed"):
+        np.testing.assert_array_equal(healthy[name], alone.table[name])
+    assert [(d["config"], d["seed"]) for d in mixed.diverged] == [({"policy_lr": 1e308}, 1), ({"policy_lr": 1e308}, 2)]
+    bad = mixed.table.where(lr == 1e308)
+    for d in mixed.diverged:  # its rows end before the iteration it diverged at, and every kept value is finite
+        rows = bad.where(bad["seed"] == d["seed"])
+        assert 0 < d["iteration"] <= 30 and rows["iteration"].max() == d["iteration"] - 1
+    assert np.isfinite(bad["og"].astype(float)).all()

@@ -129,3 +129,69 @@ def local_ray_cluster(num_cpus: int = 2) -> Iterator[str]:
         yield f"127.0.0.1:{port}"
     finally:
         subprocess.run([ray, "stop", "--force"], capture_output=True, timeout=120)
+
+
+# ------------------------------------------------------------------------------------------- sweeps that survive
+#: set by :class:`SweepSummary` in the process that launches a sweep, read by its jobs
+SWEEP_PID = "TORCHRL_CMDP_SWEEP_PID"
+JOB_ERROR = "job_error.txt"
+
+
+def record_job_failure(output_dir: str | os.PathLike, message: str) -> None:
+    """Mark a sweep job as failed: ``job_error.txt`` in its directory (read by :class:`SweepSummary`)."""
+    path = os.path.join(os.fspath(output_dir), JOB_ERROR)
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    with open(path, "w") as f:
+        f.write(message.strip() + "\n")
+
+
+_watching = False
+
+
+def exit_with_sweep(period: float = 1.0) -> None:
+    """In a launcher's worker process (joblib/loky), exit as soon as the process that launched the sweep dies,
+    instead of computing on for nobody. A no-op in the launching process itself and outside sweeps."""
+    global _watching
+    try:
+        parent = int(os.environ.get(SWEEP_PID, "0"))
+    except ValueError:
+        return
+    if _watching or parent in (0, os.getpid()) or os.getppid() != parent:
+        return
+    import threading
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(period)
+        os._exit(70)  # the sweep is gone: nobody reads this job's results
+
+    threading.Thread(target=watch, name="exit-with-sweep", daemon=True).start()
+    _watching = True
+
+
+try:
+    from hydra.experimental.callback import Callback as _HydraCallback
+except ImportError:  # pragma: no cover - hydra is a dependency
+    _HydraCallback = object  # type: ignore[assignment,misc]
+
+
+class SweepSummary(_HydraCallback):
+    """A Hydra callback (``hydra.callbacks`` of every recipe): in a multirun every job's failure is its own
+    (the others run, docs/scaling.md §failures); at the end the failed jobs are named with their errors and the
+    sweep exits non-zero."""
+
+    def on_multirun_start(self, config, **kwargs) -> None:  # noqa: ANN001
+        os.environ[SWEEP_PID] = str(os.getpid())
+
+    def on_multirun_end(self, config, **kwargs) -> None:  # noqa: ANN001
+        from pathlib import Path
+
+        sweep_dir = Path(str(config.hydra.sweep.dir))
+        failed = sorted(sweep_dir.rglob(JOB_ERROR))
+        if failed:
+            lines = [f"{len(failed)} job(s) of the sweep in {sweep_dir} failed (the others ran):"]
+            for path in failed:
+                first = path.read_text().strip().splitlines()[0] if path.stat().st_size else ""
+                lines.append(f"  {path.parent.relative_to(sweep_dir)}: {first}")
+            sys.exit("\n".join(lines))

@@ -62,3 +62,26 @@ def check_seeds(seeds: object, name: str = "seeds") -> list[int]:
     if len(set(values)) != len(values):
         raise ValueError(f"{name} must be distinct, got {values}.")
     return values
+
+
+def check_number(
+    value: object,
+    name: str,
+    *,
+    low: float = -math.inf,
+    high: float = math.inf,
+    low_inclusive: bool = True,
+    high_inclusive: bool = True,
+) -> float:
+    """A real number in the given range; anything else (text, NaN, a list) raises a ``ValueError`` naming ``name``."""
+    lb, rb = "[" if low_inclusive else "(", "]" if high_inclusive else ")"
+    try:
+        ok = not isinstance(value, (bool, str, bytes)) and not math.isnan(float(value))  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        ok = False
+    if ok:
+        x = float(value)  # type: ignore[arg-type]
+        ok = (x >= low if low_inclusive else x > low) and (x <= high if high_inclusive else x < high)
+    if not ok:
+        raise ValueError(f"{name} must be a number in {lb}{low}, {high}{rb}, got {value!r}.")
+    return float(value)  # type: ignore[arg-type]

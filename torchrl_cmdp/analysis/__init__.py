@@ -1,5 +1,1 @@
-"""Tidy metric tables, confidence intervals and the seed's figures."""
-
-from torchrl_cmdp.analysis.tables import Table
-
-__all__ = ["Table"]
+"""Reading results: selection of configurations, confidence intervals, tables and figures."""

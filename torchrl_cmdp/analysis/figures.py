@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from torchrl_cmdp.analysis.tables import Table
+from torchrl_cmdp.io.tables import Table
 
 #: Columns that are not hyperparameters.
 _RESERVED = {"algorithm", "estimator", "gamma", "seed", "iteration"}

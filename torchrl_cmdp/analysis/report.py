@@ -24,7 +24,7 @@ from torchrl_cmdp.analysis.selection import (
     markdown_table,
     select,
 )
-from torchrl_cmdp.analysis.tables import Table
+from torchrl_cmdp.io.tables import Table
 from torchrl_cmdp.trainers.experiments import cartpole_experiment, gridworld_experiment
 
 log = logging.getLogger(__name__)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -22,6 +23,9 @@ class CartPoleCMDP(EnvBase):
     * start state uniform in ``[−0.05, 0.05]⁴``; ``terminated`` when ``|x| > 2.4`` or ``|θ| > 12°``;
       ``truncated`` after ``max_episode_steps`` (the seed: 200).
 
+    Start states come from one generator (``seed``) or, with ``problem_seeds``, from one generator per leading
+    batch row, so that a problem's episodes are the same in any batch (docs/conventions.md §seeds).
+
     The constraint signals are added by transforms (:mod:`torchrl_cmdp.transforms.constraints`), so the
     same constraints also wrap ``GymEnv("CartPole-v1")``. The seed drops each episode's terminating
     transition; the CartPole recipe does the same.
@@ -35,6 +39,7 @@ class CartPoleCMDP(EnvBase):
         dtype: torch.dtype = torch.float64,
         seed: int | None = None,
         device: torch.device | str | None = None,
+        problem_seeds: Sequence[int] | None = None,
     ) -> None:
         super().__init__(device=device, batch_size=batch_size)
         if int(max_episode_steps) != max_episode_steps or max_episode_steps < 1:
@@ -57,6 +62,24 @@ class CartPoleCMDP(EnvBase):
         self._state = torch.zeros(*bs, 4, dtype=dtype)
         self._step_count = torch.zeros(*bs, 1, dtype=torch.long)
         self.set_seed(seed)
+        self._problem_rngs: list[torch.Generator] | None = None
+        if problem_seeds is not None:
+            if not bs or len(problem_seeds) != bs[0]:
+                raise ValueError(
+                    f"problem_seeds needs one seed per leading batch row ({tuple(bs)}), got {problem_seeds}."
+                )
+            self._problem_rngs = [torch.Generator().manual_seed(int(s)) for s in problem_seeds]
+
+    def rng_state(self) -> list[torch.Tensor]:
+        """The start-state generators' states (one per problem row with ``problem_seeds``)."""
+        return [g.get_state() for g in (self._problem_rngs or [self._rng])]
+
+    def set_rng_state(self, states: Sequence[torch.Tensor]) -> None:
+        generators = self._problem_rngs or [self._rng]
+        if len(states) != len(generators):
+            raise ValueError(f"expected {len(generators)} generator states, got {len(states)}.")
+        for g, state in zip(generators, states, strict=True):
+            g.set_state(state)
 
     def _set_seed(self, seed: int | None) -> None:
         self._rng = torch.Generator()
@@ -67,10 +90,19 @@ class CartPoleCMDP(EnvBase):
 
     def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
         bs = self.batch_size
-        start = torch.rand(*bs, 4, generator=self._rng, dtype=self.dtype) * 0.1 - 0.05
+        partial = tensordict is not None and "_reset" in tensordict.keys()
+        mask = tensordict.get("_reset").reshape(*bs, 1) if partial else None
+        if self._problem_rngs is None:
+            uniform = torch.rand(*bs, 4, generator=self._rng, dtype=self.dtype)
+        else:  # each problem row from its own stream, drawn only when one of its own envs resets:
+            # a row's starts do not depend on the rest of the batch
+            uniform = torch.zeros(*bs, 4, dtype=self.dtype)
+            for b, g in enumerate(self._problem_rngs):
+                if mask is None or mask[b].any():
+                    uniform[b] = torch.rand(*bs[1:], 4, generator=g, dtype=self.dtype)
+        start = uniform * 0.1 - 0.05
         zeros = torch.zeros_like(self._step_count)
-        if tensordict is not None and "_reset" in tensordict.keys():
-            mask = tensordict.get("_reset").reshape(*bs, 1)
+        if partial:
             self._state = torch.where(mask, start, self._state)
             self._step_count = torch.where(mask, zeros, self._step_count)
         else:

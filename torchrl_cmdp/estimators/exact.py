@@ -34,6 +34,8 @@ class TabularEstimator(KeyedModule):
 
     _output_fields = ("q_reward", "q_cost", "v_reward", "v_cost", "j_reward", "j_cost", "state_occupancy")
     is_exact: bool = False
+    #: whether ``state_dict`` captures every random stream (a checkpoint then resumes the run exactly)
+    resumable: bool = True
 
     def forward(self, probs: torch.Tensor) -> TensorDict:
         raise NotImplementedError

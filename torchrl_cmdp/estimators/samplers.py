@@ -74,6 +74,18 @@ class GenerativeSampler:
     def batch_size(self) -> int:
         return len(self.generators)
 
+    def state_dict(self) -> dict[str, list[torch.Tensor]]:
+        """The random streams' states (a checkpoint resumes them exactly)."""
+        return {"generators": [g.get_state() for g in self.generators]}
+
+    def load_state_dict(self, state: dict[str, list[torch.Tensor]]) -> None:
+        if len(state["generators"]) != len(self.generators):
+            raise ValueError(
+                f"the state holds {len(state['generators'])} streams, this sampler {len(self.generators)}."
+            )
+        for g, value in zip(self.generators, state["generators"], strict=True):
+            g.set_state(value)
+
     def sample(self, probs: torch.Tensor, n: int) -> TensorDict:
         """``n`` transitions per batch entry under the policies ``probs[B, S, A]``; TensorDict ``[B, n]``."""
         S, A = self.model.n_states, self.model.n_actions

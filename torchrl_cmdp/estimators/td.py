@@ -85,6 +85,18 @@ class TDEstimator(TabularEstimator):
         self.replay_buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(self.chunk_size))
 
     @property
+    def resumable(self) -> bool:
+        """Whether the sampler's random stream can be saved (the generative sampler's; the collector's cannot)."""
+        return hasattr(self.sampler, "state_dict")
+
+    def get_extra_state(self) -> dict | None:
+        return self.sampler.state_dict() if self.resumable else None
+
+    def set_extra_state(self, state: dict | None) -> None:
+        if state is not None:
+            self.sampler.load_state_dict(state)
+
+    @property
     def n_updates(self) -> int:
         """``N = |S|·|A|·n`` per call."""
         return self.model.n_states * self.model.n_actions * self.n_samples

@@ -8,6 +8,7 @@ of the indices is the problem batch ``B`` (one parameter vector per problem).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import torch
@@ -18,6 +19,7 @@ from torchrl.modules import ProbabilisticActor
 from torchrl_cmdp.constraints import ConstraintSet
 from torchrl_cmdp.modules.memo import FeatureRowMemo
 from torchrl_cmdp.modules.policy_steps import kt_step, npg_step
+from torchrl_cmdp.modules.sampling import PerProblemCategorical
 from torchrl_cmdp.transforms.tile_coding import TileCoder
 from torchrl_cmdp.utils import as_hyperparameter
 
@@ -119,8 +121,11 @@ class ReplayedPolicy(nn.Module):
             self._memo.map_(lambda problem, rows, state: self._step(state, self._q(problem, rows, t - 1), t, problem))
             self._memo_steps = t
 
-    def _load_from_state_dict(self, *args: Any, **kwargs: Any) -> None:
-        super()._load_from_state_dict(*args, **kwargs)
+    def _load_from_state_dict(self, state_dict: dict, prefix: str, *args: Any, **kwargs: Any) -> None:
+        history = state_dict.get(prefix + "mixed_weights")
+        if history is not None:  # the history's length is part of the state: take the saved one's shape
+            self.mixed_weights = torch.empty_like(history)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
         self._memo = None  # a new history: the memoised states no longer apply
 
     # ------------------------------------------------------------------------------------------ the recursion
@@ -232,13 +237,21 @@ class ReplayedPolicy(nn.Module):
 
 
 def make_linear_actor(
-    policy: nn.Module, coder: TileCoder, observation_key: str = "observation", return_log_prob: bool = True
-) -> ProbabilisticActor:
-    """``observation → tile_indices → logits → action`` as a TorchRL ``ProbabilisticActor`` (Categorical)."""
+    policy: nn.Module,
+    coder: TileCoder,
+    observation_key: str = "observation",
+    return_log_prob: bool = True,
+    seeds: Sequence[int] | None = None,
+) -> TensorDictSequential:
+    """``observation → tile_indices → logits → action``: a TorchRL ``ProbabilisticActor`` (Categorical) or, with
+    ``seeds``, the same with one random stream per problem (:class:`~.sampling.PerProblemCategorical`)."""
     module = TensorDictSequential(
         TensorDictModule(coder, in_keys=[observation_key], out_keys=["tile_indices"]),
         TensorDictModule(policy, in_keys=["tile_indices"], out_keys=["logits"]),
     )
+    if seeds is not None:
+        sampler = TensorDictModule(PerProblemCategorical(seeds), in_keys=["logits"], out_keys=["action"])
+        return TensorDictSequential(module, sampler)
     return ProbabilisticActor(
         module,
         in_keys=["logits"],

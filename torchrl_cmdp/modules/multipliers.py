@@ -9,6 +9,7 @@ gradient it sees is ``∂L/∂λ = slack``. An update rule maps ``(λ_t, slack_t
 from __future__ import annotations
 
 import copy
+import warnings
 from collections.abc import Callable
 from typing import Any
 
@@ -205,7 +206,7 @@ class LagrangeMultiplier(nn.Module):
         rule: the update rule (:class:`ProjectedGradientDescent` or :class:`COCOB`).
         max_value: ``λ_max`` (float or ``[K]``, ``math.inf`` allowed); the paper uses ``2U`` (:meth:`from_model`).
         batch_shape: the batch of independent problems ``B``.
-        init: ``λ₀`` (the seed: 1).
+        init: ``λ₀ ≥ 0`` (the seed: 1); clipped to ``λ_max`` with a warning where it exceeds it.
 
     ``state_dict()`` holds ``λ``, ``λ_max`` and the rule's hyperparameters and state.
     """
@@ -226,9 +227,14 @@ class LagrangeMultiplier(nn.Module):
         if max_value.ndim > 1 or max_value.numel() not in (1, K):
             raise ValueError(f"max_value must be a float or have {K} entries, got shape {tuple(max_value.shape)}.")
         max_value = max_value.expand(K).clone()
-        init_t = torch.full((*batch_shape, K), float(init), dtype=dtype)
-        if not float(init) >= 0.0 or (init_t > max_value).any():
-            raise ValueError(f"init must be in [0, max_value={max_value.tolist()}], got {init}.")
+        init = float(as_hyperparameter(init, "init (lambda_0, the recipes' initial_multiplier)", low_inclusive=True))
+        if (init > max_value).any():
+            warnings.warn(
+                f"the initial multiplier lambda_0 = {init} exceeds lambda_max = {max_value.tolist()}: clipped to "
+                "lambda_max (set initial_multiplier, or max_multiplier, to silence this).",
+                stacklevel=2,
+            )
+        init_t = torch.minimum(torch.full((*batch_shape, K), init, dtype=dtype), max_value)
         self.register_buffer("max_value", max_value)
         self.register_buffer("value", init_t)
         self.rule = rule

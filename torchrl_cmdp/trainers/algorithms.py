@@ -61,23 +61,29 @@ class AlgorithmSpec:
         return {**out, **self.model_free} if setting == "model_free" else out
 
 
-def _smdpo(model, seeds, max_multiplier, *, policy_lr, lambda_lr, eta, inner_steps, state_weighting):
+def _smdpo(
+    model, seeds, max_multiplier, initial_multiplier, *, policy_lr, lambda_lr, eta, inner_steps, state_weighting
+):
     policy = TabularSoftmaxPolicy.uniform((len(seeds),), model.n_states, model.n_actions)
     update = TabularSMDPOUpdate(policy, eta=eta, policy_lr=policy_lr, inner_steps=inner_steps)
     rule = ProjectedGradientDescent(lambda_lr)
-    return TabularAlgorithm(policy, update, _multiplier(model, rule, max_multiplier, len(seeds)), state_weighting)
+    return TabularAlgorithm(
+        policy, update, _multiplier(model, rule, max_multiplier, initial_multiplier, len(seeds)), state_weighting
+    )
 
 
-def _gda(model, seeds, max_multiplier, *, policy_lr, lambda_lr):
+def _gda(model, seeds, max_multiplier, initial_multiplier, *, policy_lr, lambda_lr):
     policy = TabularSoftmaxPolicy.from_probs(dirichlet_initial_policies(seeds, model.n_states, model.n_actions))
     update = NPGPolicyUpdate(policy, policy_lr=policy_lr)
     rule = ProjectedGradientDescent(lambda_lr)
-    return TabularAlgorithm(policy, update, _multiplier(model, rule, max_multiplier, len(seeds)))
+    return TabularAlgorithm(policy, update, _multiplier(model, rule, max_multiplier, initial_multiplier, len(seeds)))
 
 
-def _cbp(model, seeds, max_multiplier, *, alpha, faithful_cocob, gradient_bound_gamma):
+def _cbp(model, seeds, max_multiplier, initial_multiplier, *, alpha, faithful_cocob, gradient_bound_gamma):
     policy = TabularSoftmaxPolicy.from_probs(dirichlet_initial_policies(seeds, model.n_states, model.n_actions))
-    multiplier = _multiplier(model, COCOB(alpha, faithful=faithful_cocob), max_multiplier, len(seeds))
+    multiplier = _multiplier(
+        model, COCOB(alpha, faithful=faithful_cocob), max_multiplier, initial_multiplier, len(seeds)
+    )
     gamma = (
         model.gamma if gradient_bound_gamma is None else check_discount(gradient_bound_gamma, "gradient_bound_gamma")
     )
@@ -85,8 +91,8 @@ def _cbp(model, seeds, max_multiplier, *, alpha, faithful_cocob, gradient_bound_
     return TabularAlgorithm(policy, update, multiplier)
 
 
-def _multiplier(model, rule, max_multiplier, batch):
-    return LagrangeMultiplier(model.constraints, rule, max_multiplier, batch_shape=(batch,), init=1.0)
+def _multiplier(model, rule, max_multiplier, initial_multiplier, batch):
+    return LagrangeMultiplier(model.constraints, rule, max_multiplier, batch_shape=(batch,), init=initial_multiplier)
 
 
 #: The three algorithms with the seed's Table-1 (model-based gridworld, γ = 0.9) and Table-2 (model-free,
@@ -132,6 +138,7 @@ def build_tabular_algorithm(
     model: TabularCMDP,
     seeds: Sequence[int],
     max_multiplier: float | torch.Tensor,
+    initial_multiplier: float = 1.0,
     **hyperparameters: Any,
 ) -> TabularAlgorithm:
     """Build ``name`` for a batch of ``len(seeds)`` problems.
@@ -141,8 +148,9 @@ def build_tabular_algorithm(
         model: the CMDP.
         seeds: one run number per batch entry (it fixes GDA's and CBP's Dirichlet ``π₀``).
         max_multiplier: ``λ_max`` (the seed: ``2U``).
+        initial_multiplier: ``λ₀`` (the seed: 1; clipped to ``λ_max`` with a warning).
         **hyperparameters: overrides of the Table-1 defaults in :data:`ALGORITHMS`; batchable ones may be
             ``[B]`` tensors.
     """
     hp = check_hyperparameters(name, hyperparameters)
-    return ALGORITHMS[name].build(model, list(seeds), max_multiplier, **hp)
+    return ALGORITHMS[name].build(model, list(seeds), max_multiplier, initial_multiplier, **hp)

@@ -12,7 +12,7 @@ Each iteration, for every seed at once:
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -24,16 +24,17 @@ from torchrl.envs import TransformedEnv
 from torchrl.modules import ProbabilisticActor
 from tqdm.auto import tqdm
 
-from torchrl_cmdp.analysis.tables import Table
 from torchrl_cmdp.envs.cartpole import CartPoleCMDP
 from torchrl_cmdp.estimators.lstdq import LSTDQEstimator
+from torchrl_cmdp.io.tables import Table
 from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
 from torchrl_cmdp.modules.linear import LinearSoftmaxPolicy, ReplayedPolicy, gather_features, make_linear_actor
 from torchrl_cmdp.modules.multipliers import COCOB, LagrangeMultiplier, ProjectedGradientDescent
+from torchrl_cmdp.modules.sampling import PerProblemCategorical
 from torchrl_cmdp.objectives.smdpo import SMDPOLoss, SMDPOPolicyUpdate
 from torchrl_cmdp.transforms.constraints import cartpole_constraints
 from torchrl_cmdp.transforms.tile_coding import TileCoder
-from torchrl_cmdp.utils import as_hyperparameter
+from torchrl_cmdp.utils import as_hyperparameter, check_count, check_seeds
 
 #: The seed's Table 3 (CartPole, linear policies) per algorithm.
 CARTPOLE_DEFAULTS: dict[str, dict[str, Any]] = {
@@ -72,6 +73,12 @@ class CartPolePrimalDualTrainer:
         max_multiplier: ``λ_max`` (the seed: 2U = 140).
         max_episode_steps: the horizon (200).
         coder: the tile coder (default: the seed's 8 tilings × 4 tiles, 4096 features; SPEC §4).
+        initial_multiplier: ``λ₀`` (1).
+
+    Every seed has its own random streams (start states, actions, ``θ₀``), so its rows are the same in any
+    batch; a seed whose policy or estimates stop being finite is isolated (its rows end, the others go on;
+    docs/conventions.md §divergence). :meth:`state_dict` holds the whole state, so a run resumed from it gives
+    the numbers of an uninterrupted one.
     """
 
     def __init__(
@@ -88,22 +95,19 @@ class CartPolePrimalDualTrainer:
         max_episode_steps: int = 200,
         coder: TileCoder | None = None,
         progress: bool = True,
+        initial_multiplier: float = 1.0,
     ) -> None:
         hp = cartpole_hyperparameters(algorithm, hyperparameters)
-        seeds = [int(s) for s in seeds]
-        if not seeds:
-            raise ValueError("seeds must be a non-empty list of integers.")
-        if int(trajectories) != trajectories or trajectories < 1:
-            raise ValueError(f"trajectories must be an integer >= 1, got {trajectories}.")
+        seeds = check_seeds(seeds)
+        trajectories = check_count(trajectories, "trajectories")
         self.algorithm, self.seeds, self.hp = algorithm, seeds, hp
         self.trajectories, self.horizon, self.progress = int(trajectories), int(max_episode_steps), progress
         self.gamma = float(as_hyperparameter(gamma, "gamma", high=1.0))
         B, N = len(seeds), self.trajectories
-        torch.manual_seed(seeds[0])  # the actor samples with torch's global generator
         self.transform = cartpole_constraints(form=constraint_form, dtype=torch.float64)
         self.constraints = self.transform.constraints
         self.env = TransformedEnv(
-            CartPoleCMDP(batch_size=(B, N), max_episode_steps=max_episode_steps, seed=seeds[0]), self.transform
+            CartPoleCMDP(batch_size=(B, N), max_episode_steps=max_episode_steps, problem_seeds=seeds), self.transform
         )
         self.coder = coder if coder is not None else TileCoder()
         d, A = self.coder.n_features, self.coder.n_actions
@@ -121,8 +125,15 @@ class CartPolePrimalDualTrainer:
             bound = (1.0 + K * max_multiplier) / (1.0 - self.gamma) + 25.0 * hp["entropy"]
             self.policy = ReplayedPolicy(B, d, A, self.constraints, "kt", gradient_bound=bound, entropy=hp["entropy"])
             rule = COCOB(hp["alpha"], faithful=hp["faithful_cocob"])
-        self.multiplier = LagrangeMultiplier(self.constraints, rule, max_multiplier, batch_shape=batch)
-        self.actor = make_linear_actor(self.policy, self.coder)
+        self.multiplier = LagrangeMultiplier(
+            self.constraints, rule, max_multiplier, batch_shape=batch, init=initial_multiplier
+        )
+        # per-seed random streams for the actions (and the env's starts): a seed's run is the same in any batch
+        self.actor = make_linear_actor(self.policy, self.coder, seeds=seeds)
+        self.sampler: PerProblemCategorical = self.actor[-1].module
+        self.diverged_at = torch.full((B,), -1, dtype=torch.long)
+        self.iteration = 0
+        self._logs: dict[str, list[torch.Tensor]] = {k: [] for k in _LOG_KEYS}
         self.lagrangian = LagrangianAdvantage(self.constraints)
         self.lstdq = LSTDQEstimator(d, self.gamma, ridge)
         self.collector = Collector(
@@ -164,7 +175,8 @@ class CartPolePrimalDualTrainer:
                 .reshape(data.shape[0], -1, 4)
                 .gather(1, pick.unsqueeze(-1).expand(-1, -1, 4))
             )
-            fresh = self.actor(TensorDict(observation=next_obs, batch_size=pick.shape))["action"]
+            logits = self.actor[0](TensorDict(observation=next_obs, batch_size=pick.shape))["logits"]
+            fresh = self.sampler.sample_counts(logits, needs_fresh.reshape(data.shape[0], -1).sum(-1))
             flat_next = next_action.reshape(data.shape[0], -1)
             chosen = torch.where(
                 needs_fresh.reshape(data.shape[0], -1).gather(1, pick), fresh, flat_next.gather(1, pick)
@@ -194,29 +206,75 @@ class CartPolePrimalDualTrainer:
         )
 
     # ------------------------------------------------------------------------------------------------ loop
-    def train(self, iterations: int = 150) -> Table:
-        """Run ``iterations`` iterations; one row per (seed, iteration) with the sampled performance of ``π_t``."""
-        if int(iterations) != iterations or iterations < 1:
-            raise ValueError(f"iterations must be an integer >= 1, got {iterations}.")
-        logs: dict[str, list[torch.Tensor]] = {"return": [], "cv": [], "lam": [], "episode_length": []}
-        for _ in tqdm(range(iterations), desc=f"cartpole {self.algorithm}", disable=not self.progress):
+    def train(
+        self,
+        iterations: int = 150,
+        *,
+        checkpoint: Callable[[dict[str, Any]], None] | None = None,
+        checkpoint_every: int = 0,
+    ) -> Table:
+        """Run up to iteration ``iterations`` (continuing from :attr:`iteration` after :meth:`load_state_dict`);
+        one row per (seed, iteration) with the sampled performance of ``π_t``. ``checkpoint`` is called with
+        :meth:`state_dict` every ``checkpoint_every`` iterations."""
+        iterations = check_count(iterations, "iterations")
+        bar = tqdm(range(self.iteration, iterations), desc=f"cartpole {self.algorithm}", disable=not self.progress)
+        for t in bar:
             samples, returns, lengths = self.collect()
             weights = self.lstdq(samples)  # [B, d, 1+K]
+            finite = ~self.sampler.nonfinite & torch.isfinite(weights).flatten(1).all(-1)
+            finite &= torch.isfinite(returns).all(-1)
+            self.sampler.nonfinite.zero_()
+            self.diverged_at = torch.where(~finite & (self.diverged_at < 0), t, self.diverged_at)
+            dead = self.diverged_at >= 0
+            weights = torch.where(dead.view(-1, 1, 1), 0.0, weights)  # an isolated seed cannot disturb the rest
+            returns = torch.where(dead.view(-1, 1), 0.0, returns)
             j_cost = returns[:, 1:]
             lam_t = self.multiplier.value.clone()
             for key, value in zip(
-                logs, (returns[:, 0], self.constraints.violation(j_cost), lam_t, lengths), strict=True
+                _LOG_KEYS, (returns[:, 0], self.constraints.violation(j_cost), lam_t, lengths), strict=True
             ):
-                logs[key].append(value)
-            if not torch.isfinite(weights).all() or not torch.isfinite(returns).all():
-                raise FloatingPointError("non-finite LSTDQ weights or returns: a step size is too large.")
+                self._logs[key].append(value)
             self.multiplier.step(j_cost)
             if self.algorithm == "smdpo":
                 self._smdpo_step(samples, weights, lam_t)
+                with torch.no_grad():
+                    self.policy.weights[dead] = 0.0
             else:
                 self.policy.append_(weights, lam_t)
+            self.iteration = t + 1
+            if checkpoint is not None and checkpoint_every and self.iteration % checkpoint_every == 0:
+                checkpoint(self.state_dict())
         self.collector.shutdown()
-        return self._table(logs)
+        return self._table(self._logs)
+
+    def state_dict(self) -> dict[str, Any]:
+        """The whole state: policy, multiplier (and its rule's state), the random streams of the actions and the
+        env's starts, the diverged seeds, the iteration and the log so far."""
+        return {
+            "iteration": self.iteration,
+            "policy": self.policy.state_dict(),
+            "multiplier": self.multiplier.state_dict(),
+            "sampler": self.sampler.state_dict(),
+            "env_rng": self.env.base_env.rng_state(),
+            "diverged_at": self.diverged_at.clone(),
+            "logs": {k: list(v) for k, v in self._logs.items()},
+            "seeds": list(self.seeds),
+        }
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        if list(state["seeds"]) != self.seeds:
+            raise ValueError(f"the state is of seeds {state['seeds']}, this trainer's are {self.seeds}.")
+        self.policy.load_state_dict(state["policy"])
+        self.multiplier.load_state_dict(state["multiplier"])
+        self.sampler.load_state_dict(state["sampler"])
+        self.env.base_env.set_rng_state(state["env_rng"])
+        self.diverged_at = state["diverged_at"].clone()
+        self._logs = {k: list(v) for k, v in state["logs"].items()}
+        self.iteration = int(state["iteration"])
+
+    def table_so_far(self) -> Table:
+        """The rows of the iterations run so far (partial metrics after a failure)."""
+        return self._table(self._logs)
 
     def _smdpo_step(self, samples: TensorDict, weights: torch.Tensor, lam: torch.Tensor) -> None:
         with torch.no_grad():
@@ -240,8 +298,12 @@ class CartPolePrimalDualTrainer:
         self.policy_update(batch)
 
     def _table(self, logs: dict[str, list[torch.Tensor]]) -> Table:
+        if not logs["return"]:
+            return Table({})
         stacked = {k: torch.stack(v, 0) for k, v in logs.items()}  # [T, B, ...]
         T, B = stacked["return"].shape
+        end = torch.where(self.diverged_at >= 0, self.diverged_at, T)  # a diverged seed's rows end before it
+        keep = (torch.arange(T).unsqueeze(0) < end.unsqueeze(1)).reshape(-1).numpy()  # [B·T], seed-major
         columns: dict[str, np.ndarray] = {
             "algorithm": np.full(T * B, self.algorithm, dtype=object),
             "seed": np.repeat(np.asarray(self.seeds), T),
@@ -256,4 +318,15 @@ class CartPolePrimalDualTrainer:
         for k in range(len(self.constraints)):
             columns[f"lam_{k}"] = stacked["lam"][..., k].T.reshape(-1).numpy()
         columns["episode_length"] = stacked["episode_length"].T.reshape(-1).numpy()
-        return Table(columns)
+        return Table({name: values[keep] for name, values in columns.items()})
+
+    @property
+    def diverged(self) -> list[dict[str, Any]]:
+        """The seeds that diverged: ``{"config", "seed", "iteration"}`` each."""
+        return [
+            {"config": dict(self.hp), "seed": self.seeds[b], "iteration": int(self.diverged_at[b])}
+            for b in torch.nonzero(self.diverged_at >= 0).flatten().tolist()
+        ]
+
+
+_LOG_KEYS = ("return", "cv", "lam", "episode_length")

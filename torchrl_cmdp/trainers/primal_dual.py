@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from collections.abc import Callable
+from typing import Any, Literal
 
 import torch
 from tensordict import TensorDict
@@ -15,6 +16,7 @@ from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
 from torchrl_cmdp.modules.multipliers import LagrangeMultiplier
 from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy
 from torchrl_cmdp.objectives.common import PolicyUpdate
+from torchrl_cmdp.utils import expand_right
 
 StateWeighting = Literal["initial", "occupancy"]
 MultiplierTiming = Literal["current", "next"]
@@ -90,19 +92,52 @@ class TabularPrimalDualTrainer(KeyedModule):
         self.lagrangian.set_keys(
             advantage="q_reward", cost_advantage="q_cost", multiplier="multiplier", lagrangian_advantage="q_value"
         )
+        #: per batch entry, the iteration at which it diverged (−1: healthy)
+        self.register_buffer("diverged_at", torch.full(tuple(policy.batch_shape), -1, dtype=torch.long))
 
-    def train(self, iterations: int, description: str = "") -> TensorDict:
-        """Run ``iterations`` updates; returns the log, a TensorDict of batch ``[iterations + 1, *B]``."""
+    def train(
+        self,
+        iterations: int,
+        description: str = "",
+        *,
+        resume: dict[str, Any] | None = None,
+        checkpoint: Callable[[dict[str, Any]], None] | None = None,
+        checkpoint_every: int = 0,
+    ) -> TensorDict:
+        """Run ``iterations`` updates; returns the log, a TensorDict of batch ``[iterations + 1, *B]``.
+
+        A batch entry whose policy or estimates stop being finite is **isolated** (docs/conventions.md
+        §divergence): :attr:`diverged_at` records the iteration, its inputs are replaced by harmless values
+        (uniform policy, zero estimates) so that it cannot disturb the sampler or the updates, and the healthy
+        entries run to the end. Its log entries from that iteration on are meaningless (the tidy tables drop them).
+
+        Args:
+            iterations: ``T``.
+            description: the progress bar's label.
+            resume: a state from :meth:`snapshot` (passed to ``checkpoint``) to continue from.
+            checkpoint: called with :meth:`snapshot` every ``checkpoint_every`` iterations.
+            checkpoint_every: the checkpoint period (0: never).
+        """
         if int(iterations) != iterations or iterations < 0:
             raise ValueError(f"iterations must be a non-negative integer, got {iterations}.")
         constraints = self.model.constraints
         ekeys, tkeys = self.estimator.tensor_keys, self.evaluator.tensor_keys
         records: dict[str, list[torch.Tensor]] = {name: [] for name in _LOG_KEYS}
-        bar = tqdm(range(iterations + 1), desc=description or "primal-dual", disable=not self.progress)
+        first = 0
+        if resume is not None:
+            self.load_state_dict(resume["modules"])
+            records = {name: list(resume["log"][name].unbind(0)) for name in _LOG_KEYS} if resume["t"] else records
+            first = int(resume["t"])
+        self._records = records
+        bar = tqdm(range(first, iterations + 1), desc=description or "primal-dual", disable=not self.progress)
         for t in bar:
             probs = self.policy.probs()
+            probs = self._isolate(t, _entry_finite(probs, 2), probs)
             estimates = self.estimator(probs)
             truth = estimates if self.estimator.is_exact else self.evaluator(probs)
+            finite = torch.stack([_entry_finite(v, v.ndim - len(self.batch_shape)) for v in estimates.values()], 0)
+            estimates = self._isolate(t, finite.all(0), estimates)
+            truth = estimates if self.estimator.is_exact else self._isolate(t, None, truth)
             j_reward, j_cost = truth.get(tkeys.j_reward), truth.get(tkeys.j_cost)
             j_reward_hat, j_cost_hat = estimates.get(ekeys.j_reward), estimates.get(ekeys.j_cost)
             q_reward, q_cost = estimates.get(ekeys.q_reward), estimates.get(ekeys.q_cost)
@@ -121,9 +156,6 @@ class TabularPrimalDualTrainer(KeyedModule):
                 strict=True,
             ):
                 records[name].append(value)
-            probe = j_reward_hat + j_cost_hat.sum(-1) + q_reward.sum((-2, -1)) + q_cost.sum((-3, -2, -1))
-            if not torch.isfinite(probe).all():
-                raise self._diverged(t, estimates, records)
             if t < iterations:
                 self.multiplier.step(j_cost_hat)
                 lam = lam_t if self.multiplier_timing == "current" else self.multiplier.value
@@ -141,7 +173,37 @@ class TabularPrimalDualTrainer(KeyedModule):
                         batch_size=probs.shape[:-2],
                     )
                 )
+                if checkpoint is not None and checkpoint_every and (t + 1) % checkpoint_every == 0:
+                    checkpoint(self.snapshot(t + 1))
         return _stack(records)
+
+    @property
+    def batch_shape(self) -> torch.Size:
+        return self.policy.batch_shape
+
+    def log_so_far(self) -> TensorDict:
+        """The log of the iterations recorded so far (for partial metrics after a failure)."""
+        return _stack(getattr(self, "_records", {name: [] for name in _LOG_KEYS}))
+
+    def snapshot(self, t: int) -> dict[str, Any]:
+        """Everything :meth:`train` needs to continue at iteration ``t``: the modules' state (policies, λ and the
+        rule's state, the update's state such as KT's wealth, the samplers' random streams, :attr:`diverged_at`)
+        and the log of iterations ``0 … t − 1``."""
+        log = _stack({name: values[:t] for name, values in self._records.items()})
+        return {"t": t, "modules": self.state_dict(), "log": log}
+
+    def _isolate(self, t: int, finite: torch.Tensor | None, values: Any) -> Any:
+        """Mark entries with ``finite = False`` as diverged at ``t``; replace every diverged entry's ``values``
+        (policy probabilities ``[*B, S, A]`` or an estimates TensorDict) by the uniform policy or zeros."""
+        if finite is not None:
+            newly = ~finite & (self.diverged_at < 0)
+            self.diverged_at = torch.where(newly, t, self.diverged_at)
+        dead = self.diverged_at >= 0
+        if not dead.any():
+            return values
+        if isinstance(values, torch.Tensor):
+            return torch.where(expand_right(dead, values.ndim), 1.0 / values.shape[-1], values)
+        return values.apply(lambda v: torch.where(expand_right(dead, v.ndim), torch.zeros_like(v), v))
 
     def _state_weight(self, estimates: TensorDict, probs: torch.Tensor) -> torch.Tensor:
         if self.state_weighting == "initial":
@@ -154,23 +216,14 @@ class TabularPrimalDualTrainer(KeyedModule):
             )
         return estimates.get(key)
 
-    @staticmethod
-    def _diverged(t: int, estimates: TensorDict, records: dict[str, list[torch.Tensor]]) -> TrainingDivergedError:
-        bad = [key for key, value in estimates.items(True, True) if not torch.isfinite(value).all()]
-        entries = torch.zeros(estimates.batch_size, dtype=torch.bool)
-        for key in bad:
-            value = estimates.get(key)
-            entries |= ~torch.isfinite(value.reshape(*estimates.batch_size, -1)).all(-1)
-        where = torch.nonzero(entries.reshape(-1)).flatten()[:10].tolist()
-        kept = {name: values[:-1] for name, values in records.items()}
-        return TrainingDivergedError(
-            f"non-finite estimates {bad} at iteration {t} in batch entries {where}: a step size is too large for "
-            f"these entries. The log up to iteration {t - 1} is kept.",
-            _stack(kept),
-        )
-
 
 _LOG_KEYS = ("j_reward", "j_cost", "optimality_gap", "violation", "multiplier", "j_reward_hat", "j_cost_hat")
+
+
+def _entry_finite(x: torch.Tensor, event_dims: int) -> torch.Tensor:
+    """Per batch entry: whether every value of its ``event_dims`` trailing dimensions is finite."""
+    finite = torch.isfinite(x)
+    return finite.flatten(x.ndim - event_dims).all(-1) if event_dims else finite
 
 
 def _stack(records: dict[str, list[torch.Tensor]]) -> TensorDict:

@@ -10,23 +10,26 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 from tensordict import TensorDict
 
-from torchrl_cmdp.analysis.tables import Table
 from torchrl_cmdp.envs.tabular import TabularCMDP
 from torchrl_cmdp.estimators.config import EstimatorConfig
 from torchrl_cmdp.exact.lp import dual_bound, solve_cmdp
+from torchrl_cmdp.io.checkpoint import load_checkpoint, save_checkpoint
+from torchrl_cmdp.io.tables import Table
 from torchrl_cmdp.trainers.algorithms import (
     algorithm_spec,
     build_tabular_algorithm,
     check_hyperparameters,
 )
-from torchrl_cmdp.trainers.primal_dual import TabularPrimalDualTrainer, TrainingDivergedError
+from torchrl_cmdp.trainers.primal_dual import TabularPrimalDualTrainer
+from torchrl_cmdp.utils import check_count, check_seeds
 
 
 @dataclass
@@ -38,6 +41,8 @@ class SweepResult:
     seeds: list[int]
     final_probs: torch.Tensor  # [n_configs, n_seeds, S, A]
     final_multipliers: torch.Tensor  # [n_configs, n_seeds, K]
+    #: the (configuration, seed) entries that diverged: ``{"config", "seed", "iteration"}`` each
+    diverged: list[dict[str, Any]] = field(default_factory=list)
 
     def state_dict(self) -> dict[str, Any]:
         return {
@@ -71,6 +76,9 @@ def run_tabular_sweep(
     max_multiplier: float | torch.Tensor | None = None,
     log_every: int = 1,
     progress: bool = True,
+    initial_multiplier: float = 1.0,
+    checkpoint_path: str | Path | None = None,
+    checkpoint_every: int = 0,
 ) -> SweepResult:
     """Run ``algorithm`` on ``model`` for every configuration of ``grid`` and every seed, batched.
 
@@ -86,16 +94,20 @@ def run_tabular_sweep(
         multiplier_timing: ``"current"`` (λ_t, the seed code) or ``"next"`` (λ_{t+1}).
         max_multiplier: ``λ_max``; ``None`` uses ``2U`` (SPEC §2).
         log_every: keep every ``log_every``-th iteration in the table (the last one always).
+        initial_multiplier: ``λ₀`` (the seed: 1).
+        checkpoint_path: where the whole state is saved every ``checkpoint_every`` iterations (and after each
+            structural group); a run started with the checkpoint present continues from it and gives the same
+            numbers as one uninterrupted run (docs/conventions.md §resume).
+        checkpoint_every: the checkpoint period in iterations (0: no checkpoints).
 
-    Every configuration is validated (and the LP solved) before any iteration runs.
+    Every configuration is validated (and the LP solved) before any iteration runs. A diverging
+    (configuration, seed) entry ends its rows at its last finite iteration and is listed in ``diverged``; the
+    others run to the end.
     """
-    seeds = [int(s) for s in seeds]
-    if not seeds:
-        raise ValueError("seeds must be a non-empty list of integers.")
-    if int(iterations) != iterations or iterations < 1:
-        raise ValueError(f"iterations must be an integer >= 1, got {iterations}.")
-    if int(log_every) != log_every or log_every < 1:
-        raise ValueError(f"log_every must be an integer >= 1, got {log_every}.")
+    seeds = check_seeds(seeds)
+    iterations = check_count(iterations, "iterations")
+    log_every = check_count(log_every, "log_every")
+    checkpoint_every = check_count(checkpoint_every, "checkpoint_every", minimum=0)
     estimator = EstimatorConfig() if estimator is None else estimator
     spec = algorithm_spec(algorithm)
     setting = "model_based" if estimator.is_exact else "model_free"
@@ -119,7 +131,9 @@ def run_tabular_sweep(
             for k in spec.batchable
         }
         structural = {k: group_configs[0][k] for k in spec.structural}
-        parts = build_tabular_algorithm(algorithm, model, batch_seeds, lam_max, **batched, **structural)
+        parts = build_tabular_algorithm(
+            algorithm, model, batch_seeds, lam_max, initial_multiplier, **batched, **structural
+        )
         trainer = TabularPrimalDualTrainer(
             model,
             parts.policy,
@@ -137,19 +151,64 @@ def run_tabular_sweep(
     final_probs = torch.zeros(n_cfg, n_seeds, model.n_states, model.n_actions, dtype=torch.float64)
     final_lam = torch.zeros(n_cfg, n_seeds, model.n_constraints, dtype=torch.float64)
     tables: list[Table] = []
+    diverged: list[dict[str, Any]] = []
+    saved = _load_sweep_checkpoint(checkpoint_path, (algorithm, configs, seeds, iterations))
     for g, (members, trainer) in enumerate(trainers):
         desc = f"{algorithm} [{g + 1}/{len(trainers)}]" if len(trainers) > 1 else algorithm
-        try:
-            log = trainer.train(iterations, description=desc)
-        except TrainingDivergedError as err:
-            tables.append(_tidy(err.log, algorithm, model, [configs[i] for i in members], seeds, 1, estimator))
-            err.table = Table.concat(tables)
-            raise
-        tables.append(_tidy(log, algorithm, model, [configs[i] for i in members], seeds, log_every, estimator))
+        group_configs = [configs[i] for i in members]
+        if g in saved["done"]:
+            trainer.load_state_dict(saved["done"][g]["modules"])
+            log = saved["done"][g]["log"]
+        else:
+
+            def save(state: dict[str, Any], g: int = g) -> None:
+                saved["current"] = {"group": g, "state": state}
+                save_checkpoint(checkpoint_path, saved)
+
+            resume = saved["current"]["state"] if saved["current"] and saved["current"]["group"] == g else None
+            try:
+                log = trainer.train(
+                    iterations,
+                    description=desc,
+                    resume=resume,
+                    checkpoint=save if checkpoint_path is not None else None,
+                    checkpoint_every=checkpoint_every,
+                )
+            except BaseException as err:  # keep what was computed: the caller writes it as partial metrics
+                partial = _tidy(trainer.log_so_far(), algorithm, model, group_configs, seeds, 1, estimator, None)
+                err.partial_table = Table.concat([*tables, partial])  # type: ignore[attr-defined]
+                raise
+            if checkpoint_path is not None:
+                saved["done"][g] = {"modules": trainer.state_dict(), "log": log}
+                saved["current"] = None
+                save_checkpoint(checkpoint_path, saved)
+        diverged_at = trainer.diverged_at
+        tables.append(_tidy(log, algorithm, model, group_configs, seeds, log_every, estimator, diverged_at))
+        for entry in torch.nonzero(diverged_at >= 0).flatten().tolist():
+            config = group_configs[entry // n_seeds]
+            diverged.append(
+                {
+                    "config": {k: config[k] for k in (grid or {})} or config,
+                    "seed": seeds[entry % n_seeds],
+                    "iteration": int(diverged_at[entry]),
+                }
+            )
         idx = torch.tensor(members)
         final_probs[idx] = trainer.policy.probs().reshape(len(members), n_seeds, model.n_states, model.n_actions)
         final_lam[idx] = trainer.multiplier.value.reshape(len(members), n_seeds, -1)
-    return SweepResult(Table.concat(tables), configs, seeds, final_probs, final_lam)
+    return SweepResult(Table.concat(tables), configs, seeds, final_probs, final_lam, diverged)
+
+
+def _load_sweep_checkpoint(path: str | Path | None, identity: tuple) -> dict[str, Any]:
+    """The sweep's checkpoint (finished groups' logs and states, the running group's snapshot), if it is this
+    sweep's; otherwise a fresh one."""
+    fresh = {"identity": repr(identity), "done": {}, "current": None}
+    if path is None or not Path(path).is_file():
+        return fresh
+    saved = load_checkpoint(path)
+    if saved.get("identity") != fresh["identity"]:
+        raise ValueError(f"the checkpoint {path} belongs to another run; delete it or use another run directory.")
+    return saved
 
 
 def _tidy(
@@ -160,8 +219,10 @@ def _tidy(
     seeds: list[int],
     log_every: int,
     estimator: EstimatorConfig,
+    diverged_at: torch.Tensor | None,
 ) -> Table:
-    """``log[T+1, B]`` → one row per (configuration, seed, kept iteration)."""
+    """``log[T+1, B]`` → one row per (configuration, seed, kept iteration); a diverged entry's rows end before
+    the iteration it diverged at."""
     n_iter = log.shape[0]
     if n_iter == 0:
         return Table({})
@@ -169,10 +230,16 @@ def _tidy(
     B = len(configs) * len(seeds)
     iteration = np.tile(keep, B)
     entry = np.repeat(np.arange(B), len(keep))
+    if diverged_at is None:
+        rows = np.ones(len(entry), dtype=bool)
+    else:
+        end = np.where(diverged_at.numpy() >= 0, diverged_at.numpy(), n_iter)
+        rows = iteration < end[entry]
+    iteration, entry = iteration[rows], entry[rows]
     config_index, seed_index = entry // len(seeds), entry % len(seeds)
 
     def column(x: torch.Tensor) -> np.ndarray:  # [T+1, B] → rows
-        return x[keep].transpose(0, 1).reshape(-1).numpy()
+        return x[keep].transpose(0, 1).reshape(-1).numpy()[rows]
 
     columns: dict[str, np.ndarray] = {
         "algorithm": np.full(len(entry), algorithm, dtype=object),

@@ -16,19 +16,24 @@ tile_coding:              # SPEC §4: tiles3's tilings, hashed into table_size f
   tiles: 4                # per dimension
   table_size: 4096
 threads: 2                # torch intra-op threads (TORCHRL_NOTES §9)
+initial_multiplier: 1.0   # lambda_0 (the reference code: 1); clipped to max_multiplier with a warning
+checkpoint_every: 10     # save the whole state every k iterations; a re-launch with resume=true continues it (0: never)
 progress: true
-resume: true              # skip when the run directory already holds this configuration's complete results
+resume: true              # skip a complete run of this configuration; continue from checkpoint.pt after a kill
 figure: true              # also write figure.png (return, CV_1, CV_2)
 
 hydra:
+  callbacks:              # in a multirun a failed job is named at the end; the others run
+    sweep_summary:
+      _target_: torchrl_cmdp.launchers.SweepSummary
   searchpath:             # launchers shared by every recipe: hydra/launcher=joblib|submitit_local|slurm|ray|ray_cluster
     - pkg://torchrl_cmdp.conf
   job:
     config:
       override_dirname:  # sweep sub-directories are named by the overrides that change results
-        exclude_keys: [progress, threads, resume, figure, hydra.launcher.n_jobs]
+        exclude_keys: [progress, threads, resume, figure, checkpoint_every, hydra.launcher.n_jobs]
   run:
-    dir: outputs/cartpole/${algorithm.name}/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/cartpole/${algorithm.name}/${now:%Y-%m-%d_%H-%M-%S_%f}
   sweep:
-    dir: multirun/cartpole/${now:%Y-%m-%d_%H-%M-%S}
+    dir: multirun/cartpole/${now:%Y-%m-%d_%H-%M-%S_%f}
     subdir: ${hydra.job.override_dirname}  # named by its overrides, so a re-run finds its finished jobs

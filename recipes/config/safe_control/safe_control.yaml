@@ -29,10 +29,13 @@ collector:
 cost_window: 10             # batches of the running episode-cost window (used when no episode ended)
 
 hydra:
+  callbacks:              # in a multirun a failed job is named at the end; the others run
+    sweep_summary:
+      _target_: torchrl_cmdp.launchers.SweepSummary
   searchpath:             # launchers shared by every recipe: hydra/launcher=joblib|submitit_local|slurm|ray|ray_cluster
     - pkg://torchrl_cmdp.conf
   run:
-    dir: outputs/safe_control/${env.name}/${algorithm.name}/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/safe_control/${env.name}/${algorithm.name}/${now:%Y-%m-%d_%H-%M-%S_%f}
   sweep:
-    dir: multirun/safe_control/${now:%Y-%m-%d_%H-%M-%S}
+    dir: multirun/safe_control/${now:%Y-%m-%d_%H-%M-%S_%f}
     subdir: ${hydra.job.override_dirname}

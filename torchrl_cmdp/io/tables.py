@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import csv
 import os
-import tempfile
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 import numpy as np
+
+from torchrl_cmdp.io.files import atomic_write
 
 
 class Table:
@@ -60,19 +61,13 @@ class Table:
 
     def write_csv(self, path: str | os.PathLike) -> Path:
         """Write atomically: to a temporary file beside ``path``, then rename over it."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "w", newline="") as f:
-                writer = csv.writer(f)
-                writer.writerow(self.names)
-                writer.writerows(zip(*(v.tolist() for v in self.columns.values()), strict=True))
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return path
+
+        def write(f) -> None:
+            writer = csv.writer(f)
+            writer.writerow(self.names)
+            writer.writerows(zip(*(v.tolist() for v in self.columns.values()), strict=True))
+
+        return atomic_write(path, write)
 
     @classmethod
     def read_csv(cls, path: str | os.PathLike) -> Table:
