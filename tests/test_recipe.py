@@ -34,7 +34,7 @@ def test_hydra_app_writes_a_tidy_run_directory(tmp_path):
     [
         ("algorithm=ppo", "Could not find 'algorithm/ppo'"),
         ("algorithm.policy_lr=-1", r"policy_lr (alpha_pi) must be in (0.0, inf), got [-1.0]"),
-        ("env.gamma=1.5", "gamma must be in (0, 1), got 1.5"),
+        ("env.gamma=1.5", "env.gamma must be a number in (0.0, 1.0), got 1.5"),
         ("env.threshold=3.0", "no strictly feasible policy"),
     ],
 )
@@ -76,13 +76,23 @@ def test_unknown_hyperparameter_via_config_is_a_config_error(tmp_path):
     assert not (tmp_path / "metrics.csv").exists()
 
 
-def test_diverged_run_keeps_what_it_computed(tmp_path):
-    from torchrl_cmdp.trainers import TrainingDivergedError
+def test_a_failing_run_keeps_what_it_computed(tmp_path, monkeypatch):
+    from torchrl_cmdp.modules.multipliers import LagrangeMultiplier
 
-    with pytest.raises(TrainingDivergedError):
-        gridworld_experiment(_cfg("algorithm=gda", "iterations=50", "grid={policy_lr:[0.1,1e308]}"), tmp_path)
+    calls, step = [], LagrangeMultiplier.step
+
+    def failing_step(self, values):  # a fault at iteration 10 of 50
+        calls.append(1)
+        if len(calls) == 11:
+            raise RuntimeError("injected fault")
+        return step(self, values)
+
+    monkeypatch.setattr(LagrangeMultiplier, "step", failing_step)
+    with pytest.raises(RuntimeError, match="injected fault"):
+        gridworld_experiment(_cfg("algorithm=gda", "iterations=50", "seeds=[1,2]", "checkpoint_every=0"), tmp_path)
     assert not (tmp_path / "metrics.csv").exists()
-    assert len(Table.read_csv(tmp_path / "metrics.partial.csv")) > 0
+    partial = Table.read_csv(tmp_path / "metrics.partial.csv")
+    assert len(partial) == 2 * 11 and partial["iteration"].max() == 10
 
 
 def test_figure_command_turns_metrics_into_a_png(tmp_path, capsys):

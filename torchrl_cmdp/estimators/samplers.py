@@ -106,26 +106,29 @@ class GenerativeSampler:
 class CollectorSampler:
     """On-policy samples: a TorchRL ``Collector`` runs ``π_t`` on a batched tabular environment.
 
-    The policy module is shared with the collector, so in-place policy updates are seen at once. Each call
-    returns the next ``n`` consecutive transitions per batch entry, with ``("next", "action")`` drawn from
-    ``π_t(·|s')``.
+    Each call runs the policies it is given, ``probs``, and returns the next ``n`` consecutive transitions per
+    batch entry, with ``("next", "action")`` drawn from ``π_t(·|s')``.
 
     Args:
         env: a batched :class:`~torchrl_cmdp.envs.TabularCMDPEnv` (``batch_size = [B]``).
-        policy: the batched tabular policy being trained.
+        policy: the batched tabular policy being trained (its batch shape and initial logits).
     """
 
     def __init__(self, env: TabularCMDPEnv, policy: TabularSoftmaxPolicy) -> None:
         if env.batch_size != policy.batch_shape:
             raise ValueError(f"env batch {tuple(env.batch_size)} != policy batch {tuple(policy.batch_shape)}.")
         self.env = env
-        self.policy = policy
-        self.actor = make_tabular_actor(policy)
+        # the behaviour policy is set from the probabilities each call is given (a diverged entry's are
+        # already replaced by the trainer), not read from the policy being trained
+        self.behaviour = TabularSoftmaxPolicy(policy.logits.detach().clone())
+        self.actor = make_tabular_actor(self.behaviour)
         self._collector: Collector | None = None
         self._frames = 0
 
     def sample(self, probs: torch.Tensor, n: int) -> TensorDict:
+        """The next ``n`` transitions per batch entry under ``probs[B, S, A]``; TensorDict ``[B, n]``."""
         B = self.env.batch_size.numel()
+        self.behaviour.set_probs_(probs)
         if self._collector is None or self._frames != n:
             if self._collector is not None:
                 self._collector.shutdown()
