@@ -177,7 +177,7 @@ def test_7_a_killed_run_resumes_to_the_uninterrupted_numbers(tmp_path, script, o
     _kill_midway(script, overrides, killed, tmp_path)
     proc = run_recipe(script, *overrides, f"hydra.run.dir={killed}", cwd=tmp_path)  # resume=true is the default
     assert proc.returncode == 0, proc.stderr
-    assert "resuming from" in proc.stderr
+    assert "resuming from" in proc.stdout + proc.stderr
     experiment = gridworld_experiment if script == "gridworld" else cartpole_experiment
     experiment(compose_recipe(script, *overrides, "checkpoint_every=0"), tmp_path / "straight")
     assert (killed / "metrics.csv").read_bytes() == (tmp_path / "straight" / "metrics.csv").read_bytes()
