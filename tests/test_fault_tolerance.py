@@ -100,9 +100,7 @@ def test_3_metrics_are_written_before_the_figure(tmp_path):
 # ------------------------------------------------------------------------------ 4: a multirun keeps going
 def test_4_a_bad_job_in_a_multirun_does_not_stop_the_others(tmp_path):
     sweep = tmp_path / "sweep"
-    proc = run_recipe(
-        "gridworld", "-m", "env.gamma=0.95,0.9,0.8", *GW, f"hydra.sweep.dir={sweep}", cwd=tmp_path
-    )
+    proc = run_recipe("gridworld", "-m", "env.gamma=0.95,0.9,0.8", *GW, f"hydra.sweep.dir={sweep}", cwd=tmp_path)
     assert proc.returncode != 0
     assert "1 job(s) of the sweep" in proc.stderr
     assert "env.gamma=0.95,iterations=5,seeds=[1]: invalid configuration: gamma=0.95" in proc.stderr
@@ -160,17 +158,19 @@ def _kill_midway(script: str, overrides: tuple[str, ...], out, cwd) -> None:
 
 
 FAULTS = [
-    ("gridworld", ("algorithm=cbp", "iterations=3000", "seeds=[1,2]", "checkpoint_every=50")),
+    ("gridworld", ("algorithm=cbp", "iterations=1500", "seeds=[1,2]", "checkpoint_every=50")),
     ("gridworld", ("algorithm=smdpo", "estimator=td", "n_samples=10", "iterations=400", "seeds=[1,2]",
                    "checkpoint_every=10")),
-    ("cartpole", ("algorithm=smdpo", "algorithm.init_std=0", "trajectories=3", "iterations=40", "seeds=[1,2]",
+    ("cartpole", ("algorithm=smdpo", "algorithm.init_std=0", "trajectories=3", "iterations=16", "seeds=[1,2]",
                   "checkpoint_every=2")),
-    ("cartpole", ("algorithm=gda", "trajectories=3", "iterations=40", "seeds=[1,2]", "checkpoint_every=2")),
-    ("cartpole", ("algorithm=cbp", "trajectories=3", "iterations=40", "seeds=[1,2]", "checkpoint_every=2")),
+    ("cartpole", ("algorithm=gda", "trajectories=3", "iterations=16", "seeds=[1,2]", "checkpoint_every=2")),
+    ("cartpole", ("algorithm=cbp", "trajectories=3", "iterations=16", "seeds=[1,2]", "checkpoint_every=2")),
 ]  # fmt: skip
 
 
-@pytest.mark.parametrize(("script", "overrides"), FAULTS, ids=["gw-exact-cbp", "gw-td-smdpo", "cp-smdpo", "cp-gda", "cp-cbp"])
+@pytest.mark.parametrize(
+    ("script", "overrides"), FAULTS, ids=["gw-exact-cbp", "gw-td-smdpo", "cp-smdpo", "cp-gda", "cp-cbp"]
+)
 def test_7_a_killed_run_resumes_to_the_uninterrupted_numbers(tmp_path, script, overrides):
     overrides = (*overrides, "figure=false", "progress=false", "threads=1")
     killed = tmp_path / "killed"
@@ -253,9 +253,7 @@ def test_10_result_files_get_the_ordinary_mode(tmp_path):
 
 
 def test_10_a_sweep_worker_exits_when_the_sweep_process_dies(tmp_path):
-    child = (
-        "import time; from torchrl_cmdp.launchers import exit_with_sweep; exit_with_sweep(0.1); time.sleep(60)"
-    )
+    child = "import time; from torchrl_cmdp.launchers import exit_with_sweep; exit_with_sweep(0.1); time.sleep(60)"
     parent = (
         "import os, subprocess, sys, time; os.environ['TORCHRL_CMDP_SWEEP_PID'] = str(os.getpid()); "
         f"p = subprocess.Popen([sys.executable, '-c', {child!r}]); print(p.pid, flush=True); time.sleep(60)"

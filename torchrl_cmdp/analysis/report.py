@@ -24,6 +24,7 @@ from torchrl_cmdp.analysis.selection import (
     markdown_table,
     select,
 )
+from torchrl_cmdp.io.store import RunStore
 from torchrl_cmdp.io.tables import Table
 from torchrl_cmdp.trainers.experiments import cartpole_experiment, gridworld_experiment
 
@@ -34,7 +35,7 @@ ALGORITHMS = ("smdpo", "gda", "cbp")
 def _gridworld_run(root: Path, name: str, cfg: Mapping[str, Any]) -> Table:
     directory = root / name
     gridworld_experiment(cfg, directory)
-    return Table.read_csv(directory / "metrics.csv")
+    return RunStore(directory).read(cfg)  # checked against complete.json's hash
 
 
 def _gridworld_cfg(algorithm: str, gamma: float, scale: Mapping[str, Any], **extra: Any) -> dict[str, Any]:
@@ -187,7 +188,7 @@ def build_report(scale: Mapping[str, Any], root: str | Path, out_dir: str | Path
             }
             directory = root / "cartpole" / f"{algorithm}_{i}"
             cartpole_experiment(cfg, directory)
-            tables.append(Table.read_csv(directory / "metrics.csv"))
+            tables.append(RunStore(directory).read(cfg))
     table = Table.concat(tables)
     chosen = select(table, CARTPOLE_RULE)
     sections += [markdown_table(chosen, CARTPOLE_RULE, "CartPole with two constraints (Table 3)"), ""]

@@ -1,8 +1,8 @@
 hydra:
   run:
-    dir: /work/main/benchmarks/results/safe_velocity/runs/hopper_velocity/smdpo/seed2
+    dir: /tmp/w/bench/benchmarks/results/safe_velocity/runs/hopper_velocity/smdpo/seed2
   sweep:
-    dir: multirun/safe_control/${now:%Y-%m-%d_%H-%M-%S}
+    dir: multirun/safe_control/${now:%Y-%m-%d_%H-%M-%S_%f}
     subdir: ${hydra.job.override_dirname}
   launcher:
     _target_: hydra._internal.core_plugins.basic_launcher.BasicLauncher
@@ -107,11 +107,13 @@ hydra:
   mode: RUN
   searchpath:
   - pkg://torchrl_cmdp.conf
-  callbacks: {}
+  callbacks:
+    sweep_summary:
+      _target_: torchrl_cmdp.launchers.SweepSummary
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.run.dir=/work/main/benchmarks/results/safe_velocity/runs/hopper_velocity/smdpo/seed2
+    - hydra.run.dir=/tmp/w/bench/benchmarks/results/safe_velocity/runs/hopper_velocity/smdpo/seed2
     - hydra.mode=RUN
     task:
     - env=hopper_velocity
@@ -142,12 +144,12 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/main
+    cwd: /tmp/w/bench
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/main/recipes/config/safe_control
+    - path: /tmp/w/bench/recipes/config/safe_control
       schema: file
       provider: main
     - path: torchrl_cmdp.conf
@@ -156,7 +158,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/main/benchmarks/results/safe_velocity/runs/hopper_velocity/smdpo/seed2
+    output_dir: /tmp/w/bench/benchmarks/results/safe_velocity/runs/hopper_velocity/smdpo/seed2
     choices:
       algorithm: smdpo
       env: hopper_velocity
