@@ -6,7 +6,6 @@ from torchrl_cmdp.envs import gridworld_model
 from torchrl_cmdp.exact import InfeasibleConstraintError, dual_bound, solve_cmdp
 from torchrl_cmdp.trainers import (
     TabularPrimalDualTrainer,
-    TrainingDivergedError,
     dirichlet_initial_policies,
     run_tabular_sweep,
 )
