@@ -10,6 +10,8 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from torchrl_cmdp.utils import check_count
+
 #: The classic constants, as in gymnasium's CartPole-v1.
 GRAVITY, MASS_CART, MASS_POLE, HALF_LENGTH, FORCE, TAU = 9.8, 1.0, 0.1, 0.5, 10.0, 0.02
 X_LIMIT, THETA_LIMIT = 2.4, 12 * 2 * math.pi / 360
@@ -42,9 +44,7 @@ class CartPoleCMDP(EnvBase):
         problem_seeds: Sequence[int] | None = None,
     ) -> None:
         super().__init__(device=device, batch_size=batch_size)
-        if int(max_episode_steps) != max_episode_steps or max_episode_steps < 1:
-            raise ValueError(f"max_episode_steps must be an integer >= 1, got {max_episode_steps}.")
-        self.max_episode_steps = int(max_episode_steps)
+        self.max_episode_steps = check_count(max_episode_steps, "max_episode_steps")
         self.dtype = dtype
         bs = self.batch_size
         high = torch.tensor([4.8, torch.finfo(dtype).max, 0.42, torch.finfo(dtype).max], dtype=dtype)

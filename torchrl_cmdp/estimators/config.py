@@ -12,7 +12,7 @@ from torchrl_cmdp.estimators.exact import ExactEstimator, TabularEstimator
 from torchrl_cmdp.estimators.samplers import CollectorSampler, GenerativeSampler
 from torchrl_cmdp.estimators.td import TDEstimator
 from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy
-from torchrl_cmdp.utils import as_hyperparameter
+from torchrl_cmdp.utils import as_hyperparameter, check_count
 
 ESTIMATORS = ("exact", "td")
 SAMPLERS = ("generative", "collector")
@@ -44,9 +44,7 @@ class EstimatorConfig:
         if self.sampler not in SAMPLERS:
             raise ValueError(f"unknown sampler {self.sampler!r}; choose one of {list(SAMPLERS)}.")
         for name in ("n_samples", "chunk_size") + (("block_size",) if self.block_size is not None else ()):
-            value = getattr(self, name)
-            if isinstance(value, bool) or int(value) != value or value < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {value}.")
+            check_count(getattr(self, name), name)
         as_hyperparameter(self.step_size, "step_size (TD alpha)", high=1.0, high_inclusive=True)
 
     @property

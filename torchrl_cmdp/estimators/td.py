@@ -12,7 +12,7 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from torchrl_cmdp.envs.tabular import TabularCMDP
 from torchrl_cmdp.estimators.exact import TabularEstimator
-from torchrl_cmdp.utils import as_hyperparameter
+from torchrl_cmdp.utils import as_hyperparameter, check_count
 
 
 class TransitionSampler(Protocol):
@@ -76,8 +76,7 @@ class TDEstimator(TabularEstimator):
         if block_size is None:
             block_size = 2 * model.n_states * model.n_actions
         for name, value in (("n_samples", n_samples), ("block_size", block_size), ("chunk_size", chunk_size)):
-            if int(value) != value or value < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {value}.")
+            check_count(value, name)
         self.step_size = float(as_hyperparameter(step_size, "step_size (TD alpha)", high=1.0, high_inclusive=True))
         self.model = model
         self.sampler = sampler

@@ -6,6 +6,8 @@ from collections.abc import Callable
 
 import torch
 
+from torchrl_cmdp.utils import check_count
+
 State = tuple[torch.Tensor, ...]
 
 
@@ -24,9 +26,7 @@ class FeatureRowMemo:
     """
 
     def __init__(self, n_columns: int, capacity: int = 1_000_000) -> None:
-        if int(capacity) != capacity or capacity < 0:
-            raise ValueError(f"memo capacity must be an integer >= 0, got {capacity}.")
-        self.n_columns, self.capacity = int(n_columns), int(capacity)
+        self.n_columns, self.capacity = int(n_columns), check_count(capacity, "memo capacity", minimum=0)
         # fixed multipliers small enough that Σ (value mod 2^18) · multiplier never overflows int64
         bits = 62 - 18 - (self.n_columns + 1).bit_length()
         generator = torch.Generator().manual_seed(0x5EED)

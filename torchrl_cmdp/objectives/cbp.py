@@ -58,6 +58,9 @@ class KTPolicyUpdate(PolicyUpdate):
         return tensordict
 
 
-def cbp_gradient_bound(max_multipliers: torch.Tensor, gamma: float) -> float:
-    """``G_max = (1 + Σ_k λ_max,k) / (1 − γ)`` (SPEC §5.3; the seed's tabular code fixes ``γ = 0.9`` here)."""
-    return float((1.0 + max_multipliers.sum()) / (1.0 - gamma))
+def cbp_gradient_bound(max_multipliers: torch.Tensor, gamma: float, entropy: float = 0.0) -> float:
+    """``G_max = (1 + Σ_k λ_max,k) / (1 − γ) + 25 τ``: a bound on ``|Q_L − τ max(log π, −25)|`` (SPEC §5.3).
+
+    The tabular reference code has no entropy term (``τ = 0``) and fixes ``γ = 0.9`` here; CartPole's has
+    ``τ = 5e-3``, whose term is at most ``25 τ`` because ``log π`` is clipped at −25."""
+    return float((1.0 + torch.as_tensor(max_multipliers, dtype=torch.float64).sum()) / (1.0 - gamma) + 25.0 * entropy)

@@ -13,7 +13,7 @@ from torchrl.objectives import LossModule
 
 from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy, tabular_softmax
 from torchrl_cmdp.objectives.common import PolicyUpdate
-from torchrl_cmdp.utils import as_hyperparameter, expand_right
+from torchrl_cmdp.utils import as_hyperparameter, check_count, expand_right
 
 Reduction = Literal["mean", "sum", "none"]
 KLEstimator = Literal["log_ratio", "ratio"]
@@ -235,6 +235,4 @@ def tabular_surrogate_samples(probs: torch.Tensor, advantage: torch.Tensor, stat
 
 
 def _check_inner_steps(inner_steps: int) -> int:
-    if int(inner_steps) != inner_steps or inner_steps < 1:
-        raise ValueError(f"inner_steps (m) must be an integer >= 1, got {inner_steps}.")
-    return int(inner_steps)
+    return check_count(inner_steps, "inner_steps (m)")

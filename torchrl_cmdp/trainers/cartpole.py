@@ -31,6 +31,7 @@ from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
 from torchrl_cmdp.modules.linear import LinearSoftmaxPolicy, ReplayedPolicy, gather_features, make_linear_actor
 from torchrl_cmdp.modules.multipliers import COCOB, LagrangeMultiplier, ProjectedGradientDescent
 from torchrl_cmdp.modules.sampling import PerProblemCategorical
+from torchrl_cmdp.objectives.cbp import cbp_gradient_bound
 from torchrl_cmdp.objectives.smdpo import SMDPOLoss, SMDPOPolicyUpdate
 from torchrl_cmdp.transforms.constraints import cartpole_constraints
 from torchrl_cmdp.transforms.tile_coding import TileCoder
@@ -122,7 +123,7 @@ class CartPolePrimalDualTrainer:
             rule = ProjectedGradientDescent(hp["lambda_lr"])
         else:
             K = len(self.constraints)
-            bound = (1.0 + K * max_multiplier) / (1.0 - self.gamma) + 25.0 * hp["entropy"]
+            bound = cbp_gradient_bound(torch.full((K,), float(max_multiplier)), self.gamma, hp["entropy"])
             self.policy = ReplayedPolicy(B, d, A, self.constraints, "kt", gradient_bound=bound, entropy=hp["entropy"])
             rule = COCOB(hp["alpha"], faithful=hp["faithful_cocob"])
         self.multiplier = LagrangeMultiplier(

@@ -16,7 +16,7 @@ from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
 from torchrl_cmdp.modules.multipliers import LagrangeMultiplier
 from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy
 from torchrl_cmdp.objectives.common import PolicyUpdate
-from torchrl_cmdp.utils import expand_right
+from torchrl_cmdp.utils import check_count, expand_right
 
 StateWeighting = Literal["initial", "occupancy"]
 MultiplierTiming = Literal["current", "next"]
@@ -118,8 +118,7 @@ class TabularPrimalDualTrainer(KeyedModule):
             checkpoint: called with :meth:`snapshot` every ``checkpoint_every`` iterations.
             checkpoint_every: the checkpoint period (0: never).
         """
-        if int(iterations) != iterations or iterations < 0:
-            raise ValueError(f"iterations must be a non-negative integer, got {iterations}.")
+        iterations = check_count(iterations, "iterations", minimum=0)
         constraints = self.model.constraints
         ekeys, tkeys = self.estimator.tensor_keys, self.evaluator.tensor_keys
         records: dict[str, list[torch.Tensor]] = {name: [] for name in _LOG_KEYS}

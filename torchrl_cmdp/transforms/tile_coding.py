@@ -24,6 +24,8 @@ from torch import nn
 from torchrl.data import Bounded, Composite
 from torchrl.envs.transforms import Transform
 
+from torchrl_cmdp.utils import check_count
+
 #: The seed's CartPole bounds for x, ẋ, θ, θ̇ (SPEC §4).
 CARTPOLE_BOUNDS = ((-4.8, 4.8), (-3.0, 3.0), (-0.25, 0.25), (-3.0, 3.0))
 
@@ -58,8 +60,7 @@ class TileCoder(nn.Module):
             ("n_actions", n_actions),
             ("table_size", table_size),
         ):
-            if int(value) != value or value < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {value}.")
+            check_count(value, name)
         if table_size % n_tilings:
             raise ValueError(f"table_size ({table_size}) must be a multiple of n_tilings ({n_tilings}).")
         widths = torch.tensor([high - low for low, high in bounds], dtype=torch.float64)
