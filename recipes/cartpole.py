@@ -10,8 +10,8 @@ from __future__ import annotations
 import hydra
 from omegaconf import DictConfig
 
+from torchrl_cmdp.apps.experiments import cartpole_experiment, run_job
 from torchrl_cmdp.launchers import exit_if_launcher_unavailable
-from torchrl_cmdp.trainers.experiments import cartpole_experiment, run_job
 
 
 @hydra.main(config_path="config/cartpole", config_name="cartpole", version_base=None)

@@ -11,8 +11,8 @@ from __future__ import annotations
 import hydra
 from omegaconf import DictConfig
 
+from torchrl_cmdp.apps.experiments import gridworld_experiment, run_job
 from torchrl_cmdp.launchers import exit_if_launcher_unavailable
-from torchrl_cmdp.trainers.experiments import gridworld_experiment, run_job
 
 
 @hydra.main(config_path="config/gridworld", config_name="gridworld", version_base=None)

@@ -9,9 +9,9 @@ from __future__ import annotations
 import hydra
 from omegaconf import DictConfig
 
-from torchrl_cmdp.analysis.report import build_report
+from torchrl_cmdp.apps.experiments import run_job
+from torchrl_cmdp.apps.report import build_report
 from torchrl_cmdp.launchers import exit_if_launcher_unavailable
-from torchrl_cmdp.trainers.experiments import run_job
 
 
 def report(cfg: dict, output_dir) -> None:

@@ -18,6 +18,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
+from torchrl_cmdp.apps.experiments import ConfigError, run_job
 from torchrl_cmdp.envs.safe import constraints_of, make_safe_env
 from torchrl_cmdp.estimators.advantages import ConstrainedGAE
 from torchrl_cmdp.io.checkpoint import MetricsCSV, load_checkpoint, save_checkpoint
@@ -26,7 +27,6 @@ from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
 from torchrl_cmdp.modules.multipliers import LagrangeMultiplier
 from torchrl_cmdp.modules.networks import make_actor, make_critic
 from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
-from torchrl_cmdp.trainers.experiments import ConfigError, run_job
 from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDualTrainer
 from torchrl_cmdp.trainers.presets import make_dual_rule, make_primal_loss
 from torchrl_cmdp.trainers.primal_dual import TrainingDivergedError

@@ -343,8 +343,8 @@ def test_cartpole_recipe_writes_metrics_and_figure(tmp_path):
 
 
 def test_tile_coding_is_configurable_and_checked(tmp_path):
+    from torchrl_cmdp.apps.experiments import ConfigError, cartpole_experiment
     from torchrl_cmdp.io import Table
-    from torchrl_cmdp.trainers.experiments import ConfigError, cartpole_experiment
 
     base = ("algorithm=gda", "iterations=2", "trajectories=2", "seeds=[1]", "progress=false", "figure=false")
     with pytest.raises(ConfigError, match=r"table_size \(100\) must be a multiple of n_tilings \(8\)"):

@@ -19,10 +19,10 @@ import numpy as np
 import pytest
 
 from tests.conftest import ROOT, compose_recipe, run_recipe
+from torchrl_cmdp.apps.experiments import ConfigError, cartpole_experiment, gridworld_experiment
 from torchrl_cmdp.io import Table
 from torchrl_cmdp.io.store import IncompleteRunError, RunStore
 from torchrl_cmdp.trainers.cartpole import CartPolePrimalDualTrainer
-from torchrl_cmdp.trainers.experiments import ConfigError, cartpole_experiment, gridworld_experiment
 
 GW = ("iterations=5", "seeds=[1]", "figure=false", "progress=false")
 CP = ("iterations=2", "trajectories=2", "seeds=[1]", "figure=false", "threads=1", "progress=false")

@@ -3,8 +3,8 @@ import pytest
 
 from tests.conftest import compose_recipe, run_recipe
 from torchrl_cmdp.analysis.figures import main as figure_main
+from torchrl_cmdp.apps.experiments import ConfigError, gridworld_experiment
 from torchrl_cmdp.io import Table
-from torchrl_cmdp.trainers.experiments import ConfigError, gridworld_experiment
 
 
 def _run(*overrides, cwd):

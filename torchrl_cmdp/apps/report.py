@@ -24,9 +24,9 @@ from torchrl_cmdp.analysis.selection import (
     markdown_table,
     select,
 )
+from torchrl_cmdp.apps.experiments import cartpole_experiment, gridworld_experiment
 from torchrl_cmdp.io.store import RunStore
 from torchrl_cmdp.io.tables import Table
-from torchrl_cmdp.trainers.experiments import cartpole_experiment, gridworld_experiment
 
 log = logging.getLogger(__name__)
 ALGORITHMS = ("smdpo", "gda", "cbp")
