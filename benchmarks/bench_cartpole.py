@@ -4,9 +4,10 @@
     python benchmarks/bench_cartpole.py --runs gda smdpo:init_std=0
     python benchmarks/bench_cartpole.py --skip-runs         # only the throughput comparison
 
-The seed's code needs ≈2 min per iteration per seed (≈5 h per run; SPEC §7). Prints each run's last-20-iteration
+The reference code's code needs ≈2 min per iteration per seed (≈5 h per run; docs/reference.md §7). Prints each run's
+last-20-iteration
 return and CVs (mean of the 5 seeds) beside its time, and the first iteration at which the mean of the seeds
-reaches the issue's level (return ≥ 75, both CVs ≤ 0) — the seed claims sMDPO gets there first.
+reaches the issue's level (return ≥ 75, both CVs ≤ 0) — the paper claims sMDPO gets there first.
 """
 
 from __future__ import annotations

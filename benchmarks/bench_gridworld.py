@@ -1,11 +1,12 @@
-"""Wall time of the model-based gridworld runs (issue #2 targets; the seed's own times are from SPEC §7).
+"""Wall time of the model-based gridworld runs (issue #2 targets; the reference code's own times are from
+docs/reference.md §7).
 
     python benchmarks/bench_gridworld.py                 # Table-1 runs + the whole model-based sweep grid
     python benchmarks/bench_gridworld.py --skip-grid     # only the Table-1 runs
 
 Small batches (one run, 5 seeds) are fastest on one torch thread, the large grid batches on two.
 
-Prints one line per measurement with the seed's single-core time beside ours and their ratio.
+Prints one line per measurement with the reference code's single-core time beside ours and their ratio.
 """
 
 from __future__ import annotations
@@ -19,10 +20,10 @@ from torchrl_cmdp.envs import gridworld_model
 from torchrl_cmdp.trainers import run_tabular_sweep
 
 SEEDS = [1, 2, 3, 4, 5]
-#: The seed code, timed on this machine kind with one core, per seed and T = 1500 (SPEC §7).
+#: The reference code, timed on this machine kind with one core, per seed and T = 1500 (docs/reference.md §7).
 SEED_SECONDS_PER_RUN = {"smdpo": 1.8, "gda": 1.2, "cbp": 4.9}
 SEED_GRID_MINUTES = 70.0
-#: The seed's model-based sweep grid (SPEC §6).
+#: The reference code's model-based sweep grid (docs/reference.md §6).
 GRIDS = {
     "smdpo": {
         "eta": [0.1, 1.0, 10.0],
@@ -64,7 +65,10 @@ def main() -> None:
     if args.skip_grid:
         return
     torch.set_num_threads(args.grid_threads)
-    print(f"\n# the seed's model-based sweep grid × 5 seeds (target < 60 s on two cores); threads: {args.grid_threads}")
+    print(
+        f"\n# the reference code's model-based sweep grid × 5 seeds (target < 60 s on two cores); "
+        f"threads: {args.grid_threads}"
+    )
     total = 0.0
     for algorithm, grid in GRIDS.items():
         n_configs = 1

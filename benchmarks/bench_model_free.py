@@ -3,7 +3,8 @@
     python benchmarks/bench_model_free.py                         # n = 3000, T = 1500, 5 seeds, all 3 algorithms
     python benchmarks/bench_model_free.py --iterations 100        # a quicker estimate (time scales with T)
 
-The seed's TD loop takes ≈3.3 s per iteration at n = 1000 on one core (SPEC §7), i.e. ≈10 s at n = 3000.
+The reference code's TD loop takes ≈3.3 s per iteration at n = 1000 on one core (docs/reference.md §7), i.e. ≈10 s at
+n = 3000.
 """
 
 from __future__ import annotations

@@ -1,6 +1,7 @@
-"""Wall time of the seed's full model-based sweep (sMDPO 180 configurations, GDA 25, CBP 9; × 5 seeds, T = 1500)
+"""Wall time of the reference code's full model-based sweep (sMDPO 180 configurations, GDA 25, CBP 9; × 5 seeds, T =
+1500)
 through the Hydra sweep path: `recipes/gridworld.py +sweep=model_based` with the joblib launcher (issue #5 target:
-under 2 minutes on two cores; the seed: ≈70 min of single-core jobs plus cluster queueing).
+under 2 minutes on two cores; the reference code: ≈70 min of single-core jobs plus cluster queueing).
 
     python benchmarks/bench_sweep.py                 # γ = 0.9, 2 joblib workers with one torch thread each
     python benchmarks/bench_sweep.py --gammas 0.9,0.8,0.7

@@ -1,4 +1,4 @@
-"""CartPole with two constraints: sMDPO, GDA or CBP with tile-coded linear policies (seed Table 3 / Figure 3).
+"""CartPole with two constraints: sMDPO, GDA or CBP with tile-coded linear policies (paper's Table 3 / Figure 3).
 
 python recipes/cartpole.py                              # sMDPO, Table-3 defaults, 5 seeds, T = 150, N = 50
 python recipes/cartpole.py algorithm=cbp trajectories=20

@@ -1,7 +1,7 @@
-"""Model-based gridworld CMDP with sMDPO, GDA or CBP (seed Table 1 / Figure 1).
+"""Model-based gridworld CMDP with sMDPO, GDA or CBP (paper's Table 1 / Figure 1).
 
 python recipes/gridworld.py                                  # sMDPO, Table-1 defaults, 5 seeds, T = 1500
-python recipes/gridworld.py algorithm=cbp env.gamma=0.8      # b follows gamma (SPEC §2)
+python recipes/gridworld.py algorithm=cbp env.gamma=0.8      # b follows gamma (docs/reference.md §2)
 python recipes/gridworld.py grid='{eta:[0.1,1,10],inner_steps:[1,10]}'   # one batched sweep
 python recipes/gridworld.py -m algorithm=smdpo,gda,cbp       # Hydra multirun, one job per algorithm
 """

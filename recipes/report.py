@@ -1,7 +1,7 @@
-"""Run (or reuse) the sweeps at a chosen scale and write report.md with the seed's tables and figures.
+"""Run (or reuse) the sweeps at a chosen scale and write report.md with the paper's tables and figures.
 
 python recipes/report.py scale=small      # a laptop check
-python recipes/report.py scale=paper      # the seed's grids (model-free and CartPole parts: a cluster)
+python recipes/report.py scale=paper      # the paper's grids (model-free and CartPole parts: a cluster)
 """
 
 from __future__ import annotations

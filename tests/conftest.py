@@ -37,7 +37,7 @@ def compose_recipe(recipe: str, *overrides: str) -> dict:
 
 @pytest.fixture(autouse=True)
 def _one_thread():
-    """Deterministic, non-oversubscribed torch on the 2-core CI machines (TORCHRL_NOTES §9)."""
+    """Deterministic, non-oversubscribed torch on the 2-core CI machines (docs/conventions.md §threads)."""
     previous = torch.get_num_threads()
     torch.set_num_threads(1)
     yield

@@ -22,7 +22,7 @@ def test_cost_entry_is_declared_as_utility():
 
 def test_gridworld_model_layout():
     m = gridworld_model(0.9)
-    # moves, walls and teleports (SPEC §2)
+    # moves, walls and teleports (docs/reference.md §2)
     nxt = m.P.argmax(-1)
     assert nxt[12].tolist() == [11, 13, 7, 17]
     assert nxt[0].tolist() == [0, 1, 0, 5]

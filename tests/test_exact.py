@@ -18,7 +18,7 @@ from torchrl_cmdp.exact import (
     solve_unconstrained,
 )
 
-# SPEC §2's table: γ, b, J_r(π*), unconstrained max J_r, max J_c, U
+# docs/reference.md §2's table: γ, b, J_r(π*), unconstrained max J_r, max J_c, U
 SPEC_TABLE = [
     (0.9, 1.5, 1.65272, 1.7329, 2.5573, 9.458),
     (0.8, 0.7, 0.73097, 0.7680, 0.9875, 17.394),

@@ -1,4 +1,4 @@
-"""The replayed linear policies' feature-row memo is exact (SPEC §5.2, §5.3)."""
+"""The replayed linear policies' feature-row memo is exact (docs/reference.md §5.2, §5.3)."""
 
 import pytest
 import torch

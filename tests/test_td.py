@@ -123,7 +123,7 @@ def test_a_block_of_one_is_the_seed_loop():
     td = GenerativeSampler(model, [5]).sample(probs, est.n_updates)[0]
     q = np.zeros((3, 2, 2))
     sig = torch.cat([td["next", "reward"], td["next", "cost"]], -1).numpy()
-    for i in range(est.n_updates):  # the seed's pure-Python loop
+    for i in range(est.n_updates):  # the reference code's pure-Python loop
         s, a = int(td["observation"][i]), int(td["action"][i])
         s2, a2 = int(td["next", "observation"][i]), int(td["next", "action"][i])
         q[s, a] += 0.01 * (sig[i] + model.gamma * q[s2, a2] - q[s, a])

@@ -37,7 +37,7 @@ def _softmax(x):
 
 
 def _seed_code(algorithm, run, T, model=MODEL):
-    """The seed code's loops (SPEC §5), written in numpy from the spec, one run at a time."""
+    """The reference code's loops (docs/reference.md §5), written in numpy from the spec, one run at a time."""
     j_star, b = solve_cmdp(model).value, model.constraints[0].threshold
     lam_max = 2 * dual_bound(model).item()
     rho = model.rho.numpy()[:, None]

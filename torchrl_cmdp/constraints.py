@@ -2,7 +2,7 @@
 
 A CMDP constraint is either
 
-* a **utility** constraint ``J_c(π) ≥ b`` (the seed paper's convention, SPEC §1), or
+* a **utility** constraint ``J_c(π) ≥ b`` (the paper's convention, docs/reference.md §1), or
 * a **cost** constraint ``J_c(π) ≤ d`` (the usual safe-RL convention).
 
 Everything else in the package (multipliers, losses, metrics, LPs) reads the sign from a
@@ -10,8 +10,8 @@ Everything else in the package (multipliers, losses, metrics, LPs) reads the sig
 cost, every constraint reads ``σ·(J − threshold) ≥ 0``, and
 
 * ``slack(J)     = σ·(J − threshold)``   (≥ 0 when satisfied),
-* ``violation(J) = −slack(J)``           (the seed's CV: ``b − J_c`` for a utility, ``J_c − d`` for a cost),
-* ``lagrangian(x_r, x_c, λ) = x_r + Σ_i λ_i σ_i x_{c,i}`` for values, Q-values or advantages (SPEC §1).
+* ``violation(J) = −slack(J)``           (the reference code's CV: ``b − J_c`` for a utility, ``J_c − d`` for a cost),
+* ``lagrangian(x_r, x_c, λ) = x_r + Σ_i λ_i σ_i x_{c,i}`` for values, Q-values or advantages (docs/reference.md §1).
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ class Constraint:
         return 1.0 if self.sense == "utility" else -1.0
 
     def as_cost(self) -> Constraint:
-        """The same constraint written as a cost: ``cost = −c``, ``d = −b`` (SPEC §1)."""
+        """The same constraint written as a cost: ``cost = −c``, ``d = −b`` (docs/reference.md §1)."""
         if self.sense == "cost":
             return self
         return Constraint(-self.threshold, "cost", self.name)
@@ -109,13 +109,14 @@ class ConstraintSet(Sequence[Constraint]):
         return self.signs(values) * (values - self.thresholds(values))
 
     def violation(self, values: torch.Tensor) -> torch.Tensor:
-        """The seed's constraint violation CV (SPEC §1): ``b − J`` (utility) / ``J − d`` (cost); > 0 violated."""
+        """The reference code's constraint violation CV (docs/reference.md §1): ``b − J`` (utility) / ``J − d``
+        (cost); > 0 violated."""
         return -self.slack(values)
 
     def lagrangian(
         self, reward_term: torch.Tensor, constraint_terms: torch.Tensor, multipliers: torch.Tensor
     ) -> torch.Tensor:
-        """``x_r + Σ_i λ_i σ_i x_{c,i}`` (SPEC §1) for values, Q-values or advantages.
+        """``x_r + Σ_i λ_i σ_i x_{c,i}`` (docs/reference.md §1) for values, Q-values or advantages.
 
         Args:
             reward_term: ``[..., *E]``.

@@ -1,6 +1,6 @@
-"""The seed's figures from tidy ``metrics.csv`` tables (mean and 95% CI over seeds).
+"""The paper's figures from tidy ``metrics.csv`` tables (mean and 95% CI over seeds).
 
-Command line (the seed's Figure 1 or 2 from any number of gridworld runs, Figure 3 from CartPole runs)::
+Command line (the paper's Figure 1 or 2 from any number of gridworld runs, Figure 3 from CartPole runs)::
 
     python -m torchrl_cmdp.analysis.figures outputs/gridworld/exact/*/*/metrics.csv --out figure1.png
     python -m torchrl_cmdp.analysis.figures outputs/gridworld/td/*/*/metrics.csv --facet n_samples --out figure2.png
@@ -119,8 +119,8 @@ _FACET_NAMES = {"gamma": "γ", "n_samples": "n"}
 
 
 def gridworld_figure(tables: Sequence[Table], out: str | Path, sample_every: int = 100, facet: str = "gamma") -> Path:
-    """The seed's Figures 1 and 2: OG and CV against iteration (last iterate, sampled every ``sample_every``
-    iterations as the seed plots them) plus running-average OG and CV; mean ± 95% CI over seeds.
+    """The paper's Figures 1 and 2: OG and CV against iteration (last iterate, sampled every ``sample_every``
+    iterations as the reference code plots them) plus running-average OG and CV; mean ± 95% CI over seeds.
 
     One row per value of ``facet``: ``"gamma"`` (Figure 1) or ``"n_samples"`` (Figure 2, model-free runs).
     """
@@ -163,7 +163,7 @@ def gridworld_figure(tables: Sequence[Table], out: str | Path, sample_every: int
 
 
 def cartpole_figure(tables: Sequence[Table], out: str | Path) -> Path:
-    """The seed's Figure 3: Monte-Carlo return, CV₁ and CV₂ against iteration; mean ± 95% CI over seeds."""
+    """The paper's Figure 3: Monte-Carlo return, CV₁ and CV₂ against iteration; mean ± 95% CI over seeds."""
     plt = _pyplot()
     table = Table.concat(tables)
     panels = [("return", "return"), ("cv_0", "CV₁ (position)"), ("cv_1", "CV₂ (angle)")]
@@ -215,7 +215,7 @@ def learning_curves(paths: str | Path | Sequence[str | Path], out: str | Path, b
 
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
-        description="The seed's Figure 1 or 2 from gridworld metrics.csv files, Figure 3 from CartPole ones."
+        description="The paper's Figure 1 or 2 from gridworld metrics.csv files, Figure 3 from CartPole ones."
     )
     parser.add_argument("metrics", nargs="+", type=Path, help="one or more metrics.csv files")
     parser.add_argument("--out", type=Path, default=Path("figure1.png"), help="output PNG (default figure1.png)")
@@ -230,7 +230,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     if args.sample_every < 1:
         parser.error(f"--sample-every must be >= 1, got {args.sample_every}")
     tables = [Table.read_csv(p) for p in args.metrics]
-    if all("return" in t for t in tables):  # CartPole runs: the seed's Figure 3
+    if all("return" in t for t in tables):  # CartPole runs: the paper's Figure 3
         print(f"wrote {cartpole_figure(tables, args.out)}")
         return
     if not any(args.facet in t for t in tables):

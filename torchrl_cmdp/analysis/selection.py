@@ -1,4 +1,4 @@
-"""Feasibility-aware selection of hyperparameters from a sweep's tidy results (SPEC §1, seed §5).
+"""Feasibility-aware selection of hyperparameters from a sweep's tidy results (docs/reference.md §1, seed §5).
 
 * gridworld: among configurations with ``CV ∈ [−0.25, 0]``, the least ``OG``;
 * CartPole: the largest return with both ``CV ∈ [−6, 0]``.

@@ -71,7 +71,8 @@ def run_job(name: str, experiment: Callable[[Mapping[str, Any], Path], Any], cfg
 
 
 def set_threads(threads: object) -> None:
-    """Set torch's intra-op thread count deliberately (oversubscription costs up to 20×; TORCHRL_NOTES §9)."""
+    """Set torch's intra-op thread count deliberately (oversubscription costs up to 20×; docs/conventions.md
+    §threads)."""
     try:
         torch.set_num_threads(check_count(threads, "threads"))
     except ValueError as err:

@@ -1,4 +1,4 @@
-"""The seed's tables and figures in one report: run (or reuse) the sweeps, select, aggregate, plot.
+"""The paper's tables and figures in one report: run (or reuse) the sweeps, select, aggregate, plot.
 
 Every sweep point is a run directory under ``<root>/<setting>/<name>`` written through the results store, so
 a re-run skips what is complete and redoes what is not. Gridworld configurations of one algorithm run as one
@@ -122,7 +122,8 @@ def build_report(scale: Mapping[str, Any], root: str | Path, out_dir: str | Path
             gridworld_figure([rows], out_dir / name, sample_every=mb["sample_every"])
             sections += [f"![Figure 1, γ = {pair[0]} / {pair[1]}]({name})", ""]
     sections += [
-        "The seed's Figure 1 is captioned γ = 0.9 / 0.8, but its curves match runs at γ = 0.8 / 0.7 (SPEC §6): "
+        "The paper's Figure 1 is captioned γ = 0.9 / 0.8, but its curves match runs at γ = 0.8 / 0.7 "
+        "(docs/reference.md §6): "
         "both pairs are shown, with the configuration selected at the first γ.",
         "",
     ]

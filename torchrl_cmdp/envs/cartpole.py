@@ -1,4 +1,5 @@
-"""A torch-native, batched CartPole with the seed's start distribution, termination and horizon (SPEC §4)."""
+"""A torch-native, batched CartPole with the reference code's start distribution, termination and horizon
+(docs/reference.md §4)."""
 
 from __future__ import annotations
 
@@ -23,13 +24,13 @@ class CartPoleCMDP(EnvBase):
     * ``observation = (x, ẋ, θ, θ̇)``, float64 by default (gymnasium's internal state precision);
     * ``action`` 0 pushes left, 1 right; ``reward = 1`` every step, as gymnasium;
     * start state uniform in ``[−0.05, 0.05]⁴``; ``terminated`` when ``|x| > 2.4`` or ``|θ| > 12°``;
-      ``truncated`` after ``max_episode_steps`` (the seed: 200).
+      ``truncated`` after ``max_episode_steps`` (the reference code: 200).
 
     Start states come from one generator (``seed``) or, with ``problem_seeds``, from one generator per leading
     batch row, so that a problem's episodes are the same in any batch (docs/conventions.md §seeds).
 
     The constraint signals are added by transforms (:mod:`torchrl_cmdp.transforms.constraints`), so the
-    same constraints also wrap ``GymEnv("CartPole-v1")``. The seed drops each episode's terminating
+    same constraints also wrap ``GymEnv("CartPole-v1")``. The reference code drops each episode's terminating
     transition; the CartPole recipe does the same.
     """
 
@@ -135,7 +136,7 @@ class CartPoleCMDP(EnvBase):
 
 
 def cartpole_dynamics(state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-    """One explicit-Euler step of the cart-pole: ``state[..., 4]``, ``action[...]`` in {0, 1} (SPEC §4)."""
+    """One explicit-Euler step of the cart-pole: ``state[..., 4]``, ``action[...]`` in {0, 1} (docs/reference.md §4)."""
     x, x_dot, theta, theta_dot = state.unbind(-1)
     force = torch.where(action == 1, FORCE, -FORCE).to(state.dtype)
     cos, sin = torch.cos(theta), torch.sin(theta)

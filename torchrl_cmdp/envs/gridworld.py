@@ -1,4 +1,4 @@
-"""The seed's 5×5 gridworld CMDP (modified Sutton & Barto Example 3.5; SPEC §2)."""
+"""The reference code's 5×5 gridworld CMDP (modified Sutton & Barto Example 3.5; docs/reference.md §2)."""
 
 from __future__ import annotations
 
@@ -11,17 +11,17 @@ from torchrl_cmdp.envs.tabular import TabularCMDP, TabularCMDPEnv, check_discoun
 
 GRID_SIZE = 5
 N_STATES = GRID_SIZE * GRID_SIZE
-#: Actions LEFT, RIGHT, UP, DOWN as state offsets (SPEC §2).
+#: Actions LEFT, RIGHT, UP, DOWN as state offsets (docs/reference.md §2).
 ACTIONS = ("left", "right", "up", "down")
 TELEPORTS = {1: 21, 3: 13}
-#: The seed code resets b whenever γ changes: these are its pairs (SPEC §2).
+#: The reference code resets b whenever γ changes: these are its pairs (docs/reference.md §2).
 PAIRED_THRESHOLDS = {0.9: 1.5, 0.85: 1.0, 0.8: 0.7, 0.75: 0.5, 0.7: 0.38}
-#: The two optional constraints the seed code defines but the paper does not use: (signal, threshold).
+#: The two optional constraints the reference code defines but the paper does not use: (signal, threshold).
 EXTRA_CONSTRAINTS = (({0: 0.7, 4: 0.2}, 0.85), ({21: 0.5, 13: 1.5}, 2.7))
 
 
 def paired_threshold(gamma: float) -> float:
-    """The utility threshold ``b`` the seed pairs with ``γ`` (SPEC §2)."""
+    """The utility threshold ``b`` the reference code pairs with ``γ`` (docs/reference.md §2)."""
     for g, b in PAIRED_THRESHOLDS.items():
         if abs(g - gamma) < 1e-12:
             return b
@@ -50,14 +50,14 @@ def gridworld_model(
     threshold: float | Sequence[float] | None = None,
     extra_constraints: bool = False,
 ) -> TabularCMDP:
-    """Build the gridworld CMDP as tensors (SPEC §2).
+    """Build the gridworld CMDP as tensors (docs/reference.md §2).
 
     Args:
         gamma: discount factor in (0, 1).
-        threshold: the utility threshold(s) ``b``. ``None`` takes the seed's pair for ``gamma`` for the main
-            constraint and the seed's ``b2 = 0.85``, ``b3 = 2.7`` for the extra ones. A sequence gives one
+        threshold: the utility threshold(s) ``b``. ``None`` takes the reference code's pair for ``gamma`` for the main
+            constraint and the reference code's ``b2 = 0.85``, ``b3 = 2.7`` for the extra ones. A sequence gives one
             value per constraint.
-        extra_constraints: add the seed code's two unused constraints (3 constraints in all).
+        extra_constraints: add the reference code's two unused constraints (3 constraints in all).
     """
     gamma = check_discount(gamma, "gamma")
     n_constraints = 3 if extra_constraints else 1
@@ -86,7 +86,7 @@ def gridworld_model(
 
 
 class GridWorldCMDP(TabularCMDPEnv):
-    """The seed's 5×5 gridworld as a batched TorchRL environment (SPEC §2).
+    """The reference code's 5×5 gridworld as a batched TorchRL environment (docs/reference.md §2).
 
     States ``s = 5·row + col``; actions LEFT, RIGHT, UP, DOWN; teleports 1→21 and 3→13 override every
     action. ``reward`` is ``r(s, a)``; ``cost`` holds the paper's constraint **utility** ``c(s, a)``,

@@ -22,7 +22,7 @@ def check_discount(gamma: float, name: str = "gamma") -> float:
 
 @dataclass(frozen=True)
 class TabularCMDP:
-    """A finite discounted CMDP ``⟨S, A, P, r, c, ρ, γ⟩`` with declared constraints (SPEC §1).
+    """A finite discounted CMDP ``⟨S, A, P, r, c, ρ, γ⟩`` with declared constraints (docs/reference.md §1).
 
     Attributes:
         P: transition kernel ``P[s, a, s']``, float64.

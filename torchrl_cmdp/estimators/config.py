@@ -1,4 +1,4 @@
-"""Choosing an estimator by name: ``exact`` (model-based) or ``td`` (model-free, SPEC §3)."""
+"""Choosing an estimator by name: ``exact`` (model-based) or ``td`` (model-free, docs/reference.md §3)."""
 
 from __future__ import annotations
 
@@ -24,11 +24,12 @@ class EstimatorConfig:
 
     Args:
         name: ``"exact"`` (the model's values) or ``"td"`` (TD(0)/SARSA from samples, :class:`TDEstimator`).
-        n_samples: TD updates per state-action pair on average, ``n`` (the seed: 1000, 2000, 3000).
-        step_size: the TD step ``α`` in (0, 1] (the seed: 0.01).
+        n_samples: TD updates per state-action pair on average, ``n`` (the reference code: 1000, 2000, 3000).
+        step_size: the TD step ``α`` in (0, 1] (the reference code: 0.01).
         block_size: TD updates applied together per batch entry (``None``: ``2|S||A|``).
         chunk_size: transitions per batch entry held in the replay buffer at once.
-        sampler: ``"generative"`` (uniform ``(s, a)``, the seed) or ``"collector"`` (on-policy, TorchRL collector).
+        sampler: ``"generative"`` (uniform ``(s, a)``, the reference code) or ``"collector"`` (on-policy, TorchRL
+        collector).
     """
 
     name: str = "exact"

@@ -1,4 +1,4 @@
-"""Model-based estimation: the exact Q, V and J of the current policies (SPEC §3, model-based)."""
+"""Model-based estimation: the exact Q, V and J of the current policies (docs/reference.md §3, model-based)."""
 
 from __future__ import annotations
 
@@ -51,7 +51,7 @@ class TabularEstimator(KeyedModule):
 
 
 class ExactEstimator(TabularEstimator):
-    """``Q = r + γ P (I − γ P_π)⁻¹ r_π`` for the reward and each constraint, batched (SPEC §1, §3).
+    """``Q = r + γ P (I − γ P_π)⁻¹ r_π`` for the reward and each constraint, batched (docs/reference.md §1, §3).
 
     Args:
         model: the known CMDP.

@@ -1,4 +1,5 @@
-"""LSTDQ for binary (tile) features, reward and every constraint at once (Lagoudakis & Parr 2003; SPEC §3)."""
+"""LSTDQ for binary (tile) features, reward and every constraint at once (Lagoudakis & Parr 2003; docs/reference.md
+§3)."""
 
 from __future__ import annotations
 
@@ -13,11 +14,11 @@ from torchrl_cmdp.utils import as_hyperparameter
 
 
 class LSTDQEstimator(KeyedModule):
-    """``A w = b`` with ``A = Σ_i φ_i (φ_i − γ φ'_i)ᵀ`` and ``b = Σ_i φ_i [r_i, c_{1,i}, …]`` (SPEC §3).
+    """``A w = b`` with ``A = Σ_i φ_i (φ_i − γ φ'_i)ᵀ`` and ``b = Σ_i φ_i [r_i, c_{1,i}, …]`` (docs/reference.md §3).
 
     ``φ_i = φ(s_i, a_i)``, ``φ'_i = φ(s'_i, a'_i)`` with ``a'_i`` the next action taken; ``Q̂_k(s, a) = φ(s, a)ᵀ w_k``.
 
-    * ``ridge = 0`` (default, the seed): the exact solution when ``A`` has full rank, else the minimum-norm
+    * ``ridge = 0`` (default, the reference code): the exact solution when ``A`` has full rank, else the minimum-norm
       least-squares solution (SVD-based ``gelsd``, as ``scipy.linalg.lstsq``).
       ``rcond`` is the relative cut-off below which singular values count as zero (``None``: machine precision
       times the size, scipy's and torch's default); rounding can leave a null direction just above it.

@@ -1,4 +1,4 @@
-"""Transition samplers for model-free estimation (SPEC §3).
+"""Transition samplers for model-free estimation (docs/reference.md §3).
 
 Both samplers emit the same TensorDict layout, batch ``[*B, N]`` (``B`` independent problems, ``N`` samples
 each), in TorchRL's conventions::
@@ -8,7 +8,7 @@ each), in TorchRL's conventions::
     ("next", "reward"), ("next", "cost")             # r(s, a) [.., 1] and c(s, a) [.., K]
     ("next", "done"), ("next", "terminated"), ("next", "truncated")
 
-* :class:`GenerativeSampler` — uniform ``(s, a)``, ``s' ~ P``, ``a' ~ π_t`` — is what the seed does.
+* :class:`GenerativeSampler` — uniform ``(s, a)``, ``s' ~ P``, ``a' ~ π_t`` — is what the reference code does.
 * :class:`CollectorSampler` runs ``π_t`` with a TorchRL :class:`~torchrl.collectors.Collector` on a batched
   :class:`~torchrl_cmdp.envs.TabularCMDPEnv`.
 """
@@ -53,7 +53,7 @@ class InverseCDFTable:
 
 
 class GenerativeSampler:
-    """The seed's generative model: i.i.d. ``(s, a) ~ U(S × A)``, ``s' ~ P(·|s, a)``, ``a' ~ π_t(·|s')``.
+    """The reference code's generative model: i.i.d. ``(s, a) ~ U(S × A)``, ``s' ~ P(·|s, a)``, ``a' ~ π_t(·|s')``.
 
     Each batch entry draws from its own generator seeded with its run seed, so an entry's samples do not
     depend on the rest of the batch (a batched sweep gives the same numbers as single runs).

@@ -1,4 +1,4 @@
-"""Model-free estimation by tabular TD(0)/SARSA evaluation of the current policies (SPEC §3)."""
+"""Model-free estimation by tabular TD(0)/SARSA evaluation of the current policies (docs/reference.md §3)."""
 
 from __future__ import annotations
 
@@ -22,20 +22,21 @@ class TransitionSampler(Protocol):
 
 
 class TDEstimator(TabularEstimator):
-    """TD(0)/SARSA evaluation of ``π_t`` for the reward and every constraint signal at once (SPEC §3).
+    """TD(0)/SARSA evaluation of ``π_t`` for the reward and every constraint signal at once (docs/reference.md §3).
 
     Every call starts from ``Q̂ = 0`` and performs ``N = |S|·|A|·n`` updates, on samples ``(s, a, x, s', a')``
     with ``x ∈ {r, c_1, …, c_K}``::
 
-        Q̂_x(s, a) += α · [x(s, a) + γ Q̂_x(s', a') − Q̂_x(s, a)]        (α = step_size, 0.01 in the seed)
+        Q̂_x(s, a) += α · [x(s, a) + γ Q̂_x(s', a') − Q̂_x(s, a)]        (α = step_size, 0.01 in the reference code)
 
     then ``V̂ = Σ_a π_t Q̂``, ``Â = Q̂ − V̂`` (formed by the trainer) and ``Ĵ = ρᵀ V̂``. The samples go through a
     TorchRL replay buffer (time-major storage of ``chunk_size`` transitions per batch entry) and are consumed
-    in storage order, so every sample is used exactly once, as in the seed's stream.
+    in storage order, so every sample is used exactly once, as in the reference code's stream.
 
-    **Blocks.** The seed applies the ``N`` updates one at a time in Python. Here they are applied
+    **Blocks.** The reference code applies the ``N`` updates one at a time in Python. Here they are applied
     ``block_size`` at a time per batch entry: the TD errors of a block are all computed from the ``Q̂`` before
-    it and summed into ``Q̂`` (``index_add``). ``block_size = 1`` is the seed's loop exactly. With ``b`` updates
+    it and summed into ``Q̂`` (``index_add``). ``block_size = 1`` is the reference code's loop exactly. With ``b``
+    updates
     per block a pair receives ``b/(|S||A|)`` of them on average, which change ``Q̂(s, a)`` by the sum of their
     TD errors instead of compounding them; the fixed point is unchanged and, while ``α·b/(|S||A|) ≪ 1``, so are
     the bias and the spread. The default ``b = 2|S||A|`` (200 on the gridworld: two updates per pair per block,
@@ -45,7 +46,7 @@ class TDEstimator(TabularEstimator):
     Args:
         model: supplies ``|S|, |A|, γ, ρ`` only (the values come from the samples).
         sampler: a :class:`TransitionSampler` (``GenerativeSampler`` or ``CollectorSampler``).
-        n_samples: ``n``, updates per state-action pair on average (the seed: 1000, 2000, 3000).
+        n_samples: ``n``, updates per state-action pair on average (the reference code: 1000, 2000, 3000).
         step_size: ``α`` in (0, 1].
         block_size: updates applied together per batch entry (≥ 1); ``None``: ``2·|S|·|A|``.
         chunk_size: transitions per batch entry drawn into the replay buffer at a time (bounds memory).

@@ -1,4 +1,4 @@
-"""Exact, batched policy evaluation on a known tabular CMDP (SPEC §1)."""
+"""Exact, batched policy evaluation on a known tabular CMDP (docs/reference.md §1)."""
 
 from __future__ import annotations
 
@@ -12,11 +12,11 @@ class PolicyEvaluator:
     """Evaluates many policies at once, exactly, with the model's tensors laid out once.
 
     ``V = (I − γ P_π)⁻¹ r_π``, ``Q = r + γ P V``, ``J = ρᵀ V`` for the reward and every constraint signal
-    (SPEC §1: unnormalised discounted sums).
+    (docs/reference.md §1: unnormalised discounted sums).
 
     Args:
         model: the CMDP.
-        dtype: the dtype of the computation (float64 reproduces the seed's NumPy numbers).
+        dtype: the dtype of the computation (float64 reproduces the reference code's NumPy numbers).
     """
 
     def __init__(self, model: TabularCMDP, dtype: torch.dtype = torch.float64) -> None:

@@ -1,4 +1,4 @@
-"""Linear programs over occupancy measures: the CMDP optimum, Slater slack and the dual bound (SPEC §2).
+"""Linear programs over occupancy measures: the CMDP optimum, Slater slack and the dual bound (docs/reference.md §2).
 
 The unnormalised occupancy ``μ(s, a) ≥ 0`` of any policy satisfies the flow constraints
 ``Σ_a μ(s, a) − γ Σ_{s', a'} P(s | s', a') μ(s', a') = ρ(s)``; then ``J_x(π) = Σ μ x`` for any signal ``x``
@@ -15,7 +15,8 @@ from scipy.optimize import linprog
 
 from torchrl_cmdp.envs.tabular import TabularCMDP
 
-#: HiGHS tolerances tighter than its 1e-7 defaults, so the optimum is exact to ~1e-10 (SPEC §2: exact values).
+#: HiGHS tolerances tighter than its 1e-7 defaults, so the optimum is exact to ~1e-10 (docs/reference.md §2: exact
+#: values).
 _HIGHS_OPTIONS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
 
 
@@ -83,7 +84,7 @@ def best_constraint_values(model: TabularCMDP) -> torch.Tensor:
 
 
 def slater_slack(model: TabularCMDP) -> torch.Tensor:
-    """Per-constraint Slater slack ``ξ_k = σ_k·(best J_{c,k} − threshold_k)`` (SPEC §2)."""
+    """Per-constraint Slater slack ``ξ_k = σ_k·(best J_{c,k} − threshold_k)`` (docs/reference.md §2)."""
     return model.constraints.slack(best_constraint_values(model))
 
 
@@ -137,7 +138,8 @@ def check_strictly_feasible(model: TabularCMDP) -> None:
 
 
 def dual_bound(model: TabularCMDP) -> torch.Tensor:
-    """``U_k = 1 / ((1 − γ) ξ_k)`` per constraint (SPEC §2); raises if a constraint is not strictly feasible."""
+    """``U_k = 1 / ((1 − γ) ξ_k)`` per constraint (docs/reference.md §2); raises if a constraint is not strictly
+    feasible."""
     check_strictly_feasible(model)
     return 1.0 / ((1.0 - model.gamma) * slater_slack(model))
 
@@ -150,7 +152,8 @@ def solve_unconstrained(model: TabularCMDP) -> float:
 
 
 def solve_cmdp(model: TabularCMDP) -> CMDPSolution:
-    """``max_μ Σ μ r`` s.t. the flow constraints and ``σ_k (Σ μ c_k − threshold_k) ≥ 0`` (SPEC §2), exactly."""
+    """``max_μ Σ μ r`` s.t. the flow constraints and ``σ_k (Σ μ c_k − threshold_k) ≥ 0`` (docs/reference.md §2),
+    exactly."""
     A_eq, b_eq = _flow_constraints(model)
     r, c = _signals(model)
     signs = model.constraints.signs().numpy()

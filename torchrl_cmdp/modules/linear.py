@@ -1,4 +1,4 @@
-"""Policies over hashed tile features, batched over independent problems (SPEC §4, §5).
+"""Policies over hashed tile features, batched over independent problems (docs/reference.md §4, §5).
 
 Both read ``tile_indices[*B, ..., A, n_tilings]`` (the active features of every action, see
 :class:`~torchrl_cmdp.transforms.tile_coding.TileCoder`) and return logits ``[*B, ..., A]``; the leading dim
@@ -34,7 +34,7 @@ def gather_features(weights: torch.Tensor, tile_indices: torch.Tensor) -> torch.
 
 
 class LinearSoftmaxPolicy(nn.Module):
-    """``π_θ(a|s) = softmax_a θᵀφ(s, a)`` with binary tile features, ``θ[B, d]`` (sMDPO, SPEC §5.1)."""
+    """``π_θ(a|s) = softmax_a θᵀφ(s, a)`` with binary tile features, ``θ[B, d]`` (sMDPO, docs/reference.md §5.1)."""
 
     def __init__(self, weights: torch.Tensor) -> None:
         super().__init__()
@@ -44,9 +44,10 @@ class LinearSoftmaxPolicy(nn.Module):
     def normal(
         cls, seeds: list[int], n_features: int, std: float = 1.0, dtype: torch.dtype = torch.float64
     ) -> LinearSoftmaxPolicy:
-        """``θ₀ ~ N(0, std²)^d`` per problem, drawn from a generator seeded with its run seed (SPEC §5.1, §7).
+        """``θ₀ ~ N(0, std²)^d`` per problem, drawn from a generator seeded with its run seed (docs/reference.md §5.1,
+        §7).
 
-        ``std = 1`` is the seed's initialisation; ``std = 0`` gives ``θ₀ = 0``, the uniform policy.
+        ``std = 1`` is the reference code's initialisation; ``std = 0`` gives ``θ₀ = 0``, the uniform policy.
         """
         std = float(as_hyperparameter(std, "init_std", low=0.0, low_inclusive=True))
         gens = [torch.Generator().manual_seed(int(s)) for s in seeds]
@@ -62,8 +63,9 @@ class ReplayedPolicy(nn.Module):
 
     ``π_0`` is uniform; with ``Q_{L,k}(s, ·) = φ(s, ·)ᵀ W_k (1, σλ_k)`` the recursion for ``k = 0 … t−1`` is
 
-    * ``rule="npg"`` (GDA, SPEC §5.2): ``π_{k+1} ∝ π_k exp(α [Q_{L,k} − τ max(log π_k, −25)])``;
-    * ``rule="kt"`` (CBP, SPEC §5.3): the KT coin-betting step on ``g = (Q_{L,k} − τ max(log π_k, −25)) / G_max``.
+    * ``rule="npg"`` (GDA, docs/reference.md §5.2): ``π_{k+1} ∝ π_k exp(α [Q_{L,k} − τ max(log π_k, −25)])``;
+    * ``rule="kt"`` (CBP, docs/reference.md §5.3): the KT coin-betting step on ``g = (Q_{L,k} − τ max(log π_k, −25)) /
+    G_max``.
 
     The policy at a state depends only on its active features, so the recursion state of every distinct
     feature row met so far is kept in a :class:`~torchrl_cmdp.modules.memo.FeatureRowMemo` and advanced by one
@@ -78,7 +80,7 @@ class ReplayedPolicy(nn.Module):
         rule: ``"npg"`` or ``"kt"``.
         lr: GDA's ``α_π`` (float or ``[B]``); unused by ``"kt"``.
         gradient_bound: CBP's ``G_max``; unused by ``"npg"``.
-        entropy: ``τ`` (the seed: 5e-3).
+        entropy: ``τ`` (the reference code: 5e-3).
         memo_capacity: the most feature rows memoised (0: none).
     """
 
@@ -183,7 +185,7 @@ class ReplayedPolicy(nn.Module):
         While every ``log π_k ≥ −25`` neither clip acts and, up to a per-state constant that softmax ignores,
         ``l_{k+1} = (1 − ατ) l_k + α Q_{L,k}``: all the intermediate logits are one matrix product with the
         decay weights ``α (1 − ατ)^{k−j}``. Rows where some intermediate ``log π_k`` falls below −25 are
-        replayed with :func:`npg_step` exactly as the seed does.
+        replayed with :func:`npg_step` exactly as the reference code does.
         """
         M, A, t = q_hist.shape
         weights = self._decay_weights(t)

@@ -14,7 +14,8 @@ State = tuple[torch.Tensor, ...]
 class FeatureRowMemo:
     """``(problem, active-feature row) → state`` for rows whose outputs depend on nothing else.
 
-    A replayed linear policy (SPEC §5.2, §5.3) is a function of a state's active tile indices only, so two states
+    A replayed linear policy (docs/reference.md §5.2, §5.3) is a function of a state's active tile indices only, so
+    two states
     with the same indices have the same recursion state at every iteration. The memo keeps that state for each
     distinct row seen so far; :meth:`map_` advances all of them when the history grows, so a query costs one
     step per iteration instead of a replay of the whole history. Look-ups compare the stored rows, so a hash

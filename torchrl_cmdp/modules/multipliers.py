@@ -1,4 +1,4 @@
-"""Lagrange multipliers ``λ ∈ [0, λ_max]^K`` with pluggable update rules (SPEC §2, §5).
+"""Lagrange multipliers ``λ ∈ [0, λ_max]^K`` with pluggable update rules (docs/reference.md §2, §5).
 
 The dual player minimises ``L(π, λ) = J_r + Σ_k λ_k slack_k`` over ``λ ≥ 0``, where
 ``slack_k = σ_k (J_{c,k} − threshold_k)`` (see :class:`~torchrl_cmdp.constraints.ConstraintSet`), so the
@@ -35,7 +35,7 @@ class MultiplierUpdateRule(nn.Module):
 
 
 class ProjectedGradientDescent(MultiplierUpdateRule):
-    """``λ ← λ − α_λ · (J_c − b)`` before projection (SPEC §5.1; for a utility ``slack = J_c − b``).
+    """``λ ← λ − α_λ · (J_c − b)`` before projection (docs/reference.md §5.1; for a utility ``slack = J_c − b``).
 
     Args:
         lr: the step size ``α_λ > 0``, a float or one value per batch entry (``[*B]``).
@@ -50,7 +50,7 @@ class ProjectedGradientDescent(MultiplierUpdateRule):
 
 
 class COCOB(MultiplierUpdateRule):
-    """COCOB-Backprop coin betting, one coin per constraint (Orabona & Tommasi 2017; SPEC §5.3).
+    """COCOB-Backprop coin betting, one coin per constraint (Orabona & Tommasi 2017; docs/reference.md §5.3).
 
     With input ``g_t = −slack_t`` (``= b − Ĵ_c`` for a utility) and state ``L = G = Reward = θ = 0``, ``w₁ = λ₀``::
 
@@ -58,8 +58,8 @@ class COCOB(MultiplierUpdateRule):
         β = θ / (L · max(G + L, α·L));   λ_{t+1} = w₁ + β·(L + Reward)      (β = 0 while L = 0)
 
     Args:
-        alpha: COCOB's only hyperparameter (the seed tables' "α_λ" for CBP), a float or ``[*B]``.
-        faithful: the seed code never updates ``w_t`` (it stays ``w₁``), so ``Reward`` stays 0. ``True``
+        alpha: COCOB's only hyperparameter (the paper's tables' "α_λ" for CBP), a float or ``[*B]``.
+        faithful: the reference code never updates ``w_t`` (it stays ``w₁``), so ``Reward`` stays 0. ``True``
             (default) reproduces that; ``False`` is textbook COCOB with ``w_t`` the multiplier played at ``t``
             (after projection).
     """
@@ -206,7 +206,7 @@ class LagrangeMultiplier(nn.Module):
         rule: the update rule (:class:`ProjectedGradientDescent` or :class:`COCOB`).
         max_value: ``λ_max`` (float or ``[K]``, ``math.inf`` allowed); the paper uses ``2U`` (:meth:`from_model`).
         batch_shape: the batch of independent problems ``B``.
-        init: ``λ₀ ≥ 0`` (the seed: 1); clipped to ``λ_max`` with a warning where it exceeds it.
+        init: ``λ₀ ≥ 0`` (the reference code: 1); clipped to ``λ_max`` with a warning where it exceeds it.
 
     ``state_dict()`` holds ``λ``, ``λ_max`` and the rule's hyperparameters and state.
     """
@@ -248,7 +248,8 @@ class LagrangeMultiplier(nn.Module):
         batch_shape: tuple[int, ...] = (),
         init: float = 1.0,
     ) -> LagrangeMultiplier:
-        """``λ_max = 2U`` with ``U`` the dual bound of the model (SPEC §2: every algorithm projects on [0, 2U])."""
+        """``λ_max = 2U`` with ``U`` the dual bound of the model (docs/reference.md §2: every algorithm projects on
+        [0, 2U])."""
         from torchrl_cmdp.exact.lp import dual_bound
 
         return cls(model.constraints, rule, 2.0 * dual_bound(model), batch_shape=batch_shape, init=init)

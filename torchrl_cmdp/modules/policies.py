@@ -34,7 +34,7 @@ class TabularSoftmaxPolicy(nn.Module):
     def uniform(
         cls, batch_shape: tuple[int, ...], n_states: int, n_actions: int, dtype: torch.dtype = torch.float64
     ) -> TabularSoftmaxPolicy:
-        """``θ₀ = 0``: the uniform policy (sMDPO's initial policy, SPEC §5.1)."""
+        """``θ₀ = 0``: the uniform policy (sMDPO's initial policy, docs/reference.md §5.1)."""
         return cls(torch.zeros(*batch_shape, n_states, n_actions, dtype=dtype))
 
     @classmethod

@@ -1,4 +1,5 @@
-"""Closed-form policy steps shared by the tabular updates and the replayed linear policies (SPEC §5.2, §5.3)."""
+"""Closed-form policy steps shared by the tabular updates and the replayed linear policies (docs/reference.md §5.2,
+§5.3)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ from torchrl_cmdp.utils import expand_right
 
 
 def npg_step(log_probs: torch.Tensor, q_value: torch.Tensor, lr: torch.Tensor, entropy: float = 0.0) -> torch.Tensor:
-    """``π' ∝ π · exp(α [Q_L − τ·max(log π, −25)])`` with π clipped at 1e-11 first (SPEC §5.2), in log space.
+    """``π' ∝ π · exp(α [Q_L − τ·max(log π, −25)])`` with π clipped at 1e-11 first (docs/reference.md §5.2), in log
+    space.
 
     With ``τ = 0`` this is the tabular update ``π' ∝ π exp(α Q_L)``. ``lr`` broadcasts from the left.
     """
@@ -29,7 +31,7 @@ def kt_step(
     step: int | torch.Tensor,
     initial_probs: torch.Tensor,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """One KT expert-advice step, actions as experts (Orabona & Pál 2016, Alg. 2; SPEC §5.3).
+    """One KT expert-advice step, actions as experts (Orabona & Pál 2016, Alg. 2; docs/reference.md §5.3).
 
     ``g̃ = g − ⟨g, π⟩`` (then ``max(g̃, 0)`` where ``w ≤ 0``); ``sum_g += g̃``; ``wealth += g̃ w``;
     ``w = sum_g · wealth / t``; ``π' = π₁ max(0, w) / ‖·‖₁`` (``π₁`` where the norm is 0).

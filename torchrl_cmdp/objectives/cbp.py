@@ -1,4 +1,5 @@
-"""CBP's primal step: per-state learning with expert advice on the KT potential (Jain et al. 2022; SPEC §5.3)."""
+"""CBP's primal step: per-state learning with expert advice on the KT potential (Jain et al. 2022; docs/reference.md
+§5.3)."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from torchrl_cmdp.utils import as_hyperparameter, expand_right
 
 
 class KTPolicyUpdate(PolicyUpdate):
-    """Coin-betting policy update with actions as experts (Orabona & Pál 2016, Alg. 2), as the seed codes it.
+    """Coin-betting policy update with actions as experts (Orabona & Pál 2016, Alg. 2), as the reference code codes it.
 
     Per ``(s, a)``, with ``sum_g = 0``, ``wealth = 1``, ``w = 1`` and ``π₁`` the initial policy, at step
     ``t = 1, 2, …`` with ``g = Q_L / G_max``::
@@ -59,7 +60,8 @@ class KTPolicyUpdate(PolicyUpdate):
 
 
 def cbp_gradient_bound(max_multipliers: torch.Tensor, gamma: float, entropy: float = 0.0) -> float:
-    """``G_max = (1 + Σ_k λ_max,k) / (1 − γ) + 25 τ``: a bound on ``|Q_L − τ max(log π, −25)|`` (SPEC §5.3).
+    """``G_max = (1 + Σ_k λ_max,k) / (1 − γ) + 25 τ``: a bound on ``|Q_L − τ max(log π, −25)|`` (docs/reference.md
+    §5.3).
 
     The tabular reference code has no entropy term (``τ = 0``) and fixes ``γ = 0.9`` here; CartPole's has
     ``τ = 5e-3``, whose term is at most ``25 τ`` because ``log π`` is clipped at −25."""

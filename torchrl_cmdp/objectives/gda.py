@@ -1,4 +1,4 @@
-"""GDA's primal step: natural policy gradient for softmax policies (Ding et al. 2020; SPEC §5.2)."""
+"""GDA's primal step: natural policy gradient for softmax policies (Ding et al. 2020; docs/reference.md §5.2)."""
 
 from __future__ import annotations
 
@@ -17,7 +17,8 @@ from torchrl_cmdp.utils import as_hyperparameter
 class NPGPolicyUpdate(PolicyUpdate):
     """``π_{t+1}(a|s) ∝ π_t(a|s) · exp(α_π Q_L(s, a))`` — i.e. ``θ ← θ + α_π Q_L`` on softmax logits.
 
-    As coded in the seed (SPEC §5.2): no ``1/(1−γ)`` factor; ``Q_L`` and ``A_L`` give the same update per state.
+    As coded in the reference code (docs/reference.md §5.2): no ``1/(1−γ)`` factor; ``Q_L`` and ``A_L`` give the same
+    update per state.
     The logits are kept as normalised log-probabilities (:func:`npg_step` with ``τ = 0``), so they stay bounded.
 
     Args:

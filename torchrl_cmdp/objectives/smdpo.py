@@ -1,4 +1,4 @@
-"""sMDPO: the constrained FMA-PG surrogate with the log-sum-exp mirror map (SPEC §5.1)."""
+"""sMDPO: the constrained FMA-PG surrogate with the log-sum-exp mirror map (docs/reference.md §5.1)."""
 
 from __future__ import annotations
 
@@ -130,7 +130,7 @@ class SMDPOPolicyUpdate(PolicyUpdate):
     """sMDPO's primal step by autograd: ``ω₀ = θ_t``, then ``m`` steps ``ω ← ω + α_π ∇ℓ_t(ω)``; ``θ_{t+1} = ω_m``.
 
     Works for any actor :class:`SMDPOLoss` accepts (one batch of samples reused ``m`` times, off-policy,
-    SPEC §5.1). ``α_π`` may differ per problem: the actor's parameters must then lead with the batch ``B``.
+    docs/reference.md §5.1). ``α_π`` may differ per problem: the actor's parameters must then lead with the batch ``B``.
 
     Args:
         loss: the surrogate.
@@ -164,12 +164,13 @@ class SMDPOPolicyUpdate(PolicyUpdate):
 class TabularSMDPOUpdate(PolicyUpdate):
     """sMDPO's primal step for a tabular softmax policy, with the surrogate's gradient in closed form.
 
-    ``∇ℓ_t(ω)[s, a] = w(s) · [π_t(a|s) A_L(s, a) − (1/η)(π_ω(a|s) − π_t(a|s))]``  (SPEC §5.1)
+    ``∇ℓ_t(ω)[s, a] = w(s) · [π_t(a|s) A_L(s, a) − (1/η)(π_ω(a|s) − π_t(a|s))]``  (docs/reference.md §5.1)
 
     — exactly what autograd gives for :class:`SMDPOLoss` on :func:`tabular_surrogate_samples` (since
-    ``Σ_a π_t A_L = 0``), at a fraction of the cost; the seed's code uses this form. Where
+    ``Σ_a π_t A_L = 0``), at a fraction of the cost; the reference code's code uses this form. Where
     ``1 + η A_L > 0`` for every action, ``m → ∞`` converges to ``π_{t+1} = π_t · (1 + η A_L)``, the closed form
-    ``π_t · max(1 + η A_L, 0)`` of SPEC §5.1. Where ``1 + η A_L(s, a) < 0`` the weight of ``log π_ω(a|s)`` is
+    ``π_t · max(1 + η A_L, 0)`` of docs/reference.md §5.1. Where ``1 + η A_L(s, a) < 0`` the weight of ``log
+    π_ω(a|s)`` is
     negative, the surrogate is unbounded and the inner loop drives ``π_ω(a|s)`` to 0 instead.
 
     Args:
@@ -216,7 +217,7 @@ class TabularSMDPOUpdate(PolicyUpdate):
 
 
 def tabular_surrogate_samples(probs: torch.Tensor, advantage: torch.Tensor, state_weight: torch.Tensor) -> TensorDict:
-    """All ``(s, a)`` pairs as weighted samples for :class:`SMDPOLoss` (the expectation form of SPEC §5.1).
+    """All ``(s, a)`` pairs as weighted samples for :class:`SMDPOLoss` (the expectation form of docs/reference.md §5.1).
 
     Returns a TensorDict of batch ``[*B, S, A]`` with ``observation = s``, ``action = a``,
     ``sample_weight = w(s) π_t(a|s)``, ``advantage = A_L(s, a)`` and ``action_log_prob = log π_t(a|s)``.

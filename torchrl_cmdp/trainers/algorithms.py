@@ -1,4 +1,4 @@
-"""Assemble sMDPO, GDA and CBP for tabular CMDPs from a name and hyperparameters (SPEC §5, §6).
+"""Assemble sMDPO, GDA and CBP for tabular CMDPs from a name and hyperparameters (docs/reference.md §5, §6).
 
 Hyperparameters are either **batchable** (floats that may differ per batch entry, e.g. step sizes) or
 **structural** (ints, strings, flags that must be shared by a whole batch, e.g. sMDPO's inner steps ``m``).
@@ -23,10 +23,10 @@ from torchrl_cmdp.objectives.smdpo import TabularSMDPOUpdate
 
 
 def dirichlet_initial_policies(seeds: Sequence[int], n_states: int, n_actions: int) -> torch.Tensor:
-    """``π₀ ~ Dirichlet(1, …, 1)`` per state, drawn as the seed code does (SPEC §5.2).
+    """``π₀ ~ Dirichlet(1, …, 1)`` per state, drawn as the reference code does (docs/reference.md §5.2).
 
     ``numpy.random.RandomState(seed).dirichlet(np.ones(A), size=S)`` for each seed: the model-based runs then
-    follow the seed's trajectories number for number.
+    follow the reference code's trajectories number for number.
     """
     return torch.stack(
         [torch.from_numpy(np.random.RandomState(int(s)).dirichlet(np.ones(n_actions), size=n_states)) for s in seeds]
@@ -45,7 +45,7 @@ class TabularAlgorithm:
 
 @dataclass(frozen=True)
 class AlgorithmSpec:
-    """An algorithm's builder with its hyperparameters and the seed's Table-1 defaults."""
+    """An algorithm's builder with its hyperparameters and the paper's Table-1 defaults."""
 
     build: Callable[..., TabularAlgorithm]
     batchable: dict[str, float]
@@ -54,7 +54,7 @@ class AlgorithmSpec:
     model_free: dict[str, Any] = field(default_factory=dict)
 
     def defaults(self, setting: str = "model_based") -> dict[str, Any]:
-        """The seed's defaults for ``setting``: ``"model_based"`` (Table 1) or ``"model_free"`` (Table 2)."""
+        """The reference code's defaults for ``setting``: ``"model_based"`` (Table 1) or ``"model_free"`` (Table 2)."""
         if setting not in ("model_based", "model_free"):
             raise ValueError(f"setting must be 'model_based' or 'model_free', got {setting!r}.")
         out = {**self.batchable, **self.structural}
@@ -95,7 +95,7 @@ def _multiplier(model, rule, max_multiplier, initial_multiplier, batch):
     return LagrangeMultiplier(model.constraints, rule, max_multiplier, batch_shape=(batch,), init=initial_multiplier)
 
 
-#: The three algorithms with the seed's Table-1 (model-based gridworld, γ = 0.9) and Table-2 (model-free,
+#: The three algorithms with the paper's Table-1 (model-based gridworld, γ = 0.9) and Table-2 (model-free,
 #: n = 3000) defaults.
 ALGORITHMS: dict[str, AlgorithmSpec] = {
     "smdpo": AlgorithmSpec(
@@ -108,7 +108,7 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
     "cbp": AlgorithmSpec(
         _cbp,
         batchable={"alpha": 100.0},
-        # the seed's tabular CBP fixes γ = 0.9 in G_max; None uses the model's γ
+        # the reference code's tabular CBP fixes γ = 0.9 in G_max; None uses the model's γ
         structural={"faithful_cocob": True, "gradient_bound_gamma": 0.9},
         model_free={"alpha": 5.0},
     ),
@@ -123,7 +123,7 @@ def algorithm_spec(name: str) -> AlgorithmSpec:
 
 
 def check_hyperparameters(name: str, hyperparameters: dict[str, Any], setting: str = "model_based") -> dict[str, Any]:
-    """Fill in the seed's defaults for ``setting`` and reject unknown hyperparameter names."""
+    """Fill in the reference code's defaults for ``setting`` and reject unknown hyperparameter names."""
     defaults = algorithm_spec(name).defaults(setting)
     unknown = set(hyperparameters) - set(defaults)
     if unknown:
@@ -147,8 +147,8 @@ def build_tabular_algorithm(
         name: ``"smdpo"``, ``"gda"`` or ``"cbp"``.
         model: the CMDP.
         seeds: one run number per batch entry (it fixes GDA's and CBP's Dirichlet ``π₀``).
-        max_multiplier: ``λ_max`` (the seed: ``2U``).
-        initial_multiplier: ``λ₀`` (the seed: 1; clipped to ``λ_max`` with a warning).
+        max_multiplier: ``λ_max`` (the reference code: ``2U``).
+        initial_multiplier: ``λ₀`` (the reference code: 1; clipped to ``λ_max`` with a warning).
         **hyperparameters: overrides of the Table-1 defaults in :data:`ALGORITHMS`; batchable ones may be
             ``[B]`` tensors.
     """

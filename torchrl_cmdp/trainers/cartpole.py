@@ -1,13 +1,13 @@
-"""CartPole with two constraints: tile-coded linear policies, LSTDQ and sMDPO/GDA/CBP (SPEC §3–§6).
+"""CartPole with two constraints: tile-coded linear policies, LSTDQ and sMDPO/GDA/CBP (docs/reference.md §3–§6).
 
 Each iteration, for every seed at once:
 
 1. a TorchRL ``Collector`` runs ``π_t`` on a ``[B, N]``-batched :class:`~torchrl_cmdp.envs.CartPoleCMDP` with the
    constraint transform: ``N`` whole trajectories per seed; each episode's terminating transition is dropped
-   (the seed's handling; SPEC §4), truncation at 200 steps is kept;
+   (the reference code's handling; docs/reference.md §4), truncation at 200 steps is kept;
 2. ``Q̂_r, Q̂_c`` by :class:`~torchrl_cmdp.estimators.LSTDQEstimator`; ``V̂_r, V̂_c`` are the Monte-Carlo discounted
    returns of the same trajectories (the reported Return and ``CV = b − V̂_c``);
-3. the dual step with ``V̂_c``, then the primal step with ``λ_t`` (SPEC §5).
+3. the dual step with ``V̂_c``, then the primal step with ``λ_t`` (docs/reference.md §5).
 """
 
 from __future__ import annotations
@@ -37,13 +37,14 @@ from torchrl_cmdp.transforms.constraints import cartpole_constraints
 from torchrl_cmdp.transforms.tile_coding import TileCoder
 from torchrl_cmdp.utils import as_hyperparameter, check_count, check_seeds
 
-#: The seed's Table 3 (CartPole, linear policies) per algorithm.
+#: The paper's Table 3 (CartPole, linear policies) per algorithm.
 CARTPOLE_DEFAULTS: dict[str, dict[str, Any]] = {
     "smdpo": {"policy_lr": 1.0, "lambda_lr": 10.0, "inner_steps": 10, "eta": 1.0, "init_std": 1.0},
     "gda": {"policy_lr": 0.001, "lambda_lr": 0.1, "entropy": 5e-3},
     "cbp": {"alpha": 50.0, "entropy": 5e-3, "faithful_cocob": True},
 }
-#: The seed hard-codes the dual bound U = 70 for CartPole, so λ ∈ [0, 140] per constraint (SPEC §4).
+#: The reference code hard-codes the dual bound U = 70 for CartPole, so λ ∈ [0, 140] per constraint (docs/reference.md
+#: §4).
 CARTPOLE_DUAL_BOUND = 70.0
 
 
@@ -66,14 +67,14 @@ class CartPolePrimalDualTrainer:
     Args:
         algorithm: ``"smdpo"``, ``"gda"`` or ``"cbp"``.
         seeds: run numbers (they seed the environment, the actions and sMDPO's ``θ₀ ~ N(0, 1)``).
-        trajectories: whole trajectories per seed and iteration, ``N`` (the seed: 50).
+        trajectories: whole trajectories per seed and iteration, ``N`` (the reference code: 50).
         hyperparameters: overrides of :data:`CARTPOLE_DEFAULTS`.
         gamma: discount (0.99).
-        constraint_form: ``"utility"`` (the seed's, ``b = [79, 80]``) or ``"cost"`` (indicator costs).
-        ridge: LSTDQ's ridge (0: minimum-norm least squares, the seed).
-        max_multiplier: ``λ_max`` (the seed: 2U = 140).
+        constraint_form: ``"utility"`` (the reference code's, ``b = [79, 80]``) or ``"cost"`` (indicator costs).
+        ridge: LSTDQ's ridge (0: minimum-norm least squares, the reference code).
+        max_multiplier: ``λ_max`` (the reference code: 2U = 140).
         max_episode_steps: the horizon (200).
-        coder: the tile coder (default: the seed's 8 tilings × 4 tiles, 4096 features; SPEC §4).
+        coder: the tile coder (default: the reference code's 8 tilings × 4 tiles, 4096 features; docs/reference.md §4).
         initial_multiplier: ``λ₀`` (1).
 
     Every seed has its own random streams (start states, actions, ``θ₀``), so its rows are the same in any
@@ -147,7 +148,7 @@ class CartPolePrimalDualTrainer:
         self._iterator = iter(self.collector)
 
     def _feature_actor(self) -> ProbabilisticActor:
-        """π over precomputed ``tile_indices`` (the surrogate reuses one batch of samples, SPEC §5.1)."""
+        """π over precomputed ``tile_indices`` (the surrogate reuses one batch of samples, docs/reference.md §5.1)."""
         module = TensorDictModule(self.policy, in_keys=["tile_indices"], out_keys=["logits"])
         return ProbabilisticActor(module, in_keys=["logits"], distribution_class=torch.distributions.Categorical)
 
@@ -165,7 +166,9 @@ class CartPolePrimalDualTrainer:
         signals = torch.cat([data["next", "reward"], data["next", "cost"]], -1).to(torch.float64)
         returns = (valid.unsqueeze(-1) * discount.unsqueeze(-1) * signals).sum(-2).mean(-2)  # [B, 1+K]
         next_action = data["action"].roll(-1, -1)
-        needs_fresh = valid & data["next", "truncated"][..., 0]  # the horizon: a' ~ π_t(·|s') as the seed does
+        needs_fresh = (
+            valid & data["next", "truncated"][..., 0]
+        )  # the horizon: a' ~ π_t(·|s') as the reference code does
         if needs_fresh.any():
             # per seed, the (at most N) truncated steps, padded to a common count
             order = needs_fresh.reshape(data.shape[0], -1).to(torch.int8).argsort(dim=-1, descending=True, stable=True)

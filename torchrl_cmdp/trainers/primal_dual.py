@@ -1,4 +1,4 @@
-"""The tabular primal-dual loop shared by sMDPO, GDA and CBP (SPEC §5)."""
+"""The tabular primal-dual loop shared by sMDPO, GDA and CBP (docs/reference.md §5)."""
 
 from __future__ import annotations
 
@@ -33,16 +33,16 @@ class TrainingDivergedError(FloatingPointError):
 class TabularPrimalDualTrainer(KeyedModule):
     """Runs ``T`` primal-dual iterations on a batch ``B`` of independent tabular problems.
 
-    Each iteration, in the seed's order (SPEC §5):
+    Each iteration, in the reference code's order (docs/reference.md §5):
 
     1. estimate ``Q_r, Q_c, Ĵ_c`` of ``π_t`` with ``estimator``;
     2. form ``Q_L = Q_r + Σ_k λ_k σ_k Q_{c,k}`` and ``A_L = Q_L − Σ_a π_t Q_L`` with ``λ_t``
-       (``multiplier_timing="current"``, the seed code) or ``λ_{t+1}`` (``"next"``, the seed's Algorithm 1);
+       (``multiplier_timing="current"``, the reference code) or ``λ_{t+1}`` (``"next"``, the paper's Algorithm 1);
     3. dual step ``λ_{t+1} = multiplier.step(Ĵ_c)``;
     4. primal step ``policy_update(td)``.
 
     The log has one entry per policy ``π_0 … π_T`` (iteration 0 is the initial policy): the true ``J_r``,
-    ``J_c``, ``OG = J_r(π*) − J_r`` and ``CV`` from the model (SPEC §1), the multiplier ``λ_t`` in force
+    ``J_c``, ``OG = J_r(π*) − J_r`` and ``CV`` from the model (docs/reference.md §1), the multiplier ``λ_t`` in force
     when ``π_t`` was evaluated, and the estimates ``Ĵ_r``, ``Ĵ_c`` the updates used.
 
     Args:
@@ -52,7 +52,7 @@ class TabularPrimalDualTrainer(KeyedModule):
         multiplier: the Lagrange multipliers and their update rule.
         estimator: how ``Q`` and ``J`` are obtained (:class:`ExactEstimator` for model-based runs).
         optimal_value: ``J_r(π*)`` from :func:`~torchrl_cmdp.exact.solve_cmdp`.
-        state_weighting: sMDPO's ``w(s)``: ``"initial"`` (ρ, the seed) or ``"occupancy"`` (normalised
+        state_weighting: sMDPO's ``w(s)``: ``"initial"`` (ρ, the reference code) or ``"occupancy"`` (normalised
             ``d^{π_t}``, FMA-PG theory).
     """
 

@@ -85,16 +85,16 @@ def run_tabular_sweep(
     Args:
         model: the CMDP.
         algorithm: ``"smdpo"``, ``"gda"`` or ``"cbp"``.
-        seeds: run numbers (they fix the initial policies; SPEC §5).
+        seeds: run numbers (they fix the initial policies; docs/reference.md §5).
         iterations: ``T``; the log holds ``π_0 … π_T``.
-        hyperparameters: fixed overrides of the algorithm's defaults (the seed's Table 1 with the exact
+        hyperparameters: fixed overrides of the algorithm's defaults (the paper's Table 1 with the exact
             estimator, Table 2 with TD).
         grid: hyperparameter → list of values to sweep (the cartesian product is run).
         estimator: how ``Q`` and ``J`` are obtained (default: exact).
-        multiplier_timing: ``"current"`` (λ_t, the seed code) or ``"next"`` (λ_{t+1}).
-        max_multiplier: ``λ_max``; ``None`` uses ``2U`` (SPEC §2).
+        multiplier_timing: ``"current"`` (λ_t, the reference code) or ``"next"`` (λ_{t+1}).
+        max_multiplier: ``λ_max``; ``None`` uses ``2U`` (docs/reference.md §2).
         log_every: keep every ``log_every``-th iteration in the table (the last one always).
-        initial_multiplier: ``λ₀`` (the seed: 1).
+        initial_multiplier: ``λ₀`` (the reference code: 1).
         checkpoint_path: where the whole state is saved every ``checkpoint_every`` iterations (and after each
             structural group); a run started with the checkpoint present continues from it and gives the same
             numbers as one uninterrupted run (docs/conventions.md §resume).

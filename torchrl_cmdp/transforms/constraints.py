@@ -1,6 +1,7 @@
 """Transforms that add a ``cost`` entry (``[..., K]``), one column per constraint signal (docs/algorithms.md).
 
-The entry sits in the reward spec, beside ``reward`` (TORCHRL_NOTES §2): it only exists under ``"next"``,
+The entry sits in the reward spec, beside ``reward`` (docs/conventions.md §cost entries): it only exists under
+``"next"``,
 needs no reset placeholder, and ``RewardSum()`` turns it into an ``episode_cost``. Put transforms that read
 ``parent.reward_key`` (a single key) before this one.
 
@@ -37,7 +38,7 @@ class ConstraintSignal(nn.Module):
 class PositionBands(ConstraintSignal):
     """The cart must avoid position bands ``[low_j, high_j]`` (edges included).
 
-    ``sense="utility"``: ``c = 0`` inside a band, else 1 (the seed's ``c1``, ``J ≥ b``);
+    ``sense="utility"``: ``c = 0`` inside a band, else 1 (the reference code's ``c1``, ``J ≥ b``);
     ``sense="cost"``: ``c = 1`` inside a band, else 0 (an indicator cost, ``J ≤ d``).
     """
 
@@ -69,7 +70,8 @@ class PositionBands(ConstraintSignal):
 class PoleAngle(ConstraintSignal):
     """The pole must stay within ``max_degrees`` of upright (``|θ| ≤ limit`` is allowed, edge included).
 
-    ``sense="utility"``: ``c = 1`` within the limit (the seed's ``c2``); ``sense="cost"``: ``c = 1`` beyond it.
+    ``sense="utility"``: ``c = 1`` within the limit (the reference code's ``c2``); ``sense="cost"``: ``c = 1`` beyond
+    it.
     """
 
     def __init__(
@@ -174,7 +176,8 @@ class ControlEffort(ConstraintSignal):
         return action.to(torch.float64).pow(2).sum(-1) > self.threshold
 
 
-#: The seed's CartPole constraints by name: utility thresholds b (SPEC §4) and, for the indicator-cost form,
+#: The reference code's CartPole constraints by name: utility thresholds b (docs/reference.md §4) and, for the
+#: indicator-cost form,
 #: the budgets d that the utility thresholds leave to an episode that survives all 200 steps:
 #: Σ_t γ^t = 86.60 at γ = 0.99, so J_c1 ≥ 79 ⇔ cost1 ≤ 7.6 and J_c2 ≥ 80 ⇔ cost2 ≤ 6.6 there.
 CARTPOLE_CONSTRAINTS = {
@@ -189,11 +192,11 @@ def cartpole_constraints(
     thresholds: Sequence[float] | None = None,
     dtype: torch.dtype = torch.float32,
 ) -> ConstraintTransform:
-    """The seed's CartPole constraints as a :class:`ConstraintTransform` (SPEC §4).
+    """The reference code's CartPole constraints as a :class:`ConstraintTransform` (docs/reference.md §4).
 
     Args:
         names: which constraints, among ``"position"`` (the four bands) and ``"angle"`` (|θ| ≤ 4°).
-        form: ``"utility"`` (the seed's, ``J ≥ b`` with ``b = [79, 80]``) or ``"cost"`` (indicator costs).
+        form: ``"utility"`` (the reference code's, ``J ≥ b`` with ``b = [79, 80]``) or ``"cost"`` (indicator costs).
         thresholds: override the thresholds (one per name).
     """
     unknown = [n for n in names if n not in CARTPOLE_CONSTRAINTS]

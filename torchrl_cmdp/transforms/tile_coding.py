@@ -1,4 +1,4 @@
-"""Hashed tile coding of (state, action) pairs, vectorised (SPEC §4; Sutton's tiles3).
+"""Hashed tile coding of (state, action) pairs, vectorised (docs/reference.md §4; Sutton's tiles3).
 
 Each ``(s, a)`` activates one tile in each of ``n_tilings`` tilings, i.e. ``n_tilings`` binary features out of
 ``table_size``. The tilings are tiles3's: the state is scaled ``f_i = s_i · tiles / (high_i − low_i)`` (no
@@ -26,7 +26,7 @@ from torchrl.envs.transforms import Transform
 
 from torchrl_cmdp.utils import check_count
 
-#: The seed's CartPole bounds for x, ẋ, θ, θ̇ (SPEC §4).
+#: The reference code's CartPole bounds for x, ẋ, θ, θ̇ (docs/reference.md §4).
 CARTPOLE_BOUNDS = ((-4.8, 4.8), (-3.0, 3.0), (-0.25, 0.25), (-3.0, 3.0))
 
 _PRIME = 2_147_483_629  # < 2^31, so every product below fits in int64
@@ -40,9 +40,9 @@ class TileCoder(nn.Module):
     Args:
         bounds: ``(low, high)`` per state dimension.
         n_actions: number of discrete actions (hashed into the coordinates).
-        n_tilings: tilings (the seed: 8).
-        tiles: tiles per dimension (the seed: 4).
-        table_size: feature count, a multiple of ``n_tilings`` (the seed: 4096).
+        n_tilings: tilings (the reference code: 8).
+        tiles: tiles per dimension (the reference code: 4).
+        table_size: feature count, a multiple of ``n_tilings`` (the reference code: 4096).
     """
 
     def __init__(

@@ -1,4 +1,4 @@
-# CartPole with two constraints, tile-coded linear policies and LSTDQ (seed Table 3 / Figure 3; SPEC §3-§6).
+# CartPole with two constraints, tile-coded linear policies and LSTDQ (paper's Table 3 / Figure 3; docs/reference.md §3-§6).
 # python recipes/cartpole.py algorithm=gda iterations=50 trajectories=20
 defaults:
   - algorithm: smdpo
@@ -8,14 +8,14 @@ iterations: 150           # T
 trajectories: 50          # whole trajectories per seed and iteration (seed: 10, 20, 50)
 seeds: [1, 2, 3, 4, 5]
 gamma: 0.99
-constraint_form: utility  # utility: the seed's J_c >= b = [79, 80] | cost: indicator costs, J <= d = [7.6, 6.6]
-ridge: 0.0                # LSTDQ ridge; 0: minimum-norm least squares (the seed)
-max_multiplier: 140.0     # lambda_max = 2U with the seed's U = 70
-tile_coding:              # SPEC §4: tiles3's tilings, hashed into table_size features (a multiple of n_tilings)
+constraint_form: utility  # utility: the reference code's J_c >= b = [79, 80] | cost: indicator costs, J <= d = [7.6, 6.6]
+ridge: 0.0                # LSTDQ ridge; 0: minimum-norm least squares (the reference code)
+max_multiplier: 140.0     # lambda_max = 2U with the reference code's U = 70
+tile_coding:              # docs/reference.md §4: tiles3's tilings, hashed into table_size features (a multiple of n_tilings)
   n_tilings: 8
   tiles: 4                # per dimension
   table_size: 4096
-threads: 2                # torch intra-op threads (TORCHRL_NOTES §9)
+threads: 2                # torch intra-op threads (docs/conventions.md §threads)
 initial_multiplier: 1.0   # lambda_0 (the reference code: 1); clipped to max_multiplier with a warning
 checkpoint_every: 10     # save the whole state every k iterations; a re-launch with resume=true continues it (0: never)
 progress: true

@@ -1,25 +1,25 @@
-# Gridworld CMDP, model-based (seed Table 1 / Figure 1) or model-free (Table 2 / Figure 2); SPEC §2, §3, §5, §6.
+# Gridworld CMDP, model-based (paper's Table 1 / Figure 1) or model-free (Table 2 / Figure 2); docs/reference.md §2, §3, §5, §6.
 # python recipes/gridworld.py algorithm=gda env.gamma=0.8 iterations=500 seeds=[1,2]
 # python recipes/gridworld.py estimator=td n_samples=3000        # Table-2 defaults for the chosen algorithm
 # A batched sweep inside one process: python recipes/gridworld.py grid='{eta:[0.1,1,10],policy_lr:[0.1,1]}'
 defaults:
   - algorithm: smdpo
   - estimator: exact
-  - hyperparameters@algorithm: ${algorithm}_${estimator}  # the seed's table for this algorithm and setting
+  - hyperparameters@algorithm: ${algorithm}_${estimator}  # the reference code's table for this algorithm and setting
   - _self_
 
 env:
-  gamma: 0.9              # setting gamma alone picks the seed's paired threshold b (SPEC §2)
+  gamma: 0.9              # setting gamma alone picks the reference code's paired threshold b (docs/reference.md §2)
   threshold: null         # an explicit b overrides the pairing
-  extra_constraints: false  # add the seed code's two unused constraints (3 in all)
+  extra_constraints: false  # add the reference code's two unused constraints (3 in all)
 iterations: 1500
 n_samples: 3000           # estimator=td: TD updates per state-action pair and iteration (seed: 1000/2000/3000)
 seeds: [1, 2, 3, 4, 5]
-multiplier_timing: current  # current: lambda_t (seed code) | next: lambda_{t+1} (seed Algorithm 1)
-max_multiplier: null      # null: 2U from the LP (SPEC §2)
+multiplier_timing: current  # current: lambda_t (reference code) | next: lambda_{t+1} (paper's Algorithm 1)
+max_multiplier: null      # null: 2U from the LP (docs/reference.md §2)
 grid: null                # {hyperparameter: [values]}: the grid x seeds run as one batched program
 log_every: 1              # keep every k-th iteration in metrics.csv (the last one always)
-threads: 1                # torch intra-op threads (TORCHRL_NOTES §9)
+threads: 1                # torch intra-op threads (docs/conventions.md §threads)
 initial_multiplier: 1.0   # lambda_0 (the reference code: 1); clipped to max_multiplier with a warning
 checkpoint_every: 100     # save the whole state every k iterations; a re-launch with resume=true continues it (0: never)
 progress: true

@@ -1,6 +1,6 @@
-# The seed's tables and figures in one command (SPEC §1, §6):
+# The paper's tables and figures in one command (docs/reference.md §1, §6):
 #   python recipes/report.py scale=small     # minutes on a laptop: small grids, short runs
-#   python recipes/report.py scale=paper     # the seed's grids and lengths (run the sweeps on a cluster first:
+#   python recipes/report.py scale=paper     # the paper's grids and lengths (run the sweeps on a cluster first:
 #                                            #  recipes/gridworld.py +sweep=model_based hydra/launcher=slurm, ...)
 defaults:
   - scale: small

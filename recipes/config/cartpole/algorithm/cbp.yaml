@@ -1,4 +1,4 @@
-# CBP, KT coin betting replayed from past LSTDQ weights and multipliers, seed Table 3; SPEC §5.3
+# CBP, KT coin betting replayed from past LSTDQ weights and multipliers, paper's Table 3; docs/reference.md §5.3
 name: cbp
 alpha: 50.0            # COCOB's alpha
 entropy: 0.005         # tau

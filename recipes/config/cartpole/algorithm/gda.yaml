@@ -1,4 +1,4 @@
-# GDA, policy replayed from past LSTDQ weights and multipliers, seed Table 3; SPEC §5.2
+# GDA, policy replayed from past LSTDQ weights and multipliers, paper's Table 3; docs/reference.md §5.2
 name: gda
 policy_lr: 0.001   # alpha_pi
 lambda_lr: 0.1     # alpha_lambda

@@ -1,5 +1,5 @@
 # @package _global_
-# The seed's CartPole grid for CBP (SPEC §6).
+# The reference code's CartPole grid for CBP (docs/reference.md §6).
 #   python recipes/cartpole.py +sweep=cbp hydra/launcher=joblib
 defaults:
   - override /algorithm: cbp

@@ -1,5 +1,5 @@
 # @package _global_
-# The seed's CartPole grid for GDA (SPEC §6).
+# The reference code's CartPole grid for GDA (docs/reference.md §6).
 #   python recipes/cartpole.py +sweep=gda hydra/launcher=joblib
 defaults:
   - override /algorithm: gda

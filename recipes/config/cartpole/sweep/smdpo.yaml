@@ -1,5 +1,5 @@
 # @package _global_
-# The seed's CartPole grid for sMDPO (SPEC §6): one Hydra job per point, its 5 seeds batched.
+# The reference code's CartPole grid for sMDPO (docs/reference.md §6): one Hydra job per point, its 5 seeds batched.
 #   python recipes/cartpole.py +sweep=smdpo hydra/launcher=slurm
 defaults:
   - override /algorithm: smdpo

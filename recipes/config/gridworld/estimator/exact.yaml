@@ -1,2 +1,2 @@
-# model-based: the exact Q and J of every policy (SPEC §3)
+# model-based: the exact Q and J of every policy (docs/reference.md §3)
 name: exact

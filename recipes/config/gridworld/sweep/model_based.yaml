@@ -1,5 +1,5 @@
 # @package _global_
-# The seed's model-based grid searches (SPEC §6): one Hydra job per algorithm (and gamma), each running its
+# The reference code's model-based grid searches (docs/reference.md §6): one Hydra job per algorithm (and gamma), each running its
 # whole hyperparameter grid x seeds as one batched program.
 #   python recipes/gridworld.py +sweep=model_based                         # local, one job after the other
 #   python recipes/gridworld.py +sweep=model_based hydra/launcher=joblib   # jobs in parallel processes

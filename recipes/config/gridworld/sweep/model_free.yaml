@@ -1,5 +1,5 @@
 # @package _global_
-# The seed's model-free grid searches (SPEC §6) at n = 1000, 2000, 3000 samples per pair.
+# The reference code's model-free grid searches (docs/reference.md §6) at n = 1000, 2000, 3000 samples per pair.
 #   python recipes/gridworld.py +sweep=model_free hydra/launcher=slurm
 defaults:
   - override /estimator: td

@@ -1,4 +1,4 @@
-# The seed's grids (SPEC §6) and run lengths; the CartPole configurations are Table 3's.
+# The paper's grids (docs/reference.md §6) and run lengths; the CartPole configurations are Table 3's.
 name: paper
 seeds: [1, 2, 3, 4, 5]
 model_based:
