@@ -11,6 +11,7 @@ LAYERS = [
     {"exact"},
     {"modules"},
     {"estimators", "objectives"},
+    {"updates"},
     {"trainers"},
     {"analysis"},
     {"apps"},

@@ -244,7 +244,7 @@ def test_replayed_kt_policy_matches_the_tabular_kt_update():
 
     from torchrl_cmdp.constraints import Constraint, ConstraintSet
     from torchrl_cmdp.modules import TabularSoftmaxPolicy
-    from torchrl_cmdp.objectives import KTPolicyUpdate
+    from torchrl_cmdp.updates import KTPolicyUpdate
 
     cons = ConstraintSet([Constraint(1.0, "utility")])
     replayed = ReplayedPolicy(1, 4, 2, cons, "kt", gradient_bound=3.0, entropy=0.0)

@@ -4,14 +4,8 @@ import torch
 from tensordict import TensorDict
 
 from torchrl_cmdp.modules import TabularSoftmaxPolicy, make_tabular_actor
-from torchrl_cmdp.objectives import (
-    KTPolicyUpdate,
-    NPGPolicyUpdate,
-    SMDPOLoss,
-    SMDPOPolicyUpdate,
-    TabularSMDPOUpdate,
-    tabular_surrogate_samples,
-)
+from torchrl_cmdp.objectives import SMDPOLoss, tabular_surrogate_samples
+from torchrl_cmdp.updates import KTPolicyUpdate, NPGPolicyUpdate, SMDPOPolicyUpdate, TabularSMDPOUpdate
 
 B, S, A = 3, 6, 4
 

@@ -1,25 +1,8 @@
-"""Primal updates and losses of sMDPO, GDA and CBP."""
+"""Losses (TorchRL ``LossModule``s): the sMDPO surrogate and the critics' regression; closed-form primal steps
+are in :mod:`torchrl_cmdp.updates`."""
 
-from torchrl_cmdp.objectives.cbp import KTPolicyUpdate, cbp_gradient_bound
-from torchrl_cmdp.objectives.common import PolicyUpdate, total_loss
+from torchrl_cmdp.objectives.common import total_loss
 from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
-from torchrl_cmdp.objectives.gda import NPGPolicyUpdate
-from torchrl_cmdp.objectives.smdpo import (
-    SMDPOLoss,
-    SMDPOPolicyUpdate,
-    TabularSMDPOUpdate,
-    tabular_surrogate_samples,
-)
+from torchrl_cmdp.objectives.smdpo import SMDPOLoss, tabular_surrogate_samples
 
-__all__ = [
-    "ConstrainedCriticLoss",
-    "KTPolicyUpdate",
-    "NPGPolicyUpdate",
-    "PolicyUpdate",
-    "SMDPOLoss",
-    "SMDPOPolicyUpdate",
-    "TabularSMDPOUpdate",
-    "cbp_gradient_bound",
-    "tabular_surrogate_samples",
-    "total_loss",
-]
+__all__ = ["ConstrainedCriticLoss", "SMDPOLoss", "tabular_surrogate_samples", "total_loss"]

@@ -16,10 +16,7 @@ import torch
 from torchrl_cmdp.envs.tabular import TabularCMDP, check_discount
 from torchrl_cmdp.modules.multipliers import COCOB, LagrangeMultiplier, ProjectedGradientDescent
 from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy
-from torchrl_cmdp.objectives.cbp import KTPolicyUpdate, cbp_gradient_bound
-from torchrl_cmdp.objectives.common import PolicyUpdate
-from torchrl_cmdp.objectives.gda import NPGPolicyUpdate
-from torchrl_cmdp.objectives.smdpo import TabularSMDPOUpdate
+from torchrl_cmdp.updates import KTPolicyUpdate, NPGPolicyUpdate, PolicyUpdate, TabularSMDPOUpdate, cbp_gradient_bound
 
 
 def dirichlet_initial_policies(seeds: Sequence[int], n_states: int, n_actions: int) -> torch.Tensor:

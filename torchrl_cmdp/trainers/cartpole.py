@@ -31,10 +31,10 @@ from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
 from torchrl_cmdp.modules.linear import LinearSoftmaxPolicy, ReplayedPolicy, gather_features, make_linear_actor
 from torchrl_cmdp.modules.multipliers import COCOB, LagrangeMultiplier, ProjectedGradientDescent
 from torchrl_cmdp.modules.sampling import PerProblemCategorical
-from torchrl_cmdp.objectives.cbp import cbp_gradient_bound
-from torchrl_cmdp.objectives.smdpo import SMDPOLoss, SMDPOPolicyUpdate
+from torchrl_cmdp.objectives.smdpo import SMDPOLoss
 from torchrl_cmdp.transforms.constraints import cartpole_constraints
 from torchrl_cmdp.transforms.tile_coding import TileCoder
+from torchrl_cmdp.updates import SMDPOPolicyUpdate, cbp_gradient_bound
 from torchrl_cmdp.utils import as_hyperparameter, check_count, check_seeds
 
 #: The paper's Table 3 (CartPole, linear policies) per algorithm.

@@ -15,7 +15,7 @@ from torchrl_cmdp.keys import KeyedModule
 from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
 from torchrl_cmdp.modules.multipliers import LagrangeMultiplier
 from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy
-from torchrl_cmdp.objectives.common import PolicyUpdate
+from torchrl_cmdp.updates.base import PolicyUpdate
 from torchrl_cmdp.utils import check_count, expand_right
 
 StateWeighting = Literal["initial", "occupancy"]

@@ -11,7 +11,7 @@ from tensordict.utils import NestedKey
 
 from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy
 from torchrl_cmdp.modules.policy_steps import kt_step
-from torchrl_cmdp.objectives.common import PolicyUpdate
+from torchrl_cmdp.updates.base import PolicyUpdate
 from torchrl_cmdp.utils import as_hyperparameter, expand_right
 
 
