@@ -240,3 +240,25 @@ def test_a_diverging_configuration_never_costs_the_healthy_ones():
         rows = bad.where(bad["seed"] == d["seed"])
         assert 0 < d["iteration"] <= 30 and rows["iteration"].max() == d["iteration"] - 1
     assert np.isfinite(bad["og"].astype(float)).all()
+
+
+@pytest.mark.parametrize("algorithm", ["smdpo", "gda", "cbp"])
+def test_renamed_update_keys_reach_the_trainer(algorithm):
+    # issue #12: update.set_keys(q_value="lagrangian_q") used to break the trainer
+    from torchrl_cmdp.estimators import ExactEstimator
+    from torchrl_cmdp.trainers.algorithms import build_tabular_algorithm
+
+    def run(rename_update: dict, rename_trainer: dict):
+        parts = build_tabular_algorithm(algorithm, MODEL, [1, 2], 2 * dual_bound(MODEL))
+        parts.policy_update.set_keys(**rename_update)
+        trainer = TabularPrimalDualTrainer(
+            MODEL, parts.policy, parts.policy_update, parts.multiplier, ExactEstimator(MODEL),
+            solve_cmdp(MODEL).value, progress=False,
+        )  # fmt: skip
+        trainer.set_keys(**rename_trainer)
+        return trainer.train(8)["optimality_gap"], parts.policy_update.tensor_keys
+
+    plain, _ = run({}, {})
+    renamed, keys = run({"q_value": "lagrangian_q"}, {"probs": "pi_t"})
+    assert (keys.q_value, keys.probs) == ("lagrangian_q", "pi_t")
+    torch.testing.assert_close(renamed, plain, rtol=0, atol=0)

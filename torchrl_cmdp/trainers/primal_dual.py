@@ -59,6 +59,11 @@ class TabularPrimalDualTrainer(KeyedModule):
     #: the keys it writes for the primal update (those of :class:`PolicyUpdate`)
     _AcceptedKeys = PolicyUpdate._AcceptedKeys
 
+    def set_keys(self, **kwargs) -> None:  # noqa: ANN003
+        """Rename the keys of the primal update's inputs; forwarded to ``policy_update`` (which the trainer
+        always writes for under its current names)."""
+        self.policy_update.set_keys(**kwargs)
+
     def __init__(
         self,
         model: TabularCMDP,
@@ -161,16 +166,12 @@ class TabularPrimalDualTrainer(KeyedModule):
                 mixed = TensorDict(q_reward=q_reward, q_cost=q_cost, multiplier=lam, batch_size=probs.shape[:-2])
                 q_value = self.lagrangian(mixed).get("q_value")
                 advantage = q_value - (probs * q_value).sum(-1, keepdim=True)
+                inputs = {"probs": probs, "q_value": q_value, "advantage": advantage}
+                if "state_weight" in self.policy_update.tensor_keys.__dataclass_fields__:
+                    inputs["state_weight"] = self._state_weight(estimates, probs)
+                keys = self.policy_update.tensor_keys  # the update's names, renamed or not
                 self.policy_update(
-                    TensorDict(
-                        {
-                            self.tensor_keys.probs: probs,
-                            self.tensor_keys.q_value: q_value,
-                            self.tensor_keys.advantage: advantage,
-                            self.tensor_keys.state_weight: self._state_weight(estimates, probs),
-                        },
-                        batch_size=probs.shape[:-2],
-                    )
+                    TensorDict({getattr(keys, k, k): v for k, v in inputs.items()}, batch_size=probs.shape[:-2])
                 )
                 if checkpoint is not None and checkpoint_every and (t + 1) % checkpoint_every == 0:
                     checkpoint(self.snapshot(t + 1))
