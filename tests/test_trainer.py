@@ -259,6 +259,10 @@ def test_renamed_update_keys_reach_the_trainer(algorithm):
         return trainer.train(8)["optimality_gap"], parts.policy_update.tensor_keys
 
     plain, _ = run({}, {})
-    renamed, keys = run({"q_value": "lagrangian_q"}, {"probs": "pi_t"})
-    assert (keys.q_value, keys.probs) == ("lagrangian_q", "pi_t")
+    fields = list(
+        build_tabular_algorithm(algorithm, MODEL, [1], 2 * dual_bound(MODEL)).policy_update.tensor_keys.__dict__
+    )
+    renamed, keys = run({fields[0]: "renamed_first"}, {fields[-1]: "renamed_last"})
+    assert getattr(keys, fields[-1]) == "renamed_last"
+    assert getattr(keys, fields[0]) == ("renamed_first" if len(fields) > 1 else "renamed_last")
     torch.testing.assert_close(renamed, plain, rtol=0, atol=0)
