@@ -83,5 +83,6 @@ def check_number(
         x = float(value)  # type: ignore[arg-type]
         ok = (x >= low if low_inclusive else x > low) and (x <= high if high_inclusive else x < high)
     if not ok:
-        raise ValueError(f"{name} must be a number in {lb}{low}, {high}{rb}, got {value!r}.")
+        where = "a real number" if math.isinf(low) and math.isinf(high) else f"a number in {lb}{low}, {high}{rb}"
+        raise ValueError(f"{name} must be {where}, got {value!r}.")
     return float(value)  # type: ignore[arg-type]

@@ -139,9 +139,10 @@ def _write_partial(store: RunStore, err: BaseException) -> None:
 def _threshold(value: object) -> float | list[float] | None:
     if value is None:
         return None
+    name = "env.threshold (a number, or a list with one per constraint)"
     if isinstance(value, (list, tuple)):
-        return [check_number(b, "env.threshold") for b in value]
-    return check_number(value, "env.threshold")
+        return [check_number(b, name) for b in value]
+    return check_number(value, name)
 
 
 def _grid(value: object) -> dict[str, list]:
