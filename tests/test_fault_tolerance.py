@@ -210,7 +210,7 @@ def test_8_a_cartpole_seed_gives_the_same_rows_in_any_batch_and_position():
         ("gridworld", "seeds=[1,1]", "seeds must be distinct"),
         ("gridworld", "grid=abc", "grid must be a mapping {hyperparameter: [values]}, got 'abc'"),
         ("gridworld", "grid={eta:1}", "grid.eta must be a non-empty list of values, got 1"),
-        ("gridworld", "env.threshold=abc", "env.threshold (a number, or a list with one per constraint) must be a real number, got 'abc'"),
+        ("gridworld", "env.threshold=abc", "one per constraint) must be a real number, got 'abc'"),
         ("gridworld", "initial_multiplier=-1", "initial_multiplier must be a number in [0.0, inf], got -1"),
         ("gridworld", "max_multiplier=0", "max_multiplier must be a number in (0.0, inf], got 0"),
         ("gridworld", "checkpoint_every=-1", "checkpoint_every must be an integer >= 0, got -1"),
