@@ -5,7 +5,7 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "torchrl_cmdp"
 LAYERS = [
-    {"utils", "keys", "constraints", "launchers", "io"},
+    {"utils", "keys", "constraints", "launchers", "io", "conf"},
     {"transforms"},
     {"envs"},
     {"exact"},

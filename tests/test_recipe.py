@@ -119,14 +119,30 @@ def test_figure_command_turns_metrics_into_a_png(tmp_path, capsys):
         figure_main([str(tmp_path / "missing.csv")])
 
 
+TABLES_1_2 = {  # the paper's Tables 1 (model-based) and 2 (model-free, n = 3000); docs/reference.md §6
+    ("smdpo", "exact"): {
+        "policy_lr": 1.0,
+        "lambda_lr": 0.01,
+        "eta": 10.0,
+        "inner_steps": 10,
+        "state_weighting": "initial",
+    },
+    ("smdpo", "td"): {"policy_lr": 1.0, "lambda_lr": 0.1, "eta": 0.1, "inner_steps": 100, "state_weighting": "initial"},
+    ("gda", "exact"): {"policy_lr": 0.1, "lambda_lr": 0.01},
+    ("gda", "td"): {"policy_lr": 0.1, "lambda_lr": 0.1},
+    ("cbp", "exact"): {"alpha": 100.0, "faithful_cocob": True, "gradient_bound_gamma": 0.9},
+    ("cbp", "td"): {"alpha": 5.0, "faithful_cocob": True, "gradient_bound_gamma": 0.9},
+}
+
+
 @pytest.mark.parametrize("algorithm", ["smdpo", "gda", "cbp"])
 @pytest.mark.parametrize("estimator,setting", [("exact", "model_based"), ("td", "model_free")])
-def test_config_defaults_are_the_seed_tables(algorithm, estimator, setting):
+def test_config_defaults_are_the_paper_tables(algorithm, estimator, setting):
     from torchrl_cmdp.trainers.algorithms import algorithm_spec
 
     cfg = _cfg(f"algorithm={algorithm}", f"estimator={estimator}")
     hp = {k: v for k, v in cfg["algorithm"].items() if k != "name"}
-    assert hp == algorithm_spec(algorithm).defaults(setting)
+    assert hp == TABLES_1_2[algorithm, estimator] == algorithm_spec(algorithm).defaults(setting)
 
 
 def test_model_free_run_through_hydra(tmp_path):

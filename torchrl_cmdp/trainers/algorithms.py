@@ -7,12 +7,13 @@ Hyperparameters are either **batchable** (floats that may differ per batch entry
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import torch
 
+from torchrl_cmdp.conf import hyperparameter_defaults
 from torchrl_cmdp.envs.tabular import TabularCMDP, check_discount
 from torchrl_cmdp.modules.multipliers import COCOB, LagrangeMultiplier, ProjectedGradientDescent
 from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy
@@ -42,20 +43,24 @@ class TabularAlgorithm:
 
 @dataclass(frozen=True)
 class AlgorithmSpec:
-    """An algorithm's builder with its hyperparameters and the paper's Table-1 defaults."""
+    """An algorithm's builder and the names of its hyperparameters; their defaults (the paper's Tables 1 and 2)
+    are ``torchrl_cmdp/conf/hyperparameters/gridworld_<name>_<exact|td>.yaml``, which the recipe composes too."""
 
+    name: str
     build: Callable[..., TabularAlgorithm]
-    batchable: dict[str, float]
-    structural: dict[str, Any] = field(default_factory=dict)
-    #: Table-2 values (model-free gridworld, n = 3000) that differ from Table 1.
-    model_free: dict[str, Any] = field(default_factory=dict)
+    batchable: tuple[str, ...]
+    structural: tuple[str, ...] = ()
 
     def defaults(self, setting: str = "model_based") -> dict[str, Any]:
-        """The reference code's defaults for ``setting``: ``"model_based"`` (Table 1) or ``"model_free"`` (Table 2)."""
+        """The paper's defaults for ``setting``: ``"model_based"`` (Table 1) or ``"model_free"`` (Table 2)."""
         if setting not in ("model_based", "model_free"):
             raise ValueError(f"setting must be 'model_based' or 'model_free', got {setting!r}.")
-        out = {**self.batchable, **self.structural}
-        return {**out, **self.model_free} if setting == "model_free" else out
+        table = hyperparameter_defaults(f"gridworld_{self.name}_{'exact' if setting == 'model_based' else 'td'}")
+        if set(table) != {*self.batchable, *self.structural}:
+            raise ValueError(
+                f"the {self.name} table names {sorted(table)}, the builder {self.batchable + self.structural}."
+            )
+        return table
 
 
 def _smdpo(
@@ -92,23 +97,11 @@ def _multiplier(model, rule, max_multiplier, initial_multiplier, batch):
     return LagrangeMultiplier(model.constraints, rule, max_multiplier, batch_shape=(batch,), init=initial_multiplier)
 
 
-#: The three algorithms with the paper's Table-1 (model-based gridworld, γ = 0.9) and Table-2 (model-free,
-#: n = 3000) defaults.
+#: The three tabular algorithms; defaults in ``torchrl_cmdp/conf/hyperparameters``.
 ALGORITHMS: dict[str, AlgorithmSpec] = {
-    "smdpo": AlgorithmSpec(
-        _smdpo,
-        batchable={"policy_lr": 1.0, "lambda_lr": 0.01, "eta": 10.0},
-        structural={"inner_steps": 10, "state_weighting": "initial"},
-        model_free={"lambda_lr": 0.1, "eta": 0.1, "inner_steps": 100},
-    ),
-    "gda": AlgorithmSpec(_gda, batchable={"policy_lr": 0.1, "lambda_lr": 0.01}, model_free={"lambda_lr": 0.1}),
-    "cbp": AlgorithmSpec(
-        _cbp,
-        batchable={"alpha": 100.0},
-        # the reference code's tabular CBP fixes γ = 0.9 in G_max; None uses the model's γ
-        structural={"faithful_cocob": True, "gradient_bound_gamma": 0.9},
-        model_free={"alpha": 5.0},
-    ),
+    "smdpo": AlgorithmSpec("smdpo", _smdpo, ("policy_lr", "lambda_lr", "eta"), ("inner_steps", "state_weighting")),
+    "gda": AlgorithmSpec("gda", _gda, ("policy_lr", "lambda_lr")),
+    "cbp": AlgorithmSpec("cbp", _cbp, ("alpha",), ("faithful_cocob", "gradient_bound_gamma")),
 }
 
 

@@ -24,6 +24,7 @@ from torchrl.envs import TransformedEnv
 from torchrl.modules import ProbabilisticActor
 from tqdm.auto import tqdm
 
+from torchrl_cmdp.conf import hyperparameter_defaults
 from torchrl_cmdp.envs.cartpole import CartPoleCMDP
 from torchrl_cmdp.estimators.lstdq import LSTDQEstimator
 from torchrl_cmdp.io.tables import Table
@@ -37,22 +38,18 @@ from torchrl_cmdp.transforms.tile_coding import TileCoder
 from torchrl_cmdp.updates import SMDPOPolicyUpdate, cbp_gradient_bound
 from torchrl_cmdp.utils import as_hyperparameter, check_count, check_seeds
 
-#: The paper's Table 3 (CartPole, linear policies) per algorithm.
-CARTPOLE_DEFAULTS: dict[str, dict[str, Any]] = {
-    "smdpo": {"policy_lr": 1.0, "lambda_lr": 10.0, "inner_steps": 10, "eta": 1.0, "init_std": 1.0},
-    "gda": {"policy_lr": 0.001, "lambda_lr": 0.1, "entropy": 5e-3},
-    "cbp": {"alpha": 50.0, "entropy": 5e-3, "faithful_cocob": True},
-}
+#: The algorithms; their defaults (the paper's Table 3) are ``torchrl_cmdp/conf/hyperparameters/cartpole_<name>.yaml``.
+CARTPOLE_ALGORITHMS = ("smdpo", "gda", "cbp")
 #: The reference code hard-codes the dual bound U = 70 for CartPole, so λ ∈ [0, 140] per constraint (docs/reference.md
 #: §4).
 CARTPOLE_DUAL_BOUND = 70.0
 
 
 def cartpole_hyperparameters(algorithm: str, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """Table-3 defaults for ``algorithm`` updated with ``overrides`` (unknown names are rejected)."""
-    if algorithm not in CARTPOLE_DEFAULTS:
-        raise ValueError(f"unknown algorithm {algorithm!r}; choose one of {sorted(CARTPOLE_DEFAULTS)}.")
-    defaults = CARTPOLE_DEFAULTS[algorithm]
+    """The Table-3 defaults for ``algorithm`` updated with ``overrides`` (unknown names are rejected)."""
+    if algorithm not in CARTPOLE_ALGORITHMS:
+        raise ValueError(f"unknown algorithm {algorithm!r}; choose one of {sorted(CARTPOLE_ALGORITHMS)}.")
+    defaults = hyperparameter_defaults(f"cartpole_{algorithm}")
     unknown = set(overrides or {}) - set(defaults)
     if unknown:
         raise ValueError(
@@ -68,7 +65,7 @@ class CartPolePrimalDualTrainer:
         algorithm: ``"smdpo"``, ``"gda"`` or ``"cbp"``.
         seeds: run numbers (they seed the environment, the actions and sMDPO's ``θ₀ ~ N(0, 1)``).
         trajectories: whole trajectories per seed and iteration, ``N`` (the reference code: 50).
-        hyperparameters: overrides of :data:`CARTPOLE_DEFAULTS`.
+        hyperparameters: overrides of the Table-3 defaults (``torchrl_cmdp/conf/hyperparameters``).
         gamma: discount (0.99).
         constraint_form: ``"utility"`` (the reference code's, ``b = [79, 80]``) or ``"cost"`` (indicator costs).
         ridge: LSTDQ's ridge (0: minimum-norm least squares, the reference code).

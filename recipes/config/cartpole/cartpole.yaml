@@ -2,6 +2,7 @@
 # python recipes/cartpole.py algorithm=gda iterations=50 trajectories=20
 defaults:
   - algorithm: smdpo
+  - hyperparameters@algorithm: cartpole_${algorithm}  # the paper's Table 3 (torchrl_cmdp/conf)
   - _self_
 
 iterations: 150           # T

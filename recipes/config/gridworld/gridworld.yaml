@@ -5,7 +5,7 @@
 defaults:
   - algorithm: smdpo
   - estimator: exact
-  - hyperparameters@algorithm: ${algorithm}_${estimator}  # the reference code's table for this algorithm and setting
+  - hyperparameters@algorithm: gridworld_${algorithm}_${estimator}  # the reference code's table for this algorithm and setting
   - _self_
 
 env:

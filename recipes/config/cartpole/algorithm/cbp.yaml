@@ -1,5 +1,3 @@
-# CBP, KT coin betting replayed from past LSTDQ weights and multipliers, paper's Table 3; docs/reference.md §5.3
+# CBP with tile-coded linear policies (docs/reference.md §5)
+# its defaults (the paper's Table 3) are in torchrl_cmdp/conf/hyperparameters/cartpole_cbp.yaml
 name: cbp
-alpha: 50.0            # COCOB's alpha
-entropy: 0.005         # tau
-faithful_cocob: true   # false: textbook COCOB

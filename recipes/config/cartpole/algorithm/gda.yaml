@@ -1,5 +1,3 @@
-# GDA, policy replayed from past LSTDQ weights and multipliers, paper's Table 3; docs/reference.md §5.2
+# GDA with tile-coded linear policies (docs/reference.md §5)
+# its defaults (the paper's Table 3) are in torchrl_cmdp/conf/hyperparameters/cartpole_gda.yaml
 name: gda
-policy_lr: 0.001   # alpha_pi
-lambda_lr: 0.1     # alpha_lambda
-entropy: 0.005     # tau

@@ -1,7 +1,3 @@
-# sMDPO with a linear softmax policy, paper's Table 3; docs/reference.md §5.1
+# sMDPO with tile-coded linear policies (docs/reference.md §5)
+# its defaults (the paper's Table 3) are in torchrl_cmdp/conf/hyperparameters/cartpole_smdpo.yaml
 name: smdpo
-policy_lr: 1.0     # alpha_pi
-lambda_lr: 10.0    # alpha_lambda
-inner_steps: 10    # m: gradient steps reusing one batch
-eta: 1.0
-init_std: 1.0      # theta_0 ~ N(0, init_std^2): 1 is the reference code's; 0 starts from the uniform policy (see README)

@@ -1,0 +1,4 @@
+# CBP, model-free gridworld: the paper's Table 2 (n = 3000); docs/reference.md §5.3, §6
+alpha: 5.0
+faithful_cocob: true
+gradient_bound_gamma: 0.9
