@@ -5,17 +5,9 @@
 #   python recipes/gridworld.py +sweep=model_based hydra/launcher=joblib   # jobs in parallel processes
 #   python recipes/gridworld.py +sweep=model_based hydra/launcher=slurm    # a Slurm cluster (submitit)
 # Re-running skips finished jobs and redoes interrupted ones (complete.json in each job directory).
-seed_grids:
-  smdpo:
-    eta: [0.1, 1.0, 10.0]
-    lambda_lr: [0.0001, 0.001, 0.01, 0.1, 1.0]
-    policy_lr: [0.001, 0.01, 0.1, 1.0]
-    inner_steps: [1, 10, 100]
-  gda:
-    policy_lr: [0.0001, 0.001, 0.01, 0.1, 1.0]
-    lambda_lr: [0.0001, 0.001, 0.01, 0.1, 1.0]
-  cbp:
-    alpha: [1.0, 2.0, 5.0, 8.0, 15.0, 50.0, 100.0, 300.0, 500.0]
+defaults:
+  - /grids@seed_grids: gridworld_model_based  # torchrl_cmdp/conf/grids, shared with the report
+
 grid: ${seed_grids.${algorithm.name}}
 log_every: 10
 figure: false
