@@ -221,11 +221,12 @@ def main() -> None:
     parser.add_argument("--presets", nargs="+", default=None)
     parser.add_argument("--seeds", nargs="+", type=int, default=[1, 2, 3])
     parser.add_argument("--frames", type=int, default=1_000_000)
+    parser.add_argument("--envs", nargs="+", type=int, default=[ENVS, 2 * ENVS], help="env counts for --throughput")
     args = parser.parse_args()
     RESULTS.mkdir(parents=True, exist_ok=True)
     iterations = max(1, args.frames // STEPS_PER_ITERATION)
     if args.throughput:
-        text = "".join(throughput(n) for n in (ENVS, 2 * ENVS))
+        text = "".join(throughput(n) for n in args.envs)
         (RESULTS / "safe_velocity_throughput.md").write_text(text)
         return
     if not args.report:
