@@ -1,0 +1,11 @@
+- env=halfcheetah_velocity_effort
+- algorithm=smdpo
+- seeds=[3]
+- iterations=125
+- algorithm.lr=3e-4
+- algorithm.minibatch_size=100
+- algorithm.target_kl=0.02
+- checkpoint_every=5
+- resume=true
+- figure=false
+- progress=false
