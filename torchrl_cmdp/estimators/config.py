@@ -27,7 +27,7 @@ class EstimatorConfig:
         n_samples: TD updates per state-action pair on average, ``n`` (the reference code: 1000, 2000, 3000).
         step_size: the TD step ``α`` in (0, 1] (the reference code: 0.01).
         block_size: TD updates applied together per batch entry (``None``: ``2|S||A|``).
-        chunk_size: transitions per batch entry held in the replay buffer at once.
+        chunk_size: transitions per batch entry drawn at once (bounds memory).
         sampler: ``"generative"`` (uniform ``(s, a)``, the reference code) or ``"collector"`` (on-policy, TorchRL
         collector).
     """

@@ -92,7 +92,7 @@ class GenerativeSampler:
         B = self.batch_size
         if probs.shape != (B, S, A):
             raise ValueError(f"probs must have shape {(B, S, A)}, got {tuple(probs.shape)}.")
-        # drawn time-major ([n, B]) so that a replay buffer stores them with contiguous copies
+        # drawn time-major ([n, B]): the TD estimator consumes them in that order without a copy
         u = torch.stack([torch.rand(3, n, generator=g) for g in self.generators], -1)  # float32: 2^-24 resolution
         pair = (u[0] * (S * A)).long().clamp_max(S * A - 1)  # uniform (s, a)
         next_state = self.transitions.sample(pair, u[1])

@@ -8,7 +8,6 @@ from typing import Protocol
 import torch
 from tensordict import TensorDict
 from tensordict.utils import NestedKey
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from torchrl_cmdp.envs.tabular import TabularCMDP
 from torchrl_cmdp.estimators.exact import TabularEstimator
@@ -29,9 +28,10 @@ class TDEstimator(TabularEstimator):
 
         Q̂_x(s, a) += α · [x(s, a) + γ Q̂_x(s', a') − Q̂_x(s, a)]        (α = step_size, 0.01 in the reference code)
 
-    then ``V̂ = Σ_a π_t Q̂``, ``Â = Q̂ − V̂`` (formed by the trainer) and ``Ĵ = ρᵀ V̂``. The samples go through a
-    TorchRL replay buffer (time-major storage of ``chunk_size`` transitions per batch entry) and are consumed
-    in storage order, so every sample is used exactly once, as in the reference code's stream.
+    then ``V̂ = Σ_a π_t Q̂``, ``Â = Q̂ − V̂`` (formed by the trainer) and ``Ĵ = ρᵀ V̂``. The samples are drawn ``chunk_size``
+    transitions per batch entry at a time and consumed time-major in the order they were drawn, so every sample
+    is used exactly once, as in the reference code's stream (each sample is used once, so a replay buffer would
+    only copy them: measured ≈ 20 % of a call).
 
     **Blocks.** The reference code applies the ``N`` updates one at a time in Python. Here they are applied
     ``block_size`` at a time per batch entry: the TD errors of a block are all computed from the ``Q̂`` before
@@ -49,7 +49,7 @@ class TDEstimator(TabularEstimator):
         n_samples: ``n``, updates per state-action pair on average (the reference code: 1000, 2000, 3000).
         step_size: ``α`` in (0, 1].
         block_size: updates applied together per batch entry (≥ 1); ``None``: ``2·|S|·|A|``.
-        chunk_size: transitions per batch entry drawn into the replay buffer at a time (bounds memory).
+        chunk_size: transitions per batch entry drawn at a time (bounds memory).
     """
 
     @dataclass
@@ -82,7 +82,6 @@ class TDEstimator(TabularEstimator):
         self.model = model
         self.sampler = sampler
         self.n_samples, self.block_size, self.chunk_size = int(n_samples), int(block_size), int(chunk_size)
-        self.replay_buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(self.chunk_size))
 
     @property
     def resumable(self) -> bool:
@@ -112,9 +111,7 @@ class TDEstimator(TabularEstimator):
         while remaining > 0:
             n = min(self.chunk_size, remaining)
             remaining -= n
-            self.replay_buffer.empty()
-            self.replay_buffer.extend(self.sampler.sample(probs, n).transpose(0, 1))  # time-major [n, B]
-            chunk = self.replay_buffer.storage[0:n]  # [n, B], time-major: consumed in sampling order
+            chunk = self.sampler.sample(probs, n).transpose(0, 1)  # [n, B], time-major: consumed in sampling order
             # flat, time-major: block k is the contiguous range [k·b·B, (k+1)·b·B)
             index = (chunk.get(keys.observation) * A + chunk.get(keys.action) + offset).reshape(-1)
             nxt = (chunk.get(keys.next_observation) * A + chunk.get(keys.next_action) + offset).reshape(-1)
