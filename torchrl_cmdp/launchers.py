@@ -15,6 +15,8 @@ import subprocess
 import sys
 from collections.abc import Iterator, Sequence
 
+from hydra.experimental.callback import Callback
+
 RAY_LAUNCHERS = ("ray", "ray_cluster")
 #: Ray's switch for "local instances only": with it at 0, Ray keeps a local instance on the loopback interface
 #: (otherwise it resolves 127.0.0.1 to the machine's network address).
@@ -170,13 +172,7 @@ def exit_with_sweep(period: float = 1.0) -> None:
     _watching = True
 
 
-try:
-    from hydra.experimental.callback import Callback as _HydraCallback
-except ImportError:  # pragma: no cover - hydra is a dependency
-    _HydraCallback = object  # type: ignore[assignment,misc]
-
-
-class SweepSummary(_HydraCallback):
+class SweepSummary(Callback):
     """A Hydra callback (``hydra.callbacks`` of every recipe): in a multirun every job's failure is its own
     (the others run, docs/scaling.md §failures); at the end the failed jobs are named with their errors and the
     sweep exits non-zero."""

@@ -86,8 +86,9 @@ def _already_complete(cfg: Mapping[str, Any], store: RunStore) -> bool:
     return False
 
 
-def _start(cfg: Mapping[str, Any], store: RunStore) -> Path | None:
-    """Claim the run directory and return the checkpoint to resume from/write to (``None``: no checkpoints)."""
+def _start(cfg: Mapping[str, Any], store: RunStore) -> tuple[Path | None, int]:
+    """Claim the run directory; return the checkpoint to resume from/write to (``None``: no checkpoints) and the
+    checkpoint period."""
     store.claim(cfg)
     every = check_count(cfg.get("checkpoint_every", 0), "checkpoint_every", minimum=0)
     path = store.directory / "checkpoint.pt"
@@ -95,7 +96,7 @@ def _start(cfg: Mapping[str, Any], store: RunStore) -> Path | None:
         path.unlink(missing_ok=True)
     elif path.is_file():
         log.info("resuming from %s", path)
-    return path if every else None
+    return (path if every else None), every
 
 
 def _finish(
@@ -197,7 +198,7 @@ def gridworld_experiment(cfg: Mapping[str, Any], output_dir: str | Path) -> Swee
             log_every=check_count(cfg.get("log_every", 1), "log_every"),
             progress=bool(cfg.get("progress", True)),
         )
-        checkpoint = _start(cfg, store)
+        checkpoint, checkpoint_every = _start(cfg, store)
         if checkpoint is not None and estimator.name == "td" and estimator.sampler != "generative":
             raise ValueError(
                 "checkpoint_every needs estimator.sampler=generative (the collector's environment state is not saved); "
@@ -208,7 +209,7 @@ def gridworld_experiment(cfg: Mapping[str, Any], output_dir: str | Path) -> Swee
 
     try:
         result = run_tabular_sweep(
-            model, name, **sweep_kwargs, checkpoint_path=checkpoint, checkpoint_every=cfg.get("checkpoint_every", 0)
+            model, name, **sweep_kwargs, checkpoint_path=checkpoint, checkpoint_every=checkpoint_every
         )
     except BaseException as err:
         _write_partial(store, err)
@@ -264,7 +265,7 @@ def cartpole_experiment(cfg: Mapping[str, Any], output_dir: str | Path) -> Table
             initial_multiplier=check_number(cfg.get("initial_multiplier", 1.0), "initial_multiplier", low=0.0),
         )
         iterations = check_count(cfg.get("iterations", 150), "iterations")
-        checkpoint = _start(cfg, store)
+        checkpoint, checkpoint_every = _start(cfg, store)
     except (ValueError, TypeError) as err:
         raise ConfigError(str(err)) from err
     if checkpoint is not None and checkpoint.is_file():
@@ -273,7 +274,7 @@ def cartpole_experiment(cfg: Mapping[str, Any], output_dir: str | Path) -> Table
         table = trainer.train(
             iterations,
             checkpoint=None if checkpoint is None else functools.partial(save_checkpoint, checkpoint),
-            checkpoint_every=cfg.get("checkpoint_every", 0),
+            checkpoint_every=checkpoint_every,
         )
     except BaseException as err:
         err.partial_table = trainer.table_so_far()  # type: ignore[attr-defined]

@@ -32,19 +32,13 @@ class PerProblemCategorical(nn.Module):
         B, A = logits.shape[0], logits.shape[-1]
         if B != len(self.generators):
             raise ValueError(f"logits must lead with the {len(self.generators)} problems, got {list(logits.shape)}.")
-        normalized = logits - logits.logsumexp(-1, keepdim=True)  # as Categorical does, for identical draws
-        probs = torch.softmax(normalized, -1).reshape(B, -1, A)
-        bad = ~torch.isfinite(probs).flatten(1).all(-1)
-        if bad.any():
-            self.nonfinite |= bad
-            probs = torch.where(bad.view(B, 1, 1), 1.0 / A, probs)
-        draws = [torch.multinomial(probs[b], 1, True, generator=g).T for b, g in enumerate(self.generators)]
-        return torch.stack(draws).reshape(logits.shape[:-1])
+        rows = logits.reshape(B, -1, A)
+        return self.sample_counts(rows, torch.full((B,), rows.shape[1])).reshape(logits.shape[:-1])
 
     def sample_counts(self, logits: torch.Tensor, counts: torch.Tensor) -> torch.Tensor:
         """Draws for the first ``counts[b]`` rows of ``logits[b]`` (``[B, W, A]``; the rest are 0): a problem
         consumes its own stream by its own count, whatever the padding ``W`` of the batch."""
-        normalized = logits - logits.logsumexp(-1, keepdim=True)
+        normalized = logits - logits.logsumexp(-1, keepdim=True)  # as Categorical does, for identical draws
         probs = torch.softmax(normalized, -1)
         out = torch.zeros(logits.shape[:-1], dtype=torch.long)
         for b, g in enumerate(self.generators):

@@ -163,9 +163,8 @@ class CartPolePrimalDualTrainer:
         signals = torch.cat([data["next", "reward"], data["next", "cost"]], -1).to(torch.float64)
         returns = (valid.unsqueeze(-1) * discount.unsqueeze(-1) * signals).sum(-2).mean(-2)  # [B, 1+K]
         next_action = data["action"].roll(-1, -1)
-        needs_fresh = (
-            valid & data["next", "truncated"][..., 0]
-        )  # the horizon: a' ~ π_t(·|s') as the reference code does
+        # the horizon: a' ~ π_t(·|s') as the reference code does
+        needs_fresh = valid & data["next", "truncated"][..., 0]
         if needs_fresh.any():
             # per seed, the (at most N) truncated steps, padded to a common count
             order = needs_fresh.reshape(data.shape[0], -1).to(torch.int8).argsort(dim=-1, descending=True, stable=True)
