@@ -3,6 +3,7 @@ import pytest
 import torch
 from scipy import stats
 
+from benchmarks.bench_cbp_reference import reference_cbp_model_free
 from tests.conftest import random_cmdp
 from torchrl_cmdp.envs import GridWorldCMDP, gridworld_model
 from torchrl_cmdp.estimators import CollectorSampler, EstimatorConfig, GenerativeSampler, TDEstimator
@@ -210,51 +211,6 @@ def test_occupancy_weighting_needs_the_exact_estimator():
         )
 
 
-def _reference_cbp_model_free(model, seed: int, n: int, iterations: int) -> list[float]:
-    """The reference code's model-free CBP loop (issue #14), written independently in NumPy: Q̂ reset every
-    iteration and updated one SARSA step at a time, COCOB on −(Ĵ_c − b) with Reward kept at 0, KT with
-    max(g̃, 0) where the bet is ≤ 0 and G_max = (1 + 2U)/(1 − 0.9) — on our sampler's transitions, so that both
-    loops see the same random stream. Returns OG_0 … OG_T."""
-    from torchrl_cmdp.exact import dual_bound, solve_cmdp
-
-    S, A = model.n_states, model.n_actions
-    P, R, G = model.P.numpy(), model.reward.numpy(), model.cost.numpy()[..., 0]
-    rho, gamma, b = model.rho.numpy(), model.gamma, 1.5
-    lam_max = 2 * float(dual_bound(model)[0])
-    g_max = (1 + lam_max) / (1 - 0.9)
-    pi1 = np.random.RandomState(seed).dirichlet(np.ones(A), size=S)
-    pi, sum_g, wealth, bet = pi1.copy(), np.zeros((S, A)), np.ones((S, A)), np.ones((S, A))
-    L = G_sum = theta = 0.0
-    lam, og = 1.0, []
-    sampler = GenerativeSampler(model, [seed])
-
-    def value(p, x):
-        v = np.linalg.solve(np.eye(S) - gamma * np.einsum("sat,sa->st", P, p), (p * x).sum(1))
-        return rho @ v
-
-    for t in range(1, iterations + 2):
-        og.append(solve_cmdp(model).value - value(pi, R))
-        if t == iterations + 1:
-            return og
-        q = np.zeros((2, S, A))
-        td = sampler.sample(torch.from_numpy(pi).unsqueeze(0), S * A * n)[0]
-        steps = zip(td["observation"], td["action"], td["next", "observation"], td["next", "action"], strict=True)
-        for s, a, s2, a2 in (tuple(int(x) for x in step) for step in steps):
-            q[0, s, a] += 0.01 * (R[s, a] + gamma * q[0, s2, a2] - q[0, s, a])
-            q[1, s, a] += 0.01 * (G[s, a] + gamma * q[1, s2, a2] - q[1, s, a])
-        g = -(rho @ (pi * q[1]).sum(1) - b)
-        L, G_sum, theta = max(L, abs(g)), G_sum + abs(g), theta + g
-        lam_t, lam = lam, min(max(1.0 + theta / (L * max(G_sum + L, 5.0 * L)) * L, 0.0), lam_max)
-        grad = (q[0] + lam_t * q[1]) / g_max
-        g_tilde = grad - (grad * pi).sum(1, keepdims=True)
-        g_tilde = np.where(bet <= 0, np.maximum(g_tilde, 0.0), g_tilde)
-        sum_g, wealth = sum_g + g_tilde, wealth + g_tilde * bet
-        bet = sum_g * wealth / t
-        p_hat = pi1 * np.maximum(bet, 0.0)
-        norm = p_hat.sum(1, keepdims=True)
-        pi = np.where(norm > 0, p_hat / np.where(norm > 0, norm, 1.0), pi1)
-
-
 def test_model_free_cbp_is_the_reference_loop_on_the_same_stream():
     # issue #14: given a random stream, our TD → COCOB → KT path is the reference code's loop, number for number
     model = gridworld_model(0.9)
@@ -262,4 +218,5 @@ def test_model_free_cbp_is_the_reference_loop_on_the_same_stream():
         model, "cbp", seeds=[1], iterations=30, hyperparameters={"alpha": 5.0}, progress=False,
         estimator=EstimatorConfig(name="td", n_samples=5, block_size=1),
     ).table  # fmt: skip
-    np.testing.assert_allclose(ours["og"], _reference_cbp_model_free(model, 1, n=5, iterations=30), atol=1e-12)
+    reference_og, _ = reference_cbp_model_free(model, 1, n=5, iterations=30)
+    np.testing.assert_allclose(ours["og"], reference_og, atol=1e-12)
