@@ -132,6 +132,62 @@ def test_a_block_of_one_is_the_seed_loop():
     np.testing.assert_allclose(out["q_cost"][0, ..., 0].numpy(), q[..., 1], atol=1e-14)
 
 
+def test_blocks_are_applied_from_the_q_before_them():
+    # a block of b updates: every TD error from the Q̂ before the block, then summed (the NumPy loop below),
+    # on the transitions the sampler returns; the fused path decodes the same draws inside the TD pass
+    model = random_cmdp(2, n_states=3, n_actions=2)
+    probs, block = _policy(2, 3, 2, seed=3), 5
+    est = TDEstimator(model, GenerativeSampler(model, [4, 9]), n_samples=7, block_size=block, chunk_size=17)
+    out = est(probs)
+    q = np.zeros((2, 3, 2, 2))
+    sampler = GenerativeSampler(model, [4, 9])
+    for n in (17, 17, 8):  # 42 = 3·2·7 updates per entry, in chunks of 17; blocks restart at each chunk
+        td = sampler.sample(probs, n)
+        sig = torch.cat([td["next", "reward"], td["next", "cost"]], -1).numpy()
+        s, a = td["observation"].numpy(), td["action"].numpy()
+        s2, a2 = td["next", "observation"].numpy(), td["next", "action"].numpy()
+        for b in range(2):
+            for start in range(0, n, block):
+                rows = range(start, min(start + block, n))
+                target = [sig[b, t] + model.gamma * q[b, s2[b, t], a2[b, t]] for t in rows]
+                delta = [0.01 * (x - q[b, s[b, t], a[b, t]]) for x, t in zip(target, rows, strict=True)]
+                for t, d in zip(rows, delta, strict=True):
+                    q[b, s[b, t], a[b, t]] += d
+    np.testing.assert_allclose(out["q_reward"].numpy(), q[..., 0], atol=1e-15)
+    np.testing.assert_allclose(out["q_cost"][..., 0].numpy(), q[..., 1], atol=1e-15)
+
+
+def test_td_numbers_do_not_depend_on_the_thread_count():
+    model = gridworld_model(0.9)
+    probs = _policy(3, 25, 4, seed=1)
+    threads = torch.get_num_threads()
+    try:
+        outs = []
+        for n_threads in (1, 2):
+            torch.set_num_threads(n_threads)
+            outs.append(TDEstimator(model, GenerativeSampler(model, [1, 2, 3]), n_samples=50)(probs))
+    finally:
+        torch.set_num_threads(threads)
+    assert torch.equal(outs[0]["q_reward"], outs[1]["q_reward"]) and torch.equal(outs[0]["q_cost"], outs[1]["q_cost"])
+
+
+def test_collector_transitions_go_through_the_same_updates():
+    # TD over the transitions of any sampler (here the generative one's, replayed) equals the fused path
+    model = random_cmdp(3, n_states=4, n_actions=3)
+    probs = _policy(2, 4, 3, seed=5)
+    fused = TDEstimator(model, GenerativeSampler(model, [1, 2]), n_samples=30)(probs)
+
+    class Replay:
+        def __init__(self):
+            self.inner = GenerativeSampler(model, [1, 2])
+
+        def sample(self, probs, n):
+            return self.inner.sample(probs, n)
+
+    replayed = TDEstimator(model, Replay(), n_samples=30)(probs)
+    assert torch.equal(fused["q_reward"], replayed["q_reward"]) and torch.equal(fused["q_cost"], replayed["q_cost"])
+
+
 @pytest.mark.parametrize("algorithm", ["smdpo", "gda", "cbp"])
 def test_short_model_free_runs_improve_og_and_stay_near_feasible(algorithm):
     estimator = EstimatorConfig("td", n_samples=100)

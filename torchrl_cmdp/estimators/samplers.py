@@ -17,11 +17,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numpy as np
 import torch
 from tensordict import TensorDict
 from torchrl.collectors import Collector
 
 from torchrl_cmdp.envs.tabular import TabularCMDP, TabularCMDPEnv
+from torchrl_cmdp.estimators import kernels
 from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy, make_tabular_actor
 
 
@@ -29,7 +31,7 @@ class InverseCDFTable:
     """Samples rows of a categorical table ``p[R, M]`` by inverse CDF over each row's support only.
 
     The support of every row is padded to the longest one (``M' ≤ M``), so sparse rows (a deterministic
-    transition has one entry) cost one gather and dense rows ``M' − 1`` comparisons.
+    transition has one entry) cost one look-up and dense rows ``M' − 1`` comparisons.
     """
 
     def __init__(self, probs: torch.Tensor) -> None:
@@ -39,17 +41,19 @@ class InverseCDFTable:
         support_probs = probs.gather(1, order)
         cdf = support_probs.cumsum(-1)
         cdf[:, -1] = float("inf")  # the last support entry takes any u, whatever cumsum's rounding
-        self.support = order.reshape(-1)
+        self.support = order.reshape(-1).numpy()
         self.width = width
-        self.cdf = cdf[:, :-1].contiguous()  # interior boundaries [R, M' − 1]
+        self.cdf = cdf[:, :-1].contiguous().numpy()  # interior boundaries [R, M' − 1]
+
+    @property
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, int]:
+        """``(support, cdf, width)``, as the compiled loops take them."""
+        return self.support, self.cdf, self.width
 
     def sample(self, rows: torch.Tensor, uniform: torch.Tensor) -> torch.Tensor:
         """Column indices drawn from ``rows`` (any shape) given matching ``uniform`` draws in [0, 1)."""
-        if self.width == 1:
-            return self.support[rows]
-        bounds = self.cdf.index_select(0, rows.reshape(-1)).reshape(*rows.shape, self.width - 1)
-        j = (uniform.unsqueeze(-1) >= bounds).sum(-1)
-        return self.support[rows * self.width + j]
+        flat = kernels.draw_columns(self.arrays, rows.reshape(-1).numpy(), uniform.reshape(-1).numpy())
+        return torch.from_numpy(flat).reshape(rows.shape)
 
 
 class GenerativeSampler:
@@ -86,21 +90,33 @@ class GenerativeSampler:
         for g, value in zip(self.generators, state["generators"], strict=True):
             g.set_state(value)
 
+    def draw(self, n: int, entries: range | None = None) -> torch.Tensor:
+        """The next ``n`` samples' draws of every entry (or of ``entries``), ``u[B, 3, n]``, float32 (2^-24 resolution).
+
+        ``u[b, 0]`` picks ``(s, a)``, ``u[b, 1]`` ``s'`` and ``u[b, 2]`` ``a'`` (:meth:`sample` decodes them).
+        """
+        generators = self.generators if entries is None else [self.generators[b] for b in entries]
+        u = torch.empty(len(generators), 3, n)
+        for g, out in zip(generators, u, strict=True):
+            torch.rand(3, n, generator=g, out=out)
+        return u
+
+    def policy_table(self, probs: torch.Tensor) -> InverseCDFTable:
+        """The inverse-CDF table of ``π_t(·|s)``, rows ``b·|S| + s``; checks ``probs``' shape ``[B, S, A]``."""
+        shape = (self.batch_size, self.model.n_states, self.model.n_actions)
+        if probs.shape != shape:
+            raise ValueError(f"probs must have shape {shape}, got {tuple(probs.shape)}.")
+        return InverseCDFTable(probs)
+
     def sample(self, probs: torch.Tensor, n: int) -> TensorDict:
         """``n`` transitions per batch entry under the policies ``probs[B, S, A]``; TensorDict ``[B, n]``."""
         S, A = self.model.n_states, self.model.n_actions
-        B = self.batch_size
-        if probs.shape != (B, S, A):
-            raise ValueError(f"probs must have shape {(B, S, A)}, got {tuple(probs.shape)}.")
-        # drawn time-major ([n, B]): the TD estimator consumes them in that order without a copy
-        u = torch.stack([torch.rand(3, n, generator=g) for g in self.generators], -1)  # float32: 2^-24 resolution
-        pair = (u[0] * (S * A)).long().clamp_max(S * A - 1)  # uniform (s, a)
-        next_state = self.transitions.sample(pair, u[1])
-        policy = InverseCDFTable(probs)  # rows b·S + s
-        next_action = policy.sample(next_state + torch.arange(B) * S, u[2])
+        policy = self.policy_table(probs)
+        pair, nxt = kernels.decode_generative(self.draw(n).numpy(), S, A, self.transitions.arrays, policy.arrays)
+        pair, nxt = torch.from_numpy(pair), torch.from_numpy(nxt)
         signals = self.signals[pair]
-        td = _transitions(pair // A, pair % A, next_state, next_action, signals[..., :1], signals[..., 1:], [n, B])
-        return td.transpose(0, 1)
+        batch = [self.batch_size, n]
+        return _transitions(pair // A, pair % A, nxt // A, nxt % A, signals[..., :1], signals[..., 1:], batch)
 
 
 class CollectorSampler:

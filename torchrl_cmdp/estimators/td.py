@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Protocol
 
+import numpy as np
 import torch
 from tensordict import TensorDict
 from tensordict.utils import NestedKey
 
 from torchrl_cmdp.envs.tabular import TabularCMDP
+from torchrl_cmdp.estimators import kernels
 from torchrl_cmdp.estimators.exact import TabularEstimator
+from torchrl_cmdp.estimators.samplers import GenerativeSampler
 from torchrl_cmdp.utils import as_hyperparameter, check_count
 
 
@@ -29,19 +33,24 @@ class TDEstimator(TabularEstimator):
         Q̂_x(s, a) += α · [x(s, a) + γ Q̂_x(s', a') − Q̂_x(s, a)]        (α = step_size, 0.01 in the reference code)
 
     then ``V̂ = Σ_a π_t Q̂``, ``Â = Q̂ − V̂`` (formed by the trainer) and ``Ĵ = ρᵀ V̂``. The samples are drawn ``chunk_size``
-    transitions per batch entry at a time and consumed time-major in the order they were drawn, so every sample
-    is used exactly once, as in the reference code's stream (each sample is used once, so a replay buffer would
-    only copy them: measured ≈ 20 % of a call).
+    transitions per batch entry at a time and each is used exactly once, in the order it was drawn, as in the
+    reference code's stream.
 
     **Blocks.** The reference code applies the ``N`` updates one at a time in Python. Here they are applied
     ``block_size`` at a time per batch entry: the TD errors of a block are all computed from the ``Q̂`` before
-    it and summed into ``Q̂`` (``index_add``). ``block_size = 1`` is the reference code's loop exactly. With ``b``
-    updates
-    per block a pair receives ``b/(|S||A|)`` of them on average, which change ``Q̂(s, a)`` by the sum of their
-    TD errors instead of compounding them; the fixed point is unchanged and, while ``α·b/(|S||A|) ≪ 1``, so are
-    the bias and the spread. The default ``b = 2|S||A|`` (200 on the gridworld: two updates per pair per block,
-    ``α·b/(|S||A|) = 0.02``) moves the mean estimate by < 0.05 standard deviations and the spread by < 2%
+    it, then added to ``Q̂`` in sample order. ``block_size = 1`` is the reference code's loop exactly. With ``b``
+    updates per block a pair receives ``b/(|S||A|)`` of them on average, which change ``Q̂(s, a)`` by the sum of
+    their TD errors instead of compounding them; the fixed point is unchanged and, while ``α·b/(|S||A|) ≪ 1``, so
+    are the bias and the spread. The default ``b = 2|S||A|`` (200 on the gridworld: two updates per pair per
+    block, ``α·b/(|S||A|) = 0.02``) moves the mean estimate by < 0.05 standard deviations and the spread by < 2%
     against one-at-a-time updates (``tests/test_td.py``, same random stream for both).
+
+    **Speed.** The updates run in the compiled loops of :mod:`~torchrl_cmdp.estimators.kernels`; with the
+    :class:`GenerativeSampler` its draws are decoded inside the same pass (the transitions are never
+    materialised) and the batch entries are split among ``torch.get_num_threads()`` threads. An entry's updates
+    are sequential whatever the thread count, so the numbers do not depend on it (docs/conventions.md,
+    "Threads"). Any other :class:`TransitionSampler` goes through :meth:`TransitionSampler.sample` and the same
+    update loop.
 
     Args:
         model: supplies ``|S|, |A|, γ, ρ`` only (the values come from the samples).
@@ -82,6 +91,7 @@ class TDEstimator(TabularEstimator):
         self.model = model
         self.sampler = sampler
         self.n_samples, self.block_size, self.chunk_size = int(n_samples), int(block_size), int(chunk_size)
+        self._pool: ThreadPoolExecutor | None = None
 
     @property
     def resumable(self) -> bool:
@@ -100,29 +110,65 @@ class TDEstimator(TabularEstimator):
         """``N = |S|·|A|·n`` per call."""
         return self.model.n_states * self.model.n_actions * self.n_samples
 
+    def _chunks(self):
+        """Sizes of the chunks one call draws per entry (blocks restart at each chunk)."""
+        full, last = divmod(self.n_updates, self.chunk_size)
+        return [self.chunk_size] * full + ([last] if last else [])
+
+    def _generative_updates(self, q: np.ndarray, probs: torch.Tensor) -> None:
+        """TD over the generative sampler's draws, decoded in the same compiled pass (never materialised).
+
+        The entries are independent (own stream, own rows of ``Q̂``), so they are split among
+        ``torch.get_num_threads()`` threads; each entry's updates stay sequential, so the numbers do not depend
+        on the thread count.
+        """
+        S, A = self.model.n_states, self.model.n_actions
+        sampler = self.sampler
+        tables = (sampler.signals.numpy(), S, A, sampler.transitions.arrays, sampler.policy_table(probs).arrays)
+        alpha = self.step_size
+
+        def run(entries: range) -> None:
+            for n in self._chunks():
+                u = sampler.draw(n, entries).numpy()
+                kernels.generative_td_blocks(
+                    q, u, entries.start, *tables, self.block_size, alpha, alpha * self.model.gamma
+                )
+
+        B = probs.shape[0]
+        workers = max(1, min(B, torch.get_num_threads()))
+        bounds = np.linspace(0, B, workers + 1).round().astype(int)
+        groups = [range(lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
+        if workers == 1:
+            run(groups[0])
+            return
+        if self._pool is None or self._pool._max_workers != workers:
+            self._pool = ThreadPoolExecutor(workers, thread_name_prefix="td")
+        for future in [self._pool.submit(run, group) for group in groups]:
+            future.result()
+
+    def _sampled_updates(self, q: np.ndarray, probs: torch.Tensor) -> None:
+        """TD over the transitions any :class:`TransitionSampler` returns, a chunk at a time."""
+        keys, A, alpha = self.tensor_keys, self.model.n_actions, self.step_size
+        for n in self._chunks():
+            chunk = self.sampler.sample(probs, n)
+            index = chunk.get(keys.observation) * A + chunk.get(keys.action)
+            nxt = chunk.get(keys.next_observation) * A + chunk.get(keys.next_action)
+            signal = torch.cat([chunk.get(keys.reward), chunk.get(keys.cost)], -1).to(torch.float64)
+            alive = (~chunk.get(keys.terminated)).squeeze(-1).to(torch.float64)
+            kernels.td_blocks(
+                q, index.numpy(), nxt.numpy(), signal.contiguous().numpy(), alive.contiguous().numpy(),
+                self.block_size, alpha, alpha * self.model.gamma,
+            )  # fmt: skip
+
     @torch.no_grad()
     def forward(self, probs: torch.Tensor) -> TensorDict:
         S, A, K = self.model.n_states, self.model.n_actions, self.model.n_constraints
         B = probs.shape[0]
-        q = torch.zeros(B * S * A, 1 + K, dtype=torch.float64)
-        offset = torch.arange(B).unsqueeze(0) * (S * A)  # [1, B]
-        keys, gamma, alpha = self.tensor_keys, self.model.gamma, self.step_size
-        remaining = self.n_updates
-        while remaining > 0:
-            n = min(self.chunk_size, remaining)
-            remaining -= n
-            chunk = self.sampler.sample(probs, n).transpose(0, 1)  # [n, B], time-major: consumed in sampling order
-            # flat, time-major: block k is the contiguous range [k·b·B, (k+1)·b·B)
-            index = (chunk.get(keys.observation) * A + chunk.get(keys.action) + offset).reshape(-1)
-            nxt = (chunk.get(keys.next_observation) * A + chunk.get(keys.next_action) + offset).reshape(-1)
-            signal = alpha * torch.cat([chunk.get(keys.reward), chunk.get(keys.cost)], -1).reshape(-1, 1 + K)
-            bootstrap = (alpha * gamma) * (~chunk.get(keys.terminated)).reshape(-1, 1).to(q.dtype)
-            step = self.block_size * B
-            for start in range(0, n * B, step):
-                i, j = index[start : start + step], nxt[start : start + step]
-                # α·δ = α·x + α·γ·Q̂(s', a') − α·Q̂(s, a)
-                update = torch.addcmul(signal[start : start + step], bootstrap[start : start + step], q[j])
-                q.index_add_(0, i, update.sub_(q[i], alpha=alpha))
+        q = torch.zeros(B, S * A, 1 + K, dtype=torch.float64)
+        if isinstance(self.sampler, GenerativeSampler):
+            self._generative_updates(q.numpy(), probs)
+        else:
+            self._sampled_updates(q.numpy(), probs)
         q = q.reshape(B, S, A, 1 + K)
         v = torch.einsum("bsa,bsak->bsk", probs, q)
         j = torch.einsum("s,bsk->bk", self.model.rho.to(v), v)
