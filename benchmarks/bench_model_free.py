@@ -10,12 +10,13 @@ n = 3000.
 from __future__ import annotations
 
 import argparse
+import statistics
 import time
 
 import torch
 
 from torchrl_cmdp.envs import GridWorldCMDP, gridworld_model
-from torchrl_cmdp.estimators import CollectorSampler, EstimatorConfig, GenerativeSampler
+from torchrl_cmdp.estimators import CollectorSampler, EstimatorConfig, GenerativeSampler, TDEstimator
 from torchrl_cmdp.modules import TabularSoftmaxPolicy
 from torchrl_cmdp.trainers import run_tabular_sweep
 
@@ -30,6 +31,31 @@ def throughput(sampler, probs, n: int, repeats: int = 3) -> float:
     return repeats * probs.shape[0] * n / (time.perf_counter() - start)
 
 
+def profile_td_call(model, n_samples: int, seeds: list[int], repeats: int = 10) -> None:
+    """Where one TD call's time goes (median of ``repeats``): the draws, the compiled pass, the rest."""
+    probs = torch.softmax(torch.randn(len(seeds), 25, 4, generator=torch.Generator().manual_seed(0)), -1).double()
+    sampler = GenerativeSampler(model, seeds)
+    estimator = TDEstimator(model, sampler, n_samples)
+    estimator(probs)  # compiles (or loads the cached compiled loops)
+    n = estimator.n_updates
+
+    def median(fn) -> float:
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - start)
+        return statistics.median(times)
+
+    call = median(lambda: estimator(probs))
+    draws = median(lambda: sampler.draw(n))
+    print(
+        f"one TD call (5 seeds, {n} updates each): {call * 1e3:6.1f} ms   of which the draws (torch.rand, serial) "
+        f"{draws * 1e3:5.1f} ms, the compiled pass and the rest {(call - draws) * 1e3:5.1f} ms "
+        f"(split among {torch.get_num_threads()} threads)"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--n-samples", type=int, default=3000)
@@ -42,7 +68,9 @@ def main() -> None:
     seeds = [1, 2, 3, 4, 5]
     seed_per_iteration = SEED_SECONDS_PER_ITERATION_PER_1000 * args.n_samples / 1000
     print(f"n = {args.n_samples}, T = {args.iterations}, seeds = {seeds}, torch threads = {args.threads}")
-    print("\n# one model-free run per algorithm, 5 seeds batched (target < 300 s for T = 1500)")
+    print("\n# profile")
+    profile_td_call(model, args.n_samples, seeds)
+    print("\n# one model-free run per algorithm, 5 seeds batched (target < 60 s for T = 1500, issue #15)")
     estimator = EstimatorConfig("td", n_samples=args.n_samples)
     for algorithm in args.algorithms:
         start = time.perf_counter()
