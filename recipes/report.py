@@ -1,21 +1,34 @@
 """Run (or reuse) the sweeps at a chosen scale and write report.md with the paper's tables and figures.
 
-python recipes/report.py scale=small      # a laptop check
+python recipes/report.py scale=small      # a check in seconds
+python recipes/report.py scale=tables     # the paper's selected configurations and claims: minutes on 2 cores
 python recipes/report.py scale=paper      # the paper's grids (model-free and CartPole parts: a cluster)
 """
 
 from __future__ import annotations
 
+import os
+import sys
+
 import hydra
 from omegaconf import DictConfig
 
-from torchrl_cmdp.apps.experiments import run_job
-from torchrl_cmdp.apps.report import build_report
+from torchrl_cmdp.apps.experiments import ConfigError, run_job
+from torchrl_cmdp.apps.report import ReportRunsFailed, build_report
 from torchrl_cmdp.launchers import exit_if_launcher_unavailable
+from torchrl_cmdp.utils import check_count
 
 
 def report(cfg: dict, output_dir) -> None:
-    print(f"wrote {build_report(cfg['scale'], cfg['root'], output_dir)}")
+    try:
+        jobs = check_count(cfg["jobs"] if cfg["jobs"] is not None else os.cpu_count() or 1, "jobs")
+    except ValueError as err:
+        raise ConfigError(str(err)) from err
+    try:
+        path = build_report(cfg["scale"], cfg["root"], output_dir, jobs, cfg["threads"], cfg["progress"])
+    except ReportRunsFailed as err:  # the other runs are complete in the store; a re-run redoes these
+        sys.exit(f"report: {err}")
+    print(f"wrote {path}")
 
 
 @hydra.main(config_path="config/report", config_name="report", version_base=None)

@@ -1,5 +1,7 @@
 # The paper's tables and figures in one command (docs/reference.md §1, §6):
-#   python recipes/report.py scale=small     # minutes on a laptop: small grids, short runs
+#   python recipes/report.py scale=small     # seconds: small grids, short runs (a check, not evidence)
+#   python recipes/report.py scale=tables    # the paper's selected configurations (Tables 1-3), 5 seeds, full
+#                                            #  horizons, and its claims checked: minutes on 2 cores
 #   python recipes/report.py scale=paper     # the paper's grids and lengths (run the sweeps on a cluster first:
 #                                            #  recipes/gridworld.py +sweep=model_based hydra/launcher=slurm, ...)
 defaults:
@@ -7,7 +9,9 @@ defaults:
   - _self_
 
 root: sweeps/report/${scale.name}   # run directories, reused by later reports (complete runs are skipped)
-threads: 2
+threads: 2    # torch threads when jobs = 1; parallel jobs use one each (docs/conventions.md §threads)
+jobs: null    # runs at a time, in worker processes (joblib/loky); null: one per core
+progress: true
 
 hydra:
   searchpath:             # launchers shared by every recipe: hydra/launcher=joblib|submitit_local|slurm|ray|ray_cluster
