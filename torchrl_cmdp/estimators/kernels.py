@@ -60,16 +60,15 @@ def decode_generative(u: np.ndarray, n_states: int, n_actions: int, transitions,
 
 
 @njit(cache=True, inline="always")
-def _apply_block(q, b, index, nxt, signal, alive, size, alpha, alpha_gamma, delta):
-    """One block of ``size`` samples of entry ``b``: every ``α·δ`` from the ``Q̂`` before it, then added in order."""
-    width = q.shape[2]
-    for t in range(size):
-        i, j = index[t], nxt[t]
-        for k in range(width):
-            delta[t, k] = (alpha * signal[t, k] + alpha_gamma * alive[t] * q[b, j, k]) - alpha * q[b, i, k]
-    for t in range(size):
-        for k in range(width):
-            q[b, index[t], k] += delta[t, k]
+def _apply_block(q, b, index, nxt, signal, signal_rows, alive, size, alpha, alpha_gamma, delta):
+    """One block of ``size`` samples of entry ``b``: every ``α·δ`` from the ``Q̂`` before it, then added in sample
+    order; sample ``t``'s signals are ``signal[signal_rows[t]]``. (Signal-major loops: the same sums, faster.)"""
+    for k in range(q.shape[2]):
+        for t in range(size):
+            x = signal[signal_rows[t], k]
+            delta[k, t] = (alpha * x + alpha_gamma * alive[t] * q[b, nxt[t], k]) - alpha * q[b, index[t], k]
+        for t in range(size):
+            q[b, index[t], k] += delta[k, t]
 
 
 @njit(cache=True, nogil=True)
@@ -80,13 +79,14 @@ def td_blocks(q, index, nxt, signal, alive, block, alpha, alpha_gamma):
     ``alive[B, n]`` (``1 − terminated``). Blocks of ``block`` consecutive samples per entry, from sample 0.
     """
     B, n = index.shape
-    delta = np.empty((block, q.shape[2]))
+    delta = np.empty((q.shape[2], block))
+    positions = np.arange(n)
     for b in range(B):
         for start in range(0, n, block):
             stop = min(start + block, n)
             rows = slice(start, stop)
-            _apply_block(q, b, index[b, rows], nxt[b, rows], signal[b, rows], alive[b, rows], stop - start, alpha,
-                         alpha_gamma, delta)  # fmt: skip
+            _apply_block(q, b, index[b, rows], nxt[b, rows], signal[b], positions[rows], alive[b, rows], stop - start,
+                         alpha, alpha_gamma, delta)  # fmt: skip
 
 
 @njit(cache=True, nogil=True)
@@ -97,9 +97,7 @@ def generative_td_blocks(q, u, first, signals, n_states, n_actions, transitions,
     ``signals[|S||A|, 1+K]`` holds ``(r, c_1, …, c_K)`` per pair; no transition terminates.
     """
     G, n = u.shape[0], u.shape[2]
-    width = signals.shape[1]
-    delta = np.empty((block, width))
-    signal = np.empty((block, width))
+    delta = np.empty((q.shape[2], block))
     index = np.empty(block, dtype=np.int64)
     nxt = np.empty(block, dtype=np.int64)
     alive = np.ones(block)
@@ -108,8 +106,5 @@ def generative_td_blocks(q, u, first, signals, n_states, n_actions, transitions,
         for start in range(0, n, block):
             size = min(start + block, n) - start
             for t in range(size):
-                pair, nxt[t] = _decode(u, g, b, start + t, n_states, n_actions, transitions, policy)
-                index[t] = pair
-                for k in range(width):
-                    signal[t, k] = signals[pair, k]
-            _apply_block(q, b, index, nxt, signal, alive, size, alpha, alpha_gamma, delta)
+                index[t], nxt[t] = _decode(u, g, b, start + t, n_states, n_actions, transitions, policy)
+            _apply_block(q, b, index, nxt, signals, index, alive, size, alpha, alpha_gamma, delta)
