@@ -13,10 +13,11 @@ import argparse
 import statistics
 import time
 
+import numpy as np
 import torch
 
 from torchrl_cmdp.envs import GridWorldCMDP, gridworld_model
-from torchrl_cmdp.estimators import CollectorSampler, EstimatorConfig, GenerativeSampler, TDEstimator
+from torchrl_cmdp.estimators import CollectorSampler, EstimatorConfig, GenerativeSampler, TDEstimator, kernels
 from torchrl_cmdp.modules import TabularSoftmaxPolicy
 from torchrl_cmdp.trainers import run_tabular_sweep
 
@@ -32,12 +33,16 @@ def throughput(sampler, probs, n: int, repeats: int = 3) -> float:
 
 
 def profile_td_call(model, n_samples: int, seeds: list[int], repeats: int = 10) -> None:
-    """Where one TD call's time goes (median of ``repeats``): the draws, the compiled pass, the rest."""
+    """Where one TD call's time goes (medians of ``repeats``): the draws and the compiled pass, each run serially
+    over all seeds, against the whole call with the configured threads (which split the seeds)."""
     probs = torch.softmax(torch.randn(len(seeds), 25, 4, generator=torch.Generator().manual_seed(0)), -1).double()
     sampler = GenerativeSampler(model, seeds)
     estimator = TDEstimator(model, sampler, n_samples)
     estimator(probs)  # compiles (or loads the cached compiled loops)
     n = estimator.n_updates
+    u = sampler.draw(n).numpy()
+    q = np.zeros((len(seeds), 100, 2))
+    tables = (sampler.signals.numpy(), 25, 4, sampler.transitions.arrays, sampler.policy_table(probs).arrays)
 
     def median(fn) -> float:
         times = []
@@ -49,10 +54,11 @@ def profile_td_call(model, n_samples: int, seeds: list[int], repeats: int = 10) 
 
     call = median(lambda: estimator(probs))
     draws = median(lambda: sampler.draw(n))
+    compiled = median(lambda: kernels.generative_td_blocks(q, u, 0, *tables, estimator.block_size, 0.01, 0.009))
     print(
-        f"one TD call (5 seeds, {n} updates each): {call * 1e3:6.1f} ms   of which the draws (torch.rand, serial) "
-        f"{draws * 1e3:5.1f} ms, the compiled pass and the rest {(call - draws) * 1e3:5.1f} ms "
-        f"(split among {torch.get_num_threads()} threads)"
+        f"one TD call ({len(seeds)} seeds x {n} updates): {call * 1e3:.1f} ms with {torch.get_num_threads()} "
+        f"thread(s); serially, the draws (torch.rand) take {draws * 1e3:.1f} ms and the compiled decode + TD pass "
+        f"{compiled * 1e3:.1f} ms"
     )
 
 
