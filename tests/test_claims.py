@@ -92,9 +92,7 @@ def _cartpole(first: dict[str, int], final_return: dict[str, float], final_cv: f
 
 
 def _ablation(finals: dict[tuple[float, int], float]) -> Table:
-    tables = [
-        _curves("smdpo", {0: [1, 1], 10: [og, og]}, eta=eta, inner_steps=m) for (eta, m), og in finals.items()
-    ]
+    tables = [_curves("smdpo", {0: [1, 1], 10: [og, og]}, eta=eta, inner_steps=m) for (eta, m), og in finals.items()]
     return Table.concat(tables)
 
 
