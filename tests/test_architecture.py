@@ -12,6 +12,7 @@ LAYERS = [
     {"modules"},
     {"estimators", "objectives"},
     {"updates"},
+    {"algorithms"},
     {"trainers"},
     {"analysis"},
     {"apps"},

@@ -363,7 +363,7 @@ def test_tile_coding_is_configurable_and_checked(tmp_path):
 
 @pytest.mark.parametrize("algorithm", ["smdpo", "gda", "cbp"])
 def test_cartpole_config_defaults_are_table_3(algorithm):
-    from torchrl_cmdp.trainers.cartpole import cartpole_hyperparameters
+    from torchrl_cmdp.algorithms import check_hyperparameters
 
     table_3 = {  # the paper's Table 3 (docs/reference.md §6)
         "smdpo": {"policy_lr": 1.0, "lambda_lr": 10.0, "inner_steps": 10, "eta": 1.0, "init_std": 1.0},
@@ -371,7 +371,11 @@ def test_cartpole_config_defaults_are_table_3(algorithm):
         "cbp": {"alpha": 50.0, "entropy": 5e-3, "faithful_cocob": True},
     }[algorithm]
     cfg = compose_recipe("cartpole", f"algorithm={algorithm}")
-    assert {k: v for k, v in cfg["algorithm"].items() if k != "name"} == table_3 == cartpole_hyperparameters(algorithm)
+    assert (
+        {k: v for k, v in cfg["algorithm"].items() if k != "name"}
+        == table_3
+        == check_hyperparameters(algorithm, setting="cartpole")
+    )
 
 
 @pytest.mark.parametrize("scale", [0.1, 100.0])  # 100: the clips at log π = −25 bind, rows are replayed

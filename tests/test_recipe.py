@@ -138,11 +138,11 @@ TABLES_1_2 = {  # the paper's Tables 1 (model-based) and 2 (model-free, n = 3000
 @pytest.mark.parametrize("algorithm", ["smdpo", "gda", "cbp"])
 @pytest.mark.parametrize("estimator,setting", [("exact", "model_based"), ("td", "model_free")])
 def test_config_defaults_are_the_paper_tables(algorithm, estimator, setting):
-    from torchrl_cmdp.trainers.algorithms import algorithm_spec
+    from torchrl_cmdp.algorithms import get_algorithm
 
     cfg = _cfg(f"algorithm={algorithm}", f"estimator={estimator}")
     hp = {k: v for k, v in cfg["algorithm"].items() if k != "name"}
-    assert hp == TABLES_1_2[algorithm, estimator] == algorithm_spec(algorithm).defaults(setting)
+    assert hp == TABLES_1_2[algorithm, estimator] == get_algorithm(algorithm).defaults(setting)
 
 
 def test_model_free_run_through_hydra(tmp_path):

@@ -2,13 +2,10 @@ import numpy as np
 import pytest
 import torch
 
+from torchrl_cmdp.algorithms import dirichlet_initial_policies
 from torchrl_cmdp.envs import gridworld_model
 from torchrl_cmdp.exact import InfeasibleConstraintError, dual_bound, solve_cmdp
-from torchrl_cmdp.trainers import (
-    TabularPrimalDualTrainer,
-    dirichlet_initial_policies,
-    run_tabular_sweep,
-)
+from torchrl_cmdp.trainers import TabularPrimalDualTrainer, run_tabular_sweep
 
 MODEL = gridworld_model(0.9)
 
@@ -245,8 +242,8 @@ def test_a_diverging_configuration_never_costs_the_healthy_ones():
 @pytest.mark.parametrize("algorithm", ["smdpo", "gda", "cbp"])
 def test_renamed_update_keys_reach_the_trainer(algorithm):
     # issue #12: update.set_keys(q_value="lagrangian_q") used to break the trainer
+    from torchrl_cmdp.algorithms import build_tabular_algorithm
     from torchrl_cmdp.estimators import ExactEstimator
-    from torchrl_cmdp.trainers.algorithms import build_tabular_algorithm
 
     def run(rename_update: dict, rename_trainer: dict):
         parts = build_tabular_algorithm(algorithm, MODEL, [1, 2], 2 * dual_bound(MODEL))

@@ -261,3 +261,10 @@ def make_linear_actor(
         distribution_class=torch.distributions.Categorical,
         return_log_prob=return_log_prob,
     )
+
+
+def make_feature_actor(policy: LinearSoftmaxPolicy) -> ProbabilisticActor:
+    """``π`` over precomputed ``tile_indices`` (sMDPO's surrogate reuses one batch of samples, docs/reference.md
+    §5.1): ``tile_indices → logits → Categorical``."""
+    module = TensorDictModule(policy, in_keys=["tile_indices"], out_keys=["logits"])
+    return ProbabilisticActor(module, in_keys=["logits"], distribution_class=torch.distributions.Categorical)

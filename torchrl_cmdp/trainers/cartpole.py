@@ -18,44 +18,24 @@ from typing import Any
 import numpy as np
 import torch
 from tensordict import TensorDict
-from tensordict.nn import TensorDictModule
 from torchrl.collectors import Collector
 from torchrl.envs import TransformedEnv
-from torchrl.modules import ProbabilisticActor
 from tqdm.auto import tqdm
 
-from torchrl_cmdp.conf import hyperparameter_defaults
+from torchrl_cmdp.algorithms import check_hyperparameters, get_algorithm
 from torchrl_cmdp.envs.cartpole import CartPoleCMDP
 from torchrl_cmdp.estimators.lstdq import LSTDQEstimator
 from torchrl_cmdp.io.tables import Table
-from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
-from torchrl_cmdp.modules.linear import LinearSoftmaxPolicy, ReplayedPolicy, gather_features, make_linear_actor
-from torchrl_cmdp.modules.multipliers import COCOB, LagrangeMultiplier, ProjectedGradientDescent
+from torchrl_cmdp.modules.linear import make_linear_actor
+from torchrl_cmdp.modules.multipliers import LagrangeMultiplier
 from torchrl_cmdp.modules.sampling import PerProblemCategorical
-from torchrl_cmdp.objectives.smdpo import SMDPOLoss
 from torchrl_cmdp.transforms.constraints import cartpole_constraints
 from torchrl_cmdp.transforms.tile_coding import TileCoder
-from torchrl_cmdp.updates import SMDPOPolicyUpdate, cbp_gradient_bound
 from torchrl_cmdp.utils import as_hyperparameter, check_count, check_seeds
 
-#: The algorithms; their defaults (the paper's Table 3) are ``torchrl_cmdp/conf/hyperparameters/cartpole_<name>.yaml``.
-CARTPOLE_ALGORITHMS = ("smdpo", "gda", "cbp")
 #: The reference code hard-codes the dual bound U = 70 for CartPole, so λ ∈ [0, 140] per constraint (docs/reference.md
 #: §4).
 CARTPOLE_DUAL_BOUND = 70.0
-
-
-def cartpole_hyperparameters(algorithm: str, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """The Table-3 defaults for ``algorithm`` updated with ``overrides`` (unknown names are rejected)."""
-    if algorithm not in CARTPOLE_ALGORITHMS:
-        raise ValueError(f"unknown algorithm {algorithm!r}; choose one of {sorted(CARTPOLE_ALGORITHMS)}.")
-    defaults = hyperparameter_defaults(f"cartpole_{algorithm}")
-    unknown = set(overrides or {}) - set(defaults)
-    if unknown:
-        raise ValueError(
-            f"unknown hyperparameter(s) {sorted(unknown)} for algorithm {algorithm!r}; accepted: {sorted(defaults)}."
-        )
-    return {**defaults, **(overrides or {})}
 
 
 class CartPolePrimalDualTrainer:
@@ -96,7 +76,7 @@ class CartPolePrimalDualTrainer:
         progress: bool = True,
         initial_multiplier: float = 1.0,
     ) -> None:
-        hp = cartpole_hyperparameters(algorithm, hyperparameters)
+        hp = check_hyperparameters(algorithm, hyperparameters, setting="cartpole")
         seeds = check_seeds(seeds)
         trajectories = check_count(trajectories, "trajectories")
         self.algorithm, self.seeds, self.hp = algorithm, seeds, hp
@@ -109,23 +89,10 @@ class CartPolePrimalDualTrainer:
             CartPoleCMDP(batch_size=(B, N), max_episode_steps=max_episode_steps, problem_seeds=seeds), self.transform
         )
         self.coder = coder if coder is not None else TileCoder()
-        d, A = self.coder.n_features, self.coder.n_actions
-        batch = (B,)
-        if algorithm == "smdpo":
-            self.policy = LinearSoftmaxPolicy.normal(seeds, d, hp["init_std"])
-            rule = ProjectedGradientDescent(hp["lambda_lr"])
-            loss = SMDPOLoss(self._feature_actor(), eta=hp["eta"], reduction="sum")
-            self.policy_update = SMDPOPolicyUpdate(loss, hp["policy_lr"], hp["inner_steps"])
-        elif algorithm == "gda":
-            self.policy = ReplayedPolicy(B, d, A, self.constraints, "npg", lr=hp["policy_lr"], entropy=hp["entropy"])
-            rule = ProjectedGradientDescent(hp["lambda_lr"])
-        else:
-            K = len(self.constraints)
-            bound = cbp_gradient_bound(torch.full((K,), float(max_multiplier)), self.gamma, hp["entropy"])
-            self.policy = ReplayedPolicy(B, d, A, self.constraints, "kt", gradient_bound=bound, entropy=hp["entropy"])
-            rule = COCOB(hp["alpha"], faithful=hp["faithful_cocob"])
+        parts = get_algorithm(algorithm).linear(seeds, self.coder, self.constraints, self.gamma, max_multiplier, **hp)
+        self.policy, self.primal_step = parts.policy, parts.primal_step
         self.multiplier = LagrangeMultiplier(
-            self.constraints, rule, max_multiplier, batch_shape=batch, init=initial_multiplier
+            self.constraints, parts.rule, max_multiplier, batch_shape=(B,), init=initial_multiplier
         )
         # per-seed random streams for the actions (and the env's starts): a seed's run is the same in any batch
         self.actor = make_linear_actor(self.policy, self.coder, seeds=seeds)
@@ -133,8 +100,7 @@ class CartPolePrimalDualTrainer:
         self.diverged_at = torch.full((B,), -1, dtype=torch.long)
         self.iteration = 0
         self._logs: dict[str, list[torch.Tensor]] = {k: [] for k in _LOG_KEYS}
-        self.lagrangian = LagrangianAdvantage(self.constraints)
-        self.lstdq = LSTDQEstimator(d, self.gamma, ridge)
+        self.lstdq = LSTDQEstimator(self.coder.n_features, self.gamma, ridge)
         self.collector = Collector(
             self.env,
             self.actor,
@@ -143,11 +109,6 @@ class CartPolePrimalDualTrainer:
             auto_register_policy_transforms=False,
         )
         self._iterator = iter(self.collector)
-
-    def _feature_actor(self) -> ProbabilisticActor:
-        """π over precomputed ``tile_indices`` (the surrogate reuses one batch of samples, docs/reference.md §5.1)."""
-        module = TensorDictModule(self.policy, in_keys=["tile_indices"], out_keys=["logits"])
-        return ProbabilisticActor(module, in_keys=["logits"], distribution_class=torch.distributions.Categorical)
 
     # ------------------------------------------------------------------------------------------------ data
     @torch.no_grad()
@@ -235,12 +196,7 @@ class CartPolePrimalDualTrainer:
             ):
                 self._logs[key].append(value)
             self.multiplier.step(j_cost)
-            if self.algorithm == "smdpo":
-                self._smdpo_step(samples, weights, lam_t)
-                with torch.no_grad():
-                    self.policy.weights[dead] = 0.0
-            else:
-                self.policy.append_(weights, lam_t)
+            self.primal_step(samples, weights, lam_t, dead)
             self.iteration = t + 1
             if checkpoint is not None and checkpoint_every and self.iteration % checkpoint_every == 0:
                 checkpoint(self.state_dict())
@@ -275,27 +231,6 @@ class CartPolePrimalDualTrainer:
     def table_so_far(self) -> Table:
         """The rows of the iterations run so far (partial metrics after a failure)."""
         return self._table(self._logs)
-
-    def _smdpo_step(self, samples: TensorDict, weights: torch.Tensor, lam: torch.Tensor) -> None:
-        with torch.no_grad():
-            q = gather_features(weights, samples["tile_indices"])  # [B, M, A, 1+K]
-            mix = TensorDict(
-                advantage=q[..., 0], cost_advantage=q[..., 1:], lagrange_multiplier=lam, batch_size=lam.shape[:1]
-            )
-            q_l = self.lagrangian(mix).get("lagrangian_advantage")  # Q_L [B, M, A]
-            log_probs = torch.log_softmax(self.policy(samples["tile_indices"]), -1)
-            advantage = q_l - (log_probs.exp() * q_l).sum(-1, keepdim=True)
-            a = samples["action"].unsqueeze(-1)
-            mask = samples["mask"].to(torch.float64)
-            batch = TensorDict(
-                tile_indices=samples["tile_indices"],
-                action=samples["action"],
-                advantage=advantage.gather(-1, a).squeeze(-1),
-                action_log_prob=log_probs.gather(-1, a).squeeze(-1),
-                sample_weight=mask / mask.sum(-1, keepdim=True).clamp_min(1.0),
-                batch_size=samples.shape,
-            )
-        self.policy_update(batch)
 
     def _table(self, logs: dict[str, list[torch.Tensor]]) -> Table:
         if not logs["return"]:

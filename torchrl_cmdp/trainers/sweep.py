@@ -18,16 +18,16 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
+from torchrl_cmdp.algorithms import (
+    build_tabular_algorithm,
+    check_hyperparameters,
+    get_algorithm,
+)
 from torchrl_cmdp.envs.tabular import TabularCMDP
 from torchrl_cmdp.estimators.config import EstimatorConfig
 from torchrl_cmdp.exact.lp import dual_bound, solve_cmdp
 from torchrl_cmdp.io.checkpoint import load_checkpoint, save_checkpoint
 from torchrl_cmdp.io.tables import Table
-from torchrl_cmdp.trainers.algorithms import (
-    algorithm_spec,
-    build_tabular_algorithm,
-    check_hyperparameters,
-)
 from torchrl_cmdp.trainers.primal_dual import TabularPrimalDualTrainer
 from torchrl_cmdp.utils import check_count, check_seeds
 
@@ -109,7 +109,7 @@ def run_tabular_sweep(
     log_every = check_count(log_every, "log_every")
     checkpoint_every = check_count(checkpoint_every, "checkpoint_every", minimum=0)
     estimator = EstimatorConfig() if estimator is None else estimator
-    spec = algorithm_spec(algorithm)
+    spec = get_algorithm(algorithm)
     setting = "model_based" if estimator.is_exact else "model_free"
     hp = check_hyperparameters(algorithm, dict(hyperparameters or {}), setting)
     check_hyperparameters(algorithm, dict.fromkeys(grid or {}), setting)

@@ -1,0 +1,100 @@
+"""sMDPO: the FMA-PG surrogate as the primal step, projected gradient descent on λ (docs/algorithms.md §sMDPO)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDict
+
+from torchrl_cmdp.algorithms.base import Algorithm, LinearParts, TabularParts
+from torchrl_cmdp.constraints import ConstraintSet
+from torchrl_cmdp.envs.tabular import TabularCMDP
+from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
+from torchrl_cmdp.modules.linear import LinearSoftmaxPolicy, gather_features, make_feature_actor
+from torchrl_cmdp.modules.multipliers import LagrangeMultiplier, ProjectedGradientDescent
+from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy
+from torchrl_cmdp.objectives.smdpo import SMDPOLoss
+from torchrl_cmdp.transforms.tile_coding import TileCoder
+from torchrl_cmdp.updates import SMDPOPolicyUpdate, TabularSMDPOUpdate
+
+
+def tabular(
+    model: TabularCMDP,
+    seeds: Sequence[int],
+    max_multiplier,
+    initial_multiplier: float,
+    *,
+    policy_lr,
+    lambda_lr,
+    eta,
+    inner_steps: int,
+    state_weighting: str,
+) -> TabularParts:
+    """Uniform ``π₀``; the closed-form surrogate gradient, ``m`` steps (docs/reference.md §5.1)."""
+    policy = TabularSoftmaxPolicy.uniform((len(seeds),), model.n_states, model.n_actions)
+    update = TabularSMDPOUpdate(policy, eta=eta, policy_lr=policy_lr, inner_steps=inner_steps)
+    multiplier = LagrangeMultiplier(
+        model.constraints, ProjectedGradientDescent(lambda_lr), max_multiplier, (len(seeds),), initial_multiplier
+    )
+    return TabularParts(policy, update, multiplier, state_weighting)
+
+
+class LinearSMDPOStep:
+    """sMDPO's primal step on a linear softmax policy: ``Q̂_L = Q̂_r + Σ_k ±λ_k Q̂_{c_k}`` on every sampled state's
+    actions from the LSTDQ weights, ``Â_L = Q̂_L − Σ_a π_t Q̂_L``, then ``m`` autograd steps on the surrogate over
+    the sampled (s, a) weighted uniformly over each problem's valid samples (docs/reference.md §5.1)."""
+
+    def __init__(self, policy: LinearSoftmaxPolicy, constraints: ConstraintSet, eta, policy_lr, inner_steps: int):
+        self.policy = policy
+        self.lagrangian = LagrangianAdvantage(constraints)
+        loss = SMDPOLoss(make_feature_actor(policy), eta=eta, reduction="sum")
+        self.update = SMDPOPolicyUpdate(loss, policy_lr, inner_steps)
+
+    def __call__(
+        self, samples: TensorDict, weights: torch.Tensor, multiplier: torch.Tensor, dead: torch.Tensor
+    ) -> None:
+        with torch.no_grad():
+            q = gather_features(weights, samples["tile_indices"])  # [B, M, A, 1+K]
+            mix = TensorDict(
+                advantage=q[..., 0], cost_advantage=q[..., 1:], lagrange_multiplier=multiplier,
+                batch_size=multiplier.shape[:1],
+            )  # fmt: skip
+            q_l = self.lagrangian(mix).get("lagrangian_advantage")  # Q_L [B, M, A]
+            log_probs = torch.log_softmax(self.policy(samples["tile_indices"]), -1)
+            advantage = q_l - (log_probs.exp() * q_l).sum(-1, keepdim=True)
+            a = samples["action"].unsqueeze(-1)
+            mask = samples["mask"].to(torch.float64)
+            batch = TensorDict(
+                tile_indices=samples["tile_indices"],
+                action=samples["action"],
+                advantage=advantage.gather(-1, a).squeeze(-1),
+                action_log_prob=log_probs.gather(-1, a).squeeze(-1),
+                sample_weight=mask / mask.sum(-1, keepdim=True).clamp_min(1.0),
+                batch_size=samples.shape,
+            )
+        self.update(batch)
+        with torch.no_grad():
+            self.policy.weights[dead] = 0.0  # an isolated problem keeps the uniform policy
+
+
+def linear(
+    seeds: Sequence[int],
+    coder: TileCoder,
+    constraints: ConstraintSet,
+    gamma: float,
+    max_multiplier: float,
+    *,
+    policy_lr,
+    lambda_lr,
+    eta,
+    inner_steps: int,
+    init_std: float,
+) -> LinearParts:
+    """``θ₀ ~ N(0, init_std²)`` per seed (the reference code: 1), :class:`LinearSMDPOStep`, projected GD on λ."""
+    policy = LinearSoftmaxPolicy.normal(seeds, coder.n_features, init_std)
+    step = LinearSMDPOStep(policy, constraints, eta, policy_lr, inner_steps)
+    return LinearParts(policy, step, ProjectedGradientDescent(lambda_lr))
+
+
+ALGORITHM = Algorithm("smdpo", tabular, linear, ("policy_lr", "lambda_lr", "eta"), ("inner_steps", "state_weighting"))
