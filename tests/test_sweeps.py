@@ -98,7 +98,7 @@ def test_report_at_small_scale(tmp_path):
     # per algorithm: its selection row in each setting, then its rows per γ (3), per n (2) and CartPole's (1)
     assert report.count("| smdpo |") == 3 + 6 and report.count("| cbp |") == 3 + 6
     claims = report.split("## The paper's result claims")[1]
-    assert claims.count("reproduced |") == 10  # every claim of the paper's §5 has a row and a verdict
+    assert claims.count("reproduced") == 10  # every claim of the paper's §5 has a row and a verdict
     for figure in (
         "figure1_gamma_0.9_0.8.png",
         "figure1_gamma_0.8_0.7.png",

@@ -104,6 +104,22 @@ def results_table(
     return "\n".join(lines) + "\n"
 
 
+def final_rows(table: Table, setting: str, metrics: Sequence[str], facet: str | None = None, window: int = 1) -> Table:
+    """One tidy row per (algorithm, ``facet`` value, seed) with its final ``metrics`` (``results.csv``)."""
+    columns: dict[str, list] = {"setting": [], "algorithm": [], "facet": [], "value": [], "seed": []}
+    columns.update({m: [] for m in metrics})
+    for algorithm, value, rows in _groups(table, facet):
+        seeds = np.unique(rows["seed"])
+        finals = {m: final_per_seed(rows, m, window) for m in metrics}
+        for i, seed in enumerate(seeds):
+            for name, v in (("setting", setting), ("algorithm", algorithm), ("facet", facet or ""),
+                            ("value", "" if value is None else value), ("seed", int(seed))):  # fmt: skip
+                columns[name].append(v)
+            for m in metrics:
+                columns[m].append(float(finals[m][i]))
+    return Table(columns)
+
+
 @dataclass(frozen=True)
 class Claim:
     """One claim of the paper's experiments section, our evidence, and whether it is reproduced."""

@@ -18,7 +18,7 @@ import torch
 from joblib import Parallel, delayed
 from tqdm.auto import tqdm
 
-from torchrl_cmdp.analysis.claims import claims_table, paper_claims, results_table
+from torchrl_cmdp.analysis.claims import claims_table, final_rows, paper_claims, results_table
 from torchrl_cmdp.analysis.figures import cartpole_figure, gridworld_figure, hyperparameter_columns
 from torchrl_cmdp.analysis.selection import (
     CARTPOLE_RULE,
@@ -189,8 +189,7 @@ def _fallback_note(fallback: list[str]) -> list[str]:
 
 DEVIATIONS = {
     "model_based": "Where ours differ from the paper: the reference code's loops are reproduced to 1e-10 (tests), "
-    "but the LP optimum is HiGHS's exact value where the reference code rounded π* and J*, and the paper's "
-    "Figure 1 is captioned γ = 0.9 / 0.8 while its curves match runs at γ = 0.8 / 0.7 (docs/reference.md §6).",
+    "but OG uses HiGHS's exact LP optimum where the reference code rounded π* and J* (docs/reference.md §2).",
     "model_free": "Where ours differ from the paper: the TD samples are seeded per seed (the reference code's are "
     "not), so runs match it in distribution, not draw for draw; the updates are applied in blocks of 2|S||A| "
     "(`estimator.block_size=1` is the reference loop; same mean within 0.05 sd, spread within 2%).",
@@ -298,9 +297,16 @@ def build_report(
     cartpole_figure([cartpole], out_dir / "figure3.png")
     sections += ["![Figure 3](figure3.png)", "", DEVIATIONS["cartpole"], ""]
 
-    # ----------------------------------------------------------------- the paper's claims (§5)
+    # ----------------------------------------------------------------- the paper's claims (§5), the tidy finals
     claims = paper_claims(model_based, model_free, cartpole, ablation, cp_window)
     sections += ["## The paper's result claims", "", claims_table(claims)]
+    finals = [
+        final_rows(model_based, "model_based", ["og", "cv"], "gamma", gw_window),
+        final_rows(model_free, "model_free", ["og", "cv"], "n_samples", gw_window),
+        final_rows(cartpole, "cartpole", ["return", "cv_0", "cv_1"], None, cp_window),
+    ]
+    Table.concat(finals).write_csv(out_dir / "results.csv")
+    sections += ["The final values per seed behind the tables: `results.csv`.", ""]
     path = out_dir / "report.md"
     text = "\n".join(sections)
     atomic_write(path, lambda f: f.write(text))

@@ -1,6 +1,6 @@
 """Constrained environments: batched TorchRL ``EnvBase``s with a ``cost`` entry beside the reward."""
 
 from torchrl_cmdp.envs.gridworld import GridWorldCMDP, gridworld_model, paired_threshold
-from torchrl_cmdp.envs.tabular import TabularCMDP, TabularCMDPEnv
+from torchrl_cmdp.envs.tabular import TabularCMDP, TabularCMDPEnv, TabularMDPEnv
 
-__all__ = ["GridWorldCMDP", "TabularCMDP", "TabularCMDPEnv", "gridworld_model", "paired_threshold"]
+__all__ = ["GridWorldCMDP", "TabularCMDP", "TabularCMDPEnv", "TabularMDPEnv", "gridworld_model", "paired_threshold"]

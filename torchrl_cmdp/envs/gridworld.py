@@ -115,7 +115,7 @@ class GridWorldCMDP(TabularCMDPEnv):
 
     @property
     def gamma(self) -> float:
-        return self._gamma
+        return self.base_env.gamma
 
     @gamma.setter
     def gamma(self, value: float) -> None:

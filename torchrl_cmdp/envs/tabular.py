@@ -1,4 +1,5 @@
-"""Tabular CMDPs: the model container and a batched TorchRL environment that samples from it."""
+"""Tabular CMDPs: the model container, a batched TorchRL environment that samples its MDP, and the constrained
+environment: that env with the constraint transform adding ``cost`` (the design of every constrained env here)."""
 
 from __future__ import annotations
 
@@ -7,9 +8,10 @@ from dataclasses import dataclass, replace
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase
+from torchrl.envs import EnvBase, TransformedEnv
 
 from torchrl_cmdp.constraints import ConstraintSet
+from torchrl_cmdp.transforms.constraints import tabular_constraints
 
 
 def check_discount(gamma: float, name: str = "gamma") -> float:
@@ -76,12 +78,12 @@ class TabularCMDP:
         return replace(self, **changes)
 
 
-class TabularCMDPEnv(EnvBase):
-    """A batched TorchRL environment that samples a :class:`TabularCMDP`.
+class TabularMDPEnv(EnvBase):
+    """A batched TorchRL environment that samples the MDP of a :class:`TabularCMDP` (no constraint signal: the
+    :class:`TabularCMDPEnv` adds it by a transform).
 
-    Each step reads the state ``s`` and the action ``a``, writes ``reward = r(s, a)`` (shape ``[*B, 1]``)
-    and ``cost = c(s, a, ·)`` (shape ``[*B, K]``, in the sense the constraints declare) and draws
-    ``s' ~ P(·|s, a)``; resets draw ``s ~ ρ``. The CMDP is infinite-horizon: ``done`` only fires when
+    Each step reads the state ``s`` and the action ``a``, writes ``reward = r(s, a)`` (shape ``[*B, 1]``) and
+    draws ``s' ~ P(·|s, a)``; resets draw ``s ~ ρ``. The CMDP is infinite-horizon: ``done`` only fires when
     ``max_episode_steps`` is set (as a truncation). The model tensors are buffers (``env.P``, ``env.r``,
     ``env.c``, ``env.rho``) and :attr:`model` returns them as a :class:`TabularCMDP`.
     """
@@ -153,7 +155,6 @@ class TabularCMDPEnv(EnvBase):
         self.action_spec = Categorical(self.n_actions, shape=bs, device=self.device)
         self.reward_spec = Composite(
             reward=Unbounded(shape=(*bs, 1), dtype=self.output_dtype, device=self.device),
-            cost=Unbounded(shape=(*bs, self.n_constraints), dtype=self.output_dtype, device=self.device),
             shape=bs,
             device=self.device,
         )
@@ -214,10 +215,53 @@ class TabularCMDPEnv(EnvBase):
             observation=next_state.clone(),
             step_count=self._step_count.clone(),
             reward=self.r[state, action].unsqueeze(-1).to(self.output_dtype),
-            cost=self.c[state, action].to(self.output_dtype),
             done=terminated | truncated,
             terminated=terminated,
             truncated=truncated,
             batch_size=self.batch_size,
             device=self.device,
         )
+
+
+class TabularCMDPEnv(TransformedEnv):
+    """A batched constrained environment of a :class:`TabularCMDP`: :class:`TabularMDPEnv` with the constraint
+    transform (:func:`~torchrl_cmdp.transforms.constraints.tabular_constraints`) writing ``cost = c(s, a, ·)``
+    (shape ``[*B, K]``, in the sense the constraints declare, in the reward spec).
+
+    The base env's model is reachable as on it (``env.P``, ``env.r``, ``env.c``, ``env.rho``, :attr:`model`,
+    ``env.n_states``, …); :attr:`constraints` is the transform's declaration. Arguments as :class:`TabularMDPEnv`.
+    """
+
+    def __init__(
+        self,
+        model: TabularCMDP,
+        *,
+        batch_size: torch.Size | tuple[int, ...] = (),
+        max_episode_steps: int | None = None,
+        dtype: torch.dtype = torch.float32,
+        seed: int | None = None,
+        device: torch.device | str | None = None,
+    ) -> None:
+        base = TabularMDPEnv(
+            model, batch_size=batch_size, max_episode_steps=max_episode_steps, dtype=dtype, seed=seed, device=device
+        )
+        super().__init__(base, tabular_constraints(model.cost, model.constraints, dtype=dtype))
+
+    @property
+    def constraints(self) -> ConstraintSet:
+        return self.transform.constraints
+
+    def _set_model(self, model: TabularCMDP) -> None:
+        """Replace the CMDP (same numbers of states, actions and constraints), the cost transform's tables and
+        declarations with it."""
+        if model.cost.shape != self.base_env.c.shape:
+            raise ValueError(
+                f"the new model's cost has shape {tuple(model.cost.shape)}, the env's {tuple(self.c.shape)}."
+            )
+        self.base_env._set_model(model)
+        for signal, table, constraint in zip(
+            self.transform.signals, model.cost.unbind(-1), model.constraints, strict=True
+        ):
+            signal.table = table.to(torch.float64)
+            signal.constraint = constraint
+        self.transform.constraints = model.constraints

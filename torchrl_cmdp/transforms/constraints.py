@@ -5,9 +5,10 @@ The entry sits in the reward spec, beside ``reward`` (docs/conventions.md §cost
 needs no reset placeholder, and ``RewardSum()`` turns it into an ``episode_cost``. Put transforms that read
 ``parent.reward_key`` (a single key) before this one.
 
-A signal declares the keys it reads (``in_keys``); each is taken from the step's ``"next"`` data when there
-(the next observation, an ``info`` entry such as ``x_velocity``) and otherwise from the root (the ``action``), so
-a signal may be any ``c(s, a, s')``.
+A signal declares the keys it reads: ``in_keys`` are taken from the step's ``"next"`` data when there (the next
+observation, an ``info`` entry such as ``x_velocity``) and otherwise from the root (the ``action``);
+``root_keys`` always from the root, the state the action was taken in. So a signal may be any ``c(s, a, s')``:
+:class:`TabularCost` is the ``c(s, a)`` of a tabular CMDP.
 """
 
 from __future__ import annotations
@@ -26,10 +27,12 @@ from torchrl_cmdp.constraints import Constraint, ConstraintSet, Sense
 
 
 class ConstraintSignal(nn.Module):
-    """One constraint: a per-step signal of its ``in_keys`` (``[..., D] -> [...]``) and its declaration."""
+    """One constraint: a per-step signal of its ``in_keys`` then ``root_keys`` (``[..., D] -> [...]``) and its
+    declaration."""
 
     constraint: Constraint
     in_keys: tuple[NestedKey, ...] = ("observation",)
+    root_keys: tuple[NestedKey, ...] = ()
 
     def forward(self, *values: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError
@@ -108,7 +111,7 @@ class ConstraintTransform(Transform):
     ) -> None:
         if not signals:
             raise ValueError("ConstraintTransform needs at least one constraint signal.")
-        in_keys = list(dict.fromkeys(k for s in signals for k in s.in_keys))
+        in_keys = list(dict.fromkeys(k for s in signals for k in (*s.in_keys, *s.root_keys)))
         super().__init__(in_keys=in_keys, out_keys=[out_key])
         self.signals = nn.ModuleList(signals)
         self.constraints = ConstraintSet(s.constraint for s in signals)
@@ -120,7 +123,7 @@ class ConstraintTransform(Transform):
         for signal in self.signals:
             values = [next_tensordict.get(k, None) for k in signal.in_keys]
             values = [tensordict.get(k) if v is None else v for k, v in zip(signal.in_keys, values, strict=True)]
-            columns.append(signal(*values))
+            columns.append(signal(*values, *(tensordict.get(k) for k in signal.root_keys)))
         return torch.stack(columns, -1).to(self.dtype)
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
@@ -174,6 +177,35 @@ class ControlEffort(ConstraintSignal):
 
     def forward(self, action: torch.Tensor) -> torch.Tensor:
         return action.to(torch.float64).pow(2).sum(-1) > self.threshold
+
+
+class TabularCost(ConstraintSignal):
+    """``c(s, a)`` of a tabular CMDP: ``table[s, a]`` at the state ``s`` the action ``a`` was taken in."""
+
+    in_keys = ()
+    root_keys = ("observation", "action")
+
+    def __init__(self, table: torch.Tensor, constraint: Constraint) -> None:
+        super().__init__()
+        if table.ndim != 2:
+            raise ValueError(f"a tabular cost needs a table [S, A], got shape {tuple(table.shape)}.")
+        self.register_buffer("table", table.to(torch.float64))
+        self.constraint = constraint
+
+    def forward(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.table[observation.long(), action.long().reshape(observation.shape)]
+
+
+def tabular_constraints(
+    cost: torch.Tensor, constraints: ConstraintSet, dtype: torch.dtype = torch.float32
+) -> ConstraintTransform:
+    """The ``cost[S, A, K]`` of a tabular CMDP as a :class:`ConstraintTransform`, one :class:`TabularCost` per
+    declared constraint (docs/reference.md §2)."""
+    if cost.ndim != 3 or cost.shape[-1] != len(constraints):
+        raise ValueError(
+            f"cost must have shape [S, A, {len(constraints)}] (one slice per constraint), got {tuple(cost.shape)}."
+        )
+    return ConstraintTransform([TabularCost(cost[..., k], c) for k, c in enumerate(constraints)], dtype=dtype)
 
 
 #: The reference code's CartPole constraints by name: utility thresholds b (docs/reference.md §4) and, for the
