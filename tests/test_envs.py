@@ -94,3 +94,20 @@ def test_unpaired_gamma_needs_a_threshold():
     with pytest.raises(ValueError, match="no paired threshold"):
         gridworld_model(0.95)
     assert gridworld_model(0.95, threshold=1.0).constraints[0].threshold == 1.0
+
+
+def test_the_cost_is_added_by_a_transform_reading_the_state_the_action_was_taken_in():
+    from torchrl_cmdp.transforms.constraints import TabularCost
+
+    env = GridWorldCMDP(batch_size=(4,), seed=0)
+    assert "cost" not in env.base_env.full_reward_spec.keys() and "cost" in env.full_reward_spec.keys()
+    assert [type(s) for s in env.transform.signals] == [TabularCost]
+    td = env.reset()
+    td["action"] = torch.tensor([0, 1, 2, 3])
+    td["observation"] = torch.tensor([3, 1, 12, 3])  # (s, a) pairs whose c is known: c[3] = 1, c[1] = 0.1
+    env.base_env._state = td["observation"].clone()
+    out = env.step(td)
+    assert out["next", "cost"].squeeze(-1).tolist() == pytest.approx([1.0, 0.1, 0.0, 1.0])
+    # offline relabelling of stored transitions reads the same root keys (s', here 13/21, would give 0)
+    out["next", "cost"] = torch.zeros(4, 1)
+    assert env.transform(out)["next", "cost"].squeeze(-1).tolist() == pytest.approx([1.0, 0.1, 0.0, 1.0])
