@@ -1,7 +1,9 @@
-"""Which `threads=` default is fastest per recipe on this machine, alone and beside a busy core (issue #15).
+"""Which `threads=` (torch's intra-op threads) default is fastest per recipe on this machine, alone and beside a
+busy core (issue #15); for the model-free gridworld also `workers=` (the TD estimator's threads, torch at one).
 
-    python benchmarks/bench_threads.py                 # every recipe's main job (shortened), threads 1 and 2
+    python benchmarks/bench_threads.py                 # every recipe's main job (shortened), 1 and 2 threads
     python benchmarks/bench_threads.py --repeats 3     # median of 3 launches per cell
+    python benchmarks/bench_threads.py --only model-free
 
 Each cell is the wall time of one launch of the recipe as a user runs it (imports included), with its defaults
 except a shorter horizon. "Loaded" runs the same launch while another process keeps one core busy (a second
@@ -20,20 +22,26 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: recipe → overrides that shorten its main job (everything else is the recipe's default)
+#: job → (recipe, overrides that shorten its main job, the setting varied); the rest is the recipe's default
 JOBS = {
-    "gridworld (model-based, T = 1500)": ("gridworld", []),
-    "gridworld (model-free, n = 3000, T = 150)": ("gridworld", ["estimator=td", "iterations=150"]),
-    "cartpole (sMDPO, T = 10)": ("cartpole", ["iterations=10"]),
-    "cartpole (GDA, T = 10)": ("cartpole", ["algorithm=gda", "iterations=10"]),
-    "safe_control (sMDPO, 8 iterations)": ("safe_control", ["iterations=8"]),
+    "gridworld (model-based, T = 1500)": ("gridworld", [], "threads"),
+    "gridworld (model-free, n = 3000, T = 150)": ("gridworld", ["estimator=td", "iterations=150"], "threads"),
+    "gridworld (model-free, n = 3000, T = 150), threads=1": (
+        "gridworld",
+        ["estimator=td", "iterations=150", "threads=1"],
+        "workers",
+    ),
+    "cartpole (sMDPO, T = 10)": ("cartpole", ["iterations=10"], "threads"),
+    "cartpole (GDA, T = 10)": ("cartpole", ["algorithm=gda", "iterations=10"], "threads"),
+    "safe_control (sMDPO, 8 iterations)": ("safe_control", ["iterations=8"], "threads"),
 }
 BUSY = "while True:\n    pass\n"
 
 
-def launch(recipe: str, overrides: list[str], threads: int) -> float:
+def launch(recipe: str, overrides: list[str], setting: str, value: int) -> float:
+    fixed = ["workers=1"] if recipe == "gridworld" and setting == "threads" else []  # one knob at a time
     with tempfile.TemporaryDirectory() as tmp:
-        command = [sys.executable, str(ROOT / "recipes" / f"{recipe}.py"), *overrides, f"threads={threads}",
+        command = [sys.executable, str(ROOT / "recipes" / f"{recipe}.py"), *overrides, *fixed, f"{setting}={value}",
                    "progress=false", "figure=false", "checkpoint_every=0", f"hydra.run.dir={tmp}/run"]  # fmt: skip
         start = time.perf_counter()
         proc = subprocess.run(command, cwd=tmp, capture_output=True, text=True)
@@ -46,16 +54,19 @@ def launch(recipe: str, overrides: list[str], threads: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeats", type=int, default=1)
-    parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    parser.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="the values tried")
+    parser.add_argument("--only", default="", help="only the jobs whose name contains this")
     args = parser.parse_args()
-    print("| job | load | " + " | ".join(f"threads={t}" for t in args.threads) + " | fastest |")
-    print("|---|---|" + "---|" * (len(args.threads) + 1))
-    for name, (recipe, overrides) in JOBS.items():
+    print("| job | setting | load | " + " | ".join(map(str, args.threads)) + " | fastest |")
+    print("|---|---|---|" + "---|" * (len(args.threads) + 1))
+    for name, (recipe, overrides, setting) in JOBS.items():
+        if args.only not in name:
+            continue
         for loaded in (False, True):
             busy = subprocess.Popen([sys.executable, "-c", BUSY]) if loaded else None
             try:
                 times = {
-                    t: statistics.median(launch(recipe, overrides, t) for _ in range(args.repeats))
+                    t: statistics.median(launch(recipe, overrides, setting, t) for _ in range(args.repeats))
                     for t in args.threads
                 }
             finally:
@@ -64,7 +75,8 @@ def main() -> None:
                     busy.wait()
             fastest = min(times, key=times.get)
             cells = " | ".join(f"{times[t]:.1f} s" for t in args.threads)
-            print(f"| {name} | {'one core busy' if loaded else 'alone'} | {cells} | {fastest} |", flush=True)
+            load = "one core busy" if loaded else "alone"
+            print(f"| {name} | {setting} | {load} | {cells} | {fastest} |", flush=True)
 
 
 if __name__ == "__main__":

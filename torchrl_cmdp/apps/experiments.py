@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import os
 import sys
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -182,6 +183,8 @@ def gridworld_experiment(cfg: Mapping[str, Any], output_dir: str | Path) -> Swee
         estimator_cfg = dict(cfg.get("estimator") or {"name": "exact"})
         if estimator_cfg.get("name") == "td":
             estimator_cfg["n_samples"] = check_count(cfg.get("n_samples", EstimatorConfig.n_samples), "n_samples")
+            workers = cfg.get("workers")
+            estimator_cfg["workers"] = check_count(workers, "workers") if workers is not None else os.cpu_count()
         estimator = EstimatorConfig(**estimator_cfg)
         max_multiplier = cfg.get("max_multiplier")
         sweep_kwargs = dict(

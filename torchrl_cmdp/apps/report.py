@@ -46,11 +46,12 @@ class PlannedRun:
     cfg: dict[str, Any]
     cost: float  # relative expected wall time: the longest runs start first
 
-    def execute(self, threads: int) -> str | None:
-        """Run (or resume) it with ``threads`` torch threads; the error as one line if it fails."""
+    def execute(self, threads: int, workers: int | None = None) -> str | None:
+        """Run (or resume) it with ``threads`` torch threads and ``workers`` TD threads (``None``: one per core);
+        the error as one line if it fails."""
         torch.set_num_threads(threads)
         try:
-            EXPERIMENTS[self.experiment](self.cfg, self.directory)
+            EXPERIMENTS[self.experiment]({**self.cfg, "workers": workers}, self.directory)
         except Exception as err:  # a failed run must not stop the others (docs/conventions.md §sweeps)
             log.exception("%s failed", self.directory)
             return f"{self.directory}: {type(err).__name__}: {err}"
@@ -129,20 +130,21 @@ def run_pending(runs: Sequence[PlannedRun], jobs: int, threads: int, progress: b
     """Run every run that is not complete in the store, ``jobs`` at a time in worker processes (joblib's loky
     backend, as Hydra's joblib launcher), longest first; returns how many ran.
 
-    Each worker uses one torch thread when ``jobs > 1`` (docs/conventions.md §threads), ``threads`` otherwise.
+    Each job uses one torch thread and one TD thread when ``jobs > 1`` (docs/conventions.md §threads),
+    ``threads`` torch threads and a TD thread per core otherwise.
     A failing run is logged and named at the end (:class:`ReportRunsFailed`); the others complete.
     """
     pending = sorted((r for r in runs if not RunStore(r.directory).is_complete(r.cfg)), key=lambda r: -r.cost)
     if not pending:
         return 0
     jobs = max(1, min(jobs, len(pending)))
-    per_job = 1 if jobs > 1 else threads
+    per_job, workers = (1, 1) if jobs > 1 else (threads, None)
     log.info("running %d of %d report runs, %d at a time", len(pending), len(runs), jobs)
     if jobs == 1:
-        results = (run.execute(per_job) for run in pending)
+        results = (run.execute(per_job, workers) for run in pending)
     else:
         parallel = Parallel(n_jobs=jobs, backend="loky", return_as="generator_unordered")
-        results = parallel(delayed(run.execute)(per_job) for run in pending)
+        results = parallel(delayed(run.execute)(per_job, workers) for run in pending)
     errors = [e for e in tqdm(results, total=len(pending), desc="report runs", disable=not progress) if e]
     if errors:
         raise ReportRunsFailed(f"{len(errors)} of {len(pending)} report runs failed:\n" + "\n".join(errors))

@@ -7,11 +7,12 @@ from dataclasses import dataclass, replace
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase, TransformedEnv
+from torchrl.data import Categorical, Composite, Unbounded
+from torchrl.envs import Compose, EnvBase, StepCounter, TransformedEnv
 
 from torchrl_cmdp.constraints import ConstraintSet
 from torchrl_cmdp.transforms.constraints import tabular_constraints
+from torchrl_cmdp.utils import check_count
 
 
 def check_discount(gamma: float, name: str = "gamma") -> float:
@@ -83,9 +84,9 @@ class TabularMDPEnv(EnvBase):
     :class:`TabularCMDPEnv` adds it by a transform).
 
     Each step reads the state ``s`` and the action ``a``, writes ``reward = r(s, a)`` (shape ``[*B, 1]``) and
-    draws ``s' ~ P(·|s, a)``; resets draw ``s ~ ρ``. The CMDP is infinite-horizon: ``done`` only fires when
-    ``max_episode_steps`` is set (as a truncation). The model tensors are buffers (``env.P``, ``env.r``,
-    ``env.c``, ``env.rho``) and :attr:`model` returns them as a :class:`TabularCMDP`.
+    draws ``s' ~ P(·|s, a)``; resets draw ``s ~ ρ``. The CMDP is infinite-horizon: ``done`` never fires here
+    (:class:`TabularCMDPEnv` adds a step counter and an optional time limit). The model tensors are buffers
+    (``env.P``, ``env.r``, ``env.c``, ``env.rho``) and :attr:`model` returns them as a :class:`TabularCMDP`.
     """
 
     def __init__(
@@ -93,19 +94,14 @@ class TabularMDPEnv(EnvBase):
         model: TabularCMDP,
         *,
         batch_size: torch.Size | tuple[int, ...] = (),
-        max_episode_steps: int | None = None,
         dtype: torch.dtype = torch.float32,
         seed: int | None = None,
         device: torch.device | str | None = None,
     ) -> None:
         super().__init__(device=device, batch_size=batch_size)
-        if max_episode_steps is not None and max_episode_steps <= 0:
-            raise ValueError(f"max_episode_steps must be a positive integer or None, got {max_episode_steps}.")
-        self.max_episode_steps = max_episode_steps
         self.output_dtype = dtype
         self._set_model(model)
         self._state = torch.zeros(self.batch_size, dtype=torch.long, device=self.device)
-        self._step_count = torch.zeros((*self.batch_size, 1), dtype=torch.long, device=self.device)
         self.set_seed(seed)
 
     # ----------------------------------------------------------------------------------------- model
@@ -148,7 +144,6 @@ class TabularMDPEnv(EnvBase):
             self.set_spec_lock_(False)
         self.observation_spec = Composite(
             observation=Categorical(self.n_states, shape=bs, device=self.device),
-            step_count=Bounded(0, torch.iinfo(torch.int64).max, shape=(*bs, 1), dtype=torch.int64, device=self.device),
             shape=bs,
             device=self.device,
         )
@@ -184,17 +179,13 @@ class TabularMDPEnv(EnvBase):
     def _reset(self, tensordict: TensorDictBase | None, **kwargs) -> TensorDictBase:
         bs = self.batch_size
         start = self._sample(self.rho.expand(*bs, self.n_states))
-        zeros = torch.zeros_like(self._step_count)
         if tensordict is not None and "_reset" in tensordict.keys():
-            mask = tensordict.get("_reset").reshape(bs)
-            self._state = torch.where(mask, start, self._state)
-            self._step_count = torch.where(mask.unsqueeze(-1), zeros, self._step_count)
+            self._state = torch.where(tensordict.get("_reset").reshape(bs), start, self._state)
         else:
-            self._state, self._step_count = start, zeros
+            self._state = start
         done = torch.zeros((*bs, 1), dtype=torch.bool, device=self.device)
         return TensorDict(
             observation=self._state.clone(),
-            step_count=self._step_count.clone(),
             done=done,
             terminated=done.clone(),
             truncated=done.clone(),
@@ -205,31 +196,28 @@ class TabularMDPEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         state, action = self._state, tensordict.get("action").reshape(self.batch_size).long()
         next_state = self._sample(self.P[state, action])
-        self._state, self._step_count = next_state, self._step_count + 1
-        terminated = torch.zeros_like(self._step_count, dtype=torch.bool)
-        if self.max_episode_steps is None:
-            truncated = terminated.clone()
-        else:
-            truncated = self._step_count >= self.max_episode_steps
+        self._state = next_state
+        never = torch.zeros((*self.batch_size, 1), dtype=torch.bool, device=self.device)
         return TensorDict(
             observation=next_state.clone(),
-            step_count=self._step_count.clone(),
             reward=self.r[state, action].unsqueeze(-1).to(self.output_dtype),
-            done=terminated | truncated,
-            terminated=terminated,
-            truncated=truncated,
+            done=never,
+            terminated=never.clone(),
+            truncated=never.clone(),
             batch_size=self.batch_size,
             device=self.device,
         )
 
 
 class TabularCMDPEnv(TransformedEnv):
-    """A batched constrained environment of a :class:`TabularCMDP`: :class:`TabularMDPEnv` with the constraint
+    """A batched constrained environment of a :class:`TabularCMDP`: :class:`TabularMDPEnv` with TorchRL's
+    ``StepCounter`` (``step_count``; ``truncated`` after ``max_episode_steps`` when set) and the constraint
     transform (:func:`~torchrl_cmdp.transforms.constraints.tabular_constraints`) writing ``cost = c(s, a, ·)``
     (shape ``[*B, K]``, in the sense the constraints declare, in the reward spec).
 
     The base env's model is reachable as on it (``env.P``, ``env.r``, ``env.c``, ``env.rho``, :attr:`model`,
-    ``env.n_states``, …); :attr:`constraints` is the transform's declaration. Arguments as :class:`TabularMDPEnv`.
+    ``env.n_states``, …); :attr:`constraints` is the cost transform's declaration. Other arguments as
+    :class:`TabularMDPEnv`.
     """
 
     def __init__(
@@ -242,14 +230,15 @@ class TabularCMDPEnv(TransformedEnv):
         seed: int | None = None,
         device: torch.device | str | None = None,
     ) -> None:
-        base = TabularMDPEnv(
-            model, batch_size=batch_size, max_episode_steps=max_episode_steps, dtype=dtype, seed=seed, device=device
-        )
-        super().__init__(base, tabular_constraints(model.cost, model.constraints, dtype=dtype))
+        if max_episode_steps is not None:
+            max_episode_steps = check_count(max_episode_steps, "max_episode_steps")
+        base = TabularMDPEnv(model, batch_size=batch_size, dtype=dtype, seed=seed, device=device)
+        cost = tabular_constraints(model.cost, model.constraints, dtype=dtype)
+        super().__init__(base, Compose(StepCounter(max_steps=max_episode_steps), cost))
 
     @property
     def constraints(self) -> ConstraintSet:
-        return self.transform.constraints
+        return self.transform[-1].constraints
 
     def _set_model(self, model: TabularCMDP) -> None:
         """Replace the CMDP (same numbers of states, actions and constraints), the cost transform's tables and
@@ -259,9 +248,8 @@ class TabularCMDPEnv(TransformedEnv):
                 f"the new model's cost has shape {tuple(model.cost.shape)}, the env's {tuple(self.c.shape)}."
             )
         self.base_env._set_model(model)
-        for signal, table, constraint in zip(
-            self.transform.signals, model.cost.unbind(-1), model.constraints, strict=True
-        ):
+        cost = self.transform[-1]
+        for signal, table, constraint in zip(cost.signals, model.cost.unbind(-1), model.constraints, strict=True):
             signal.table = table.to(torch.float64)
             signal.constraint = constraint
-        self.transform.constraints = model.constraints
+        cost.constraints = model.constraints

@@ -28,6 +28,7 @@ class EstimatorConfig:
         step_size: the TD step ``α`` in (0, 1] (the reference code: 0.01).
         block_size: TD updates applied together per batch entry (``None``: ``2|S||A|``).
         chunk_size: transitions per batch entry drawn at once (bounds memory).
+        workers: threads the TD estimator splits the batch entries among (``None``: torch's thread count).
         sampler: ``"generative"`` (uniform ``(s, a)``, the reference code) or ``"collector"`` (on-policy, TorchRL
         collector).
     """
@@ -38,13 +39,15 @@ class EstimatorConfig:
     block_size: int | None = None
     chunk_size: int = 50_000
     sampler: str = "generative"
+    workers: int | None = None
 
     def __post_init__(self) -> None:
         if self.name not in ESTIMATORS:
             raise ValueError(f"unknown estimator {self.name!r}; choose one of {list(ESTIMATORS)}.")
         if self.sampler not in SAMPLERS:
             raise ValueError(f"unknown sampler {self.sampler!r}; choose one of {list(SAMPLERS)}.")
-        for name in ("n_samples", "chunk_size") + (("block_size",) if self.block_size is not None else ()):
+        optional = tuple(n for n in ("block_size", "workers") if getattr(self, n) is not None)
+        for name in ("n_samples", "chunk_size", *optional):
             check_count(getattr(self, name), name)
         as_hyperparameter(self.step_size, "step_size (TD alpha)", high=1.0, high_inclusive=True)
 
@@ -66,4 +69,6 @@ class EstimatorConfig:
             torch.manual_seed(int(seeds[0]))  # the actor samples actions with torch's global generator
             env = TabularCMDPEnv(model, batch_size=(len(seeds),), dtype=torch.float64, seed=int(seeds[0]))
             sampler = CollectorSampler(env, policy)
-        return TDEstimator(model, sampler, self.n_samples, self.step_size, self.block_size, self.chunk_size)
+        return TDEstimator(
+            model, sampler, self.n_samples, self.step_size, self.block_size, self.chunk_size, self.workers
+        )

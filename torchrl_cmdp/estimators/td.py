@@ -47,7 +47,7 @@ class TDEstimator(TabularEstimator):
 
     **Speed.** The updates run in the compiled loops of :mod:`~torchrl_cmdp.estimators.kernels`; with the
     :class:`GenerativeSampler` its draws are decoded inside the same pass (the transitions are never
-    materialised) and the batch entries are split among ``torch.get_num_threads()`` threads. An entry's updates
+    materialised) and the batch entries are split among ``workers`` threads. An entry's updates
     are sequential whatever the thread count, so the numbers do not depend on it (docs/conventions.md,
     "Threads"). Any other :class:`TransitionSampler` goes through :meth:`TransitionSampler.sample` and the same
     update loop.
@@ -59,6 +59,8 @@ class TDEstimator(TabularEstimator):
         step_size: ``α`` in (0, 1].
         block_size: updates applied together per batch entry (≥ 1); ``None``: ``2·|S|·|A|``.
         chunk_size: transitions per batch entry drawn at a time (bounds memory).
+        workers: threads the batch entries are split among with the generative sampler (``None``:
+            ``torch.get_num_threads()``); the numbers do not depend on it.
     """
 
     @dataclass
@@ -81,8 +83,10 @@ class TDEstimator(TabularEstimator):
         step_size: float = 0.01,
         block_size: int | None = None,
         chunk_size: int = 50_000,
+        workers: int | None = None,
     ) -> None:
         super().__init__()
+        self.workers = None if workers is None else check_count(workers, "workers")
         if block_size is None:
             block_size = 2 * model.n_states * model.n_actions
         for name, value in (("n_samples", n_samples), ("block_size", block_size), ("chunk_size", chunk_size)):
@@ -118,9 +122,8 @@ class TDEstimator(TabularEstimator):
     def _generative_updates(self, q: np.ndarray, probs: torch.Tensor) -> None:
         """TD over the generative sampler's draws, decoded in the same compiled pass (never materialised).
 
-        The entries are independent (own stream, own rows of ``Q̂``), so they are split among
-        ``torch.get_num_threads()`` threads; each entry's updates stay sequential, so the numbers do not depend
-        on the thread count.
+        The entries are independent (own stream, own rows of ``Q̂``), so they are split among ``workers``
+        threads; each entry's updates stay sequential, so the numbers do not depend on the thread count.
         """
         S, A = self.model.n_states, self.model.n_actions
         sampler = self.sampler
@@ -135,7 +138,7 @@ class TDEstimator(TabularEstimator):
                 )
 
         B = probs.shape[0]
-        workers = max(1, min(B, torch.get_num_threads()))
+        workers = max(1, min(B, self.workers or torch.get_num_threads()))
         bounds = np.linspace(0, B, workers + 1).round().astype(int)
         groups = [range(lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
         if workers == 1:

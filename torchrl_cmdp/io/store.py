@@ -20,7 +20,7 @@ from torchrl_cmdp.io.files import atomic_write, sha256_of
 from torchrl_cmdp.io.tables import Table
 
 #: Configuration entries that do not change a run's results.
-VOLATILE_KEYS = ("progress", "threads", "figure", "resume", "checkpoint_every")
+VOLATILE_KEYS = ("progress", "threads", "workers", "figure", "resume", "checkpoint_every")
 
 
 class RunDirectoryConflict(ValueError):

@@ -19,7 +19,8 @@ multiplier_timing: current  # current: lambda_t (reference code) | next: lambda_
 max_multiplier: null      # null: 2U from the LP (docs/reference.md §2)
 grid: null                # {hyperparameter: [values]}: the grid x seeds run as one batched program
 log_every: 1              # keep every k-th iteration in metrics.csv (the last one always)
-threads: 1                # torch intra-op threads (docs/conventions.md §threads)
+threads: 1                # torch intra-op threads (docs/conventions.md §threads; benchmarks/bench_threads.py)
+workers: null             # estimator=td: threads the seeds are split among (null: one per core); same numbers
 initial_multiplier: 1.0   # lambda_0 (the reference code: 1); clipped to max_multiplier with a warning
 checkpoint_every: 100     # save the whole state every k iterations; a re-launch with resume=true continues it (0: never)
 progress: true
@@ -35,7 +36,7 @@ hydra:
   job:
     config:
       override_dirname:  # sweep sub-directories are named by the overrides that change results
-        exclude_keys: [progress, threads, resume, figure, checkpoint_every, hydra.launcher.n_jobs]
+        exclude_keys: [progress, threads, workers, resume, figure, checkpoint_every, hydra.launcher.n_jobs]
   run:
     dir: outputs/gridworld/${estimator.name}/${algorithm.name}/${now:%Y-%m-%d_%H-%M-%S_%f}
   sweep:
