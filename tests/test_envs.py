@@ -101,7 +101,7 @@ def test_the_cost_is_added_by_a_transform_reading_the_state_the_action_was_taken
 
     env = GridWorldCMDP(batch_size=(4,), seed=0)
     assert "cost" not in env.base_env.full_reward_spec.keys() and "cost" in env.full_reward_spec.keys()
-    assert [type(s) for s in env.transform.signals] == [TabularCost]
+    assert [type(s) for s in env.transform[-1].signals] == [TabularCost]
     td = env.reset()
     td["action"] = torch.tensor([0, 1, 2, 3])
     td["observation"] = torch.tensor([3, 1, 12, 3])  # (s, a) pairs whose c is known: c[3] = 1, c[1] = 0.1
@@ -110,4 +110,16 @@ def test_the_cost_is_added_by_a_transform_reading_the_state_the_action_was_taken
     assert out["next", "cost"].squeeze(-1).tolist() == pytest.approx([1.0, 0.1, 0.0, 1.0])
     # offline relabelling of stored transitions reads the same root keys (s', here 13/21, would give 0)
     out["next", "cost"] = torch.zeros(4, 1)
-    assert env.transform(out)["next", "cost"].squeeze(-1).tolist() == pytest.approx([1.0, 0.1, 0.0, 1.0])
+    assert env.transform[-1](out)["next", "cost"].squeeze(-1).tolist() == pytest.approx([1.0, 0.1, 0.0, 1.0])
+
+
+def test_a_time_limit_is_torchrls_step_counter():
+    from torchrl.envs import StepCounter
+
+    env = GridWorldCMDP(batch_size=(2,), seed=0, max_episode_steps=2)
+    assert isinstance(env.transform[0], StepCounter) and env.transform[0].max_steps == 2
+    td = env.rollout(3, break_when_any_done=False)
+    assert td["next", "step_count"].squeeze(-1).tolist() == [[1, 2, 1], [1, 2, 1]]  # reset after the limit
+    assert td["next", "truncated"].squeeze(-1).tolist() == [[False, True, False]] * 2
+    assert not td["next", "terminated"].any()
+    assert GridWorldCMDP(batch_size=(2,), seed=0).rollout(300)["next", "done"].sum() == 0  # infinite horizon

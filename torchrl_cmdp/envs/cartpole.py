@@ -9,7 +9,7 @@ from collections.abc import Sequence
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase
+from torchrl.envs import EnvBase, StepCounter, TransformedEnv
 
 from torchrl_cmdp.utils import check_count
 
@@ -18,13 +18,13 @@ GRAVITY, MASS_CART, MASS_POLE, HALF_LENGTH, FORCE, TAU = 9.8, 1.0, 0.1, 0.5, 10.
 X_LIMIT, THETA_LIMIT = 2.4, 12 * 2 * math.pi / 360
 
 
-class CartPoleCMDP(EnvBase):
-    """CartPole (explicit Euler, gymnasium ``CartPole-v1``'s equations) as a batched TorchRL environment.
+class CartPoleEnv(EnvBase):
+    """CartPole (explicit Euler, gymnasium ``CartPole-v1``'s equations) as a batched TorchRL environment, without a
+    time limit (:class:`CartPoleCMDP` adds TorchRL's ``StepCounter``).
 
     * ``observation = (x, ẋ, θ, θ̇)``, float64 by default (gymnasium's internal state precision);
     * ``action`` 0 pushes left, 1 right; ``reward = 1`` every step, as gymnasium;
-    * start state uniform in ``[−0.05, 0.05]⁴``; ``terminated`` when ``|x| > 2.4`` or ``|θ| > 12°``;
-      ``truncated`` after ``max_episode_steps`` (the reference code: 200).
+    * start state uniform in ``[−0.05, 0.05]⁴``; ``terminated`` when ``|x| > 2.4`` or ``|θ| > 12°``.
 
     Start states come from one generator (``seed``) or, with ``problem_seeds``, from one generator per leading
     batch row, so that a problem's episodes are the same in any batch (docs/conventions.md §seeds).
@@ -38,20 +38,17 @@ class CartPoleCMDP(EnvBase):
         self,
         *,
         batch_size: torch.Size | tuple[int, ...] = (),
-        max_episode_steps: int = 200,
         dtype: torch.dtype = torch.float64,
         seed: int | None = None,
         device: torch.device | str | None = None,
         problem_seeds: Sequence[int] | None = None,
     ) -> None:
         super().__init__(device=device, batch_size=batch_size)
-        self.max_episode_steps = check_count(max_episode_steps, "max_episode_steps")
         self.dtype = dtype
         bs = self.batch_size
         high = torch.tensor([4.8, torch.finfo(dtype).max, 0.42, torch.finfo(dtype).max], dtype=dtype)
         self.observation_spec = Composite(
             observation=Bounded(-high.expand(*bs, 4), high.expand(*bs, 4), shape=(*bs, 4), dtype=dtype),
-            step_count=Bounded(0, self.max_episode_steps, shape=(*bs, 1), dtype=torch.int64),
             shape=bs,
         )
         self.action_spec = Categorical(2, shape=bs)
@@ -61,7 +58,6 @@ class CartPoleCMDP(EnvBase):
             shape=bs,
         )
         self._state = torch.zeros(*bs, 4, dtype=dtype)
-        self._step_count = torch.zeros(*bs, 1, dtype=torch.long)
         self.set_seed(seed)
         self._problem_rngs: list[torch.Generator] | None = None
         if problem_seeds is not None:
@@ -102,16 +98,10 @@ class CartPoleCMDP(EnvBase):
                 if mask is None or mask[b].any():
                     uniform[b] = torch.rand(*bs[1:], 4, generator=g, dtype=self.dtype)
         start = uniform * 0.1 - 0.05
-        zeros = torch.zeros_like(self._step_count)
-        if partial:
-            self._state = torch.where(mask, start, self._state)
-            self._step_count = torch.where(mask, zeros, self._step_count)
-        else:
-            self._state, self._step_count = start, zeros
+        self._state = torch.where(mask, start, self._state) if partial else start
         done = torch.zeros(*bs, 1, dtype=torch.bool)
         return TensorDict(
             observation=self._state.clone(),
-            step_count=self._step_count.clone(),
             done=done,
             terminated=done.clone(),
             truncated=done.clone(),
@@ -120,19 +110,32 @@ class CartPoleCMDP(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         self._state = cartpole_dynamics(self._state, tensordict.get("action").reshape(self.batch_size))
-        self._step_count = self._step_count + 1
         x, theta = self._state[..., 0:1], self._state[..., 2:3]
         terminated = (x < -X_LIMIT) | (x > X_LIMIT) | (theta < -THETA_LIMIT) | (theta > THETA_LIMIT)
-        truncated = (self._step_count >= self.max_episode_steps) & ~terminated
         return TensorDict(
             observation=self._state.clone(),
-            step_count=self._step_count.clone(),
             reward=torch.ones(*self.batch_size, 1, dtype=self.dtype),
-            done=terminated | truncated,
+            done=terminated,
             terminated=terminated,
-            truncated=truncated,
+            truncated=torch.zeros_like(terminated),
             batch_size=self.batch_size,
         )
+
+
+class CartPoleCMDP(TransformedEnv):
+    """:class:`CartPoleEnv` with TorchRL's ``StepCounter``: ``step_count``, and ``truncated`` after
+    ``max_episode_steps`` (the reference code: 200; set also when the last step terminates). The constraint signals
+    are further transforms (:func:`~torchrl_cmdp.transforms.constraints.cartpole_constraints`). Other arguments as
+    :class:`CartPoleEnv`; its methods (``rng_state``, ``set_rng_state``) are reachable here.
+    """
+
+    def __init__(self, *, max_episode_steps: int = 200, **kwargs) -> None:
+        limit = check_count(max_episode_steps, "max_episode_steps")
+        super().__init__(CartPoleEnv(**kwargs), StepCounter(max_steps=limit))
+
+    @property
+    def max_episode_steps(self) -> int:
+        return self.transform.max_steps
 
 
 def cartpole_dynamics(state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
