@@ -32,12 +32,12 @@ def throughput(sampler, probs, n: int, repeats: int = 3) -> float:
     return repeats * probs.shape[0] * n / (time.perf_counter() - start)
 
 
-def profile_td_call(model, n_samples: int, seeds: list[int], repeats: int = 10) -> None:
+def profile_td_call(model, n_samples: int, seeds: list[int], workers: int | None, repeats: int = 10) -> None:
     """Where one TD call's time goes (medians of ``repeats``): the draws and the compiled pass, each run serially
     over all seeds, against the whole call with the configured threads (which split the seeds)."""
     probs = torch.softmax(torch.randn(len(seeds), 25, 4, generator=torch.Generator().manual_seed(0)), -1).double()
     sampler = GenerativeSampler(model, seeds)
-    estimator = TDEstimator(model, sampler, n_samples)
+    estimator = TDEstimator(model, sampler, n_samples, workers=workers)
     estimator(probs)  # compiles (or loads the cached compiled loops)
     n = estimator.n_updates
     u = sampler.draw(n).numpy()
@@ -56,9 +56,9 @@ def profile_td_call(model, n_samples: int, seeds: list[int], repeats: int = 10) 
     draws = median(lambda: sampler.draw(n))
     compiled = median(lambda: kernels.generative_td_blocks(q, u, 0, *tables, estimator.block_size, 0.01, 0.009))
     print(
-        f"one TD call ({len(seeds)} seeds x {n} updates): {call * 1e3:.1f} ms with {torch.get_num_threads()} "
-        f"thread(s); serially, the draws (torch.rand) take {draws * 1e3:.1f} ms and the compiled decode + TD pass "
-        f"{compiled * 1e3:.1f} ms"
+        f"one TD call ({len(seeds)} seeds x {n} updates): {call * 1e3:.1f} ms with "
+        f"{workers or torch.get_num_threads()} TD thread(s); serially, the draws (torch.rand) take "
+        f"{draws * 1e3:.1f} ms and the compiled decode + TD pass {compiled * 1e3:.1f} ms"
     )
 
 
@@ -66,18 +66,20 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--n-samples", type=int, default=3000)
     parser.add_argument("--iterations", type=int, default=1500)
-    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--threads", type=int, default=1, help="torch's intra-op threads")
+    parser.add_argument("--workers", type=int, default=None, help="TD threads (default: torch's thread count)")
     parser.add_argument("--algorithms", nargs="+", default=["smdpo", "gda", "cbp"])
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     model = gridworld_model(0.9)
     seeds = [1, 2, 3, 4, 5]
     seed_per_iteration = SEED_SECONDS_PER_ITERATION_PER_1000 * args.n_samples / 1000
-    print(f"n = {args.n_samples}, T = {args.iterations}, seeds = {seeds}, torch threads = {args.threads}")
+    workers = args.workers or args.threads
+    print(f"n = {args.n_samples}, T = {args.iterations}, seeds = {seeds}, threads: torch {args.threads}, TD {workers}")
     print("\n# profile")
-    profile_td_call(model, args.n_samples, seeds)
+    profile_td_call(model, args.n_samples, seeds, args.workers)
     print("\n# one model-free run per algorithm, 5 seeds batched (target < 60 s for T = 1500, issue #15)")
-    estimator = EstimatorConfig("td", n_samples=args.n_samples)
+    estimator = EstimatorConfig("td", n_samples=args.n_samples, workers=args.workers)
     for algorithm in args.algorithms:
         start = time.perf_counter()
         run_tabular_sweep(

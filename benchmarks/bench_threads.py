@@ -56,13 +56,14 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=1)
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="the values tried")
     parser.add_argument("--only", default="", help="only the jobs whose name contains this")
+    parser.add_argument("--loads", nargs="+", default=["alone", "busy"], choices=["alone", "busy"])
     args = parser.parse_args()
     print("| job | setting | load | " + " | ".join(map(str, args.threads)) + " | fastest |")
     print("|---|---|---|" + "---|" * (len(args.threads) + 1))
     for name, (recipe, overrides, setting) in JOBS.items():
         if args.only not in name:
             continue
-        for loaded in (False, True):
+        for loaded in [load == "busy" for load in args.loads]:
             busy = subprocess.Popen([sys.executable, "-c", BUSY]) if loaded else None
             try:
                 times = {

@@ -61,7 +61,7 @@ class LinearSMDPOStep:
                 batch_size=multiplier.shape[:1],
             )  # fmt: skip
             q_l = self.lagrangian(mix).get("lagrangian_advantage")  # Q_L [B, M, A]
-            log_probs = torch.log_softmax(self.policy(samples["tile_indices"]), -1)
+            log_probs = torch.log_softmax(samples["logits"], -1)  # π_t's, written by the collector's actor
             advantage = q_l - (log_probs.exp() * q_l).sum(-1, keepdim=True)
             a = samples["action"].unsqueeze(-1)
             mask = samples["mask"].to(torch.float64)

@@ -147,12 +147,16 @@ class CartPolePrimalDualTrainer:
         flat = data.reshape(B, -1)
         obs, action = flat["observation"], flat["action"]
         next_obs = flat["next", "observation"]
+        tile_indices = flat["tile_indices"]  # [B, M, A, T]: written by the collector's actor
         return (
             TensorDict(
                 observation=obs,
                 action=action,
-                tile_indices=self.coder(obs),  # [B, M, A, T] for the policy
-                features=self.coder(obs, action),
+                tile_indices=tile_indices,
+                logits=flat["logits"],  # π_t's, as the actor computed them while collecting
+                features=tile_indices.gather(
+                    -2, action.view(B, -1, 1, 1).expand(-1, -1, 1, tile_indices.shape[-1])
+                ).squeeze(-2),
                 next_features=self.coder(next_obs, next_action.reshape(B, -1)),
                 next=TensorDict(
                     reward=signals[..., :1].reshape(B, -1, 1),
