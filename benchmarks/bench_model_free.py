@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 import torch
+from tensordict import TensorDict
 
 from torchrl_cmdp.envs import GridWorldCMDP, gridworld_model
 from torchrl_cmdp.estimators import CollectorSampler, EstimatorConfig, GenerativeSampler, TDEstimator, kernels
@@ -38,7 +39,8 @@ def profile_td_call(model, n_samples: int, seeds: list[int], workers: int | None
     probs = torch.softmax(torch.randn(len(seeds), 25, 4, generator=torch.Generator().manual_seed(0)), -1).double()
     sampler = GenerativeSampler(model, seeds)
     estimator = TDEstimator(model, sampler, n_samples, workers=workers)
-    estimator(probs)  # compiles (or loads the cached compiled loops)
+    policies = TensorDict(probs=probs, batch_size=probs.shape[:1])
+    estimator(policies)  # compiles (or loads the cached compiled loops)
     n = estimator.n_updates
     u = sampler.draw(n).numpy()
     q = np.zeros((len(seeds), 100, 2))
@@ -52,7 +54,7 @@ def profile_td_call(model, n_samples: int, seeds: list[int], workers: int | None
             times.append(time.perf_counter() - start)
         return statistics.median(times)
 
-    call = median(lambda: estimator(probs))
+    call = median(lambda: estimator(policies))
     draws = median(lambda: sampler.draw(n))
     compiled = median(lambda: kernels.generative_td_blocks(q, u, 0, *tables, estimator.block_size, 0.01, 0.009))
     print(

@@ -190,9 +190,9 @@ def _td(phi, phi_next, signals):
 
 def test_lstdq_recovers_the_true_weights():
     w_true, phi, phi_next, signals = _synthetic()
-    w = LSTDQEstimator(40, gamma=0.9)(_td(phi, phi_next, signals))[0]
+    w = LSTDQEstimator(40, gamma=0.9)(_td(phi, phi_next, signals))["weights"][0]
     assert torch.allclose(w, w_true, atol=1e-8)
-    ridge = LSTDQEstimator(40, gamma=0.9, ridge=1e-6)(_td(phi, phi_next, signals))[0]
+    ridge = LSTDQEstimator(40, gamma=0.9, ridge=1e-6)(_td(phi, phi_next, signals))["weights"][0]
     assert torch.allclose(ridge, w_true, atol=1e-4)
 
 
@@ -204,7 +204,7 @@ def test_lstdq_is_minimum_norm_when_rank_deficient():
         extra = torch.where((f == 0).any(-1, keepdim=True), torch.tensor([40, 41]), torch.tensor([42, 43]))
         return torch.cat([f, extra], -1)
 
-    w = LSTDQEstimator(44, gamma=0.9, rcond=1e-10)(_td(dup(phi), dup(phi_next), signals))[0]
+    w = LSTDQEstimator(44, gamma=0.9, rcond=1e-10)(_td(dup(phi), dup(phi_next), signals))["weights"][0]
     # the solution reproduces every Q value and splits feature 0's weight equally over its three copies
     q = lambda weights, f: weights[f].sum(-2)  # noqa: E731
     assert torch.allclose(q(w, dup(phi)), q(w_true, phi), atol=1e-8)

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 import torch
 from scipy import stats
+from tensordict import TensorDict
 
 from benchmarks.bench_cbp_reference import reference_cbp_model_free
 from tests.conftest import random_cmdp
@@ -22,6 +23,11 @@ LAYOUT = {
     ("next", "terminated"),
     ("next", "truncated"),
 }
+
+
+def _policies(probs):
+    """The estimators' input: the policies ``probs [B, S, A]`` in a TensorDict ``[B]``."""
+    return TensorDict(probs=probs, batch_size=probs.shape[:1])
 
 
 def _policy(batch, S, A, seed=0):
@@ -93,7 +99,7 @@ def test_td_approaches_the_exact_q():
     model = random_cmdp(0, n_states=3, n_actions=2, gamma=0.5)
     R = 200
     probs = _policy(1, 3, 2).expand(R, 3, 2).contiguous()
-    out = TDEstimator(model, GenerativeSampler(model, range(R)), n_samples=3000)(probs)
+    out = TDEstimator(model, GenerativeSampler(model, range(R)), n_samples=3000)(_policies(probs))
     exact = evaluate_policies(model, probs[:1])
     for key in ("q_reward", "q_cost", "j_reward", "j_cost"):
         est, ref = out[key], exact[key][0]
@@ -107,8 +113,8 @@ def test_blocked_updates_keep_the_bias_and_spread_of_one_at_a_time_updates():
     model = random_cmdp(0, n_states=3, n_actions=2, gamma=0.9)
     R = 1000
     probs = torch.full((R, 3, 2), 0.5, dtype=torch.float64)
-    serial = TDEstimator(model, GenerativeSampler(model, range(R)), n_samples=300, block_size=1)(probs)
-    blocked = TDEstimator(model, GenerativeSampler(model, range(R)), n_samples=300)(probs)  # 2|S||A| = 12
+    serial = TDEstimator(model, GenerativeSampler(model, range(R)), n_samples=300, block_size=1)(_policies(probs))
+    blocked = TDEstimator(model, GenerativeSampler(model, range(R)), n_samples=300)(_policies(probs))  # 2|S||A| = 12
     for key in ("q_reward", "q_cost"):
         sd = serial[key].std(0)
         assert ((blocked[key].mean(0) - serial[key].mean(0)).abs() <= 0.05 * sd).all(), key
@@ -120,7 +126,7 @@ def test_a_block_of_one_is_the_seed_loop():
     model = random_cmdp(1, n_states=3, n_actions=2)
     probs = _policy(1, 3, 2)
     est = TDEstimator(model, GenerativeSampler(model, [5]), n_samples=20, block_size=1)
-    out = est(probs)
+    out = est(_policies(probs))
     td = GenerativeSampler(model, [5]).sample(probs, est.n_updates)[0]
     q = np.zeros((3, 2, 2))
     sig = torch.cat([td["next", "reward"], td["next", "cost"]], -1).numpy()
@@ -138,7 +144,7 @@ def test_blocks_are_applied_from_the_q_before_them():
     model = random_cmdp(2, n_states=3, n_actions=2)
     probs, block = _policy(2, 3, 2, seed=3), 5
     est = TDEstimator(model, GenerativeSampler(model, [4, 9]), n_samples=7, block_size=block, chunk_size=17)
-    out = est(probs)
+    out = est(_policies(probs))
     q = np.zeros((2, 3, 2, 2))
     sampler = GenerativeSampler(model, [4, 9])
     for n in (17, 17, 8):  # 42 = 3·2·7 updates per entry, in chunks of 17; blocks restart at each chunk
@@ -165,7 +171,7 @@ def test_td_numbers_do_not_depend_on_the_thread_count():
         outs = []
         for n_threads in (1, 2):
             torch.set_num_threads(n_threads)
-            outs.append(TDEstimator(model, GenerativeSampler(model, [1, 2, 3]), n_samples=50)(probs))
+            outs.append(TDEstimator(model, GenerativeSampler(model, [1, 2, 3]), n_samples=50)(_policies(probs)))
     finally:
         torch.set_num_threads(threads)
     assert torch.equal(outs[0]["q_reward"], outs[1]["q_reward"]) and torch.equal(outs[0]["q_cost"], outs[1]["q_cost"])
@@ -175,7 +181,7 @@ def test_collector_transitions_go_through_the_same_updates():
     # TD over the transitions of any sampler (here the generative one's, replayed) equals the fused path
     model = random_cmdp(3, n_states=4, n_actions=3)
     probs = _policy(2, 4, 3, seed=5)
-    fused = TDEstimator(model, GenerativeSampler(model, [1, 2]), n_samples=30)(probs)
+    fused = TDEstimator(model, GenerativeSampler(model, [1, 2]), n_samples=30)(_policies(probs))
 
     class Replay:
         def __init__(self):
@@ -184,7 +190,7 @@ def test_collector_transitions_go_through_the_same_updates():
         def sample(self, probs, n):
             return self.inner.sample(probs, n)
 
-    replayed = TDEstimator(model, Replay(), n_samples=30)(probs)
+    replayed = TDEstimator(model, Replay(), n_samples=30)(_policies(probs))
     assert torch.equal(fused["q_reward"], replayed["q_reward"]) and torch.equal(fused["q_cost"], replayed["q_cost"])
 
 

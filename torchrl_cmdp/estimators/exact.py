@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-from tensordict import TensorDict
+from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
 
 from torchrl_cmdp.envs.tabular import TabularCMDP
@@ -14,9 +14,10 @@ from torchrl_cmdp.keys import KeyedModule
 
 
 class TabularEstimator(KeyedModule):
-    """Base class: ``forward(probs[*B, S, A]) -> TensorDict[*B]`` of reward and constraint estimates.
+    """Base class: reads the policies ``probs [*B, S, A]`` from a TensorDict ``[*B]`` and writes their reward and
+    constraint estimates into it (TensorDict in, the same TensorDict out, as TorchRL modules do).
 
-    The output holds ``q_reward [*B, S, A]``, ``q_cost [*B, S, A, K]``, ``v_reward [*B, S]``,
+    The outputs are ``q_reward [*B, S, A]``, ``q_cost [*B, S, A, K]``, ``v_reward [*B, S]``,
     ``v_cost [*B, S, K]``, ``j_reward [*B]`` and ``j_cost [*B, K]`` under the names in ``tensor_keys``.
     ``is_exact`` says whether the estimates are the true values (the trainer then logs them as the metrics
     instead of evaluating the policy a second time).
@@ -24,6 +25,7 @@ class TabularEstimator(KeyedModule):
 
     @dataclass
     class _AcceptedKeys:
+        probs: NestedKey = "probs"
         q_reward: NestedKey = "q_reward"
         q_cost: NestedKey = "q_cost"
         v_reward: NestedKey = "v_reward"
@@ -37,17 +39,14 @@ class TabularEstimator(KeyedModule):
     #: whether ``state_dict`` captures every random stream (a checkpoint then resumes the run exactly)
     resumable: bool = True
 
-    def forward(self, probs: torch.Tensor) -> TensorDict:
-        raise NotImplementedError
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        values = self.estimate(tensordict.get(self.tensor_keys.probs))
+        return tensordict.update({getattr(self.tensor_keys, name): v for name, v in values.items()})
 
-    def _rename(self, values: TensorDict) -> TensorDict:
-        """Move outputs from the default key names to ``tensor_keys``."""
-        default = self._AcceptedKeys()
-        for field in default.__dataclass_fields__:
-            old, new = getattr(default, field), getattr(self.tensor_keys, field)
-            if old != new and old in values.keys():
-                values.rename_key_(old, new)
-        return values
+    def estimate(self, probs: torch.Tensor) -> TensorDict:
+        """The estimates of ``probs`` under their default names (:meth:`forward` writes them under
+        ``tensor_keys``)."""
+        raise NotImplementedError
 
 
 class ExactEstimator(TabularEstimator):
@@ -66,5 +65,5 @@ class ExactEstimator(TabularEstimator):
         self.occupancy = occupancy
         self.evaluator = PolicyEvaluator(model)
 
-    def forward(self, probs: torch.Tensor) -> TensorDict:
-        return self._rename(self.evaluator(probs, occupancy=self.occupancy))
+    def estimate(self, probs: torch.Tensor) -> TensorDict:
+        return self.evaluator(probs, occupancy=self.occupancy)

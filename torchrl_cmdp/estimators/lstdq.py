@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
 
 from torchrl_cmdp.keys import KeyedModule
@@ -31,7 +31,7 @@ class LSTDQEstimator(KeyedModule):
 
     Input keys (``_AcceptedKeys``): ``features`` ``[B, N, n_tilings]`` (active indices of ``φ(s, a)``),
     ``next_features``, ``reward`` ``[B, N, 1]``, ``cost`` ``[B, N, K]``, ``mask`` ``[B, N]``.
-    Output: weights ``[B, d, 1 + K]``.
+    Output: a TensorDict ``[B]`` with ``weights`` ``[B, d, 1 + K]`` (reward first, then each constraint).
     """
 
     @dataclass
@@ -41,6 +41,9 @@ class LSTDQEstimator(KeyedModule):
         reward: NestedKey = ("next", "reward")
         cost: NestedKey = ("next", "cost")
         mask: NestedKey = "mask"
+        weights: NestedKey = "weights"
+
+    _output_fields = ("weights",)
 
     def __init__(self, n_features: int, gamma: float, ridge: float = 0.0, rcond: float | None = None) -> None:
         super().__init__()
@@ -50,7 +53,7 @@ class LSTDQEstimator(KeyedModule):
         self.ridge = float(as_hyperparameter(ridge, "ridge", low=0.0, low_inclusive=True))
 
     @torch.no_grad()
-    def forward(self, tensordict: TensorDictBase) -> torch.Tensor:
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
         keys = self.tensor_keys
         phi, phi_next = tensordict.get(keys.features), tensordict.get(keys.next_features)
         signals = torch.cat([tensordict.get(keys.reward), tensordict.get(keys.cost)], -1).to(torch.float64)
@@ -60,7 +63,7 @@ class LSTDQEstimator(KeyedModule):
         for b in range(B):
             keep = mask[b]
             weights[b] = self.solve(phi[b][keep], phi_next[b][keep], signals[b][keep])
-        return weights
+        return TensorDict({keys.weights: weights}, batch_size=[B])
 
     def solve(self, phi: torch.Tensor, phi_next: torch.Tensor, signals: torch.Tensor) -> torch.Tensor:
         """Weights ``[d, 1+K]`` from one problem's samples (``phi[N, T]`` index lists, ``signals[N, 1+K]``)."""

@@ -164,7 +164,7 @@ class TDEstimator(TabularEstimator):
             )  # fmt: skip
 
     @torch.no_grad()
-    def forward(self, probs: torch.Tensor) -> TensorDict:
+    def estimate(self, probs: torch.Tensor) -> TensorDict:
         S, A, K = self.model.n_states, self.model.n_actions, self.model.n_constraints
         B = probs.shape[0]
         q = torch.zeros(B, S * A, 1 + K, dtype=torch.float64)
@@ -175,14 +175,12 @@ class TDEstimator(TabularEstimator):
         q = q.reshape(B, S, A, 1 + K)
         v = torch.einsum("bsa,bsak->bsk", probs, q)
         j = torch.einsum("s,bsk->bk", self.model.rho.to(v), v)
-        return self._rename(
-            TensorDict(
-                q_reward=q[..., 0],
-                q_cost=q[..., 1:],
-                v_reward=v[..., 0],
-                v_cost=v[..., 1:],
-                j_reward=j[..., 0],
-                j_cost=j[..., 1:],
-                batch_size=[B],
-            )
+        return TensorDict(
+            q_reward=q[..., 0],
+            q_cost=q[..., 1:],
+            v_reward=v[..., 0],
+            v_cost=v[..., 1:],
+            j_reward=j[..., 0],
+            j_cost=j[..., 1:],
+            batch_size=[B],
         )

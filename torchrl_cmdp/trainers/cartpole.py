@@ -185,7 +185,7 @@ class CartPolePrimalDualTrainer:
         bar = tqdm(range(self.iteration, iterations), desc=f"cartpole {self.algorithm}", disable=not self.progress)
         for t in bar:
             samples, returns, lengths = self.collect()
-            weights = self.lstdq(samples)  # [B, d, 1+K]
+            weights = self.lstdq(samples).get(self.lstdq.tensor_keys.weights)  # [B, d, 1+K]
             finite = ~self.sampler.nonfinite & torch.isfinite(weights).flatten(1).all(-1)
             finite &= torch.isfinite(returns).all(-1)
             self.sampler.nonfinite.zero_()

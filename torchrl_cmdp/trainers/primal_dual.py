@@ -137,8 +137,9 @@ class TabularPrimalDualTrainer(KeyedModule):
         for t in bar:
             probs = self.policy.probs()
             probs = self._isolate(t, _entry_finite(probs, 2), probs)
-            estimates = self.estimator(probs)
-            truth = estimates if self.estimator.is_exact else self.evaluator(probs)
+            batch = probs.shape[:-2]
+            estimates = self.estimator(TensorDict({ekeys.probs: probs}, batch_size=batch))
+            truth = estimates if self.estimator.is_exact else self.evaluator(TensorDict({tkeys.probs: probs}, batch))
             finite = torch.stack([_entry_finite(v, v.ndim - len(self.batch_shape)) for v in estimates.values()], 0)
             estimates = self._isolate(t, finite.all(0), estimates)
             truth = estimates if self.estimator.is_exact else self._isolate(t, None, truth)
