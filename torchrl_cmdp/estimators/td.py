@@ -15,6 +15,7 @@ from torchrl_cmdp.envs.tabular import TabularCMDP
 from torchrl_cmdp.estimators import kernels
 from torchrl_cmdp.estimators.exact import TabularEstimator
 from torchrl_cmdp.estimators.samplers import GenerativeSampler
+from torchrl_cmdp.exact.evaluation import values_by_signal
 from torchrl_cmdp.utils import as_hyperparameter, check_count
 
 
@@ -175,12 +176,4 @@ class TDEstimator(TabularEstimator):
         q = q.reshape(B, S, A, 1 + K)
         v = torch.einsum("bsa,bsak->bsk", probs, q)
         j = torch.einsum("s,bsk->bk", self.model.rho.to(v), v)
-        return TensorDict(
-            q_reward=q[..., 0],
-            q_cost=q[..., 1:],
-            v_reward=v[..., 0],
-            v_cost=v[..., 1:],
-            j_reward=j[..., 0],
-            j_cost=j[..., 1:],
-            batch_size=[B],
-        )
+        return values_by_signal(q, v, j, (B,))

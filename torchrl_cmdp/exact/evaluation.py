@@ -49,20 +49,26 @@ class PolicyEvaluator:
         Q = self.signals + model.gamma * (self.P_flat @ V).reshape(-1, S, A, V.shape[-1])
         J = (self.rho @ V).reshape(*batch, -1)
         V, Q = V.reshape(*batch, S, -1), Q.reshape(*batch, S, A, -1)
-        out = TensorDict(
-            v_reward=V[..., 0],
-            v_cost=V[..., 1:],
-            q_reward=Q[..., 0],
-            q_cost=Q[..., 1:],
-            j_reward=J[..., 0],
-            j_cost=J[..., 1:],
-            batch_size=batch,
-        )
+        out = values_by_signal(Q, V, J, batch)
         if occupancy:
             rho = self.rho.expand(system.shape[0], S).unsqueeze(-1)
             d = torch.linalg.solve(system.transpose(-1, -2), rho).squeeze(-1)
             out.set("state_occupancy", ((1.0 - model.gamma) * d).reshape(*batch, S))
         return out
+
+
+def values_by_signal(q: torch.Tensor, v: torch.Tensor, j: torch.Tensor, batch: tuple[int, ...]) -> TensorDict:
+    """``Q [*B, S, A, 1+K]``, ``V [*B, S, 1+K]``, ``J [*B, 1+K]`` (the reward first, then each constraint) as the
+    estimators' TensorDict: ``q_reward, q_cost, v_reward, v_cost, j_reward, j_cost``."""
+    return TensorDict(
+        q_reward=q[..., 0],
+        q_cost=q[..., 1:],
+        v_reward=v[..., 0],
+        v_cost=v[..., 1:],
+        j_reward=j[..., 0],
+        j_cost=j[..., 1:],
+        batch_size=batch,
+    )
 
 
 def evaluate_policies(model: TabularCMDP, probs: torch.Tensor, occupancy: bool = False) -> TensorDict:
