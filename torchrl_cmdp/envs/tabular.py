@@ -23,8 +23,27 @@ def check_discount(gamma: float, name: str = "gamma") -> float:
     return gamma
 
 
+class _TabularSizes:
+    """``n_states``, ``n_actions``, ``n_constraints`` of anything holding ``P [S, A, S]`` and ``constraints``."""
+
+    P: torch.Tensor
+    constraints: ConstraintSet
+
+    @property
+    def n_states(self) -> int:
+        return self.P.shape[0]
+
+    @property
+    def n_actions(self) -> int:
+        return self.P.shape[1]
+
+    @property
+    def n_constraints(self) -> int:
+        return len(self.constraints)
+
+
 @dataclass(frozen=True)
-class TabularCMDP:
+class TabularCMDP(_TabularSizes):
     """A finite discounted CMDP ``⟨S, A, P, r, c, ρ, γ⟩`` with declared constraints (docs/reference.md §1).
 
     Attributes:
@@ -62,24 +81,12 @@ class TabularCMDP:
         if not torch.isclose(self.rho.sum(), torch.ones_like(self.rho.sum()), atol=1e-8):
             raise ValueError("rho must sum to 1.")
 
-    @property
-    def n_states(self) -> int:
-        return self.P.shape[0]
-
-    @property
-    def n_actions(self) -> int:
-        return self.P.shape[1]
-
-    @property
-    def n_constraints(self) -> int:
-        return len(self.constraints)
-
     def replace(self, **changes) -> TabularCMDP:
         """A copy with some fields changed (validated again)."""
         return replace(self, **changes)
 
 
-class TabularMDPEnv(EnvBase):
+class TabularMDPEnv(_TabularSizes, EnvBase):
     """A batched TorchRL environment that samples the MDP of a :class:`TabularCMDP` (no constraint signal: the
     :class:`TabularCMDPEnv` adds it by a transform).
 
@@ -124,18 +131,6 @@ class TabularMDPEnv(EnvBase):
     @property
     def gamma(self) -> float:
         return self._gamma
-
-    @property
-    def n_states(self) -> int:
-        return self.P.shape[0]
-
-    @property
-    def n_actions(self) -> int:
-        return self.P.shape[1]
-
-    @property
-    def n_constraints(self) -> int:
-        return len(self.constraints)
 
     def _make_specs(self) -> None:
         bs = self.batch_size
