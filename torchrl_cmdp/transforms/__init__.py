@@ -6,7 +6,9 @@ from torchrl_cmdp.transforms.constraints import (
     ConstraintTransform,
     PoleAngle,
     PositionBands,
+    TabularCost,
     cartpole_constraints,
+    tabular_constraints,
 )
 from torchrl_cmdp.transforms.normalization import RunningObservationNorm
 
@@ -17,5 +19,7 @@ __all__ = [
     "ConstraintTransform",
     "PoleAngle",
     "PositionBands",
+    "TabularCost",
     "cartpole_constraints",
+    "tabular_constraints",
 ]
