@@ -401,3 +401,27 @@ def test_replayed_npg_closed_form_equals_the_step_by_step_recursion(scale):
     assert torch.allclose(policy(idx), expected, atol=1e-9)
     if scale > 1:
         assert (expected < -25).any()
+
+
+def test_first_episode_returns_keep_the_first_episode_without_its_terminating_step():
+    from torchrl_cmdp.estimators import FirstEpisodeReturns
+
+    # one problem, two rows of H = 4: row 0 terminates at step 2 (then a new episode), row 1 is truncated at 4
+    done = torch.tensor([[[False, False, True, False], [False, False, False, True]]]).unsqueeze(-1)
+    terminated = torch.tensor([[[False, False, True, False], [False, False, False, False]]]).unsqueeze(-1)
+    data = TensorDict(
+        step_count=torch.tensor([[[0, 1, 2, 0], [0, 1, 2, 3]]]).unsqueeze(-1),
+        next=TensorDict(
+            reward=torch.ones(1, 2, 4, 1),
+            cost=torch.tensor([[[1.0, 0.0, 1.0, 1.0], [0.0, 1.0, 0.0, 1.0]]]).unsqueeze(-1),
+            done=done,
+            terminated=terminated,
+            batch_size=[1, 2, 4],
+        ),
+        batch_size=[1, 2, 4],
+    )
+    out = FirstEpisodeReturns(gamma=0.5)(data)
+    assert out["mask"].tolist() == [[[True, True, False, False], [True, True, True, True]]]
+    # reward: row 0 1 + 0.5, row 1 1 + 0.5 + 0.25 + 0.125 → mean 1.6875; cost: row 0 1, row 1 0.5 + 0.125
+    assert out["returns"].tolist() == [[1.6875, (1.0 + 0.625) / 2]]
+    assert out["episode_length"].tolist() == [3.0]

@@ -2,7 +2,7 @@
 
 from torchrl_cmdp.estimators.advantages import ConstrainedGAE
 from torchrl_cmdp.estimators.config import ESTIMATORS, EstimatorConfig
-from torchrl_cmdp.estimators.episodes import EpisodeCostWindow, MonteCarloReturns
+from torchrl_cmdp.estimators.episodes import EpisodeCostWindow, FirstEpisodeReturns, MonteCarloReturns
 from torchrl_cmdp.estimators.exact import ExactEstimator, TabularEstimator
 from torchrl_cmdp.estimators.samplers import CollectorSampler, GenerativeSampler, InverseCDFTable
 from torchrl_cmdp.estimators.td import TDEstimator, TransitionSampler
@@ -14,6 +14,7 @@ __all__ = [
     "EpisodeCostWindow",
     "EstimatorConfig",
     "ExactEstimator",
+    "FirstEpisodeReturns",
     "GenerativeSampler",
     "InverseCDFTable",
     "MonteCarloReturns",

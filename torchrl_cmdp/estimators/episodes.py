@@ -89,6 +89,52 @@ class MonteCarloReturns(KeyedModule):
         )
 
 
+class FirstEpisodeReturns(KeyedModule):
+    """The reference code's trajectory handling (docs/reference.md §3, §4) of a ``[*P, N, H]`` batch collected
+    from fresh resets, one row per trajectory: each row keeps its **first** episode **without its terminating
+    transition** (a truncation at the horizon is kept), and the problem's Monte-Carlo estimate is the mean over
+    its ``N`` rows of ``Σ_t γ^t x_t`` over the kept steps, for ``x`` the reward and each cost.
+
+    Writes, batch ``[*P]``: ``mask`` ``[*P, N, H]`` (the kept steps), ``returns`` ``[*P, 1 + K]`` (the reward's
+    then each constraint's) and ``episode_length`` (the mean number of kept steps per row).
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        reward: NestedKey = ("next", "reward")
+        cost: NestedKey = ("next", "cost")
+        done: NestedKey = ("next", "done")
+        terminated: NestedKey = ("next", "terminated")
+        step_count: NestedKey = "step_count"
+        mask: NestedKey = "mask"
+        returns: NestedKey = "returns"
+        episode_length: NestedKey = "episode_length"
+
+    _output_fields = ("mask", "returns", "episode_length")
+
+    def __init__(self, gamma: float) -> None:
+        super().__init__()
+        self.gamma = float(as_hyperparameter(gamma, "gamma", high=1.0, high_inclusive=True))
+
+    @torch.no_grad()
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        keys = self.tensor_keys
+        done = tensordict.get(keys.done)[..., 0]
+        after_first = (done.cumsum(-1) - done.long()) > 0  # steps after the row's first episode ended
+        kept = ~after_first & ~tensordict.get(keys.terminated)[..., 0]
+        discount = self.gamma ** tensordict.get(keys.step_count)[..., 0].to(torch.float64)
+        signals = torch.cat([tensordict.get(keys.reward), tensordict.get(keys.cost)], -1).to(torch.float64)
+        returns = (kept.unsqueeze(-1) * discount.unsqueeze(-1) * signals).sum(-2).mean(-2)
+        return TensorDict(
+            {
+                keys.mask: kept,
+                keys.returns: returns,
+                keys.episode_length: kept.sum(-1).to(torch.float64).mean(-1),
+            },
+            batch_size=tensordict.shape[:-2],
+        )
+
+
 class EpisodeCostWindow(nn.Module):
     """The dual step's ``Ĉ_k``: the mean episode cost over the episodes that ended in the batch; when none
     ended, over the last ``window`` batches that had some; when none ever did, the unfinished episodes' cost so

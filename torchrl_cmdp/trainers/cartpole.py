@@ -3,10 +3,11 @@
 Each iteration, for every seed at once:
 
 1. a TorchRL ``Collector`` runs ``π_t`` on a ``[B, N]``-batched :class:`~torchrl_cmdp.envs.CartPoleCMDP` with the
-   constraint transform: ``N`` whole trajectories per seed; each episode's terminating transition is dropped
-   (the reference code's handling; docs/reference.md §4), truncation at 200 steps is kept;
+   constraint transform: ``N`` whole trajectories per seed, post-processed by
+   :class:`~torchrl_cmdp.estimators.FirstEpisodeReturns` (each row's first episode without its terminating
+   transition, the reference code's handling, docs/reference.md §4; truncation at 200 steps is kept);
 2. ``Q̂_r, Q̂_c`` by :class:`~torchrl_cmdp.estimators.LSTDQEstimator`; ``V̂_r, V̂_c`` are the Monte-Carlo discounted
-   returns of the same trajectories (the reported Return and ``CV = b − V̂_c``);
+   returns of the same trajectories (``FirstEpisodeReturns``' ``returns``: the reported Return, ``CV = b − V̂_c``);
 3. the dual step with ``V̂_c``, then the primal step with ``λ_t`` (docs/reference.md §5).
 """
 
@@ -24,6 +25,7 @@ from tqdm.auto import tqdm
 
 from torchrl_cmdp.algorithms import check_hyperparameters, get_algorithm
 from torchrl_cmdp.envs.cartpole import CartPoleCMDP
+from torchrl_cmdp.estimators.episodes import FirstEpisodeReturns
 from torchrl_cmdp.estimators.lstdq import LSTDQEstimator
 from torchrl_cmdp.io.tables import Table
 from torchrl_cmdp.modules.linear import make_linear_actor
@@ -101,6 +103,7 @@ class CartPolePrimalDualTrainer:
         self.iteration = 0
         self._logs: dict[str, list[torch.Tensor]] = {k: [] for k in _LOG_KEYS}
         self.lstdq = LSTDQEstimator(self.coder.n_features, self.gamma, ridge)
+        self.first_episodes = FirstEpisodeReturns(self.gamma)
         self.collector = Collector(
             self.env,
             self.actor,
@@ -117,12 +120,9 @@ class CartPolePrimalDualTrainer:
         discounted returns ``[B, 1 + K]`` of reward and constraints, and the mean kept episode length ``[B]``."""
         self.collector.reset()
         data = next(self._iterator)  # [B, N, H]
-        done = data["next", "done"][..., 0]
-        first_done_before = (done.cumsum(-1) - done.long()) > 0
-        valid = ~first_done_before & ~data["next", "terminated"][..., 0]
-        discount = self.gamma ** data["step_count"][..., 0].to(torch.float64)
+        episodes = self.first_episodes(data)
+        valid = episodes.get("mask")
         signals = torch.cat([data["next", "reward"], data["next", "cost"]], -1).to(torch.float64)
-        returns = (valid.unsqueeze(-1) * discount.unsqueeze(-1) * signals).sum(-2).mean(-2)  # [B, 1+K]
         next_action = data["action"].roll(-1, -1)
         # the horizon: a' ~ π_t(·|s') as the reference code does
         needs_fresh = valid & data["next", "truncated"][..., 0]
@@ -166,8 +166,8 @@ class CartPolePrimalDualTrainer:
                 mask=valid.reshape(B, -1),
                 batch_size=flat.shape,
             ),
-            returns,
-            valid.sum(-1).to(torch.float64).mean(-1),
+            episodes.get("returns"),  # [B, 1+K]
+            episodes.get("episode_length"),
         )
 
     # ------------------------------------------------------------------------------------------------ loop
