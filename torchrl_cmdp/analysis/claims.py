@@ -12,10 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from torchrl_cmdp.algorithms import ALGORITHMS
 from torchrl_cmdp.analysis.figures import mean_confidence_interval
 from torchrl_cmdp.io.tables import Table
-
-ALGORITHMS = ("smdpo", "gda", "cbp")
 
 #: The level of the CartPole runs (issue #4 and the README): seed-mean return ≥ 75 with both CVs ≤ 0.
 CARTPOLE_LEVEL = 75.0

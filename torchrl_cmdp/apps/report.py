@@ -18,6 +18,7 @@ import torch
 from joblib import Parallel, delayed
 from tqdm.auto import tqdm
 
+from torchrl_cmdp.algorithms import ALGORITHMS
 from torchrl_cmdp.analysis.claims import claims_table, final_rows, paper_claims, results_table
 from torchrl_cmdp.analysis.figures import cartpole_figure, gridworld_figure, hyperparameter_columns
 from torchrl_cmdp.analysis.selection import (
@@ -34,7 +35,6 @@ from torchrl_cmdp.io.store import RunStore
 from torchrl_cmdp.io.tables import Table
 
 log = logging.getLogger(__name__)
-ALGORITHMS = ("smdpo", "gda", "cbp")
 
 
 @dataclass(frozen=True)

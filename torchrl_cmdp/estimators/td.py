@@ -96,7 +96,6 @@ class TDEstimator(TabularEstimator):
         self.model = model
         self.sampler = sampler
         self.n_samples, self.block_size, self.chunk_size = int(n_samples), int(block_size), int(chunk_size)
-        self._pool: ThreadPoolExecutor | None = None
 
     @property
     def resumable(self) -> bool:
@@ -145,10 +144,9 @@ class TDEstimator(TabularEstimator):
         if workers == 1:
             run(groups[0])
             return
-        if self._pool is None or self._pool._max_workers != workers:
-            self._pool = ThreadPoolExecutor(workers, thread_name_prefix="td")
-        for future in [self._pool.submit(run, group) for group in groups]:
-            future.result()
+        with ThreadPoolExecutor(workers, thread_name_prefix="td") as pool:  # ≈ 0.1 ms a call, no state kept
+            for future in [pool.submit(run, group) for group in groups]:
+                future.result()
 
     def _sampled_updates(self, q: np.ndarray, probs: torch.Tensor) -> None:
         """TD over the transitions any :class:`TransitionSampler` returns, a chunk at a time."""
