@@ -7,6 +7,7 @@ asks the algorithm only for the parts: the policy, the primal update and the mul
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -87,8 +88,8 @@ class Algorithm:
         if setting not in SETTINGS:
             raise ValueError(f"setting must be one of {sorted(SETTINGS)}, got {setting!r}.")
         table = hyperparameter_defaults(SETTINGS[setting].format(self.name))
-        if setting != "cartpole" and set(table) != {*self.batchable, *self.structural}:
-            raise ValueError(
-                f"the {self.name} table names {sorted(table)}, the builder {self.batchable + self.structural}."
-            )
+        builder = self.linear if setting == "cartpole" else self.tabular
+        accepted = [n for n, p in inspect.signature(builder).parameters.items() if p.kind is p.KEYWORD_ONLY]
+        if set(table) != set(accepted):
+            raise ValueError(f"the {self.name} {setting} table names {sorted(table)}, its builder {accepted}.")
         return table

@@ -122,7 +122,6 @@ class CartPolePrimalDualTrainer:
         data = next(self._iterator)  # [B, N, H]
         episodes = self.first_episodes(data)
         valid = episodes.get("mask")
-        signals = torch.cat([data["next", "reward"], data["next", "cost"]], -1).to(torch.float64)
         next_action = data["action"].roll(-1, -1)
         # the horizon: a' ~ π_t(·|s') as the reference code does
         needs_fresh = valid & data["next", "truncated"][..., 0]
@@ -159,8 +158,8 @@ class CartPolePrimalDualTrainer:
                 ).squeeze(-2),
                 next_features=self.coder(next_obs, next_action.reshape(B, -1)),
                 next=TensorDict(
-                    reward=signals[..., :1].reshape(B, -1, 1),
-                    cost=signals[..., 1:].reshape(B, -1, signals.shape[-1] - 1),
+                    reward=flat["next", "reward"].to(torch.float64),
+                    cost=flat["next", "cost"].to(torch.float64),
                     batch_size=flat.shape,
                 ),
                 mask=valid.reshape(B, -1),
