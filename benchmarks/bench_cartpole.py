@@ -13,16 +13,23 @@ reaches the issue's level (return ≥ 75, both CVs ≤ 0) — the paper claims s
 from __future__ import annotations
 
 import argparse
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import torch
 from torchrl.collectors import Collector
 from torchrl.envs import GymEnv, TransformedEnv
 from torchrl.envs.utils import RandomPolicy
 
+from torchrl_cmdp.apps.runs import recipe_defaults
 from torchrl_cmdp.envs.cartpole import CartPoleCMDP
-from torchrl_cmdp.trainers.cartpole import CartPolePrimalDualTrainer
 from torchrl_cmdp.transforms import cartpole_constraints
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.append(str(ROOT / "recipes"))
+import cartpole  # noqa: E402  (recipes/cartpole.py: the run a user launches)
 
 SEED_SECONDS_PER_ITERATION = 120.0
 TARGET_RETURN = 75.0
@@ -73,8 +80,16 @@ def main() -> None:
         for spec in args.runs:
             algorithm, overrides = parse_run(spec)
             start = time.perf_counter()
-            trainer = CartPolePrimalDualTrainer(algorithm, seeds, args.trajectories, overrides, progress=False)
-            table = trainer.train(args.iterations)
+            cfg = {
+                **recipe_defaults(ROOT / "recipes" / "config" / "cartpole" / "cartpole.yaml"),
+                "algorithm": {"name": algorithm, **overrides},
+                "seeds": seeds,
+                "iterations": args.iterations,
+                "trajectories": args.trajectories,
+                **{"progress": False, "figure": False, "checkpoint_every": 0, "resume": False},
+            }
+            with tempfile.TemporaryDirectory() as run_dir:
+                table = cartpole.experiment(cfg, run_dir)
             seconds = time.perf_counter() - start
             last = table.where(table["iteration"] >= args.iterations - 20)
             seed_seconds = SEED_SECONDS_PER_ITERATION * args.iterations * len(seeds)

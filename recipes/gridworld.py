@@ -1,23 +1,129 @@
-"""Model-based gridworld CMDP with sMDPO, GDA or CBP (paper's Table 1 / Figure 1).
+"""Gridworld CMDP with sMDPO, GDA or CBP, model-based (paper's Table 1 / Figure 1) or model-free (Table 2 / Figure 2).
 
 python recipes/gridworld.py                                  # sMDPO, Table-1 defaults, 5 seeds, T = 1500
 python recipes/gridworld.py algorithm=cbp env.gamma=0.8      # b follows gamma (docs/reference.md §2)
+python recipes/gridworld.py estimator=td n_samples=1000      # model-free: TD estimates (Table 2)
 python recipes/gridworld.py grid='{eta:[0.1,1,10],inner_steps:[1,10]}'   # one batched sweep
 python recipes/gridworld.py -m algorithm=smdpo,gda,cbp       # Hydra multirun, one job per algorithm
+
+Reads top to bottom: the run directory → the CMDP and its LP check → the estimator → the batched sweep (every
+configuration × seed; one tabular primal-dual trainer per structural group, docs/reference.md §5) → metrics,
+policies and the figure.
 """
 
 from __future__ import annotations
 
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
 import hydra
 from omegaconf import DictConfig
 
-from torchrl_cmdp.apps.experiments import gridworld_experiment, run_job
+from torchrl_cmdp.apps.runs import ConfigError, already_complete, finish_run, run_job, start_run, write_partial
+from torchrl_cmdp.envs.gridworld import gridworld_model
+from torchrl_cmdp.estimators.config import EstimatorConfig
+from torchrl_cmdp.exact.lp import check_strictly_feasible
+from torchrl_cmdp.io.store import RunStore
 from torchrl_cmdp.launchers import exit_if_launcher_unavailable
+from torchrl_cmdp.trainers.sweep import SweepResult, run_tabular_sweep
+from torchrl_cmdp.utils import check_count, check_number, check_seeds
+
+
+def experiment(cfg: Mapping[str, Any], run_dir: str | Path) -> SweepResult | None:
+    """Run the gridworld experiment of ``cfg`` in ``run_dir``: ``metrics.csv`` (one row per configuration × seed
+    × iteration; a diverged entry's rows end before it diverged), ``policy.pt`` (final policies and
+    multipliers), ``complete.json`` and ``figure.png``. A directory that already holds this run complete is left
+    alone (``None``); ``checkpoint_every = k`` saves the whole state every ``k`` iterations and a re-launch
+    continues from it; a failed run leaves ``metrics.partial.csv``."""
+    store = RunStore(run_dir)
+    if already_complete(cfg, store):
+        return None
+
+    # the problem, the estimator and the sweep's settings: every value is checked, naming its parameter
+    try:
+        hyperparameters = dict(cfg["algorithm"])
+        name = hyperparameters.pop("name")
+        env = cfg["env"]
+        model = gridworld_model(
+            check_number(env["gamma"], "env.gamma", low=0.0, high=1.0, low_inclusive=False, high_inclusive=False),
+            threshold(env["threshold"]),
+            bool(env["extra_constraints"]),
+        )
+        check_strictly_feasible(model)  # b must be strictly inside what the best policy reaches
+        estimator = dict(cfg["estimator"])
+        if estimator["name"] == "td":
+            estimator["n_samples"] = check_count(cfg["n_samples"], "n_samples")
+            estimator["workers"] = os.cpu_count() if cfg["workers"] is None else check_count(cfg["workers"], "workers")
+        estimator = EstimatorConfig(**estimator)
+        max_multiplier = cfg["max_multiplier"]  # None: 2U from the LP
+        settings = dict(
+            estimator=estimator,
+            seeds=check_seeds(cfg["seeds"]),
+            iterations=check_count(cfg["iterations"], "iterations"),
+            hyperparameters=hyperparameters,
+            grid=grid(cfg["grid"]),
+            multiplier_timing=cfg["multiplier_timing"],
+            max_multiplier=None
+            if max_multiplier is None
+            else check_number(max_multiplier, "max_multiplier", low=0.0, low_inclusive=False),
+            initial_multiplier=check_number(cfg["initial_multiplier"], "initial_multiplier", low=0.0),
+            log_every=check_count(cfg["log_every"], "log_every"),
+            progress=bool(cfg["progress"]),
+        )
+        checkpoint, checkpoint_every = start_run(cfg, store)
+        if checkpoint is not None and estimator.name == "td" and estimator.sampler != "generative":
+            raise ValueError(
+                "checkpoint_every needs estimator.sampler=generative (the collector's environment state is not saved); "
+                "use checkpoint_every=0."
+            )
+    except (ValueError, TypeError) as err:
+        raise ConfigError(str(err)) from err
+
+    # the sweep: estimate → dual step → Lagrangian Q → primal step, every configuration × seed batched
+    try:
+        result = run_tabular_sweep(
+            model, name, **settings, checkpoint_path=checkpoint, checkpoint_every=checkpoint_every
+        )
+    except BaseException as err:
+        write_partial(store, getattr(err, "partial_table", None))
+        if isinstance(err, ValueError) and not hasattr(err, "partial_table"):  # validation before any iteration
+            raise ConfigError(str(err)) from err
+        raise
+
+    def figure(path: Path) -> None:
+        from torchrl_cmdp.analysis.figures import gridworld_figure
+
+        gridworld_figure([result.table], path)
+
+    entries = len(result.configs) * len(result.seeds)
+    finish_run(store, cfg, result.table, result.state_dict(), result.diverged, entries, figure)
+    return result
+
+
+def threshold(value: object) -> float | list[float] | None:
+    """``env.threshold``: ``None`` (the reference code's b for γ), a number, or one per constraint."""
+    if value is None:
+        return None
+    name = "env.threshold (a number, or a list with one per constraint)"
+    if isinstance(value, (list, tuple)):
+        return [check_number(b, name) for b in value]
+    return check_number(value, name)
+
+
+def grid(value: object) -> dict[str, list]:
+    """``grid``: ``{hyperparameter: [values]}`` or ``None``."""
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping):
+        raise ValueError(f"grid must be a mapping {{hyperparameter: [values]}}, got {value!r}.")
+    return {k: list(v) if isinstance(v, (list, tuple)) else v for k, v in value.items()}
 
 
 @hydra.main(config_path="config/gridworld", config_name="gridworld", version_base=None)
 def main(cfg: DictConfig) -> None:
-    run_job("gridworld", gridworld_experiment, cfg)
+    run_job("gridworld", experiment, cfg)
 
 
 if __name__ == "__main__":

@@ -3,20 +3,36 @@
 python recipes/report.py scale=small      # a check in seconds
 python recipes/report.py scale=tables     # the paper's selected configurations and claims: minutes on 2 cores
 python recipes/report.py scale=paper      # the paper's grids (model-free and CartPole parts: a cluster)
+
+The runs are those of the gridworld and CartPole recipes beside this file (their ``experiment`` functions),
+each configuration starting from that recipe's YAML defaults.
 """
 
 from __future__ import annotations
 
 import os
 import sys
+from pathlib import Path
 
+import cartpole
+import gridworld
 import hydra
 from omegaconf import DictConfig
 
-from torchrl_cmdp.apps.experiments import ConfigError, run_job
-from torchrl_cmdp.apps.report import ReportRunsFailed, build_report
+from torchrl_cmdp.apps.report import Recipe, ReportRunsFailed, build_report
+from torchrl_cmdp.apps.runs import ConfigError, recipe_defaults, run_job
 from torchrl_cmdp.launchers import exit_if_launcher_unavailable
 from torchrl_cmdp.utils import check_count
+
+CONFIG = Path(__file__).resolve().parent / "config"
+
+
+def recipes() -> dict[str, Recipe]:
+    """The recipes the report runs, with their YAML defaults."""
+    return {
+        name: Recipe(module.experiment, recipe_defaults(CONFIG / name / f"{name}.yaml"))
+        for name, module in (("gridworld", gridworld), ("cartpole", cartpole))
+    }
 
 
 def report(cfg: dict, output_dir) -> None:
@@ -25,7 +41,7 @@ def report(cfg: dict, output_dir) -> None:
     except ValueError as err:
         raise ConfigError(str(err)) from err
     try:
-        path = build_report(cfg["scale"], cfg["root"], output_dir, jobs, cfg["threads"], cfg["progress"])
+        path = build_report(cfg["scale"], cfg["root"], output_dir, recipes(), jobs, cfg["threads"], cfg["progress"])
     except ReportRunsFailed as err:  # the other runs are complete in the store; a re-run redoes these
         sys.exit(f"report: {err}")
     print(f"wrote {path}")

@@ -5,7 +5,7 @@ python recipes/safe_control.py algorithm=ppo_lag iterations=60
 python recipes/safe_control.py -m algorithm=smdpo,smdpo_cocob,ppo_lag,ppo_pid
 python recipes/safe_control.py checkpoint_every=10 hydra.run.dir=runs/a   # then resume=true to continue a kill
 
-Reads top to bottom: env → actor and critics → primal loss and dual rule → trainer → the loop.
+Reads top to bottom: env → actor, critics and estimator → dual rule and primal update → trainer → the loop.
 """
 
 from __future__ import annotations
@@ -18,10 +18,11 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
-from torchrl_cmdp.apps.experiments import ConfigError, run_job
+from torchrl_cmdp.apps.runs import ConfigError, run_job
 from torchrl_cmdp.envs.safe import constraints_of, make_safe_env
 from torchrl_cmdp.estimators.advantages import ConstrainedGAE
-from torchrl_cmdp.io.checkpoint import MetricsCSV, load_checkpoint, save_checkpoint
+from torchrl_cmdp.estimators.on_policy import GAEEpisodeEstimator
+from torchrl_cmdp.io.checkpoint import Checkpoints, MetricsCSV
 from torchrl_cmdp.launchers import exit_if_launcher_unavailable
 from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
 from torchrl_cmdp.modules.multipliers import LagrangeMultiplier
@@ -29,8 +30,8 @@ from torchrl_cmdp.modules.networks import make_actor, make_critic
 from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
 from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDualTrainer
 from torchrl_cmdp.trainers.presets import make_dual_rule, make_primal_loss
-from torchrl_cmdp.trainers.primal_dual import TrainingDivergedError
-from torchrl_cmdp.utils import check_count, check_seeds
+from torchrl_cmdp.updates.epochs import LossEpochs
+from torchrl_cmdp.utils import TrainingDivergedError, check_count, check_seeds
 
 
 def main(cfg: DictConfig, run_dir: Path) -> None:
@@ -65,43 +66,48 @@ def main(cfg: DictConfig, run_dir: Path) -> None:
         "seeds": seeds if batched else None,
     }
 
-    # actor and critics (one reward critic, one K-headed cost critic)
+    # actor and critics (one reward critic, one K-headed cost critic); the estimator: episode statistics, the
+    # windowed episode cost of the dual step and GAE advantages
+    problems = (len(seeds),) if batched else ()
     actor = make_actor(obs_dim, env.action_spec, distribution=cfg.network.distribution, **net).to(device)
     critic = make_critic(obs_dim, 1, "state_value", stream=1, **net).to(device)
     cost_critic = make_critic(obs_dim, len(constraints), "cost_value", stream=2, **net).to(device)
     gae = ConstrainedGAE(critic, cost_critic, gamma=cfg.gae.gamma, lmbda=cfg.gae.lmbda)
-    critic_loss = ConstrainedCriticLoss(critic, cost_critic)
+    estimator = GAEEpisodeEstimator(gae, cfg.gae.gamma, problems, len(constraints), cfg.cost_window).to(device)
 
-    # the algorithm: a primal loss on the Lagrangian advantage × a dual rule
+    # the algorithm: a dual rule on the multipliers × a primal loss on the Lagrangian advantage, run in epochs
+    dual = dict(algo.dual)
+    rule = make_dual_rule(dual.pop("rule"), dual)
+    multiplier = LagrangeMultiplier(constraints, rule, algo.max_multiplier, problems, init=algo.lambda_init).to(device)
     primal = dict(algo.primal)
     primal_loss = make_primal_loss(primal.pop("loss"), actor, primal)
     primal_loss.set_keys(advantage="lagrangian_advantage")
-    dual = dict(algo.dual)
-    rule = make_dual_rule(dual.pop("rule"), dual)
-    multiplier = LagrangeMultiplier(
-        constraints, rule, algo.max_multiplier, batch_shape=(len(seeds),) if batched else (), init=algo.lambda_init
-    ).to(device)
-    lagrangian = LagrangianAdvantage(constraints, multiplier, **algo.lagrangian)
+    critic_loss = ConstrainedCriticLoss(critic, cost_critic)
+    primal_update = LossEpochs(
+        actor,
+        primal_loss,
+        critic_loss,
+        LagrangianAdvantage(constraints, **algo.lagrangian),
+        torch.optim.Adam(actor.parameters(), lr=algo.lr),
+        torch.optim.Adam(critic_loss.parameters(), lr=cfg.critic.lr),
+        samples_per_problem=env_cfg.envs_per_seed * env_cfg.steps_per_env,
+        epochs=algo.epochs,
+        minibatch_size=algo.minibatch_size,
+        problem_dims=len(problems),
+        max_grad_norm=algo.max_grad_norm,
+        target_kl=algo.target_kl,
+        device=device,
+    )
 
     trainer = OnPolicyPrimalDualTrainer(
         env,
         actor,
-        primal_loss,
-        critic_loss,
-        gae,
+        estimator,
         multiplier,
-        lagrangian,
-        torch.optim.Adam(actor.parameters(), lr=algo.lr),
-        torch.optim.Adam(critic_loss.parameters(), lr=cfg.critic.lr),
+        primal_update,
         steps_per_env=env_cfg.steps_per_env,
-        epochs=algo.epochs,
-        minibatch_size=algo.minibatch_size,
         seeds=seeds,
-        max_grad_norm=algo.max_grad_norm,
-        target_kl=algo.target_kl,
-        gamma=cfg.gae.gamma,
         multiplier_timing=algo.multiplier_timing,
-        cost_window=cfg.cost_window,
         device=device,
         collector=cfg.collector.kind,
         env_maker=worker_env,
@@ -111,21 +117,16 @@ def main(cfg: DictConfig, run_dir: Path) -> None:
 
     # the loop: one row per seed and iteration in metrics.csv, a checkpoint every k iterations
     metrics = MetricsCSV(
-        run_dir / "metrics.csv", {"algorithm": algo.name, "env": env_cfg.name}, [{"seed": s} for s in seeds]
+        run_dir / "metrics.csv", {}, [{"algorithm": algo.name, "env": env_cfg.name, "seed": s} for s in seeds]
     )
-    checkpoint_path, start = run_dir / "checkpoint.pt", 0
-    if cfg.resume and checkpoint_path.is_file():
-        state = load_checkpoint(checkpoint_path)
-        trainer.load_state_dict(state["trainer"])
-        metrics.restore(state["rows"])
-        start = state["iteration"]
+    checkpoints = Checkpoints(run_dir / "checkpoint.pt", check_count(cfg.checkpoint_every, "checkpoint_every", 0))
+    if not cfg.resume:
+        checkpoints.path.unlink(missing_ok=True)
+    start = checkpoints.resume(trainer, metrics)
     try:
         for iteration in tqdm(range(start, iterations), desc=f"{env_cfg.name} {algo.name}", disable=not cfg.progress):
             metrics.append(iteration, trainer.step(iteration))
-            if cfg.checkpoint_every and (iteration + 1) % cfg.checkpoint_every == 0:
-                save_checkpoint(
-                    checkpoint_path, {"trainer": trainer.state_dict(), "rows": metrics.rows, "iteration": iteration + 1}
-                )
+            checkpoints.after(iteration + 1, trainer, metrics)
     except TrainingDivergedError as error:
         message = f"{error} The {len(metrics.rows)} rows so far are in {metrics.path}."
         raise TrainingDivergedError(message, error.log) from error

@@ -7,6 +7,9 @@ import pytest
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
+# the recipes' experiment functions are imported by the tests (and pickled by reference into report workers)
+if str(ROOT / "recipes") not in sys.path:
+    sys.path.append(str(ROOT / "recipes"))
 
 # Ray, if a test uses it, stays on the loopback interface (read by Ray when it is first imported): without this
 # it replaces 127.0.0.1 by the machine's network address (torchrl_cmdp.launchers.LOCAL_ONLY).
@@ -62,3 +65,20 @@ def random_cmdp(seed: int, n_states: int = 4, n_actions: int = 3, gamma: float =
     worst = -best_constraint_values(loose.replace(cost=-cost))[0].item()
     threshold = worst + quantile * (best - worst)
     return loose.replace(constraints=ConstraintSet([Constraint(threshold, "utility", "c")]))
+
+
+def cartpole_table(trainer, iterations: int):
+    """The rows of ``iterations`` iterations of a CartPole trainer (the recipe's loop without its files)."""
+    from torchrl_cmdp.io.checkpoint import MetricsCSV
+    from torchrl_cmdp.trainers.cartpole import CARTPOLE_METRICS
+
+    rows = MetricsCSV(None, {}, [{"seed": s} for s in trainer.seeds])
+    for t in range(iterations):
+        rows.append(t, trainer.step(t).select(*CARTPOLE_METRICS), keep=trainer.alive)
+    trainer.shutdown()
+    return rows.table()
+
+
+def linear_policy(trainer):
+    """The linear policy inside a CartPole trainer's actor (``make_linear_actor``: features → logits → action)."""
+    return trainer.actor[0][1].module

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import report
 from hydra import compose, initialize_config_dir
 
 from tests.conftest import ROOT
@@ -123,7 +124,7 @@ def test_the_paper_claims_come_out_as_the_results_say():
 def test_the_tables_scale_runs_exactly_the_papers_selected_configurations(tmp_path):
     with initialize_config_dir(config_dir=str(ROOT / "recipes" / "config" / "report"), version_base=None):
         cfg = compose(config_name="report", overrides=["scale=tables"])
-    plan = plan_runs(cfg.scale, tmp_path)
+    plan = plan_runs(cfg.scale, tmp_path, report.recipes())
     assert {k: len(v) for k, v in plan.items()} == {"model_based": 9, "ablation": 1, "model_free": 9, "cartpole": 3}
     for run in plan["model_based"] + plan["model_free"]:
         assert run.cfg["grid"] == {} and run.cfg["iterations"] == 1500 and run.cfg["seeds"] == [1, 2, 3, 4, 5]
@@ -135,16 +136,10 @@ def test_the_tables_scale_runs_exactly_the_papers_selected_configurations(tmp_pa
 
 
 def _tiny_run(tmp_path, name: str, **extra) -> PlannedRun:
-    cfg = {
-        "algorithm": {"name": "cbp"},
-        "env": {"gamma": 0.9, "threshold": None, "extra_constraints": False},
-        "seeds": [1],
-        "iterations": 3,
-        "progress": False,
-        "figure": False,
-        **extra,
-    }
-    return PlannedRun("gridworld", tmp_path / name, cfg, cost=0.0)
+    gridworld = report.recipes()["gridworld"]
+    values = {"algorithm": {"name": "cbp"}, "estimator": {"name": "exact"}, "seeds": [1], "iterations": 3}
+    cfg = gridworld.config(**{**values, "progress": False, "figure": False, **extra})
+    return PlannedRun(gridworld.experiment, tmp_path / name, cfg, cost=0.0)
 
 
 @pytest.mark.parametrize("jobs", [1, 2])

@@ -17,12 +17,15 @@ import time
 
 import numpy as np
 import pytest
+import torch
+from cartpole import experiment as cartpole_experiment
+from gridworld import experiment as gridworld_experiment
 
-from tests.conftest import ROOT, compose_recipe, run_recipe
-from torchrl_cmdp.apps.experiments import ConfigError, cartpole_experiment, gridworld_experiment
+from tests.conftest import ROOT, cartpole_table, compose_recipe, linear_policy, run_recipe
+from torchrl_cmdp.apps.runs import ConfigError
 from torchrl_cmdp.io import Table
 from torchrl_cmdp.io.store import IncompleteRunError, RunStore
-from torchrl_cmdp.trainers.cartpole import CartPolePrimalDualTrainer
+from torchrl_cmdp.trainers.cartpole import cartpole_trainer
 
 GW = ("iterations=5", "seeds=[1]", "figure=false", "progress=false")
 CP = ("iterations=2", "trajectories=2", "seeds=[1]", "figure=false", "threads=1", "progress=false")
@@ -72,13 +75,12 @@ def test_2_cartpole_divergence_is_isolated_per_seed(tmp_path):
 
 
 def test_2_cartpole_healthy_seed_unchanged_beside_a_diverging_one():
-    trainer = CartPolePrimalDualTrainer("smdpo", [1, 2], 3, {"init_std": 0.0}, progress=False)
-    with_nan = trainer.policy.weights.detach().clone()
-    with_nan[1] = float("nan")
-    trainer.policy.weights.data.copy_(with_nan)
-    mixed = trainer.train(3)
-    alone = CartPolePrimalDualTrainer("smdpo", [1], 3, {"init_std": 0.0}, progress=False).train(3)
-    assert trainer.diverged == [{"config": trainer.hp, "seed": 2, "iteration": 0}]
+    trainer = cartpole_trainer("smdpo", [1, 2], 3, {"init_std": 0.0})
+    with torch.no_grad():
+        linear_policy(trainer).weights[1] = float("nan")
+    mixed = cartpole_table(trainer, 3)
+    alone = cartpole_table(cartpole_trainer("smdpo", [1], 3, {"init_std": 0.0}), 3)
+    assert trainer.diverged_at.tolist() == [-1, 0]
     assert len(mixed) == 3 and (mixed["seed"] == 1).all()
     np.testing.assert_array_equal(mixed["return"], alone["return"])
 
@@ -187,7 +189,7 @@ def test_7_a_killed_run_resumes_to_the_uninterrupted_numbers(tmp_path, script, o
 # ------------------------------------------------------------------------------ 8: a seed is a run of its own
 def test_8_a_cartpole_seed_gives_the_same_rows_in_any_batch_and_position():
     def rows(seeds, seed):
-        table = CartPolePrimalDualTrainer("gda", seeds, 3, progress=False).train(4)
+        table = cartpole_table(cartpole_trainer("gda", seeds, 3), 4)
         part = table.where(table["seed"] == seed)
         return np.stack([part["return"], part["cv_0"], part["lam_1"]])
 
@@ -196,7 +198,7 @@ def test_8_a_cartpole_seed_gives_the_same_rows_in_any_batch_and_position():
         np.testing.assert_array_equal(rows([1, 2], seed), alone)
         np.testing.assert_array_equal(rows([2, 1], seed), alone)
     with pytest.raises(ValueError, match=r"seeds must be distinct, got \[1, 1\]"):
-        CartPolePrimalDualTrainer("gda", [1, 1], 3, progress=False)
+        cartpole_trainer("gda", [1, 1], 3)
 
 
 # ------------------------------------------------------------------------------ 9: every message names its parameter

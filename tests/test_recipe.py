@@ -1,9 +1,10 @@
 import numpy as np
 import pytest
+from gridworld import experiment as gridworld_experiment
 
 from tests.conftest import compose_recipe, run_recipe
 from torchrl_cmdp.analysis.figures import main as figure_main
-from torchrl_cmdp.apps.experiments import ConfigError, gridworld_experiment
+from torchrl_cmdp.apps.runs import ConfigError
 from torchrl_cmdp.io import Table
 
 

@@ -192,7 +192,9 @@ def collected_log_probs_match_the_local_actor(kind, ray_address=None):
     from torchrl_cmdp.modules import LagrangeMultiplier, LagrangianAdvantage, ProjectedGradientDescent
     from torchrl_cmdp.modules.networks import make_actor, make_critic
     from torchrl_cmdp.objectives import ConstrainedCriticLoss, SMDPOLoss
+    from torchrl_cmdp.estimators.on_policy import GAEEpisodeEstimator
     from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDualTrainer
+    from torchrl_cmdp.updates.epochs import LossEpochs
 
     assert compose_recipe("safe_control", f"collector.kind={kind}")["collector"]["kind"] == kind
     seeds = [1, 2]
@@ -205,19 +207,25 @@ def collected_log_probs_match_the_local_actor(kind, ray_address=None):
     loss = SMDPOLoss(actor, eta=0.3)
     loss.set_keys(advantage="lagrangian_advantage")
     critic_loss = ConstrainedCriticLoss(critic, cost_critic)
-    trainer = OnPolicyPrimalDualTrainer(
-        env,
+    gae = ConstrainedGAE(critic, cost_critic)
+    primal = LossEpochs(
         actor,
         loss,
         critic_loss,
-        ConstrainedGAE(critic, cost_critic),
-        multiplier,
-        LagrangianAdvantage(constraints, multiplier),
+        LagrangianAdvantage(constraints),
         torch.optim.Adam(actor.parameters(), lr=1e-2),
         torch.optim.Adam(critic_loss.parameters(), lr=1e-3),
-        steps_per_env=25,
+        samples_per_problem=4 * 25,
         epochs=2,
         minibatch_size=50,
+    )
+    trainer = OnPolicyPrimalDualTrainer(
+        env,
+        actor,
+        GAEEpisodeEstimator(gae, 0.99, (2,), 2),
+        multiplier,
+        primal,
+        steps_per_env=25,
         seeds=seeds,
         collector=kind,
         env_maker=maker,

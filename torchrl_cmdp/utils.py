@@ -86,3 +86,12 @@ def check_number(
         where = "a real number" if math.isinf(low) and math.isinf(high) else f"a number in {lb}{low}, {high}{rb}"
         raise ValueError(f"{name} must be {where}, got {value!r}.")
     return float(value)  # type: ignore[arg-type]
+
+
+class TrainingDivergedError(FloatingPointError):
+    """A non-finite estimate, loss or parameter stopped a run; ``log`` holds every iteration recorded before it
+    (docs/conventions.md §divergence)."""
+
+    def __init__(self, message: str, log: object) -> None:
+        super().__init__(message)
+        self.log = log

@@ -9,7 +9,7 @@ from typing import Any
 import torch
 
 from torchrl_cmdp.algorithms import cbp, gda, smdpo
-from torchrl_cmdp.algorithms.base import Algorithm, AppendToHistory, LinearParts, LinearPrimalStep, TabularParts
+from torchrl_cmdp.algorithms.base import Algorithm, AppendToHistory, LinearParts, TabularParts
 from torchrl_cmdp.algorithms.gda import dirichlet_initial_policies
 from torchrl_cmdp.algorithms.smdpo import LinearSMDPOStep
 from torchrl_cmdp.envs.tabular import TabularCMDP
@@ -66,7 +66,6 @@ __all__ = [
     "Algorithm",
     "AppendToHistory",
     "LinearParts",
-    "LinearPrimalStep",
     "LinearSMDPOStep",
     "TabularParts",
     "build_tabular_algorithm",

@@ -10,16 +10,17 @@ from __future__ import annotations
 import inspect
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 import torch
-from tensordict import TensorDict
+from tensordict import TensorDictBase
 
 from torchrl_cmdp.conf import hyperparameter_defaults
 from torchrl_cmdp.modules.linear import LinearSoftmaxPolicy, ReplayedPolicy
 from torchrl_cmdp.modules.multipliers import LagrangeMultiplier, MultiplierUpdateRule
 from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy
 from torchrl_cmdp.updates import PolicyUpdate
+from torchrl_cmdp.updates.base import SampledPrimalUpdate
 
 #: The settings whose defaults the paper gives: Table 1, Table 2, Table 3.
 SETTINGS = {"model_based": "gridworld_{}_exact", "model_free": "gridworld_{}_td", "cartpole": "cartpole_{}"}
@@ -35,22 +36,12 @@ class TabularParts:
     state_weighting: str = "initial"
 
 
-class LinearPrimalStep(Protocol):
-    """The primal update of a linear (tile-coded) policy from one iteration's samples and LSTDQ weights."""
-
-    def __call__(
-        self, samples: TensorDict, weights: torch.Tensor, multiplier: torch.Tensor, dead: torch.Tensor
-    ) -> None:
-        """``samples [B, M]``, ``weights [B, d, 1+K]`` (reward, constraints), ``multiplier`` λ_t ``[B, K]``,
-        ``dead [B]``: the problems isolated after diverging (their policy must stay harmless)."""
-
-
 @dataclass
 class LinearParts:
     """An algorithm's parts for a batch of linear-policy problems (CartPole)."""
 
     policy: LinearSoftmaxPolicy | ReplayedPolicy
-    primal_step: LinearPrimalStep
+    primal_step: SampledPrimalUpdate
     rule: MultiplierUpdateRule
 
 
@@ -62,9 +53,10 @@ class AppendToHistory:
         self.policy = policy
 
     def __call__(
-        self, samples: TensorDict, weights: torch.Tensor, multiplier: torch.Tensor, dead: torch.Tensor
-    ) -> None:
-        self.policy.append_(weights, multiplier)  # a dead problem's weights are already zero: it stays put
+        self, data: TensorDictBase, estimates: TensorDictBase, multiplier: torch.Tensor, dead: torch.Tensor
+    ) -> dict[str, torch.Tensor]:
+        self.policy.append_(estimates["weights"], multiplier)  # a dead problem's weights are zero: it stays put
+        return {}
 
 
 @dataclass(frozen=True)

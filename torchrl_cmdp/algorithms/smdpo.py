@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
-from tensordict import TensorDict
+from tensordict import TensorDict, TensorDictBase
 
 from torchrl_cmdp.algorithms.base import Algorithm, LinearParts, TabularParts
 from torchrl_cmdp.constraints import ConstraintSet
@@ -52,8 +52,9 @@ class LinearSMDPOStep:
         self.update = SMDPOPolicyUpdate(loss, policy_lr, inner_steps)
 
     def __call__(
-        self, samples: TensorDict, weights: torch.Tensor, multiplier: torch.Tensor, dead: torch.Tensor
-    ) -> None:
+        self, data: TensorDictBase, estimates: TensorDictBase, multiplier: torch.Tensor, dead: torch.Tensor
+    ) -> dict[str, torch.Tensor]:
+        samples, weights = estimates["samples"], estimates["weights"]
         with torch.no_grad():
             q = gather_features(weights, samples["tile_indices"])  # [B, M, A, 1+K]
             mix = TensorDict(
@@ -76,6 +77,7 @@ class LinearSMDPOStep:
         self.update(batch)
         with torch.no_grad():
             self.policy.weights[dead] = 0.0  # an isolated problem keeps the uniform policy
+        return {}
 
 
 def linear(

@@ -1,2 +1,2 @@
-"""Applications above the library: the recipes' experiment bodies and the paper report (they run trainers and
-read results; nothing below imports them)."""
+"""Applications above the library: the life cycle of a recipe's run (job wrapper, run directory, partial results)
+and the paper report, which runs the recipes' experiments and reads their results; nothing below imports them."""

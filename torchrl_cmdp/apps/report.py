@@ -8,7 +8,7 @@ batched program; CartPole runs batch their seeds.
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -29,7 +29,6 @@ from torchrl_cmdp.analysis.selection import (
     markdown_table,
     select,
 )
-from torchrl_cmdp.apps.experiments import cartpole_experiment, gridworld_experiment
 from torchrl_cmdp.io.files import atomic_write
 from torchrl_cmdp.io.store import RunStore
 from torchrl_cmdp.io.tables import Table
@@ -38,10 +37,24 @@ log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
+class Recipe:
+    """A recipe the report runs: its ``experiment(cfg, run_dir)`` (``recipes/<name>.py``) and the defaults of its
+    configuration (its YAML's top level, :func:`~torchrl_cmdp.apps.runs.recipe_defaults`), which every planned
+    configuration starts from (one source for every default)."""
+
+    experiment: Callable[[Mapping[str, Any], Path], Any]
+    defaults: Mapping[str, Any]
+
+    def config(self, **values: Any) -> dict[str, Any]:
+        """The recipe's defaults with ``values``."""
+        return {**self.defaults, **values}
+
+
+@dataclass(frozen=True)
 class PlannedRun:
     """One run directory of the report: which experiment, where, with which configuration."""
 
-    experiment: str  # "gridworld" | "cartpole"
+    experiment: Callable[[Mapping[str, Any], Path], Any]
     directory: Path
     cfg: dict[str, Any]
     cost: float  # relative expected wall time: the longest runs start first
@@ -51,7 +64,7 @@ class PlannedRun:
         the error as one line if it fails."""
         torch.set_num_threads(threads)
         try:
-            EXPERIMENTS[self.experiment]({**self.cfg, "workers": workers}, self.directory)
+            self.experiment({**self.cfg, "workers": workers}, self.directory)
         except Exception as err:  # a failed run must not stop the others (docs/conventions.md §sweeps)
             log.exception("%s failed", self.directory)
             return f"{self.directory}: {type(err).__name__}: {err}"
@@ -61,60 +74,67 @@ class PlannedRun:
         return RunStore(self.directory).read(self.cfg)  # checked against complete.json's hash
 
 
-EXPERIMENTS = {"gridworld": gridworld_experiment, "cartpole": cartpole_experiment}
 CARTPOLE_SECONDS = {"smdpo": 2e-3, "gda": 3e-3, "cbp": 7e-3}  # per iteration × trajectory × seed, measured
 ABLATION_GRID = {"inner_steps": [1, 10, 100], "eta": [0.1, 1.0, 10.0]}  # the paper's Figure 4
 
 
-def _gridworld_cfg(algorithm: str, gamma: float, scale: Mapping[str, Any], **extra: Any) -> dict[str, Any]:
-    return {
+def _gridworld_cfg(
+    recipe: Recipe, algorithm: str, gamma: float, scale: Mapping[str, Any], **extra: Any
+) -> dict[str, Any]:
+    return recipe.config(**{
         "algorithm": {"name": algorithm},
         "env": {"gamma": gamma, "threshold": None, "extra_constraints": False},
         "seeds": list(scale["seeds"]),
         "progress": False,
         "figure": False,
         **extra,
-    }
+    })  # fmt: skip
 
 
-def plan_runs(scale: Mapping[str, Any], root: str | Path) -> dict[str, list[PlannedRun]]:
-    """Every run of the report at ``scale``, by part: ``model_based``, ``ablation``, ``model_free``, ``cartpole``."""
+def plan_runs(scale: Mapping[str, Any], root: str | Path, recipes: Mapping[str, Recipe]) -> dict[str, list[PlannedRun]]:
+    """Every run of the report at ``scale``, by part: ``model_based``, ``ablation``, ``model_free``, ``cartpole``;
+    ``recipes``: the ``gridworld`` and ``cartpole`` recipes."""
     root, seeds = Path(root), len(scale["seeds"])
+    gridworld, cartpole = recipes["gridworld"], recipes["cartpole"]
     mb, mf, cp = scale["model_based"], scale["model_free"], scale["cartpole"]
     plan: dict[str, list[PlannedRun]] = {"model_based": [], "ablation": [], "model_free": [], "cartpole": []}
     for algorithm in ALGORITHMS:
         for gamma in mb["gammas"]:
             cfg = _gridworld_cfg(
-                algorithm, gamma, scale, iterations=mb["iterations"], log_every=mb["log_every"],
+                gridworld, algorithm, gamma, scale, iterations=mb["iterations"], log_every=mb["log_every"],
                 grid=dict(mb["grids"][algorithm]), estimator={"name": "exact"},
             )  # fmt: skip
-            run = PlannedRun("gridworld", root / "gridworld_model_based" / f"{algorithm}_gamma{gamma}", cfg, 0.0)
+            run = PlannedRun(
+                gridworld.experiment, root / "gridworld_model_based" / f"{algorithm}_gamma{gamma}", cfg, 0.0
+            )
             plan["model_based"].append(run)
         for n in mf["n_samples"]:
             cfg = _gridworld_cfg(
-                algorithm, 0.9, scale, iterations=mf["iterations"], log_every=mf["log_every"],
+                gridworld, algorithm, 0.9, scale, iterations=mf["iterations"], log_every=mf["log_every"],
                 grid=dict(mf["grids"][algorithm]), n_samples=n, estimator={"name": "td", "sampler": "generative"},
             )  # fmt: skip
             cost = 2.7e-6 * n * mf["iterations"] * seeds * _grid_size(mf["grids"][algorithm])  # ≈ seconds
             plan["model_free"].append(
-                PlannedRun("gridworld", root / "gridworld_model_free" / f"{algorithm}_n{n}", cfg, cost)
+                PlannedRun(gridworld.experiment, root / "gridworld_model_free" / f"{algorithm}_n{n}", cfg, cost)
             )
         for i, hp in enumerate(cp["configs"][algorithm]):
-            cfg = {
-                "algorithm": {"name": algorithm, **hp},
-                "seeds": list(scale["seeds"]),
-                "iterations": cp["iterations"],
-                "trajectories": cp["trajectories"],
-                "progress": False,
-                "figure": False,
-            }
+            cfg = cartpole.config(
+                algorithm={"name": algorithm, **hp},
+                seeds=list(scale["seeds"]),
+                iterations=cp["iterations"],
+                trajectories=cp["trajectories"],
+                progress=False,
+                figure=False,
+            )
             cost = CARTPOLE_SECONDS[algorithm] * cp["iterations"] * cp["trajectories"] * seeds
-            plan["cartpole"].append(PlannedRun("cartpole", root / "cartpole" / f"{algorithm}_{i}", cfg, cost))
+            plan["cartpole"].append(PlannedRun(cartpole.experiment, root / "cartpole" / f"{algorithm}_{i}", cfg, cost))
     cfg = _gridworld_cfg(
-        "smdpo", 0.9, scale, iterations=mb["iterations"], log_every=mb["log_every"], grid=ABLATION_GRID,
+        gridworld, "smdpo", 0.9, scale, iterations=mb["iterations"], log_every=mb["log_every"], grid=ABLATION_GRID,
         estimator={"name": "exact"},
     )  # fmt: skip
-    plan["ablation"].append(PlannedRun("gridworld", root / "gridworld_model_based" / "smdpo_ablation", cfg, 0.0))
+    plan["ablation"].append(
+        PlannedRun(gridworld.experiment, root / "gridworld_model_based" / "smdpo_ablation", cfg, 0.0)
+    )
     return plan
 
 
@@ -203,14 +223,15 @@ DEVIATIONS = {
 
 
 def build_report(
-    scale: Mapping[str, Any], root: str | Path, out_dir: str | Path, jobs: int = 1, threads: int = 1,
-    progress: bool = True,
+    scale: Mapping[str, Any], root: str | Path, out_dir: str | Path, recipes: Mapping[str, Recipe], jobs: int = 1,
+    threads: int = 1, progress: bool = True,
 ) -> Path:  # fmt: skip
-    """Run the runs of ``scale`` under ``root`` that are not complete (``jobs`` at a time) and write ``report.md``
-    with its tables, figures and the paper's claims into ``out_dir``."""
+    """Run the runs of ``scale`` under ``root`` that are not complete (``jobs`` at a time) with the ``gridworld``
+    and ``cartpole`` ``recipes``, and write ``report.md`` with its tables, figures and the paper's claims into
+    ``out_dir``."""
     root, out_dir = Path(root), Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    plan = plan_runs(scale, root)
+    plan = plan_runs(scale, root, recipes)
     run_pending([run for runs in plan.values() for run in runs], jobs, threads, progress)
     windows = dict(scale.get("final_window", {}))
     gw_window, cp_window = int(windows.get("gridworld", 1)), int(windows.get("cartpole", 1))

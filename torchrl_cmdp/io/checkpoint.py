@@ -15,34 +15,43 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 
 from torchrl_cmdp.io.files import atomic_write
+from torchrl_cmdp.io.tables import Table
 
 
 class MetricsCSV:
     """A tidy CSV of per-(problem, iteration) rows.
 
     Args:
-        path: the file.
-        static: columns with one value for the whole run (algorithm, env, hyperparameters).
-        problem_columns: per problem, its identifying columns (e.g. ``[{"seed": 1}, {"seed": 2}]``).
+        path: the file (``None``: rows kept in memory only).
+        static: columns with one value for the whole run (e.g. hyperparameters), after ``iteration``.
+        problem_columns: per problem, its identifying columns, first (e.g. ``[{"algorithm": "smdpo", "seed": 1},
+            …]``).
     """
 
-    def __init__(self, path: str | os.PathLike, static: Mapping[str, Any], problem_columns: Sequence[Mapping]) -> None:
-        self.path = Path(path)
+    def __init__(
+        self, path: str | os.PathLike | None, static: Mapping[str, Any], problem_columns: Sequence[Mapping]
+    ) -> None:
+        self.path = None if path is None else Path(path)
         self.static = dict(static)
         self.problem_columns = [dict(c) for c in problem_columns]
         self.rows: list[dict[str, Any]] = []
         self._fields: list[str] | None = None
 
-    def append(self, iteration: int, metrics: TensorDictBase) -> list[dict[str, Any]]:
-        """Add one iteration's metrics (a TensorDict of batch ``[P]`` or ``[]``) and flush them to the file."""
+    def append(self, iteration: int, metrics: TensorDictBase, keep: torch.Tensor | None = None) -> list[dict[str, Any]]:
+        """Add one iteration's metrics (a TensorDict of batch ``[P]`` or ``[]``) and flush them to the file;
+        ``keep [P]`` (optional): the problems that get a row (a diverged problem's rows end before it diverged)."""
         flat = metrics.reshape(-1) if metrics.batch_dims else metrics.unsqueeze(0)
+        kept = [True] * len(self.problem_columns) if keep is None else keep.reshape(-1).tolist()
         new = []
         for p, columns in enumerate(self.problem_columns):
-            row: dict[str, Any] = {**self.static, **columns, "iteration": int(iteration)}
+            if not kept[p]:
+                continue
+            row: dict[str, Any] = {**columns, "iteration": int(iteration), **self.static}
             for key, value in flat[p].items():
                 _put(row, key, value)
             new.append(row)
@@ -56,8 +65,15 @@ class MetricsCSV:
         self._fields = None
         self._write(self.rows, append=False)
 
+    def table(self) -> Table:
+        """The rows so far as a :class:`~torchrl_cmdp.io.tables.Table`."""
+        columns = {name: [row[name] for row in self.rows] for name in self.rows[0]} if self.rows else {}
+        return Table(
+            {k: np.asarray(v, dtype=object if any(isinstance(x, str) for x in v) else None) for k, v in columns.items()}
+        )
+
     def _write(self, rows: list[dict[str, Any]], append: bool) -> None:
-        if not rows and append:
+        if self.path is None or (not rows and append):
             return
         if self._fields is None:
             self._fields = list(rows[0]) if rows else []
@@ -96,3 +112,32 @@ def save_checkpoint(path: str | os.PathLike, state: Mapping[str, Any]) -> None:
 
 def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     return torch.load(path, weights_only=False)
+
+
+class Checkpoints:
+    """A run's ``checkpoint.pt``: every ``every`` iterations the trainer's ``state_dict``, the rows so far and the
+    next iteration, written atomically; :meth:`resume` continues from it (docs/conventions.md §resume).
+
+    Args:
+        path: the file (``None``: no checkpoints).
+        every: the period in iterations (0: never).
+    """
+
+    def __init__(self, path: str | os.PathLike | None, every: int) -> None:
+        self.path = None if path is None else Path(path)
+        self.every = int(every)
+
+    def resume(self, trainer: Any, metrics: MetricsCSV) -> int:
+        """Load the checkpoint into ``trainer`` and ``metrics`` if there is one; the iteration to start at."""
+        if self.path is None or not self.path.is_file():
+            return 0
+        state = load_checkpoint(self.path)
+        trainer.load_state_dict(state["trainer"])
+        metrics.restore(state["rows"])
+        return int(state["iteration"])
+
+    def after(self, iterations_done: int, trainer: Any, metrics: MetricsCSV) -> None:
+        """Save if ``iterations_done`` is a multiple of the period."""
+        if self.path is not None and self.every and iterations_done % self.every == 0:
+            state = {"trainer": trainer.state_dict(), "rows": metrics.rows, "iteration": iterations_done}
+            save_checkpoint(self.path, state)

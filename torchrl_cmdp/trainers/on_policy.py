@@ -1,20 +1,22 @@
-"""The sampled, on-policy primal-dual trainer for neural policies (docs/neural.md §trainer).
+"""The sampled, on-policy primal-dual trainer: one loop for every policy kind (docs/algorithms.md §protocol).
 
 One iteration, for every problem (seed) of the batch at once:
 
-1. collect ``T`` steps of every env with ``π_t`` (a TorchRL ``Collector``, envs reset at each iteration);
-2. estimate: Monte-Carlo episode statistics, the dual step's episode cost ``Ĉ``, and GAE advantages and
-   value targets for the reward and the ``K`` costs;
-3. dual step ``λ ← rule(λ, Ĉ)`` (with ``multiplier_timing="next"`` the primal step uses the new ``λ``,
-   OmniSafe's order; ``"current"`` uses ``λ_t``, the tabular trainer's default);
-4. ``LagrangianAdvantage`` mixes the advantages with ``λ``;
-5. primal: ``epochs`` passes over minibatches (TorchRL replay buffer, ``SamplerWithoutReplacement``) of the
-   primal loss (``SMDPOLoss``, ``ClipPPOLoss``, ...) and the critics' loss, each with its optimiser, per-problem
-   gradient clipping and an optional KL early stop.
+1. collect with ``π_t`` (a TorchRL collector; envs reset at each iteration);
+2. ``estimator(batch)``: the per-problem estimates — the dual step's ``cost_estimate`` ``Ĉ`` and what the primal
+   update reads (GAE advantages for a neural policy, LSTDQ weights for CartPole's linear ones; see
+   :mod:`torchrl_cmdp.estimators.on_policy`);
+3. dual step ``λ ← rule(λ, Ĉ)``: with ``multiplier_timing="next"`` the primal step uses the new ``λ``
+   (OmniSafe's order), with ``"current"`` it uses ``λ_t`` (the reference code's);
+4. ``primal_update(batch, estimates, λ, dead)``: the Lagrangian advantage and the policy step — epochs of a
+   TorchRL loss (:class:`~torchrl_cmdp.updates.epochs.LossEpochs`) or a closed-form step (the registry's
+   linear steps).
 
-Every random draw of iteration ``t`` comes from generators seeded by ``(seeds, t)``, so the state of a run at
-an iteration boundary is its modules' ``state_dict``s: :meth:`state_dict` / :meth:`load_state_dict` resume it
-exactly.
+A problem the estimator flags as non-finite is isolated (docs/conventions.md §divergence): :attr:`diverged_at`
+records the iteration, its estimates are zeroed so that it cannot disturb the rest, and the others go on.
+Random streams: with ``reseed=True`` every draw of iteration ``t`` comes from generators seeded by
+``(seeds, t)``; with ``False`` the parts own per-problem streams (CartPole's actor and env), saved in their
+state. Either way :meth:`state_dict` / :meth:`load_state_dict` resume a run exactly.
 """
 
 from __future__ import annotations
@@ -23,55 +25,42 @@ import importlib.util
 import math
 import time
 from collections.abc import Callable, Sequence
-from typing import Literal
+from typing import Any, Literal
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
 from torchrl.collectors import BaseCollector, Collector, MultiSyncCollector
-from torchrl.data import LazyTensorStorage, SamplerWithoutReplacement, TensorDictReplayBuffer
-from torchrl.envs import EnvBase
-from torchrl.objectives import LossModule
+from torchrl.envs import Compose, EnvBase
 
-from torchrl_cmdp.estimators.advantages import ConstrainedGAE
-from torchrl_cmdp.estimators.episodes import EpisodeCostWindow, MonteCarloReturns
 from torchrl_cmdp.launchers import unreachable_ray_address
-from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
 from torchrl_cmdp.modules.multipliers import LagrangeMultiplier
-from torchrl_cmdp.objectives.common import total_loss
-from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
-from torchrl_cmdp.trainers.primal_dual import TrainingDivergedError
 from torchrl_cmdp.transforms.normalization import RunningObservationNorm
-from torchrl_cmdp.utils import as_hyperparameter, check_count
+from torchrl_cmdp.updates.base import SampledPrimalUpdate
+from torchrl_cmdp.utils import TrainingDivergedError, check_count, expand_right
 
 MultiplierTiming = Literal["current", "next"]
 CollectorKind = Literal["single", "multi", "ray"]
 
 
 class OnPolicyPrimalDualTrainer(nn.Module):
-    """Estimate → dual step → Lagrangian advantage → primal epochs, on a batch ``P`` of problems.
+    """Collect → estimate → dual step → primal update, on a batch ``P`` of problems.
 
     Args:
         env: the constrained env, batch ``[*P, N]`` (torch-native, one row of ``N`` envs per problem) or ``[N]``
             (``P = ()``, e.g. a gymnasium vector env).
-        actor: the stochastic policy (writes ``action`` and ``action_log_prob``).
-        primal_loss: a TorchRL loss on the actor reading the mixed advantage (``SMDPOLoss``, ``ClipPPOLoss``).
-        critic_loss: the critics' regression loss.
-        gae: the reward/cost advantage estimator (holds the same critics).
+        actor: the stochastic policy the collector runs.
+        estimator: ``batch [*P, N, T] → estimates [*P]`` with ``cost_estimate`` and its ``metric_keys``
+            (:mod:`torchrl_cmdp.estimators.on_policy`).
         multiplier: ``λ[*P, K]`` and its dual rule.
-        lagrangian: the advantage mixer; its output key is what ``primal_loss`` reads as ``advantage``.
-        actor_optimizer, critic_optimizer: optimisers over the actor's and the critics' parameters.
+        primal_update: a :class:`~torchrl_cmdp.updates.base.SampledPrimalUpdate`.
         steps_per_env: ``T``, steps of each env per iteration.
-        epochs: passes over the batch per iteration (sMDPO's ``m``).
-        minibatch_size: samples per problem in a minibatch; must divide ``N·T``.
-        max_grad_norm: per-problem gradient clipping (``inf``: none).
-        target_kl: stop the epochs of an iteration once the mean ``kl_approx`` of an epoch exceeds it (``None``:
-            never).
-        gamma: discount of the reported ``discounted_return`` (the critics' is ``gae.gamma``).
-        seeds: the problems' run numbers (they seed every random stream).
-        cost_window: batches of the running episode-cost window.
-        device: where the networks, losses, advantages and the replay buffer live.
+        seeds: the problems' run numbers.
+        multiplier_timing: ``"next"`` (OmniSafe) or ``"current"`` (the reference code).
+        reseed: seed torch's generator and the env from ``(seeds, t)`` at every iteration (``False``: the parts'
+            own per-problem streams are the only ones drawn from).
+        device: where the batch goes for the estimator and the primal update.
         collector: ``"single"`` (TorchRL's ``Collector`` in this process, on ``env``), ``"multi"``
             (``MultiSyncCollector``: ``workers`` processes) or ``"ray"`` (``RayCollector``: ``workers`` Ray actors,
             on the cluster at ``ray_address`` or a local one); see :func:`make_collector`.
@@ -82,23 +71,14 @@ class OnPolicyPrimalDualTrainer(nn.Module):
         self,
         env: EnvBase,
         actor: TensorDictModuleBase,
-        primal_loss: LossModule,
-        critic_loss: ConstrainedCriticLoss,
-        gae: ConstrainedGAE,
+        estimator: nn.Module,
         multiplier: LagrangeMultiplier,
-        lagrangian: LagrangianAdvantage,
-        actor_optimizer: torch.optim.Optimizer,
-        critic_optimizer: torch.optim.Optimizer,
+        primal_update: SampledPrimalUpdate,
         *,
         steps_per_env: int,
-        epochs: int,
-        minibatch_size: int,
         seeds: Sequence[int],
-        max_grad_norm: float = math.inf,
-        target_kl: float | None = None,
-        gamma: float = 0.99,
         multiplier_timing: MultiplierTiming = "next",
-        cost_window: int = 10,
+        reseed: bool = True,
         device: torch.device | str = "cpu",
         collector: CollectorKind = "single",
         env_maker: Callable[[], EnvBase] | None = None,
@@ -108,10 +88,8 @@ class OnPolicyPrimalDualTrainer(nn.Module):
         super().__init__()
         if multiplier_timing not in ("current", "next"):
             raise ValueError(f"multiplier_timing must be 'current' or 'next', got {multiplier_timing!r}.")
-        self.env, self.actor = env, actor
-        self.primal_loss, self.critic_loss, self.gae = primal_loss, critic_loss, gae
-        self.multiplier, self.lagrangian = multiplier, lagrangian
-        self.actor_optimizer, self.critic_optimizer = actor_optimizer, critic_optimizer
+        self.env, self.actor, self.estimator, self.multiplier = env, actor, estimator, multiplier
+        self.primal_update = primal_update
         self.seeds = [int(s) for s in seeds]
         self.problem_shape = tuple(multiplier.value.shape[:-1])
         n_problem_dims = len(self.problem_shape)
@@ -121,23 +99,9 @@ class OnPolicyPrimalDualTrainer(nn.Module):
             )
         _check_action_spec(actor, env)
         self.steps_per_env = check_count(steps_per_env, "steps_per_env")
-        self.epochs = check_count(epochs, "epochs")
-        self.minibatch_size = check_count(minibatch_size, "minibatch_size")
-        self.samples_per_problem = env.batch_size[n_problem_dims:].numel() * self.steps_per_env
-        if self.samples_per_problem % self.minibatch_size:
-            raise ValueError(
-                f"minibatch_size ({self.minibatch_size}) must divide the samples per problem and iteration "
-                f"(envs × steps_per_env = {self.samples_per_problem})."
-            )
-        self.max_grad_norm = float(as_hyperparameter(max_grad_norm, "max_grad_norm", high_inclusive=True))
-        self.target_kl = None if target_kl is None else float(as_hyperparameter(target_kl, "target_kl"))
-        self.multiplier_timing = multiplier_timing
+        self.multiplier_timing, self.reseed = multiplier_timing, bool(reseed)
         self.device = torch.device(device)
-        self.returns = MonteCarloReturns(gamma, problem_dims=n_problem_dims)
-        self.cost_estimate = EpisodeCostWindow(self.problem_shape, len(multiplier.constraints), cost_window).to(
-            self.device
-        )
-        if collector != "single" and any(isinstance(t, RunningObservationNorm) for t in getattr(env, "transform", [])):
+        if collector != "single" and any(isinstance(t, RunningObservationNorm) for t in _transforms(env)):
             raise ValueError(
                 f"collector.kind={collector} needs env.normalize_observations=false: the statistics would live in "
                 "the worker processes."
@@ -153,12 +117,14 @@ class OnPolicyPrimalDualTrainer(nn.Module):
             device=self.device,
             ray_address=ray_address,
         )
-        self.buffer = TensorDictReplayBuffer(
-            storage=LazyTensorStorage(self.samples_per_problem, device=self.device),
-            sampler=SamplerWithoutReplacement(drop_last=True),
-            batch_size=self.minibatch_size,
-        )
         self.frames = 0
+        #: per problem, the iteration at which it diverged (−1: healthy)
+        self.diverged_at = torch.full(self.problem_shape, -1, dtype=torch.long)
+
+    @property
+    def alive(self) -> torch.Tensor:
+        """``[*P]``: the problems not isolated."""
+        return self.diverged_at < 0
 
     # ------------------------------------------------------------------------------------------------ streams
     def seed_iteration(self, iteration: int) -> None:
@@ -169,40 +135,36 @@ class OnPolicyPrimalDualTrainer(nn.Module):
 
     # ------------------------------------------------------------------------------------------------ one step
     def step(self, iteration: int) -> TensorDict:
-        """Run iteration ``iteration``; returns its metrics, a TensorDict of batch ``P`` (one entry per problem)."""
+        """Run iteration ``iteration``; returns its metrics, a TensorDict of batch ``P`` (one entry per problem):
+        ``frames``, the estimator's ``metric_keys``, ``violation`` of ``Ĉ``, the ``multiplier`` ``λ_t`` in force
+        when ``π_t`` collected, ``seconds`` and the primal update's diagnostics."""
         start = time.perf_counter()
-        self.seed_iteration(iteration)
+        if self.reseed:
+            self.seed_iteration(iteration)
         data = self.collect()
         self.frames += data.numel() // max(math.prod(self.problem_shape), 1)  # per problem
-        for transform in getattr(self.env, "transform", []):
+        for transform in _transforms(self.env):
             if isinstance(transform, RunningObservationNorm):
                 transform.update_(data.get("observation"))  # for the next batch; this one keeps its statistics
-        statistics = self.returns(data)
-        cost_hat = self.cost_estimate(statistics)
-        self.gae(data)
+        estimates = self._isolate(iteration, self.estimator(data))
+        cost_hat = estimates.get("cost_estimate")
         lam_t = self.multiplier.value.clone()
+        if self.multiplier_timing == "next":
+            self.multiplier.step(cost_hat)
+        try:  # the multiplier module now holds the λ of the primal step (λ_t if "current")
+            diagnostics = self.primal_update(data, estimates, self.multiplier.value, ~self.alive)
+        except TrainingDivergedError as error:
+            raise TrainingDivergedError(f"at iteration {iteration}: {error}", error.log) from error
         if self.multiplier_timing == "current":
-            self.lagrangian(data)
             self.multiplier.step(cost_hat)
-        else:
-            self.multiplier.step(cost_hat)
-            self.lagrangian(data)
-        losses = self._primal_epochs(data, iteration)
-        entropy = -data.get("action_log_prob").reshape(*self.problem_shape, -1).mean(-1)
-        constraints = self.multiplier.constraints
+        self.collector.update_policy_weights_()
         return TensorDict(
             frames=torch.full(self.problem_shape, self.frames, dtype=torch.long),
-            discounted_return=statistics["discounted_return"],
-            episode_return=statistics["episode_return"],
-            episode_cost=statistics["episode_cost"],
-            episode_length=statistics["episode_length"],
-            episodes=statistics["episodes"],
-            cost_estimate=cost_hat,
-            violation=constraints.violation(cost_hat),
+            **{key: estimates.get(key) for key in self.estimator.metric_keys},
+            violation=self.multiplier.constraints.violation(cost_hat),
             multiplier=lam_t,
-            entropy=entropy.detach().to(torch.float64),
             seconds=torch.full(self.problem_shape, time.perf_counter() - start, dtype=torch.float64),
-            **losses,
+            **diagnostics,
             batch_size=self.problem_shape,
         )
 
@@ -215,84 +177,61 @@ class OnPolicyPrimalDualTrainer(nn.Module):
             data = data.reshape(*self.problem_shape, -1, data.shape[-1])
         return data.to(self.device)
 
-    def _primal_epochs(self, data: TensorDictBase, iteration: int) -> dict[str, torch.Tensor]:
-        n = len(self.problem_shape)
-        flat = data.reshape(*self.problem_shape, -1)
-        samples_first = flat.permute(n, *range(n)) if n else flat  # [M, *P]: minibatches keep every problem
-        self.buffer.empty()
-        self.buffer.extend(samples_first)
-        sums: dict[str, float] = {}
-        count, epochs_run = 0, 0
-        for _ in range(self.epochs):
-            epoch_kl, epoch_batches = 0.0, 0
-            for minibatch in self.buffer:
-                minibatch = minibatch.permute(*range(1, n + 1), 0) if n else minibatch  # [*P, mb]
-                actor_out = self.primal_loss(minibatch)
-                critic_out = self.critic_loss(minibatch)
-                self._optimise(self.actor_optimizer, total_loss(actor_out))
-                self._optimise(self.critic_optimizer, total_loss(critic_out))
-                for key, value in (*actor_out.items(), *critic_out.items()):
-                    if key.startswith("loss_") or key == "kl_approx":
-                        sums[key] = sums.get(key, 0.0) + float(value.detach().sum())
-                count += 1
-                epoch_kl += float(actor_out.get("kl_approx", torch.zeros(())).detach().mean())
-                epoch_batches += 1
-                if not all(math.isfinite(v) for v in sums.values()):
-                    raise TrainingDivergedError(f"a non-finite loss at iteration {iteration}: {sums}.", TensorDict())
-            epochs_run += 1
-            bad = [n for n, p in self.actor.named_parameters() if not torch.isfinite(p).all()]
-            if bad:
-                raise TrainingDivergedError(
-                    f"non-finite actor parameters {bad[:3]} at iteration {iteration}.", TensorDict()
-                )
-            if self.target_kl is not None and epoch_kl / max(epoch_batches, 1) > self.target_kl:
-                break
-        self.collector.update_policy_weights_()
-        out = {key: torch.full(self.problem_shape, value / count, dtype=torch.float64) for key, value in sums.items()}
-        out["epochs_run"] = torch.full(self.problem_shape, epochs_run, dtype=torch.long)
-        return out
-
-    def _optimise(self, optimizer: torch.optim.Optimizer, loss: torch.Tensor) -> None:
-        """A step on ``loss × n_problems``: every problem's parameters get the gradient of its own mean loss."""
-        optimizer.zero_grad(set_to_none=True)
-        n_problems = max(math.prod(self.problem_shape), 1)
-        (loss * n_problems).backward()
-        if math.isfinite(self.max_grad_norm):
-            clip_grad_norm_per_problem(
-                [p for group in optimizer.param_groups for p in group["params"]],
-                self.max_grad_norm,
-                len(self.problem_shape),
-            )
-        optimizer.step()
+    def _isolate(self, iteration: int, estimates: TensorDictBase) -> TensorDictBase:
+        """Record the problems the estimator flags (``finite = False``) as diverged at ``iteration``; zero the
+        estimates of every diverged problem."""
+        if "finite" in estimates.keys():
+            newly = ~estimates.get("finite") & self.alive
+            self.diverged_at = torch.where(newly, iteration, self.diverged_at)
+        dead = ~self.alive
+        if not dead.any():
+            return estimates
+        return estimates.apply(
+            lambda v: torch.where(expand_right(dead, v.ndim), torch.zeros_like(v), v) if v.is_floating_point() else v
+        )
 
     # ------------------------------------------------------------------------------------------------ state
     def state_dict(self, *args, **kwargs) -> dict:  # type: ignore[override]
-        """Everything a resumed run needs: networks, optimisers, multiplier (with its rule's state), the cost
-        window, the env's transforms (e.g. observation-normalisation statistics) and the frame count."""
+        """Everything a resumed run needs: the actor (with its random streams), the primal update's state
+        (critics, optimisers), the estimator's (e.g. the cost window), the multiplier (with its rule's state),
+        the env's (its transforms, e.g. observation-normalisation statistics, and its start-state streams), the
+        frame count and the diverged problems."""
         return {
             "actor": self.actor.state_dict(),
-            "critics": self.critic_loss.state_dict(),
-            "actor_optimizer": self.actor_optimizer.state_dict(),
-            "critic_optimizer": self.critic_optimizer.state_dict(),
+            "primal_update": self.primal_update.state_dict() if isinstance(self.primal_update, nn.Module) else {},
+            "estimator": self.estimator.state_dict(),
             "multiplier": self.multiplier.state_dict(),
-            "cost_estimate": self.cost_estimate.state_dict(),
             "env": self.env.state_dict(),
+            "env_rng": _base_env(self.env).rng_state() if hasattr(_base_env(self.env), "rng_state") else None,
             "frames": self.frames,
+            "diverged_at": self.diverged_at.clone(),
         }
 
     def load_state_dict(self, state: dict, strict: bool = True, assign: bool = False):  # type: ignore[override]
         self.actor.load_state_dict(state["actor"])
-        self.critic_loss.load_state_dict(state["critics"])
-        self.actor_optimizer.load_state_dict(state["actor_optimizer"])
-        self.critic_optimizer.load_state_dict(state["critic_optimizer"])
+        if isinstance(self.primal_update, nn.Module):
+            self.primal_update.load_state_dict(state["primal_update"])
+        self.estimator.load_state_dict(state["estimator"])
         self.multiplier.load_state_dict(state["multiplier"])
-        self.cost_estimate.load_state_dict(state["cost_estimate"])
         self.env.load_state_dict(state["env"])
+        if state["env_rng"] is not None:
+            _base_env(self.env).set_rng_state(state["env_rng"])
         self.frames = int(state["frames"])
+        self.diverged_at = state["diverged_at"].clone()
         self.collector.update_policy_weights_()
 
     def shutdown(self) -> None:
         self.collector.shutdown()
+
+
+def _transforms(env: EnvBase) -> list[Any]:
+    """The transforms of ``env`` (a ``Compose`` unpacked; none for a plain env)."""
+    transform = getattr(env, "transform", None)
+    return [] if transform is None else list(transform) if isinstance(transform, Compose) else [transform]
+
+
+def _base_env(env: EnvBase) -> EnvBase:
+    return getattr(env, "base_env", env)
 
 
 def make_collector(
@@ -398,21 +337,3 @@ def _check_action_spec(actor: TensorDictModuleBase, env: EnvBase) -> None:
             f"the actor's action spec {type(spec).__name__}{tuple(spec.shape)} does not match the env's "
             f"action_spec {type(expected).__name__}{tuple(expected.shape)}."
         )
-
-
-def clip_grad_norm_per_problem(params: Sequence[torch.Tensor], max_norm: float, problem_dims: int) -> None:
-    """Clip the gradient of each problem (the leading ``problem_dims`` dims of every parameter) to ``max_norm``.
-
-    With ``problem_dims = 0`` this is ``torch.nn.utils.clip_grad_norm_``; with stacked per-seed parameters the
-    seeds' norms are computed and clipped separately, so one seed's gradient never scales another's.
-    """
-    grads = [p.grad for p in params if p.grad is not None]
-    if not grads:
-        return
-    if problem_dims == 0:
-        torch.nn.utils.clip_grad_norm_([p for p in params if p.grad is not None], max_norm)
-        return
-    squares = sum(g.pow(2).flatten(problem_dims).sum(-1) for g in grads)
-    scale = (max_norm / (squares.sqrt() + 1e-6)).clamp(max=1.0)
-    for g in grads:
-        g.mul_(scale.reshape(*scale.shape, *([1] * (g.ndim - problem_dims))))

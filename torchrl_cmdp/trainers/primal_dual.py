@@ -22,14 +22,6 @@ StateWeighting = Literal["initial", "occupancy"]
 MultiplierTiming = Literal["current", "next"]
 
 
-class TrainingDivergedError(FloatingPointError):
-    """A non-finite estimate appeared; ``log`` holds every iteration recorded before it."""
-
-    def __init__(self, message: str, log: TensorDict) -> None:
-        super().__init__(message)
-        self.log = log
-
-
 class TabularPrimalDualTrainer(KeyedModule):
     """Runs ``T`` primal-dual iterations on a batch ``B`` of independent tabular problems.
 

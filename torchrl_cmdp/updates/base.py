@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
+import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
@@ -33,3 +35,15 @@ class PolicyUpdate(KeyedModule):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         raise NotImplementedError
+
+
+class SampledPrimalUpdate(Protocol):
+    """The primal step of the on-policy trainer (docs/algorithms.md §protocol): from one iteration's batch
+    ``data`` (``[*P, N, T]``, as collected and annotated by the estimator), the estimator's per-problem output
+    ``estimates`` (``[*P]``), the multipliers ``λ [*P, K]`` the step must use and ``dead [*P]`` (problems
+    isolated after diverging, whose policy must stay harmless), update the policy in place; return the step's
+    diagnostics (losses, ``[*P]`` each; may be empty)."""
+
+    def __call__(
+        self, data: TensorDictBase, estimates: TensorDictBase, multiplier: torch.Tensor, dead: torch.Tensor
+    ) -> dict[str, torch.Tensor]: ...

@@ -1,0 +1,140 @@
+"""The life cycle of a recipe's run: the Hydra job wrapper, thread setting, the run directory (skip, claim, finish),
+partial results and the recipes' YAML defaults (docs/conventions.md §run directories)."""
+
+from __future__ import annotations
+
+import logging
+import sys
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import TensorDict
+
+from torchrl_cmdp.io.store import RunDirectoryConflict, RunStore
+from torchrl_cmdp.io.tables import Table
+from torchrl_cmdp.launchers import JOB_ERROR, exit_with_sweep, record_job_failure
+from torchrl_cmdp.utils import TrainingDivergedError, check_count
+
+log = logging.getLogger(__name__)
+
+
+class ConfigError(ValueError):
+    """A configuration value is out of range or unknown; raised before any work starts."""
+
+
+def run_job(name: str, experiment: Callable[[Mapping[str, Any], Path], Any], cfg: Any) -> Any:
+    """The body of a Hydra recipe: set the threads and run ``experiment`` in the job's directory.
+
+    A single run turns a :class:`ConfigError` into a one-line message and a non-zero exit. Inside a multirun
+    every failure stays the job's own (docs/conventions.md §sweeps): it is logged, recorded in the job's
+    ``job_error.txt`` and the sweep goes on; :class:`~torchrl_cmdp.launchers.SweepSummary` names the failed jobs
+    at the end and makes the sweep exit non-zero. A launcher's worker process also stops when the process that
+    launched the sweep dies (:func:`~torchrl_cmdp.launchers.exit_with_sweep`).
+    """
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+    from omegaconf import OmegaConf
+
+    hydra_cfg = HydraConfig.get()
+    output_dir = Path(hydra_cfg.runtime.output_dir)
+    multirun = hydra_cfg.mode == RunMode.MULTIRUN
+    if multirun:
+        exit_with_sweep()
+        (output_dir / JOB_ERROR).unlink(missing_ok=True)  # a re-run sweep judges this job afresh
+    try:
+        set_threads(cfg.threads)
+        return experiment(OmegaConf.to_container(cfg, resolve=True), output_dir)
+    except (ConfigError, RunDirectoryConflict) as err:
+        if not multirun:
+            sys.exit(f"{name}: invalid configuration: {err}")
+        log.error("invalid configuration: %s", err)
+        record_job_failure(output_dir, f"invalid configuration: {err}")
+    except TrainingDivergedError as err:
+        if not multirun:
+            sys.exit(f"{name}: {err}")
+        log.error("%s", err)
+        record_job_failure(output_dir, str(err))
+    except Exception as err:
+        if not multirun:
+            raise
+        log.exception("job failed")
+        record_job_failure(output_dir, f"{type(err).__name__}: {err}")
+    return None
+
+
+def set_threads(threads: object) -> None:
+    """Set torch's intra-op thread count deliberately (oversubscription costs up to 20×; docs/conventions.md
+    §threads)."""
+    try:
+        torch.set_num_threads(check_count(threads, "threads"))
+    except ValueError as err:
+        raise ConfigError(str(err)) from err
+
+
+def already_complete(cfg: Mapping[str, Any], store: RunStore) -> bool:
+    if cfg.get("resume", True) and store.is_complete(cfg):
+        log.info("%s is complete for this configuration: skipped (resume=false reruns it)", store.directory)
+        return True
+    return False
+
+
+def start_run(cfg: Mapping[str, Any], store: RunStore) -> tuple[Path | None, int]:
+    """Claim the run directory; return the checkpoint to resume from/write to (``None``: no checkpoints) and the
+    checkpoint period."""
+    store.claim(cfg)
+    every = check_count(cfg.get("checkpoint_every", 0), "checkpoint_every", minimum=0)
+    path = store.directory / "checkpoint.pt"
+    if not cfg.get("resume", True):
+        path.unlink(missing_ok=True)
+    elif path.is_file():
+        log.info("resuming from %s", path)
+    return (path if every else None), every
+
+
+def finish_run(
+    store: RunStore,
+    cfg: Mapping[str, Any],
+    table: Table,
+    state: Mapping[str, Any],
+    diverged: list[dict[str, Any]],
+    entries: int,
+    figure: Callable[[Path], None],
+) -> None:
+    """Write the policies, the metrics and the completion marker, then the figure (so a failing figure never
+    costs the metrics); a diverged entry is a warning, every entry diverged an error."""
+    torch.save(dict(state), store.directory / "policy.pt")
+    log.info("wrote %s", store.write(table, cfg, diverged=diverged))
+    (store.directory / "checkpoint.pt").unlink(missing_ok=True)
+    for entry in diverged:
+        log.warning(
+            "diverged (rows end before it): %s seed %s at iteration %s",
+            entry["config"],
+            entry["seed"],
+            entry["iteration"],
+        )
+    if cfg.get("figure", True):
+        figure(store.directory / "figure.png")
+    if len(diverged) == entries:
+        raise TrainingDivergedError(
+            f"every run diverged; the iterations before it are in {store.metrics_path}.", TensorDict()
+        )
+
+
+def write_partial(store: RunStore, table: Table | None) -> None:
+    """Write the rows computed before a failure to ``metrics.partial.csv``."""
+    if table is not None and len(table):
+        log.error(
+            "run failed; the iterations computed before it are in %s",
+            table.write_csv(store.directory / "metrics.partial.csv"),
+        )
+
+
+def recipe_defaults(path: str | Path) -> dict[str, Any]:
+    """The top-level values of a recipe's YAML (``recipes/config/<name>/<name>.yaml``) without its ``defaults``
+    list and ``hydra`` section: what a configuration built outside Hydra (the report's runs) starts from."""
+    from omegaconf import OmegaConf
+
+    values = OmegaConf.to_container(OmegaConf.load(path), resolve=False)
+    return {k: v for k, v in values.items() if k not in ("defaults", "hydra")}
