@@ -5,7 +5,7 @@ python recipes/safe_control.py algorithm=ppo_lag iterations=60
 python recipes/safe_control.py -m algorithm=smdpo,smdpo_cocob,ppo_lag,ppo_pid
 python recipes/safe_control.py checkpoint_every=10 hydra.run.dir=runs/a   # then resume=true to continue a kill
 
-Reads top to bottom: env → actor, critics and estimator → dual rule and primal update → trainer → the loop.
+Reads top to bottom: env → actor, critics and estimator → the algorithm's parts (registry) → trainer → the loop.
 """
 
 from __future__ import annotations
@@ -18,19 +18,16 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
+from torchrl_cmdp.algorithms import check_hyperparameters, get_algorithm
 from torchrl_cmdp.apps.runs import ConfigError, run_job
 from torchrl_cmdp.envs.safe import constraints_of, make_safe_env
 from torchrl_cmdp.estimators.advantages import ConstrainedGAE
 from torchrl_cmdp.estimators.on_policy import GAEEpisodeEstimator
 from torchrl_cmdp.io.checkpoint import Checkpoints, MetricsCSV
 from torchrl_cmdp.launchers import exit_if_launcher_unavailable
-from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
-from torchrl_cmdp.modules.multipliers import LagrangeMultiplier
 from torchrl_cmdp.modules.networks import make_actor, make_critic
 from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
 from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDualTrainer
-from torchrl_cmdp.trainers.presets import make_dual_rule, make_primal_loss
-from torchrl_cmdp.updates.epochs import LossEpochs
 from torchrl_cmdp.utils import TrainingDivergedError, check_count, check_seeds
 
 
@@ -75,39 +72,30 @@ def main(cfg: DictConfig, run_dir: Path) -> None:
     gae = ConstrainedGAE(critic, cost_critic, gamma=cfg.gae.gamma, lmbda=cfg.gae.lmbda)
     estimator = GAEEpisodeEstimator(gae, cfg.gae.gamma, problems, len(constraints), cfg.cost_window).to(device)
 
-    # the algorithm: a dual rule on the multipliers × a primal loss on the Lagrangian advantage, run in epochs
-    dual = dict(algo.dual)
-    rule = make_dual_rule(dual.pop("rule"), dual)
-    multiplier = LagrangeMultiplier(constraints, rule, algo.max_multiplier, problems, init=algo.lambda_init).to(device)
-    primal = dict(algo.primal)
-    primal_loss = make_primal_loss(primal.pop("loss"), actor, primal)
-    primal_loss.set_keys(advantage="lagrangian_advantage")
+    # the algorithm (a registry entry; its defaults are its preset): the Lagrangian advantage and epochs of its primal
+    # loss, the multipliers with its dual rule
+    hyperparameters = check_hyperparameters(algo.name, {k: v for k, v in algo.items() if k != "name"}, "neural")
     critic_loss = ConstrainedCriticLoss(critic, cost_critic)
-    primal_update = LossEpochs(
+    parts = get_algorithm(algo.name).neural(
         actor,
-        primal_loss,
         critic_loss,
-        LagrangianAdvantage(constraints, **algo.lagrangian),
-        torch.optim.Adam(actor.parameters(), lr=algo.lr),
         torch.optim.Adam(critic_loss.parameters(), lr=cfg.critic.lr),
-        samples_per_problem=env_cfg.envs_per_seed * env_cfg.steps_per_env,
-        epochs=algo.epochs,
-        minibatch_size=algo.minibatch_size,
-        problem_dims=len(problems),
-        max_grad_norm=algo.max_grad_norm,
-        target_kl=algo.target_kl,
-        device=device,
+        constraints,
+        problems,
+        env_cfg.envs_per_seed * env_cfg.steps_per_env,
+        device,
+        **hyperparameters,
     )
 
     trainer = OnPolicyPrimalDualTrainer(
         env,
         actor,
         estimator,
-        multiplier,
-        primal_update,
+        parts.multiplier,
+        parts.primal_update,
         steps_per_env=env_cfg.steps_per_env,
         seeds=seeds,
-        multiplier_timing=algo.multiplier_timing,
+        multiplier_timing=parts.multiplier_timing,
         device=device,
         collector=cfg.collector.kind,
         env_maker=worker_env,

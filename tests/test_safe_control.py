@@ -189,10 +189,10 @@ def collected_log_probs_match_the_local_actor(kind, ray_address=None):
     from tests.conftest import compose_recipe
     from torchrl_cmdp.envs.safe import make_cartpole
     from torchrl_cmdp.estimators.advantages import ConstrainedGAE
+    from torchrl_cmdp.estimators.on_policy import GAEEpisodeEstimator
     from torchrl_cmdp.modules import LagrangeMultiplier, LagrangianAdvantage, ProjectedGradientDescent
     from torchrl_cmdp.modules.networks import make_actor, make_critic
     from torchrl_cmdp.objectives import ConstrainedCriticLoss, SMDPOLoss
-    from torchrl_cmdp.estimators.on_policy import GAEEpisodeEstimator
     from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDualTrainer
     from torchrl_cmdp.updates.epochs import LossEpochs
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import importlib.util
 import os
+import secrets
 import shutil
 import socket
 import subprocess
@@ -21,6 +22,7 @@ RAY_LAUNCHERS = ("ray", "ray_cluster")
 #: Ray's switch for "local instances only": with it at 0, Ray keeps a local instance on the loopback interface
 #: (otherwise it resolves 127.0.0.1 to the machine's network address).
 LOCAL_ONLY = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+RAY_TOKEN = "RAY_AUTH_TOKEN"
 RAY_EXTRA = "pip install -e '.[ray]'"
 
 
@@ -104,8 +106,12 @@ def local_ray_cluster(num_cpus: int = 2) -> Iterator[str]:
 
     Ray stays on the loopback interface only if ``LOCAL_ONLY`` is ``"0"`` before Ray is first imported in the
     processes that connect (the tests set it in ``conftest``); it is set here for the head and its children.
+    Ray ≥ 2.59 turns token authentication on for a local head (and ``ray start`` refuses to start without a
+    token): unless one is given (``RAY_AUTH_TOKEN``), the head and every process started from here share a fresh
+    random token through the environment (nothing is written to ``~/.ray``).
     """
     os.environ[LOCAL_ONLY] = "0"
+    os.environ.setdefault(RAY_TOKEN, secrets.token_hex(32))
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]

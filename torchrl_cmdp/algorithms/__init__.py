@@ -1,5 +1,6 @@
-"""The algorithms as registry entries: sMDPO, GDA and CBP, each building its parts per policy kind
-(tabular, linear) for the one primal-dual protocol of the trainers (docs/algorithms.md §registry)."""
+"""The algorithms as registry entries, each building its parts per policy kind (tabular, linear, neural) for the
+one primal-dual protocol of the trainers (docs/algorithms.md §registry): the paper's sMDPO, GDA and CBP, and the
+neural baselines sMDPO-COCOB, PPO-Lagrangian and CPPO-PID."""
 
 from __future__ import annotations
 
@@ -8,14 +9,22 @@ from typing import Any
 
 import torch
 
-from torchrl_cmdp.algorithms import cbp, gda, smdpo
-from torchrl_cmdp.algorithms.base import Algorithm, AppendToHistory, LinearParts, TabularParts
+from torchrl_cmdp.algorithms import cbp, gda, neural, smdpo
+from torchrl_cmdp.algorithms.base import SETTING_KINDS, Algorithm, AppendToHistory, LinearParts, TabularParts
 from torchrl_cmdp.algorithms.gda import dirichlet_initial_policies
 from torchrl_cmdp.algorithms.smdpo import LinearSMDPOStep
 from torchrl_cmdp.envs.tabular import TabularCMDP
 
 #: name → :class:`Algorithm`; defaults in ``torchrl_cmdp/conf/hyperparameters``.
-ALGORITHMS: dict[str, Algorithm] = {m.ALGORITHM.name: m.ALGORITHM for m in (smdpo, gda, cbp)}
+ALGORITHMS: dict[str, Algorithm] = {
+    a.name: a
+    for a in (smdpo.ALGORITHM, gda.ALGORITHM, cbp.ALGORITHM, neural.SMDPO_COCOB, neural.PPO_LAGRANGIAN, neural.PPO_PID)
+}
+
+
+def algorithms_with(kind: str) -> list[str]:
+    """The names of the algorithms with a ``kind`` form (``"tabular"``: the paper's three)."""
+    return [name for name, a in ALGORITHMS.items() if getattr(a, kind) is not None]
 
 
 def get_algorithm(name: str) -> Algorithm:
@@ -30,13 +39,21 @@ def check_hyperparameters(
 ) -> dict[str, Any]:
     """The paper's defaults of ``name`` for ``setting`` updated with ``hyperparameters`` (unknown names are
     rejected, naming the accepted ones)."""
-    defaults = get_algorithm(name).defaults(setting)
+    algorithm = get_algorithm(name)
+    kind = SETTING_KINDS.get(setting)
+    if kind is not None and getattr(algorithm, kind) is None:
+        raise ValueError(f"algorithm {name!r} has no {kind} form; the {kind} ones: {', '.join(algorithms_with(kind))}.")
+    defaults = algorithm.defaults(setting)
     unknown = set(hyperparameters or {}) - set(defaults)
     if unknown:
         raise ValueError(
             f"unknown hyperparameter(s) {sorted(unknown)} for algorithm {name!r}; accepted: {sorted(defaults)}."
         )
-    return {**defaults, **(hyperparameters or {})}
+    merged = dict(defaults)
+    for key, value in (hyperparameters or {}).items():  # a nested section (a neural preset's primal, dual) merges
+        both = isinstance(value, Mapping) and isinstance(defaults[key], Mapping)
+        merged[key] = {**defaults[key], **value} if both else value
+    return merged
 
 
 def build_tabular_algorithm(
@@ -68,6 +85,7 @@ __all__ = [
     "LinearParts",
     "LinearSMDPOStep",
     "TabularParts",
+    "algorithms_with",
     "build_tabular_algorithm",
     "check_hyperparameters",
     "dirichlet_initial_policies",

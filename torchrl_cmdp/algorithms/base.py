@@ -22,8 +22,16 @@ from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy
 from torchrl_cmdp.updates import PolicyUpdate
 from torchrl_cmdp.updates.base import SampledPrimalUpdate
 
-#: The settings whose defaults the paper gives: Table 1, Table 2, Table 3.
-SETTINGS = {"model_based": "gridworld_{}_exact", "model_free": "gridworld_{}_td", "cartpole": "cartpole_{}"}
+#: The settings and their tables of defaults: the paper's Table 1, Table 2, Table 3, and the neural presets.
+SETTINGS = {
+    "model_based": "gridworld_{}_exact",
+    "model_free": "gridworld_{}_td",
+    "cartpole": "cartpole_{}",
+    "neural": "neural_{}",
+}
+#: The policy kind each setting builds.
+SETTING_KINDS = {"model_based": "tabular", "model_free": "tabular", "cartpole": "linear", "neural": "neural"}
+KINDS = ("tabular", "linear", "neural")
 
 
 @dataclass
@@ -63,24 +71,37 @@ class AppendToHistory:
 class Algorithm:
     """One primal-dual algorithm: its part builders per policy kind and its hyperparameters' names.
 
-    ``batchable`` hyperparameters may differ per batch entry (tensors); ``structural`` ones are shared by a batch.
-    ``tabular(model, seeds, max_multiplier, initial_multiplier, **hp)`` and
-    ``linear(seeds, coder, constraints, gamma, max_multiplier, **hp)`` build the parts.
+    ``tabular(model, seeds, max_multiplier, initial_multiplier, **hp)``,
+    ``linear(seeds, coder, constraints, gamma, max_multiplier, **hp)`` and ``neural(actor, critic_loss,
+    critic_optimizer, constraints, problem_shape, samples_per_problem, device, **hp)`` build the parts; a kind the
+    algorithm has no form for is ``None``. ``batchable`` tabular hyperparameters may differ per batch entry
+    (tensors); ``structural`` ones are shared by a batch.
     """
 
     name: str
-    tabular: Callable[..., TabularParts]
-    linear: Callable[..., LinearParts]
-    batchable: tuple[str, ...]
+    tabular: Callable[..., TabularParts] | None = None
+    linear: Callable[..., LinearParts] | None = None
+    neural: Callable[..., Any] | None = None
+    batchable: tuple[str, ...] = ()
     structural: tuple[str, ...] = ()
 
+    def builder(self, kind: str) -> Callable[..., Any]:
+        """The builder for policy ``kind`` (``"tabular"``, ``"linear"`` or ``"neural"``), with a clear error if the
+        algorithm has none."""
+        if kind not in KINDS:
+            raise ValueError(f"policy kind must be one of {list(KINDS)}, got {kind!r}.")
+        built = getattr(self, kind)
+        if built is None:
+            raise ValueError(f"algorithm {self.name!r} has no {kind} form.")
+        return built
+
     def defaults(self, setting: str = "model_based") -> dict[str, Any]:
-        """The paper's defaults for ``setting``: ``"model_based"`` (Table 1), ``"model_free"`` (Table 2) or
-        ``"cartpole"`` (Table 3)."""
+        """The defaults for ``setting``: ``"model_based"`` (Table 1), ``"model_free"`` (Table 2), ``"cartpole"``
+        (Table 3) or ``"neural"`` (the preset), checked against the keyword arguments of the builder they feed."""
         if setting not in SETTINGS:
             raise ValueError(f"setting must be one of {sorted(SETTINGS)}, got {setting!r}.")
+        builder = self.builder(SETTING_KINDS[setting])
         table = hyperparameter_defaults(SETTINGS[setting].format(self.name))
-        builder = self.linear if setting == "cartpole" else self.tabular
         accepted = [n for n, p in inspect.signature(builder).parameters.items() if p.kind is p.KEYWORD_ONLY]
         if set(table) != set(accepted):
             raise ValueError(f"the {self.name} {setting} table names {sorted(table)}, its builder {accepted}.")

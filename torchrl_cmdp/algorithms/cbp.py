@@ -58,4 +58,6 @@ def linear(
     return LinearParts(policy, AppendToHistory(policy), COCOB(alpha, faithful=faithful_cocob))
 
 
-ALGORITHM = Algorithm("cbp", tabular, linear, ("alpha",), ("faithful_cocob", "gradient_bound_gamma"))
+ALGORITHM = Algorithm(
+    "cbp", tabular, linear, batchable=("alpha",), structural=("faithful_cocob", "gradient_bound_gamma")
+)

@@ -58,4 +58,4 @@ def linear(
     return LinearParts(policy, AppendToHistory(policy), ProjectedGradientDescent(lambda_lr))
 
 
-ALGORITHM = Algorithm("gda", tabular, linear, ("policy_lr", "lambda_lr"))
+ALGORITHM = Algorithm("gda", tabular, linear, batchable=("policy_lr", "lambda_lr"))

@@ -1,4 +1,6 @@
-"""sMDPO: the FMA-PG surrogate as the primal step, projected gradient descent on λ (docs/algorithms.md §sMDPO)."""
+"""sMDPO: the FMA-PG surrogate as the primal step, projected gradient descent on λ (docs/algorithms.md §sMDPO);
+tabular, linear and neural (its neural form: :func:`~torchrl_cmdp.algorithms.neural.neural` with the ``neural_smdpo``
+preset)."""
 
 from __future__ import annotations
 
@@ -8,6 +10,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 from torchrl_cmdp.algorithms.base import Algorithm, LinearParts, TabularParts
+from torchrl_cmdp.algorithms.neural import neural
 from torchrl_cmdp.constraints import ConstraintSet
 from torchrl_cmdp.envs.tabular import TabularCMDP
 from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
@@ -99,4 +102,6 @@ def linear(
     return LinearParts(policy, step, ProjectedGradientDescent(lambda_lr))
 
 
-ALGORITHM = Algorithm("smdpo", tabular, linear, ("policy_lr", "lambda_lr", "eta"), ("inner_steps", "state_weighting"))
+ALGORITHM = Algorithm(
+    "smdpo", tabular, linear, neural, ("policy_lr", "lambda_lr", "eta"), ("inner_steps", "state_weighting")
+)

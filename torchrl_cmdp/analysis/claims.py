@@ -12,9 +12,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from torchrl_cmdp.algorithms import ALGORITHMS
+from torchrl_cmdp.algorithms import algorithms_with
 from torchrl_cmdp.analysis.figures import mean_confidence_interval
 from torchrl_cmdp.io.tables import Table
+
+#: the paper's algorithms: those with a tabular form (sMDPO, GDA, CBP)
+PAPER_ALGORITHMS = tuple(algorithms_with("tabular"))
 
 #: The level of the CartPole runs (issue #4 and the README): seed-mean return ≥ 75 with both CVs ≤ 0.
 CARTPOLE_LEVEL = 75.0
@@ -141,9 +144,11 @@ def _tabular_claims(setting: str, table: Table, facet: str) -> list[Claim]:
     values = sorted({v for _, v in settled})
     later = [v for v in values if all(settled["smdpo", v] > settled[a, v] for a in ("gda", "cbp"))]
     name = {"gamma": "γ", "n_samples": "n"}[facet]
-    at = "; ".join(f"{name} = {v:g}: " + ", ".join(f"{a} {settled[a, v]}" for a in ALGORITHMS) for v in values)
-    band = {v: 0.05 * np.mean([abs(initial_og[a, v]) for a in ALGORITHMS]) for v in values}
-    spread = {v: max(final_og[a, v] for a in ALGORITHMS) - min(final_og[a, v] for a in ALGORITHMS) for v in values}
+    at = "; ".join(f"{name} = {v:g}: " + ", ".join(f"{a} {settled[a, v]}" for a in PAPER_ALGORITHMS) for v in values)
+    band = {v: 0.05 * np.mean([abs(initial_og[a, v]) for a in PAPER_ALGORITHMS]) for v in values}
+    spread = {
+        v: max(final_og[a, v] for a in PAPER_ALGORITHMS) - min(final_og[a, v] for a in PAPER_ALGORITHMS) for v in values
+    }
     similar = [v for v in values if spread[v] <= band[v]]
     return [
         Claim(

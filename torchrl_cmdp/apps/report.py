@@ -18,7 +18,7 @@ import torch
 from joblib import Parallel, delayed
 from tqdm.auto import tqdm
 
-from torchrl_cmdp.algorithms import ALGORITHMS
+from torchrl_cmdp.algorithms import algorithms_with
 from torchrl_cmdp.analysis.claims import claims_table, final_rows, paper_claims, results_table
 from torchrl_cmdp.analysis.figures import cartpole_figure, gridworld_figure, hyperparameter_columns
 from torchrl_cmdp.analysis.selection import (
@@ -98,7 +98,7 @@ def plan_runs(scale: Mapping[str, Any], root: str | Path, recipes: Mapping[str, 
     gridworld, cartpole = recipes["gridworld"], recipes["cartpole"]
     mb, mf, cp = scale["model_based"], scale["model_free"], scale["cartpole"]
     plan: dict[str, list[PlannedRun]] = {"model_based": [], "ablation": [], "model_free": [], "cartpole": []}
-    for algorithm in ALGORITHMS:
+    for algorithm in algorithms_with("tabular"):
         for gamma in mb["gammas"]:
             cfg = _gridworld_cfg(
                 gridworld, algorithm, gamma, scale, iterations=mb["iterations"], log_every=mb["log_every"],

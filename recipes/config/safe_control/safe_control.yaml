@@ -3,6 +3,7 @@
 defaults:
   - env: cartpole
   - algorithm: smdpo
+  - hyperparameters@algorithm: neural_${algorithm}  # the preset's defaults (torchrl_cmdp/conf)
   - _self_
 
 seeds: [1, 2, 3, 4, 5]      # run numbers; on a torch-native env they train as one batch (stacked networks)

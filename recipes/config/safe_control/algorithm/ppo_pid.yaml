@@ -1,25 +1,3 @@
 # CPPO-PID: ClipPPOLoss with the PID Lagrangian (Stooke et al. 2020; OmniSafe CPPOPID defaults).
+# its defaults are in torchrl_cmdp/conf/hyperparameters/neural_ppo_pid.yaml (docs/neural.md §presets)
 name: ppo_pid
-primal:
-  loss: ppo_clip
-  clip_epsilon: 0.2
-  entropy_coeff: 0.0
-lr: 1.0e-3
-epochs: 10
-minibatch_size: 200
-max_grad_norm: 0.5
-target_kl: 0.02
-dual:
-  rule: pid
-  k_p: 0.1
-  k_i: 0.01
-  k_d: 0.01
-  d_delay: 10
-  p_ema: 0.95
-  d_ema: 0.95
-lambda_init: 0.001         # I_0
-max_multiplier: 100.0
-multiplier_timing: next
-lagrangian:
-  standardize: true
-  rescale: true             # OmniSafe's (A_r - lambda A_c) / (1 + lambda)

@@ -1,21 +1,3 @@
 # sMDPO primal with CBP's parameter-free dual (COCOB coin betting; no dual step size).
+# its defaults are in torchrl_cmdp/conf/hyperparameters/neural_smdpo_cocob.yaml (docs/neural.md §presets)
 name: smdpo_cocob
-primal:
-  loss: smdpo
-  eta: 0.3                  # functional step size; 1/eta weighs the KL term (large eta collapses policies)
-  kl_estimator: ratio       # ratio: (r - 1) - log r (SPMA) | log_ratio: the paper's (A + 1/eta) log r
-lr: 1.0e-3
-epochs: 10
-minibatch_size: 200
-max_grad_norm: 0.5
-target_kl: null
-dual:
-  rule: cocob
-  alpha: 50.0
-  faithful: false          # textbook COCOB (w_t = lambda played)
-lambda_init: 0.0
-max_multiplier: 100.0
-multiplier_timing: next     # next: the dual step comes first (OmniSafe) | current: lambda_t
-lagrangian:
-  standardize: true         # standardise A_r, centre A_c per batch
-  rescale: false            # divide A_L by 1 + sum(lambda)

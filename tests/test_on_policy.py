@@ -1,0 +1,115 @@
+"""The one on-policy trainer's protocol, by hand: what the dual step sees, which λ the primal update gets under each
+timing, how a flagged problem is isolated; and the registry's neural entries."""
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torch import nn
+
+from torchrl_cmdp.algorithms import algorithms_with, check_hyperparameters, get_algorithm
+from torchrl_cmdp.envs.safe import constraints_of, make_cartpole
+from torchrl_cmdp.modules import LagrangeMultiplier, ProjectedGradientDescent
+from torchrl_cmdp.modules.networks import make_actor
+from torchrl_cmdp.trainers import OnPolicyPrimalDualTrainer
+
+COST = torch.tensor([[30.0, 2.0], [5.0, 40.0]], dtype=torch.float64)  # Ĉ of the two problems
+
+
+class FixedEstimates(nn.Module):
+    """An estimator whose estimates are known: ``Ĉ = COST``; problem 1 flagged non-finite at ``flag_at``."""
+
+    metric_keys = ("cost_estimate",)
+
+    def __init__(self, flag_at: int | None = None) -> None:
+        super().__init__()
+        self.flag_at, self.calls = flag_at, 0
+
+    def forward(self, data):
+        finite = torch.tensor([True, self.calls != self.flag_at])
+        self.calls += 1
+        return TensorDict(cost_estimate=COST.clone(), finite=finite, batch_size=[2])
+
+
+class RecordingUpdate:
+    """A primal update that records what it is given."""
+
+    def __init__(self) -> None:
+        self.seen: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = []
+
+    def __call__(self, data, estimates, multiplier, dead):
+        assert data.shape == (2, 2, 5)  # [P, N, T] as collected
+        self.seen.append((estimates["cost_estimate"].clone(), multiplier.clone(), dead.clone()))
+        return {}
+
+
+def _trainer(timing: str, flag_at: int | None = None):
+    env = make_cartpole(problems=2, envs_per_seed=2)
+    constraints = constraints_of(env)
+    multiplier = LagrangeMultiplier(constraints, ProjectedGradientDescent(0.5), 100.0, batch_shape=(2,), init=1.0)
+    update = RecordingUpdate()
+    trainer = OnPolicyPrimalDualTrainer(
+        env, make_actor(4, env.action_spec, seeds=[1, 2], num_cells=[8]), FixedEstimates(flag_at), multiplier, update,
+        steps_per_env=5, seeds=[1, 2], multiplier_timing=timing,
+    )  # fmt: skip
+    d = constraints.thresholds(COST)
+    return trainer, update, d
+
+
+@pytest.mark.parametrize("timing", ["current", "next"])
+def test_the_primal_update_gets_the_lambda_of_its_timing(timing):
+    trainer, update, d = _trainer(timing)
+    lam0 = torch.ones(2, 2, dtype=torch.float64)
+    lam1 = (lam0 + 0.5 * (COST - d)).clamp(0.0, 100.0)  # a cost: λ ← λ + α (Ĉ − d), projected on [0, 100]
+    lam2 = (lam1 + 0.5 * (COST - d)).clamp(0.0, 100.0)
+    first, second = trainer.step(0), trainer.step(1)
+    trainer.shutdown()
+    assert torch.allclose(first["multiplier"], lam0) and torch.allclose(second["multiplier"], lam1)  # λ_t logged
+    assert torch.allclose(first["violation"], COST - d)
+    given = [lam for _, lam, _ in update.seen]
+    expected = [lam0, lam1] if timing == "current" else [lam1, lam2]
+    assert all(torch.allclose(g, e) for g, e in zip(given, expected, strict=True))
+    assert torch.allclose(trainer.multiplier.value, lam2)
+
+
+def test_a_flagged_problem_is_isolated_and_the_other_goes_on():
+    trainer, update, d = _trainer("current", flag_at=1)
+    for t in range(3):
+        trainer.step(t)
+    trainer.shutdown()
+    assert trainer.diverged_at.tolist() == [-1, 1] and trainer.alive.tolist() == [True, False]
+    assert [dead.tolist() for _, _, dead in update.seen] == [[False, False], [False, True], [False, True]]
+    # from iteration 1 on, problem 1's estimates are zero (harmless), problem 0's untouched
+    assert torch.equal(update.seen[0][0], COST)
+    for cost, _, _ in update.seen[1:]:
+        assert torch.equal(cost[0], COST[0]) and not cost[1].any()
+    lam = torch.ones(2, dtype=torch.float64)
+    for c in (COST[1], torch.zeros(2), torch.zeros(2)):  # problem 1's dual steps: Ĉ, then 0 after isolation
+        lam = (lam + 0.5 * (c - d[1])).clamp(0.0, 100.0)
+    assert torch.allclose(trainer.multiplier.value[1], lam)
+
+
+def test_the_state_dict_resumes_the_iteration_count_and_the_isolation():
+    trainer, _, _ = _trainer("next", flag_at=0)
+    trainer.step(0)
+    state = trainer.state_dict()
+    again, _, _ = _trainer("next")
+    again.load_state_dict(state)
+    trainer.shutdown(), again.shutdown()
+    assert again.diverged_at.tolist() == [-1, 0] and again.frames == trainer.frames == 5 * 2
+    assert torch.equal(again.multiplier.value, trainer.multiplier.value)
+
+
+def test_the_registry_holds_every_algorithm_with_its_policy_kinds():
+    assert algorithms_with("tabular") == algorithms_with("linear") == ["smdpo", "gda", "cbp"]
+    assert algorithms_with("neural") == ["smdpo", "smdpo_cocob", "ppo_lag", "ppo_pid"]
+    with pytest.raises(ValueError, match="'gda' has no neural form; the neural ones: smdpo, smdpo_cocob, ppo_lag"):
+        check_hyperparameters("gda", setting="neural")
+    with pytest.raises(ValueError, match="'ppo_lag' has no tabular form; the tabular ones: smdpo, gda, cbp"):
+        check_hyperparameters("ppo_lag")
+    preset = get_algorithm("ppo_pid").defaults("neural")
+    assert preset["primal"]["loss"] == "ppo_clip" and preset["dual"]["rule"] == "pid"
+    # a nested override merges into its section (the loss name and its other hyperparameters stay)
+    hp = check_hyperparameters("smdpo", {"primal": {"eta": 0.5}, "epochs": 3}, setting="neural")
+    assert hp["primal"] == {"loss": "smdpo", "eta": 0.5, "kl_estimator": "ratio"} and hp["epochs"] == 3
+    with pytest.raises(ValueError, match=r"unknown hyperparameter\(s\) \['eta'\] for algorithm 'ppo_lag'"):
+        check_hyperparameters("ppo_lag", {"eta": 1.0}, setting="neural")

@@ -1,0 +1,164 @@
+"""Neural-network policies: an algorithm is a primal loss × a dual rule, run by epochs of minibatches
+(docs/neural.md §presets).
+
+The registry's neural entries — ``smdpo`` (its neural form), ``smdpo_cocob``, ``ppo_lag``, ``ppo_pid`` — share
+one builder, :func:`neural`; what tells them apart is their table of defaults
+(``torchrl_cmdp/conf/hyperparameters/neural_<name>.yaml``): which loss, which rule, and their hyperparameters.
+Any loss combines with any rule (``primal.loss``, ``dual.rule``).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModuleBase
+from torchrl.objectives import ClipPPOLoss, LossModule
+
+from torchrl_cmdp.algorithms.base import Algorithm
+from torchrl_cmdp.constraints import ConstraintSet
+from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
+from torchrl_cmdp.modules.multipliers import (
+    COCOB,
+    LagrangeMultiplier,
+    MultiplierUpdateRule,
+    OptimizerRule,
+    PIDLagrangian,
+    ProjectedGradientDescent,
+)
+from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
+from torchrl_cmdp.objectives.smdpo import SMDPOLoss
+from torchrl_cmdp.updates.epochs import LossEpochs
+
+
+def _smdpo(actor: ProbabilisticTensorDictSequential, *, eta: float, kl_estimator: str = "log_ratio") -> LossModule:
+    return SMDPOLoss(actor, eta=eta, kl_estimator=kl_estimator)  # type: ignore[arg-type]
+
+
+def _clip_ppo(
+    actor: ProbabilisticTensorDictSequential, *, clip_epsilon: float = 0.2, entropy_coeff: float = 0.0
+) -> LossModule:
+    return ClipPPOLoss(
+        actor,
+        None,
+        clip_epsilon=clip_epsilon,
+        entropy_bonus=entropy_coeff > 0,
+        entropy_coeff=entropy_coeff if entropy_coeff > 0 else None,
+        critic_coeff=None,
+        normalize_advantage=False,  # LagrangianAdvantage standardises (or not) before mixing
+    )
+
+
+#: name → builder ``(actor, **hyperparameters) -> LossModule`` reading ``advantage`` (renamed to the Lagrangian's).
+PRIMAL_LOSSES: dict[str, Callable[..., LossModule]] = {"smdpo": _smdpo, "ppo_clip": _clip_ppo}
+
+
+def _gradient(*, lr: float) -> MultiplierUpdateRule:
+    return ProjectedGradientDescent(lr)
+
+
+def _cocob(*, alpha: float = 50.0, faithful: bool = True) -> MultiplierUpdateRule:
+    return COCOB(alpha, faithful=faithful)
+
+
+def _optimizer(*, optimizer: str = "adam", lr: float = 0.035) -> MultiplierUpdateRule:
+    classes = {"adam": torch.optim.Adam, "sgd": torch.optim.SGD, "rmsprop": torch.optim.RMSprop}
+    if optimizer not in classes:
+        raise ValueError(f"dual optimizer must be one of {sorted(classes)}, got {optimizer!r}.")
+    if not lr > 0:
+        raise ValueError(f"dual lr must be in (0, inf), got {lr}.")
+    return OptimizerRule(functools.partial(classes[optimizer], lr=lr))
+
+
+#: name → builder ``(**hyperparameters) -> MultiplierUpdateRule``.
+DUAL_RULES: dict[str, Callable[..., MultiplierUpdateRule]] = {
+    "gradient": _gradient,
+    "cocob": _cocob,
+    "pid": PIDLagrangian,
+    "optimizer": _optimizer,
+}
+
+
+def make_primal_loss(name: str, actor: ProbabilisticTensorDictSequential, hyperparameters: Mapping[str, Any]):
+    """The primal loss ``name`` (one of :data:`PRIMAL_LOSSES`) on ``actor``."""
+    return _build(PRIMAL_LOSSES, "primal loss", name, hyperparameters, actor)
+
+
+def make_dual_rule(name: str, hyperparameters: Mapping[str, Any]) -> MultiplierUpdateRule:
+    """The dual rule ``name`` (one of :data:`DUAL_RULES`)."""
+    return _build(DUAL_RULES, "dual rule", name, hyperparameters)
+
+
+def _build(registry: Mapping[str, Callable[..., Any]], what: str, name: str, hp: Mapping[str, Any], *args: Any):
+    if name not in registry:
+        raise ValueError(f"unknown {what} {name!r}; choose one of {sorted(registry)}.")
+    try:
+        return registry[name](*args, **dict(hp))
+    except TypeError as error:  # an unknown or missing hyperparameter name
+        raise ValueError(f"{what} {name!r}: {error}") from None
+
+
+@dataclass
+class NeuralParts:
+    """An algorithm's parts for a neural policy: the primal update (the Lagrangian advantage and epochs of the
+    loss), the multipliers with their dual rule, and when the dual step comes (``"next"``: before the primal)."""
+
+    primal_update: LossEpochs
+    multiplier: LagrangeMultiplier
+    multiplier_timing: str
+
+
+def neural(
+    actor: TensorDictModuleBase,
+    critic_loss: ConstrainedCriticLoss,
+    critic_optimizer: torch.optim.Optimizer,
+    constraints: ConstraintSet,
+    problem_shape: tuple[int, ...],
+    samples_per_problem: int,
+    device: torch.device | str = "cpu",
+    *,
+    primal: Mapping[str, Any],
+    dual: Mapping[str, Any],
+    lr: float,
+    epochs: int,
+    minibatch_size: int,
+    max_grad_norm: float,
+    target_kl: float | None,
+    lambda_init: float,
+    max_multiplier: float,
+    multiplier_timing: str,
+    lagrangian: Mapping[str, Any],
+) -> NeuralParts:
+    """``primal = {"loss": name, **its hyperparameters}`` on the Lagrangian advantage (``lagrangian``: its
+    standardisation and rescaling), Adam at ``lr`` over ``epochs`` passes of minibatches; ``dual = {"rule": name,
+    **its hyperparameters}`` on ``λ ∈ [0, max_multiplier]`` from ``lambda_init`` (docs/neural.md §presets)."""
+    primal, dual = dict(primal), dict(dual)
+    loss = make_primal_loss(primal.pop("loss"), actor, primal)
+    loss.set_keys(advantage="lagrangian_advantage")
+    rule = make_dual_rule(dual.pop("rule"), dual)
+    multiplier = LagrangeMultiplier(constraints, rule, max_multiplier, problem_shape, init=lambda_init).to(device)
+    update = LossEpochs(
+        actor,
+        loss,
+        critic_loss,
+        LagrangianAdvantage(constraints, **lagrangian),
+        torch.optim.Adam(actor.parameters(), lr=lr),
+        critic_optimizer,
+        samples_per_problem=samples_per_problem,
+        epochs=epochs,
+        minibatch_size=minibatch_size,
+        problem_dims=len(problem_shape),
+        max_grad_norm=max_grad_norm,
+        target_kl=target_kl,
+        device=device,
+    )
+    return NeuralParts(update, multiplier, multiplier_timing)
+
+
+#: The neural-only entries of the registry (sMDPO's neural form is its own entry's).
+SMDPO_COCOB = Algorithm("smdpo_cocob", neural=neural)
+PPO_LAGRANGIAN = Algorithm("ppo_lag", neural=neural)
+PPO_PID = Algorithm("ppo_pid", neural=neural)
