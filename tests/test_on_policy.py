@@ -1,13 +1,15 @@
 """The one on-policy trainer's protocol, by hand: what the dual step sees, which λ the primal update gets under each
 timing, how a flagged problem is isolated; and the registry's neural entries."""
 
+from dataclasses import dataclass
+
 import pytest
 import torch
 from tensordict import TensorDict
-from torch import nn
 
 from torchrl_cmdp.algorithms import algorithms_with, check_hyperparameters, get_algorithm
 from torchrl_cmdp.envs.safe import constraints_of, make_cartpole
+from torchrl_cmdp.keys import KeyedModule
 from torchrl_cmdp.modules import LagrangeMultiplier, ProjectedGradientDescent
 from torchrl_cmdp.modules.networks import make_actor
 from torchrl_cmdp.trainers import OnPolicyPrimalDualTrainer
@@ -15,19 +17,25 @@ from torchrl_cmdp.trainers import OnPolicyPrimalDualTrainer
 COST = torch.tensor([[30.0, 2.0], [5.0, 40.0]], dtype=torch.float64)  # Ĉ of the two problems
 
 
-class FixedEstimates(nn.Module):
-    """An estimator whose estimates are known: ``Ĉ = COST``; problem 1 flagged non-finite at ``flag_at``."""
+class FixedEstimates(KeyedModule):
+    """An estimator whose estimates are known: ``Ĉ = COST``; problem 1 flagged non-finite at ``flag_at``. Its keys
+    are renamed, so the trainer must read them under the estimator's names."""
 
-    metric_keys = ("cost_estimate",)
+    @dataclass
+    class _AcceptedKeys:
+        cost_estimate: str = "cost_estimate"
+        finite: str = "finite"
 
     def __init__(self, flag_at: int | None = None) -> None:
         super().__init__()
         self.flag_at, self.calls = flag_at, 0
+        self.set_keys(cost_estimate="c_hat", finite="healthy")
+        self.metric_keys = ("c_hat",)
 
     def forward(self, data):
         finite = torch.tensor([True, self.calls != self.flag_at])
         self.calls += 1
-        return TensorDict(cost_estimate=COST.clone(), finite=finite, batch_size=[2])
+        return TensorDict(c_hat=COST.clone(), healthy=finite, batch_size=[2])
 
 
 class RecordingUpdate:
@@ -38,7 +46,7 @@ class RecordingUpdate:
 
     def __call__(self, data, estimates, multiplier, dead):
         assert data.shape == (2, 2, 5)  # [P, N, T] as collected
-        self.seen.append((estimates["cost_estimate"].clone(), multiplier.clone(), dead.clone()))
+        self.seen.append((estimates["c_hat"].clone(), multiplier.clone(), dead.clone()))
         return {}
 
 

@@ -55,3 +55,10 @@ class KeyedTensorDictModule(_KeysMixin, TensorDictModuleBase):
     def __init__(self) -> None:
         super().__init__()
         self.tensor_keys = self._AcceptedKeys()
+
+
+class Keyed(_KeysMixin):
+    """A plain object (not a module) whose tensor keys are declared in ``_AcceptedKeys``, e.g. a closed-form step."""
+
+    def __init__(self) -> None:
+        self.tensor_keys = self._AcceptedKeys()

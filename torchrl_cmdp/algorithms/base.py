@@ -14,8 +14,10 @@ from typing import Any
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
 
 from torchrl_cmdp.conf import hyperparameter_defaults
+from torchrl_cmdp.keys import Keyed
 from torchrl_cmdp.modules.linear import LinearSoftmaxPolicy, ReplayedPolicy
 from torchrl_cmdp.modules.multipliers import LagrangeMultiplier, MultiplierUpdateRule
 from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy
@@ -53,17 +55,23 @@ class LinearParts:
     rule: MultiplierUpdateRule
 
 
-class AppendToHistory:
+class AppendToHistory(Keyed):
     """The primal step of a policy defined by its history (GDA's NPG and CBP's KT on linear features): append
-    ``(Q̂-weights, λ_t)``; the policy replays it (docs/reference.md §5.2)."""
+    ``(Q̂-weights, λ_t)``; the policy replays it (docs/reference.md §5.2). Reads the estimates' ``weights``."""
+
+    @dataclass
+    class _AcceptedKeys:
+        weights: NestedKey = "weights"
 
     def __init__(self, policy: ReplayedPolicy) -> None:
+        super().__init__()
         self.policy = policy
 
     def __call__(
         self, data: TensorDictBase, estimates: TensorDictBase, multiplier: torch.Tensor, dead: torch.Tensor
     ) -> dict[str, torch.Tensor]:
-        self.policy.append_(estimates["weights"], multiplier)  # a dead problem's weights are zero: it stays put
+        # a dead problem's weights are zero: it stays put
+        self.policy.append_(estimates[self.tensor_keys.weights], multiplier)
         return {}
 
 

@@ -5,14 +5,17 @@ preset)."""
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey
 
 from torchrl_cmdp.algorithms.base import Algorithm, LinearParts, TabularParts
 from torchrl_cmdp.algorithms.neural import neural
 from torchrl_cmdp.constraints import ConstraintSet
 from torchrl_cmdp.envs.tabular import TabularCMDP
+from torchrl_cmdp.keys import Keyed
 from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
 from torchrl_cmdp.modules.linear import LinearSoftmaxPolicy, gather_features, make_feature_actor
 from torchrl_cmdp.modules.multipliers import LagrangeMultiplier, ProjectedGradientDescent
@@ -43,12 +46,19 @@ def tabular(
     return TabularParts(policy, update, multiplier, state_weighting)
 
 
-class LinearSMDPOStep:
+class LinearSMDPOStep(Keyed):
     """sMDPO's primal step on a linear softmax policy: ``Q̂_L = Q̂_r + Σ_k ±λ_k Q̂_{c_k}`` on every sampled state's
     actions from the LSTDQ weights, ``Â_L = Q̂_L − Σ_a π_t Q̂_L``, then ``m`` autograd steps on the surrogate over
-    the sampled (s, a) weighted uniformly over each problem's valid samples (docs/reference.md §5.1)."""
+    the sampled (s, a) weighted uniformly over each problem's valid samples (docs/reference.md §5.1). Reads the
+    estimates' ``weights`` and ``samples`` (:class:`~torchrl_cmdp.estimators.on_policy.LSTDQTrajectoryEstimator`)."""
+
+    @dataclass
+    class _AcceptedKeys:
+        weights: NestedKey = "weights"
+        samples: NestedKey = "samples"
 
     def __init__(self, policy: LinearSoftmaxPolicy, constraints: ConstraintSet, eta, policy_lr, inner_steps: int):
+        super().__init__()
         self.policy = policy
         self.lagrangian = LagrangianAdvantage(constraints)
         loss = SMDPOLoss(make_feature_actor(policy), eta=eta, reduction="sum")
@@ -57,7 +67,7 @@ class LinearSMDPOStep:
     def __call__(
         self, data: TensorDictBase, estimates: TensorDictBase, multiplier: torch.Tensor, dead: torch.Tensor
     ) -> dict[str, torch.Tensor]:
-        samples, weights = estimates["samples"], estimates["weights"]
+        samples, weights = estimates[self.tensor_keys.samples], estimates[self.tensor_keys.weights]
         with torch.no_grad():
             q = gather_features(weights, samples["tile_indices"])  # [B, M, A, 1+K]
             mix = TensorDict(

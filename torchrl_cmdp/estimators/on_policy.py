@@ -4,7 +4,8 @@
 Each is called on the collector's batch ``[*P, N, T]`` and returns a TensorDict of batch ``[*P]`` holding the
 dual step's ``cost_estimate`` ``[*P, K]``, the per-problem statistics named in ``metric_keys`` (logged by the
 trainer) and whatever its primal update reads. Optionally ``finite`` ``[*P]``: ``False`` marks a problem whose
-estimates stopped being finite (the trainer isolates it; docs/conventions.md §divergence).
+estimates stopped being finite (the trainer isolates it; docs/conventions.md §divergence). Both keys are
+``_AcceptedKeys`` of the estimator (``set_keys``), which the trainer reads them under.
 
 * :class:`GAEEpisodeEstimator` (neural policies): Monte-Carlo statistics of the episodes that ended, the
   windowed episode cost, and GAE advantages written into the batch for the losses;
@@ -14,19 +15,22 @@ estimates stopped being finite (the trainer isolates it; docs/conventions.md §d
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictSequential
-from torch import nn
+from tensordict.utils import NestedKey
 
 from torchrl_cmdp.estimators.advantages import ConstrainedGAE
 from torchrl_cmdp.estimators.episodes import EpisodeCostWindow, FirstEpisodeReturns, MonteCarloReturns
 from torchrl_cmdp.estimators.lstdq import LSTDQEstimator
+from torchrl_cmdp.keys import KeyedModule
 from torchrl_cmdp.modules.sampling import PerProblemCategorical
 from torchrl_cmdp.transforms.tile_coding import TileCoder
 
 
-class GAEEpisodeEstimator(nn.Module):
+class GAEEpisodeEstimator(KeyedModule):
     """Per problem: :class:`MonteCarloReturns` of the episodes that ended in the batch, the dual step's
     ``cost_estimate`` ``Ĉ`` (:class:`EpisodeCostWindow`) and ``entropy`` (``−mean log π(a|s)`` of the collected
     actions); ``gae`` writes the reward and cost advantages and value targets into the batch (docs/neural.md
@@ -40,15 +44,20 @@ class GAEEpisodeEstimator(nn.Module):
         cost_window: batches of the running episode-cost window.
     """
 
-    metric_keys = (
-        "discounted_return",
-        "episode_return",
-        "episode_cost",
-        "episode_length",
-        "episodes",
-        "cost_estimate",
-        "entropy",
-    )
+    @dataclass
+    class _AcceptedKeys:
+        action_log_prob: NestedKey = "action_log_prob"
+        cost_estimate: NestedKey = "cost_estimate"
+        entropy: NestedKey = "entropy"
+
+    _output_fields = ("cost_estimate", "entropy")
+
+    #: the Monte-Carlo statistics it passes on (:class:`MonteCarloReturns`' names)
+    statistics = ("discounted_return", "episode_return", "episode_cost", "episode_length", "episodes")
+
+    @property
+    def metric_keys(self) -> tuple[NestedKey, ...]:
+        return (*self.statistics, self.tensor_keys.cost_estimate, self.tensor_keys.entropy)
 
     def __init__(
         self,
@@ -68,10 +77,11 @@ class GAEEpisodeEstimator(nn.Module):
         statistics = self.returns(data)
         cost_hat = self.cost_window(statistics)
         self.gae(data)
-        entropy = -data.get("action_log_prob").reshape(*self.problem_shape, -1).mean(-1)
-        out = statistics.select(*self.metric_keys[:5])
-        out.set("cost_estimate", cost_hat)
-        out.set("entropy", entropy.detach().to(torch.float64))
+        keys = self.tensor_keys
+        entropy = -data.get(keys.action_log_prob).reshape(*self.problem_shape, -1).mean(-1)
+        out = statistics.select(*self.statistics)
+        out.set(keys.cost_estimate, cost_hat)
+        out.set(keys.entropy, entropy.detach().to(torch.float64))
         return out
 
     def state_dict(self, *args, **kwargs) -> dict:  # type: ignore[override]
@@ -82,7 +92,7 @@ class GAEEpisodeEstimator(nn.Module):
         self.cost_window.load_state_dict(state)
 
 
-class LSTDQTrajectoryEstimator(nn.Module):
+class LSTDQTrajectoryEstimator(KeyedModule):
     """The reference code's estimates on CartPole (docs/reference.md §3, §4), from ``N`` trajectories per problem
     collected from fresh resets (``[B, N, H]``):
 
@@ -105,7 +115,23 @@ class LSTDQTrajectoryEstimator(nn.Module):
         ridge: LSTDQ's ridge (0: minimum-norm least squares, the reference code).
     """
 
-    metric_keys = ("discounted_return", "cost_estimate", "episode_length")
+    @dataclass
+    class _AcceptedKeys:
+        action: NestedKey = "action"
+        tile_indices: NestedKey = "tile_indices"
+        logits: NestedKey = "logits"
+        next_observation: NestedKey = ("next", "observation")
+        truncated: NestedKey = ("next", "truncated")
+        cost_estimate: NestedKey = "cost_estimate"
+        weights: NestedKey = "weights"
+        samples: NestedKey = "samples"
+        finite: NestedKey = "finite"
+
+    _output_fields = ("cost_estimate", "weights", "samples", "finite")
+
+    @property
+    def metric_keys(self) -> tuple[NestedKey, ...]:
+        return ("discounted_return", self.tensor_keys.cost_estimate, "episode_length")
 
     def __init__(self, actor: TensorDictSequential, coder: TileCoder, gamma: float, ridge: float = 0.0) -> None:
         super().__init__()
@@ -117,20 +143,20 @@ class LSTDQTrajectoryEstimator(nn.Module):
 
     @torch.no_grad()
     def forward(self, data: TensorDictBase) -> TensorDict:
-        B = data.shape[0]
+        keys, B = self.tensor_keys, data.shape[0]
         episodes = self.first_episodes(data)
         valid = episodes.get("mask")
         next_action = self._next_actions(data, valid)
         flat = data.reshape(B, -1)
-        action, tile_indices = flat["action"], flat["tile_indices"]  # [B, M, A, T]: written by the actor
+        action, tile_indices = flat[keys.action], flat[keys.tile_indices]  # [B, M, A, T]: written by the actor
         samples = TensorDict(
             action=action,
             tile_indices=tile_indices,
-            logits=flat["logits"],  # π_t's, as the actor computed them while collecting
+            logits=flat[keys.logits],  # π_t's, as the actor computed them while collecting
             features=tile_indices.gather(
                 -2, action.view(B, -1, 1, 1).expand(-1, -1, 1, tile_indices.shape[-1])
             ).squeeze(-2),
-            next_features=self.coder(flat["next", "observation"], next_action.reshape(B, -1)),
+            next_features=self.coder(flat[keys.next_observation], next_action.reshape(B, -1)),
             next=TensorDict(
                 reward=flat["next", "reward"].to(torch.float64),
                 cost=flat["next", "cost"].to(torch.float64),
@@ -144,25 +170,28 @@ class LSTDQTrajectoryEstimator(nn.Module):
         finite = ~self.sampler.nonfinite & torch.isfinite(weights).flatten(1).all(-1) & torch.isfinite(returns).all(-1)
         self.sampler.nonfinite.zero_()
         return TensorDict(
-            discounted_return=returns[:, 0],
-            cost_estimate=returns[:, 1:],
-            episode_length=episodes.get("episode_length"),
-            weights=weights,
-            samples=samples,
-            finite=finite,
+            {
+                "discounted_return": returns[:, 0],
+                keys.cost_estimate: returns[:, 1:],
+                "episode_length": episodes.get("episode_length"),
+                keys.weights: weights,
+                keys.samples: samples,
+                keys.finite: finite,
+            },
             batch_size=[B],
         )
 
     def _next_actions(self, data: TensorDictBase, valid: torch.Tensor) -> torch.Tensor:
         """``a'`` of every step: the next action taken; at a kept truncated step a fresh draw of ``π_t(·|s')``."""
-        next_action = data["action"].roll(-1, -1)
-        needs_fresh = (valid & data["next", "truncated"][..., 0]).reshape(data.shape[0], -1)
+        keys = self.tensor_keys
+        next_action = data[keys.action].roll(-1, -1)
+        needs_fresh = (valid & data[keys.truncated][..., 0]).reshape(data.shape[0], -1)
         if not needs_fresh.any():
             return next_action
         # per problem, its (at most N) truncated steps, padded to a common count
         counts = needs_fresh.sum(-1)
         pick = needs_fresh.to(torch.int8).argsort(dim=-1, descending=True, stable=True)[:, : int(counts.max())]
-        next_obs = data["next", "observation"].reshape(data.shape[0], -1, 4)
+        next_obs = data[keys.next_observation].reshape(data.shape[0], -1, 4)
         next_obs = next_obs.gather(1, pick.unsqueeze(-1).expand(-1, -1, 4))
         logits = self.actor[0](TensorDict(observation=next_obs, batch_size=pick.shape))["logits"]
         fresh = self.sampler.sample_counts(logits, counts)

@@ -51,8 +51,8 @@ class OnPolicyPrimalDualTrainer(nn.Module):
         env: the constrained env, batch ``[*P, N]`` (torch-native, one row of ``N`` envs per problem) or ``[N]``
             (``P = ()``, e.g. a gymnasium vector env).
         actor: the stochastic policy the collector runs.
-        estimator: ``batch [*P, N, T] → estimates [*P]`` with ``cost_estimate`` and its ``metric_keys``
-            (:mod:`torchrl_cmdp.estimators.on_policy`).
+        estimator: ``batch [*P, N, T] → estimates [*P]`` with its ``cost_estimate`` key (and optionally a
+            ``finite`` one) and its ``metric_keys`` (:mod:`torchrl_cmdp.estimators.on_policy`).
         multiplier: ``λ[*P, K]`` and its dual rule.
         primal_update: a :class:`~torchrl_cmdp.updates.base.SampledPrimalUpdate`.
         steps_per_env: ``T``, steps of each env per iteration.
@@ -147,7 +147,7 @@ class OnPolicyPrimalDualTrainer(nn.Module):
             if isinstance(transform, RunningObservationNorm):
                 transform.update_(data.get("observation"))  # for the next batch; this one keeps its statistics
         estimates = self._isolate(iteration, self.estimator(data))
-        cost_hat = estimates.get("cost_estimate")
+        cost_hat = estimates.get(self.estimator.tensor_keys.cost_estimate)
         lam_t = self.multiplier.value.clone()
         if self.multiplier_timing == "next":
             self.multiplier.step(cost_hat)
@@ -180,8 +180,9 @@ class OnPolicyPrimalDualTrainer(nn.Module):
     def _isolate(self, iteration: int, estimates: TensorDictBase) -> TensorDictBase:
         """Record the problems the estimator flags (``finite = False``) as diverged at ``iteration``; zero the
         estimates of every diverged problem."""
-        if "finite" in estimates.keys():
-            newly = ~estimates.get("finite") & self.alive
+        finite = getattr(self.estimator.tensor_keys, "finite", None)
+        if finite is not None:
+            newly = ~estimates.get(finite) & self.alive
             self.diverged_at = torch.where(newly, iteration, self.diverged_at)
         dead = ~self.alive
         if not dead.any():
