@@ -233,8 +233,7 @@ def build_report(
     out_dir.mkdir(parents=True, exist_ok=True)
     plan = plan_runs(scale, root, recipes)
     run_pending([run for runs in plan.values() for run in runs], jobs, threads, progress)
-    windows = dict(scale.get("final_window", {}))
-    gw_window, cp_window = int(windows.get("gridworld", 1)), int(windows.get("cartpole", 1))
+    gw_window, cp_window = int(scale["final_window"]["gridworld"]), int(scale["final_window"]["cartpole"])
     sections = [f"# torchrl_cmdp report (scale: {scale['name']})", ""]
 
     # ----------------------------------------------------------------- model-based gridworld (Table 1, Fig. 1, 4)

@@ -74,7 +74,7 @@ def set_threads(threads: object) -> None:
 
 
 def already_complete(cfg: Mapping[str, Any], store: RunStore) -> bool:
-    if cfg.get("resume", True) and store.is_complete(cfg):
+    if cfg["resume"] and store.is_complete(cfg):
         log.info("%s is complete for this configuration: skipped (resume=false reruns it)", store.directory)
         return True
     return False
@@ -84,9 +84,9 @@ def start_run(cfg: Mapping[str, Any], store: RunStore) -> tuple[Path | None, int
     """Claim the run directory; return the checkpoint to resume from/write to (``None``: no checkpoints) and the
     checkpoint period."""
     store.claim(cfg)
-    every = check_count(cfg.get("checkpoint_every", 0), "checkpoint_every", minimum=0)
+    every = check_count(cfg["checkpoint_every"], "checkpoint_every", minimum=0)
     path = store.directory / "checkpoint.pt"
-    if not cfg.get("resume", True):
+    if not cfg["resume"]:
         path.unlink(missing_ok=True)
     elif path.is_file():
         log.info("resuming from %s", path)
@@ -114,7 +114,7 @@ def finish_run(
             entry["seed"],
             entry["iteration"],
         )
-    if cfg.get("figure", True):
+    if cfg["figure"]:
         figure(store.directory / "figure.png")
     if len(diverged) == entries:
         raise TrainingDivergedError(

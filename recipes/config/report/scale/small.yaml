@@ -1,5 +1,8 @@
 name: small
 seeds: [1, 2, 3]
+final_window:    # "final" = the mean of the last logged iterations (scale=tables: 20 for CartPole)
+  gridworld: 1
+  cartpole: 1
 model_based:
   gammas: [0.9, 0.8, 0.7]
   iterations: 300
