@@ -1,6 +1,7 @@
 """Recipe trainers: the two primal-dual loops (exact/tabular; sampled on-policy, for linear and neural policies)
 and batched sweeps; the algorithms they run are entries of :mod:`torchrl_cmdp.algorithms`."""
 
+from torchrl_cmdp.trainers.cartpole import cartpole_trainer
 from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDualTrainer
 from torchrl_cmdp.trainers.primal_dual import TabularPrimalDualTrainer
 from torchrl_cmdp.trainers.sweep import SweepResult, expand_grid, run_tabular_sweep
@@ -11,6 +12,7 @@ __all__ = [
     "SweepResult",
     "TabularPrimalDualTrainer",
     "TrainingDivergedError",
+    "cartpole_trainer",
     "expand_grid",
     "run_tabular_sweep",
 ]
