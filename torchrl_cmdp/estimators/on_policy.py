@@ -26,7 +26,6 @@ from torchrl_cmdp.estimators.advantages import ConstrainedGAE
 from torchrl_cmdp.estimators.episodes import EpisodeCostWindow, FirstEpisodeReturns, MonteCarloReturns
 from torchrl_cmdp.estimators.lstdq import LSTDQEstimator
 from torchrl_cmdp.keys import KeyedModule
-from torchrl_cmdp.modules.sampling import PerProblemCategorical
 from torchrl_cmdp.transforms.tile_coding import TileCoder
 
 
@@ -135,8 +134,9 @@ class LSTDQTrajectoryEstimator(KeyedModule):
 
     def __init__(self, actor: TensorDictSequential, coder: TileCoder, gamma: float, ridge: float = 0.0) -> None:
         super().__init__()
-        self.__dict__["actor"] = actor  # by reference: the trainer holds (and saves) the actor
-        self.sampler: PerProblemCategorical = actor[-1].module
+        # by reference: the trainer holds (and saves) the actor and its sampler's streams
+        self.__dict__["actor"] = actor
+        self.__dict__["sampler"] = actor[-1].module  # PerProblemCategorical
         self.coder = coder
         self.first_episodes = FirstEpisodeReturns(gamma)
         self.lstdq = LSTDQEstimator(coder.n_features, gamma, ridge)
