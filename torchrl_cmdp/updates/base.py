@@ -1,4 +1,5 @@
-"""The shared shape of primal (policy) updates that are not a loss to back-propagate (docs/algorithms.md §protocol)."""
+"""The shared shapes of primal (policy) updates: ``PolicyUpdate`` for the tabular trainer's, ``SampledPrimalUpdate``
+for the on-policy trainer's (docs/algorithms.md §protocol)."""
 
 from __future__ import annotations
 
