@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import torch
+from tensordict import TensorDictBase
 
 
 def expand_right(x: torch.Tensor, ndim: int) -> torch.Tensor:
@@ -12,6 +13,16 @@ def expand_right(x: torch.Tensor, ndim: int) -> torch.Tensor:
     if x.ndim > ndim:
         raise ValueError(f"cannot broadcast a tensor of shape {tuple(x.shape)} to {ndim} dims.")
     return x.reshape(*x.shape, *([1] * (ndim - x.ndim)))
+
+
+def zero_entries(values: TensorDictBase, dead: torch.Tensor) -> TensorDictBase:
+    """``values`` with every floating-point entry of the ``dead`` batch entries (``[*B]``) set to zero: the harmless
+    estimates of an isolated problem (docs/conventions.md §divergence)."""
+    if not dead.any():
+        return values
+    return values.apply(
+        lambda v: torch.where(expand_right(dead, v.ndim), torch.zeros_like(v), v) if v.is_floating_point() else v
+    )
 
 
 def as_hyperparameter(

@@ -10,7 +10,7 @@ from typing import Any
 import torch
 
 from torchrl_cmdp.algorithms import cbp, gda, neural, smdpo
-from torchrl_cmdp.algorithms.base import SETTING_KINDS, Algorithm, AppendToHistory, LinearParts, TabularParts
+from torchrl_cmdp.algorithms.base import Algorithm, AppendToHistory, LinearParts, NoFormError, TabularParts
 from torchrl_cmdp.algorithms.gda import dirichlet_initial_policies
 from torchrl_cmdp.algorithms.smdpo import LinearSMDPOStep
 from torchrl_cmdp.envs.tabular import TabularCMDP
@@ -39,11 +39,10 @@ def check_hyperparameters(
 ) -> dict[str, Any]:
     """The paper's defaults of ``name`` for ``setting`` updated with ``hyperparameters`` (unknown names are
     rejected, naming the accepted ones)."""
-    algorithm = get_algorithm(name)
-    kind = SETTING_KINDS.get(setting)
-    if kind is not None and getattr(algorithm, kind) is None:
-        raise ValueError(f"algorithm {name!r} has no {kind} form; the {kind} ones: {', '.join(algorithms_with(kind))}.")
-    defaults = algorithm.defaults(setting)
+    try:
+        defaults = get_algorithm(name).defaults(setting)
+    except NoFormError as err:  # name the algorithms that have that form
+        raise ValueError(f"{str(err)[:-1]}; the {err.kind} ones: {', '.join(algorithms_with(err.kind))}.") from None
     unknown = set(hyperparameters or {}) - set(defaults)
     if unknown:
         raise ValueError(

@@ -75,6 +75,14 @@ class AppendToHistory(Keyed):
         return {}
 
 
+class NoFormError(ValueError):
+    """The algorithm has no builder for a policy kind (e.g. GDA's NPG step has no neural form)."""
+
+    def __init__(self, name: str, kind: str) -> None:
+        super().__init__(f"algorithm {name!r} has no {kind} form.")
+        self.kind = kind
+
+
 @dataclass(frozen=True)
 class Algorithm:
     """One primal-dual algorithm: its part builders per policy kind and its hyperparameters' names.
@@ -100,7 +108,7 @@ class Algorithm:
             raise ValueError(f"policy kind must be one of {list(KINDS)}, got {kind!r}.")
         built = getattr(self, kind)
         if built is None:
-            raise ValueError(f"algorithm {self.name!r} has no {kind} form.")
+            raise NoFormError(self.name, kind)
         return built
 
     def defaults(self, setting: str = "model_based") -> dict[str, Any]:

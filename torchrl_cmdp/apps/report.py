@@ -18,8 +18,7 @@ import torch
 from joblib import Parallel, delayed
 from tqdm.auto import tqdm
 
-from torchrl_cmdp.algorithms import algorithms_with
-from torchrl_cmdp.analysis.claims import claims_table, final_rows, paper_claims, results_table
+from torchrl_cmdp.analysis.claims import PAPER_ALGORITHMS, claims_table, final_rows, paper_claims, results_table
 from torchrl_cmdp.analysis.figures import cartpole_figure, gridworld_figure, hyperparameter_columns
 from torchrl_cmdp.analysis.selection import (
     CARTPOLE_RULE,
@@ -98,7 +97,7 @@ def plan_runs(scale: Mapping[str, Any], root: str | Path, recipes: Mapping[str, 
     gridworld, cartpole = recipes["gridworld"], recipes["cartpole"]
     mb, mf, cp = scale["model_based"], scale["model_free"], scale["cartpole"]
     plan: dict[str, list[PlannedRun]] = {"model_based": [], "ablation": [], "model_free": [], "cartpole": []}
-    for algorithm in algorithms_with("tabular"):
+    for algorithm in PAPER_ALGORITHMS:
         for gamma in mb["gammas"]:
             cfg = _gridworld_cfg(
                 gridworld, algorithm, gamma, scale, iterations=mb["iterations"], log_every=mb["log_every"],

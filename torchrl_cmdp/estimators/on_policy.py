@@ -191,8 +191,8 @@ class LSTDQTrajectoryEstimator(KeyedModule):
         # per problem, its (at most N) truncated steps, padded to a common count
         counts = needs_fresh.sum(-1)
         pick = needs_fresh.to(torch.int8).argsort(dim=-1, descending=True, stable=True)[:, : int(counts.max())]
-        next_obs = data[keys.next_observation].reshape(data.shape[0], -1, 4)
-        next_obs = next_obs.gather(1, pick.unsqueeze(-1).expand(-1, -1, 4))
+        next_obs = data[keys.next_observation].flatten(1, -2)  # [B, N·H, obs]
+        next_obs = next_obs.gather(1, pick.unsqueeze(-1).expand(-1, -1, next_obs.shape[-1]))
         logits = self.actor[0](TensorDict(observation=next_obs, batch_size=pick.shape))["logits"]
         fresh = self.sampler.sample_counts(logits, counts)
         flat_next = next_action.reshape(data.shape[0], -1)

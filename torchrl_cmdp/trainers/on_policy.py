@@ -38,7 +38,7 @@ from torchrl_cmdp.launchers import unreachable_ray_address
 from torchrl_cmdp.modules.multipliers import LagrangeMultiplier
 from torchrl_cmdp.transforms.normalization import RunningObservationNorm
 from torchrl_cmdp.updates.base import SampledPrimalUpdate
-from torchrl_cmdp.utils import TrainingDivergedError, check_count, expand_right
+from torchrl_cmdp.utils import TrainingDivergedError, check_count, zero_entries
 
 MultiplierTiming = Literal["current", "next"]
 CollectorKind = Literal["single", "multi", "ray"]
@@ -184,12 +184,7 @@ class OnPolicyPrimalDualTrainer(nn.Module):
         if finite is not None:
             newly = ~estimates.get(finite) & self.alive
             self.diverged_at = torch.where(newly, iteration, self.diverged_at)
-        dead = ~self.alive
-        if not dead.any():
-            return estimates
-        return estimates.apply(
-            lambda v: torch.where(expand_right(dead, v.ndim), torch.zeros_like(v), v) if v.is_floating_point() else v
-        )
+        return zero_entries(estimates, ~self.alive)
 
     # ------------------------------------------------------------------------------------------------ state
     def state_dict(self, *args, **kwargs) -> dict:  # type: ignore[override]

@@ -16,7 +16,7 @@ from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
 from torchrl_cmdp.modules.multipliers import LagrangeMultiplier
 from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy
 from torchrl_cmdp.updates.base import PolicyUpdate
-from torchrl_cmdp.utils import check_count, expand_right
+from torchrl_cmdp.utils import check_count, expand_right, zero_entries
 
 StateWeighting = Literal["initial", "occupancy"]
 MultiplierTiming = Literal["current", "next"]
@@ -192,11 +192,9 @@ class TabularPrimalDualTrainer(KeyedModule):
             newly = ~finite & (self.diverged_at < 0)
             self.diverged_at = torch.where(newly, t, self.diverged_at)
         dead = self.diverged_at >= 0
-        if not dead.any():
-            return values
-        if isinstance(values, torch.Tensor):
-            return torch.where(expand_right(dead, values.ndim), 1.0 / values.shape[-1], values)
-        return values.apply(lambda v: torch.where(expand_right(dead, v.ndim), torch.zeros_like(v), v))
+        if not isinstance(values, torch.Tensor):
+            return zero_entries(values, dead)
+        return torch.where(expand_right(dead, values.ndim), 1.0 / values.shape[-1], values) if dead.any() else values
 
     def _state_weight(self, estimates: TensorDict, probs: torch.Tensor) -> torch.Tensor:
         if self.state_weighting == "initial":
