@@ -6,6 +6,7 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parents[1] / "torchrl_cmdp"
 LAYERS = [
     {"utils", "keys", "constraints", "launchers", "io", "conf"},
+    {"optim"},
     {"transforms"},
     {"envs"},
     {"exact"},

@@ -9,6 +9,7 @@ import torch
 
 from torchrl_cmdp.algorithms.base import Algorithm, AppendToHistory, LinearParts, TabularParts
 from torchrl_cmdp.algorithms.gda import dirichlet_initial_policies
+from torchrl_cmdp.algorithms.neural import neural
 from torchrl_cmdp.constraints import ConstraintSet
 from torchrl_cmdp.envs.tabular import TabularCMDP, check_discount
 from torchrl_cmdp.modules.linear import ReplayedPolicy
@@ -59,5 +60,5 @@ def linear(
 
 
 ALGORITHM = Algorithm(
-    "cbp", tabular, linear, batchable=("alpha",), structural=("faithful_cocob", "gradient_bound_gamma")
+    "cbp", tabular, linear, neural, batchable=("alpha",), structural=("faithful_cocob", "gradient_bound_gamma")
 )

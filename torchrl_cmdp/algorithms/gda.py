@@ -9,6 +9,7 @@ import numpy as np
 import torch
 
 from torchrl_cmdp.algorithms.base import Algorithm, AppendToHistory, LinearParts, TabularParts
+from torchrl_cmdp.algorithms.neural import neural
 from torchrl_cmdp.constraints import ConstraintSet
 from torchrl_cmdp.envs.tabular import TabularCMDP
 from torchrl_cmdp.modules.linear import ReplayedPolicy
@@ -58,4 +59,4 @@ def linear(
     return LinearParts(policy, AppendToHistory(policy), ProjectedGradientDescent(lambda_lr))
 
 
-ALGORITHM = Algorithm("gda", tabular, linear, batchable=("policy_lr", "lambda_lr"))
+ALGORITHM = Algorithm("gda", tabular, linear, neural, batchable=("policy_lr", "lambda_lr"))

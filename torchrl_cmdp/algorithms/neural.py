@@ -10,7 +10,7 @@ Any loss combines with any rule (``primal.loss``, ``dual.rule``).
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -18,6 +18,7 @@ import torch
 from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModuleBase
 from torchrl.objectives import ClipPPOLoss, LossModule
 
+from torchrl_cmdp import optim
 from torchrl_cmdp.algorithms.base import Algorithm
 from torchrl_cmdp.constraints import ConstraintSet
 from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
@@ -30,16 +31,19 @@ from torchrl_cmdp.modules.multipliers import (
     ProjectedGradientDescent,
 )
 from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
+from torchrl_cmdp.objectives.policy_gradient import LagrangianPGLoss
 from torchrl_cmdp.objectives.smdpo import SMDPOLoss
+from torchrl_cmdp.optim.natural_gradient import NaturalGradient
 from torchrl_cmdp.updates.epochs import LossEpochs
+from torchrl_cmdp.utils import as_hyperparameter
 
 
-def _smdpo(actor: ProbabilisticTensorDictSequential, *, eta: float, kl_estimator: str = "log_ratio") -> LossModule:
+def _smdpo(actor: ProbabilisticTensorDictSequential, problem_dims: int, *, eta: float, kl_estimator: str) -> LossModule:
     return SMDPOLoss(actor, eta=eta, kl_estimator=kl_estimator)  # type: ignore[arg-type]
 
 
 def _clip_ppo(
-    actor: ProbabilisticTensorDictSequential, *, clip_epsilon: float = 0.2, entropy_coeff: float = 0.0
+    actor: ProbabilisticTensorDictSequential, problem_dims: int, *, clip_epsilon: float, entropy_coeff: float
 ) -> LossModule:
     return ClipPPOLoss(
         actor,
@@ -52,19 +56,67 @@ def _clip_ppo(
     )
 
 
-#: name → builder ``(actor, **hyperparameters) -> LossModule`` reading ``advantage`` (renamed to the Lagrangian's).
-PRIMAL_LOSSES: dict[str, Callable[..., LossModule]] = {"smdpo": _smdpo, "ppo_clip": _clip_ppo}
+def _policy_gradient(actor: ProbabilisticTensorDictSequential, problem_dims: int) -> LossModule:
+    return LagrangianPGLoss(actor, problem_dims=problem_dims)  # type: ignore[arg-type]
+
+
+#: name → builder ``(actor, problem_dims, **hyperparameters) -> LossModule`` reading ``advantage`` (renamed to the
+#: Lagrangian's).
+PRIMAL_LOSSES: dict[str, Callable[..., LossModule]] = {
+    "smdpo": _smdpo,
+    "ppo_clip": _clip_ppo,
+    "policy_gradient": _policy_gradient,
+}
+
+
+def _adam(params: Iterable[torch.Tensor], problem_dims: int, *, lr: float) -> torch.optim.Optimizer:
+    return torch.optim.Adam(params, lr=float(as_hyperparameter(lr, "actor_optimizer.lr")))
+
+
+def _natural_gradient(
+    params: Iterable[torch.Tensor],
+    problem_dims: int,
+    *,
+    max_kl: float,
+    damping: float,
+    cg_iters: int,
+    backtrack_steps: int,
+    backtrack_coeff: float,
+) -> torch.optim.Optimizer:
+    return NaturalGradient(
+        params,
+        max_kl=max_kl,
+        damping=damping,
+        cg_iters=cg_iters,
+        backtrack_steps=backtrack_steps,
+        backtrack_coeff=backtrack_coeff,
+        problem_dims=problem_dims,
+    )
+
+
+def _cocob_optimizer(
+    params: Iterable[torch.Tensor], problem_dims: int, *, alpha: float, eps: float, faithful: bool
+) -> torch.optim.Optimizer:
+    return optim.COCOB(params, alpha=alpha, eps=eps, faithful=faithful)
+
+
+#: name → builder ``(actor parameters, problem_dims, **hyperparameters) -> optimiser`` of the policy's step.
+ACTOR_OPTIMIZERS: dict[str, Callable[..., torch.optim.Optimizer]] = {
+    "adam": _adam,
+    "natural_gradient": _natural_gradient,
+    "cocob": _cocob_optimizer,
+}
 
 
 def _gradient(*, lr: float) -> MultiplierUpdateRule:
     return ProjectedGradientDescent(lr)
 
 
-def _cocob(*, alpha: float = 50.0, faithful: bool = True) -> MultiplierUpdateRule:
+def _cocob(*, alpha: float, faithful: bool) -> MultiplierUpdateRule:
     return COCOB(alpha, faithful=faithful)
 
 
-def _optimizer(*, optimizer: str = "adam", lr: float = 0.035) -> MultiplierUpdateRule:
+def _optimizer(*, optimizer: str, lr: float) -> MultiplierUpdateRule:
     classes = {"adam": torch.optim.Adam, "sgd": torch.optim.SGD, "rmsprop": torch.optim.RMSprop}
     if optimizer not in classes:
         raise ValueError(f"dual optimizer must be one of {sorted(classes)}, got {optimizer!r}.")
@@ -82,9 +134,18 @@ DUAL_RULES: dict[str, Callable[..., MultiplierUpdateRule]] = {
 }
 
 
-def make_primal_loss(name: str, actor: ProbabilisticTensorDictSequential, hyperparameters: Mapping[str, Any]):
+def make_primal_loss(
+    name: str, actor: ProbabilisticTensorDictSequential, hyperparameters: Mapping[str, Any], problem_dims: int = 0
+) -> LossModule:
     """The primal loss ``name`` (one of :data:`PRIMAL_LOSSES`) on ``actor``."""
-    return _build(PRIMAL_LOSSES, "primal loss", name, hyperparameters, actor)
+    return _build(PRIMAL_LOSSES, "primal loss", name, hyperparameters, actor, problem_dims)
+
+
+def make_actor_optimizer(
+    name: str, params: Iterable[torch.Tensor], hyperparameters: Mapping[str, Any], problem_dims: int = 0
+) -> torch.optim.Optimizer:
+    """The policy step's optimiser ``name`` (one of :data:`ACTOR_OPTIMIZERS`) on ``params``."""
+    return _build(ACTOR_OPTIMIZERS, "actor optimizer", name, hyperparameters, params, problem_dims)
 
 
 def make_dual_rule(name: str, hyperparameters: Mapping[str, Any]) -> MultiplierUpdateRule:
@@ -121,8 +182,8 @@ def neural(
     device: torch.device | str = "cpu",
     *,
     primal: Mapping[str, Any],
+    actor_optimizer: Mapping[str, Any],
     dual: Mapping[str, Any],
-    lr: float,
     epochs: int,
     minibatch_size: int,
     max_grad_norm: float,
@@ -133,10 +194,14 @@ def neural(
     lagrangian: Mapping[str, Any],
 ) -> NeuralParts:
     """``primal = {"loss": name, **its hyperparameters}`` on the Lagrangian advantage (``lagrangian``: its
-    standardisation and rescaling), Adam at ``lr`` over ``epochs`` passes of minibatches; ``dual = {"rule": name,
-    **its hyperparameters}`` on ``λ ∈ [0, max_multiplier]`` from ``lambda_init`` (docs/neural.md §presets)."""
-    primal, dual = dict(primal), dict(dual)
-    loss = make_primal_loss(primal.pop("loss"), actor, primal)
+    standardisation and rescaling), stepped by ``actor_optimizer = {"name": name, **its hyperparameters}`` over
+    ``epochs`` passes of minibatches (a ``natural_gradient`` step takes the whole batch once; the epochs then train
+    the critics); ``dual = {"rule": name, **its hyperparameters}`` on ``λ ∈ [0, max_multiplier]`` from
+    ``lambda_init`` (docs/neural.md §presets, docs/algorithms.md)."""
+    primal, dual, stepper = dict(primal), dict(dual), dict(actor_optimizer)
+    problem_dims = len(problem_shape)
+    loss = make_primal_loss(primal.pop("loss"), actor, primal, problem_dims)
+    optimizer = make_actor_optimizer(stepper.pop("name"), actor.parameters(), stepper, problem_dims)
     loss.set_keys(advantage="lagrangian_advantage")
     rule = make_dual_rule(dual.pop("rule"), dual)
     multiplier = LagrangeMultiplier(constraints, rule, max_multiplier, problem_shape, init=lambda_init).to(device)
@@ -145,7 +210,7 @@ def neural(
         loss,
         critic_loss,
         LagrangianAdvantage(constraints, **lagrangian),
-        torch.optim.Adam(actor.parameters(), lr=lr),
+        optimizer,
         critic_optimizer,
         samples_per_problem=samples_per_problem,
         epochs=epochs,
@@ -158,7 +223,7 @@ def neural(
     return NeuralParts(update, multiplier, multiplier_timing)
 
 
-#: The neural-only entries of the registry (sMDPO's neural form is its own entry's).
+#: The neural-only entries of the registry (sMDPO's, GDA's and CBP's neural forms are their own entries').
 SMDPO_COCOB = Algorithm("smdpo_cocob", neural=neural)
 PPO_LAGRANGIAN = Algorithm("ppo_lag", neural=neural)
 PPO_PID = Algorithm("ppo_pid", neural=neural)

@@ -15,6 +15,7 @@ from torchrl.objectives import LossModule
 from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
 from torchrl_cmdp.objectives.common import total_loss
 from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
+from torchrl_cmdp.optim.natural_gradient import NaturalGradient
 from torchrl_cmdp.utils import TrainingDivergedError, as_hyperparameter, check_count
 
 
@@ -102,14 +103,21 @@ class LossEpochs(nn.Module):
         self.buffer.empty()
         self.buffer.extend(samples_first)
         sums: dict[str, float] = {}
+        diagnostics: dict[str, torch.Tensor] = {}
+        trust_region = isinstance(self.actor_optimizer, NaturalGradient)
+        if trust_region:  # one natural-gradient step on the whole batch; the epochs train the critics only
+            diagnostics = self._trust_region_step(flat)
         count, epochs_run = 0, 0
         for _ in range(self.epochs):
             epoch_kl, epoch_batches = 0.0, 0
             for minibatch in self.buffer:
                 minibatch = minibatch.permute(*range(1, n + 1), 0) if n else minibatch  # [*P, mb]
-                actor_out = self.primal_loss(minibatch)
                 critic_out = self.critic_loss(minibatch)
-                self._optimise(self.actor_optimizer, total_loss(actor_out), problems)
+                if trust_region:
+                    actor_out = TensorDict()
+                else:
+                    actor_out = self.primal_loss(minibatch)
+                    self._optimise(self.actor_optimizer, total_loss(actor_out), problems)
                 self._optimise(self.critic_optimizer, total_loss(critic_out), problems)
                 for key, value in (*actor_out.items(), *critic_out.items()):
                     if key.startswith("loss_") or key == "kl_approx":
@@ -127,7 +135,23 @@ class LossEpochs(nn.Module):
                 break
         out = {key: torch.full(problems, value / count, dtype=torch.float64) for key, value in sums.items()}
         out["epochs_run"] = torch.full(problems, epochs_run, dtype=torch.long)
+        out.update(diagnostics)
         return out
+
+    def _trust_region_step(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
+        """The natural-gradient step on the whole batch ``[*P, M]`` (GDA, docs/algorithms.md §GDA): the loss's
+        per-problem ``surrogate`` and its mean KL from the policy before the step."""
+        loss = self.primal_loss
+        with torch.no_grad():
+            reference = loss.distribution(batch)
+        result = self.actor_optimizer.step(lambda: -loss(batch)["surrogate"], lambda: loss.kl(batch, reference))
+        if not all(torch.isfinite(p).all() for p in self.actor.parameters()):
+            raise TrainingDivergedError("non-finite actor parameters after the natural-gradient step.", TensorDict())
+        return {
+            "kl_approx": result["kl"].double(),
+            "step_fraction": result["step_fraction"].double(),
+            "step_accepted": result["accepted"].long(),
+        }
 
     def _optimise(self, optimizer: torch.optim.Optimizer, loss: torch.Tensor, problems: torch.Size) -> None:
         """A step on ``loss × n_problems``: every problem's parameters get the gradient of its own mean loss."""

@@ -3,7 +3,9 @@ primal:
   loss: ppo_clip
   clip_epsilon: 0.2
   entropy_coeff: 0.0
-lr: 1.0e-3
+actor_optimizer:
+  name: adam
+  lr: 1.0e-3
 epochs: 10
 minibatch_size: 200
 max_grad_norm: 0.5

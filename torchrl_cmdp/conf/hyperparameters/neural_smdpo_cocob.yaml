@@ -3,7 +3,9 @@ primal:
   loss: smdpo
   eta: 0.3                  # functional step size; 1/eta weighs the KL term (large eta collapses policies)
   kl_estimator: ratio       # ratio: (r - 1) - log r (SPMA) | log_ratio: the paper's (A + 1/eta) log r
-lr: 1.0e-3
+actor_optimizer:
+  name: adam
+  lr: 1.0e-3
 epochs: 10
 minibatch_size: 200
 max_grad_norm: 0.5

@@ -1,0 +1,118 @@
+"""The Lagrangian policy-gradient loss: the surrogate GDA and CBP differentiate (docs/algorithms.md §GDA, §CBP)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict.nn import ProbabilisticTensorDictSequential
+from tensordict.utils import NestedKey
+from torchrl.objectives import LossModule
+from torchrl.objectives.utils import _reduce
+
+from torchrl_cmdp.objectives.smdpo import _match_advantage
+from torchrl_cmdp.optim.natural_gradient import mean_kl
+from torchrl_cmdp.utils import check_count
+
+Reduction = Literal["mean", "sum"]
+
+
+class LagrangianPGLoss(LossModule):
+    """``ℓ(θ) = −mean_p L_p(θ)``, ``L_p(θ) = reduce_i(w_i · r_i(θ) · A_L,i)``, ``r_i = π_θ(a_i|s_i) / π_t(a_i|s_i)``.
+
+    The importance-weighted surrogate of the Lagrangian ``J_r − Σ_k λ_k J_{c,k}`` (cost form): at ``θ = θ_t`` its
+    gradient is the policy gradient of the Lagrangian, ``E[∇ log π · A_L]`` (docs/algorithms.md §GDA). GDA steps on
+    it by natural gradient (:class:`~torchrl_cmdp.optim.NaturalGradient`), CBP by coin betting
+    (:class:`~torchrl_cmdp.optim.COCOB`).
+
+    The reduction over a problem's samples is TorchRL's (``torchrl.objectives.utils._reduce``): ``"mean"`` is
+    ``Σ w x / Σ w`` (``Σ x / N`` without a ``sample_weight`` entry), ``"sum"`` is ``Σ w x``. The leading
+    ``problem_dims`` dims of the input are independent problems (stacked per-seed networks), reduced separately
+    and averaged (TorchRL's scalar-loss convention: a step on ``ℓ × n_problems``, as
+    :class:`~torchrl_cmdp.updates.LossEpochs` takes, gives each problem the gradient of its own surrogate).
+
+    Outputs: ``loss_objective`` (scalar), ``surrogate`` (``[*P]``, differentiable: the per-problem objective a
+    trust-region step line-searches) and ``kl_approx`` (the mean of ``(r − 1) − log r``, detached).
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        action: NestedKey = "action"
+        sample_log_prob: NestedKey = "action_log_prob"
+        advantage: NestedKey = "advantage"
+        sample_weight: NestedKey = "sample_weight"
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+    actor_network: ProbabilisticTensorDictSequential
+    actor_network_params: TensorDictParams
+    target_actor_network_params: TensorDictParams
+
+    def __init__(
+        self, actor_network: ProbabilisticTensorDictSequential, *, reduction: Reduction = "mean", problem_dims: int = 0
+    ) -> None:
+        super().__init__()
+        if reduction not in ("mean", "sum"):
+            raise ValueError(f"reduction must be 'mean' or 'sum', got {reduction!r}.")
+        self.convert_to_functional(actor_network, "actor_network")
+        self.reduction = reduction
+        self.problem_dims = check_count(problem_dims, "problem_dims", minimum=0)
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        keys = [getattr(self.tensor_keys, f) for f in self._AcceptedKeys.__dataclass_fields__]
+        return keys + [k for k in self.actor_network.in_keys if k not in keys]
+
+    @property
+    def out_keys(self) -> list[NestedKey]:
+        return ["loss_objective", "surrogate", "kl_approx"]
+
+    def _get(self, tensordict: TensorDictBase, name: str) -> torch.Tensor:
+        key = getattr(self.tensor_keys, name)
+        value = tensordict.get(key, None)
+        if value is None:
+            raise KeyError(f"{type(self).__name__} needs the key {key!r} ({name}) in its input tensordict.")
+        return value
+
+    def distribution(self, tensordict: TensorDictBase) -> torch.distributions.Distribution:
+        """``π_θ(·|s)`` at the samples' states, with the loss's (the actor's) parameters."""
+        with self.actor_network_params.to_module(self.actor_network):
+            return self.actor_network.get_dist(tensordict)
+
+    def _per_problem(self, per_sample: torch.Tensor, weight: torch.Tensor | None) -> torch.Tensor:
+        """TorchRL's reduction of each problem's samples: ``[*P, ...] → [*P]``."""
+        n = self.problem_dims
+        problems = per_sample.shape[:n]
+        flat = per_sample.reshape(-1, *per_sample.shape[n:]) if n else per_sample.unsqueeze(0)
+        w = None if weight is None else weight.reshape(flat.shape)
+        if w is None:
+            reduced = torch.vmap(lambda x: _reduce(x, self.reduction))(flat)
+        else:
+            reduced = torch.vmap(lambda x, v: _reduce(x, self.reduction, weights=v))(flat, w)
+        return reduced.reshape(problems)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        dist = self.distribution(tensordict)
+        log_prob = dist.log_prob(self._get(tensordict, "action"))
+        log_ratio = log_prob - self._get(tensordict, "sample_log_prob").reshape(log_prob.shape)
+        advantage = _match_advantage(self._get(tensordict, "advantage"), log_ratio)
+        ratio = log_ratio.exp()
+        weight = tensordict.get(self.tensor_keys.sample_weight, None)
+        surrogate = self._per_problem(ratio * advantage, weight)
+        with torch.no_grad():
+            kl = ((ratio - 1.0) - log_ratio).mean()
+        return TensorDict(loss_objective=-surrogate.mean(), surrogate=surrogate, kl_approx=kl, batch_size=[])
+
+    def kl(self, tensordict: TensorDictBase, reference: torch.distributions.Distribution) -> torch.Tensor:
+        """Per-problem mean ``KL(π_ref ‖ π_θ)`` over the samples (``[*P]``; analytic where torch has it)."""
+        current = self.distribution(tensordict)
+        per_sample = mean_kl(
+            reference,
+            current,
+            self._get(tensordict, "action"),
+            self._get(tensordict, "sample_log_prob"),
+        )
+        n = self.problem_dims
+        return per_sample.flatten(n).mean(-1) if per_sample.ndim > n else per_sample

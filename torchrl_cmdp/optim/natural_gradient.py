@@ -1,0 +1,190 @@
+"""The natural-gradient step with a KL trust region: conjugate gradient on Fisher-vector products and a backtracking
+line search (TRPO / OmniSafe's NaturalPG; docs/algorithms.md §GDA).
+
+Usable with any loss: :meth:`NaturalGradient.step` takes two closures, the per-problem loss to minimise and the
+per-problem mean ``KL(π_old ‖ π_θ)`` from a fixed reference ``π_old`` (the policy before the step). Parameters whose
+leading ``problem_dims`` dims index independent problems (stacked per-seed networks) get one conjugate-gradient
+solve, one step size and one line search per problem, batched: no problem's step depends on another's.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Iterable
+
+import torch
+from torch.optim import Optimizer
+
+from torchrl_cmdp.utils import as_hyperparameter, check_count, expand_right
+
+logger = logging.getLogger(__name__)
+
+Closure = Callable[[], torch.Tensor]
+
+
+class NaturalGradient(Optimizer):
+    """``θ ← θ + β^j · √(2δ / xᵀFx) · x`` with ``x ≈ −F⁻¹ ∇ℓ`` and the first ``j`` of the line search that is
+    accepted (docs/algorithms.md §GDA):
+
+    * ``Fv = ∇_θ (∇_θ KL̄(θ) · v) + damping · v``: double back-propagation of the mean KL at ``θ = θ_old``;
+    * ``x`` by ``cg_iters`` conjugate-gradient iterations on ``F x = −∇ℓ``;
+    * step ``j = 0, 1, …, backtrack_steps − 1`` of size ``backtrack_coeff^j`` of the full step, accepted when the
+      loss decreases and ``KL̄ ≤ max_kl``; if none is, the step is rejected (``θ`` stays ``θ_old``), logged and
+      counted in :attr:`rejected`.
+
+    Defaults are OmniSafe's (15 CG iterations, damping 0.1, ``δ = 0.01``, 15 steps of factor 0.8).
+
+    Args:
+        params: the policy's parameters.
+        max_kl: ``δ > 0``, the trust region's radius in mean KL.
+        damping: ``≥ 0``, added to the Fisher's diagonal.
+        cg_iters: conjugate-gradient iterations.
+        backtrack_steps: line-search trials.
+        backtrack_coeff: the line search's shrink factor in ``(0, 1)``.
+        problem_dims: the number of leading parameter dims that index independent problems (``0``: one problem).
+    """
+
+    def __init__(
+        self,
+        params: Iterable,
+        *,
+        max_kl: float = 0.01,
+        damping: float = 0.1,
+        cg_iters: int = 15,
+        backtrack_steps: int = 15,
+        backtrack_coeff: float = 0.8,
+        problem_dims: int = 0,
+    ) -> None:
+        defaults = {
+            "max_kl": float(as_hyperparameter(max_kl, "max_kl (delta)")),
+            "damping": float(as_hyperparameter(damping, "damping", low_inclusive=True)),
+            "cg_iters": check_count(cg_iters, "cg_iters"),
+            "backtrack_steps": check_count(backtrack_steps, "backtrack_steps"),
+            "backtrack_coeff": float(as_hyperparameter(backtrack_coeff, "backtrack_coeff", high=1.0)),
+        }
+        super().__init__(params, defaults)
+        if len(self.param_groups) != 1:
+            raise ValueError("NaturalGradient takes one parameter group (one trust region).")
+        self.problem_dims = check_count(problem_dims, "problem_dims", minimum=0)
+        self.rejected = 0
+
+    # ------------------------------------------------------------------------------------------------ helpers
+    @property
+    def _params(self) -> list[torch.Tensor]:
+        return [p for p in self.param_groups[0]["params"] if p.requires_grad]
+
+    def _dot(self, a: list[torch.Tensor], b: list[torch.Tensor]) -> torch.Tensor:
+        """Per-problem inner product ``Σ_params Σ_{non-problem dims} a·b`` (``[*P]``)."""
+        n = self.problem_dims
+        return sum((x * y).flatten(n).sum(-1) if x.ndim > n else x * y for x, y in zip(a, b, strict=True))
+
+    def _scale(self, factor: torch.Tensor, v: list[torch.Tensor]) -> list[torch.Tensor]:
+        return [expand_right(factor.to(x), x.ndim) * x for x in v]
+
+    def fisher_vector_product(self, kl: torch.Tensor, v: list[torch.Tensor]) -> list[torch.Tensor]:
+        """``F v + damping · v`` from the per-problem mean KL ``kl`` (a graph at the current parameters)."""
+        params = self._params
+        grads = torch.autograd.grad(kl.sum(), params, create_graph=True)
+        return self._fvp(grads, v)
+
+    def _fvp(self, kl_grads: tuple[torch.Tensor, ...], v: list[torch.Tensor]) -> list[torch.Tensor]:
+        inner = sum((g * x).sum() for g, x in zip(kl_grads, v, strict=True))
+        hv = torch.autograd.grad(inner, self._params, retain_graph=True)
+        damping = self.param_groups[0]["damping"]
+        return [h.detach() + damping * x for h, x in zip(hv, v, strict=True)]
+
+    def direction(self, loss_fn: Closure, kl_fn: Closure) -> tuple[list[torch.Tensor], torch.Tensor, torch.Tensor]:
+        """``(x, xᵀFx, loss)``: the conjugate-gradient solution of ``(F + damping·I) x = −∇ℓ`` per problem, its
+        Fisher norm and the loss before the step."""
+        params = self._params
+        loss = loss_fn()
+        grads = torch.autograd.grad(loss.sum(), params)
+        kl_grads = torch.autograd.grad(kl_fn().sum(), params, create_graph=True)
+        b = [-g.detach() for g in grads]
+        x = [torch.zeros_like(g) for g in b]
+        r = [g.clone() for g in b]
+        p = [g.clone() for g in b]
+        rr = self._dot(r, r)
+        tiny = torch.finfo(rr.dtype).tiny
+        for _ in range(self.param_groups[0]["cg_iters"]):
+            Ap = self._fvp(kl_grads, p)
+            pAp = self._dot(p, Ap)
+            alpha = torch.where(pAp > 0, rr / pAp.clamp_min(tiny), torch.zeros_like(rr))
+            x = [xi + a for xi, a in zip(x, self._scale(alpha, p), strict=True)]
+            r = [ri - a for ri, a in zip(r, self._scale(alpha, Ap), strict=True)]
+            rr_new = self._dot(r, r)
+            beta = torch.where(rr > 0, rr_new / rr.clamp_min(tiny), torch.zeros_like(rr))
+            p = [ri + bp for ri, bp in zip(r, self._scale(beta, p), strict=True)]
+            rr = rr_new
+            if bool((rr < 1e-20).all()):
+                break
+        xFx = self._dot(x, self._fvp(kl_grads, x))
+        return x, xFx, loss.detach()
+
+    # ------------------------------------------------------------------------------------------------ the step
+    def step(self, loss_fn: Closure, kl_fn: Closure) -> dict[str, torch.Tensor]:  # type: ignore[override]
+        """One trust-region step. ``loss_fn()`` returns the per-problem loss ``[*P]`` (a scalar for one problem),
+        ``kl_fn()`` the per-problem mean ``KL(π_old ‖ π_θ)``; both are re-evaluated during the line search.
+
+        Returns per problem: ``accepted`` (bool), ``step_fraction`` (``β^j``, 0 if rejected), ``kl`` and
+        ``loss_improvement`` after the step.
+        """
+        group = self.param_groups[0]
+        params = self._params
+        x, xFx, loss_old = self.direction(loss_fn, kl_fn)
+        ok_norm = torch.isfinite(xFx) & (xFx > 0)
+        scale = torch.where(ok_norm, (2 * group["max_kl"] / xFx.clamp_min(1e-30)).sqrt(), torch.zeros_like(xFx))
+        full_step = self._scale(scale, x)
+        start = [q.detach().clone() for q in params]
+        shape = loss_old.shape
+        accepted = torch.zeros(shape, dtype=torch.bool)
+        fraction = torch.zeros(shape, dtype=loss_old.dtype)
+        trial = torch.ones(shape, dtype=loss_old.dtype)
+        kl_after = torch.zeros(shape, dtype=loss_old.dtype)
+        loss_after = loss_old.clone()
+        with torch.no_grad():
+            for _ in range(group["backtrack_steps"]):
+                frac = torch.where(accepted, fraction, trial)
+                for q, q0, s in zip(params, start, self._scale(frac, full_step), strict=True):
+                    q.copy_(q0 + s)
+                new_loss, new_kl = loss_fn().detach(), kl_fn().detach()
+                good = torch.isfinite(new_loss) & torch.isfinite(new_kl) & (new_loss < loss_old)
+                good &= (new_kl <= group["max_kl"]) & ok_norm & ~accepted
+                fraction = torch.where(good, trial, fraction)
+                kl_after = torch.where(good, new_kl, kl_after)
+                loss_after = torch.where(good, new_loss, loss_after)
+                accepted |= good
+                if bool(accepted.all()):
+                    break
+                trial = trial * group["backtrack_coeff"]
+            for q, q0, s in zip(params, start, self._scale(fraction, full_step), strict=True):
+                q.copy_(q0 + s)  # rejected problems: fraction 0, θ_old
+        n_rejected = int((~accepted).sum())
+        if n_rejected:
+            self.rejected += n_rejected
+            logger.info("natural gradient: the line search found no step for %d problem(s); kept θ_old.", n_rejected)
+        return {
+            "accepted": accepted,
+            "step_fraction": fraction,
+            "kl": kl_after,
+            "loss_improvement": loss_old - loss_after,
+        }
+
+
+def mean_kl(
+    reference: torch.distributions.Distribution,
+    current: torch.distributions.Distribution,
+    actions: torch.Tensor,
+    reference_log_prob: torch.Tensor,
+) -> torch.Tensor:
+    """``KL(π_old ‖ π_θ)`` per sample: analytic where torch has it for the pair, else the non-negative sampled
+    estimate ``(r − 1) − log r`` at the collected actions, ``r = π_θ(a)/π_old(a)`` (whose Hessian at ``θ_old`` is
+    the empirical Fisher)."""
+    try:
+        return torch.distributions.kl_divergence(reference, current)
+    except NotImplementedError:
+        log_ratio = current.log_prob(actions) - reference_log_prob
+        return log_ratio.exp() - 1.0 - log_ratio
+
+
+__all__ = ["NaturalGradient", "mean_kl"]
