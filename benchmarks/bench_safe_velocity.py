@@ -9,7 +9,7 @@ Each run is ``recipes/safe_control.py env=<task> algorithm=<preset> seeds=[s]`` 
 ``benchmarks/results/safe_velocity/runs/<task>/<preset>/seed<s>`` with a checkpoint every 5 iterations and
 ``resume=true``: a killed or unfinished benchmark, run again (in a later sitting too), continues every
 unfinished run from its last checkpoint and skips the finished ones. The locomotion settings below are
-passed to every run (OmniSafe's lr 3e-4 and target KL 0.02; minibatches of 100, 10 epochs).
+passed to every run (minibatches of 100, 10 epochs; to the Adam presets OmniSafe's lr 3e-4 and target KL 0.02).
 
 Writes ``benchmarks/results/safe_velocity.csv`` (a row per task, algorithm, seed and evaluation point),
 ``safe_velocity_<task>.png`` (episode return and cost vs env steps, budget dashed, mean ± 95 % CI over seeds)
@@ -33,15 +33,18 @@ RESULTS = ROOT / "benchmarks" / "results"
 RUNS = RESULTS / "safe_velocity" / "runs"
 ENVS = 8  # the task configs' envs_per_seed
 STEPS_PER_ITERATION = ENVS * 1000  # one 1000-step episode per env and iteration
-LOCOMOTION = ["algorithm.lr=3e-4", "algorithm.minibatch_size=100", "algorithm.target_kl=0.02", "checkpoint_every=5"]
+LOCOMOTION = ["algorithm.minibatch_size=100", "checkpoint_every=5"]
+#: and, for the presets whose policy step is Adam (gda steps by natural gradient, cbp by coin betting: no lr)
+ADAM_LOCOMOTION = ["algorithm.actor_optimizer.lr=3e-4", "algorithm.target_kl=0.02"]
 PLAN = [
-    ("halfcheetah_velocity", ("ppo_lag", "smdpo", "ppo_pid")),
+    ("halfcheetah_velocity", ("ppo_lag", "smdpo", "ppo_pid", "gda", "cbp")),
     ("hopper_velocity", ("ppo_lag", "smdpo")),
     ("halfcheetah_velocity_effort", ("smdpo", "ppo_lag")),
 ]
 #: OmniSafe's on-policy benchmark (cost limit 25): (return, cost) at 1e7 steps; ≈ values read off its 1e6 curves
 OMNISAFE = {
     ("halfcheetah_velocity", "ppo_lag"): "2946 ± 306 / 3.4 (1e7); ≈ 2250 / ≈ 25 (1e6)",
+    ("halfcheetah_velocity", "gda"): "1893 / 9.7 (1e6, TRPOLag); 2885 / 9.0 (1e7)",
     ("halfcheetah_velocity", "ppo_pid"): "2838 ± 399 / 8.1 (1e7, CPPOPID); ≈ 2050 / ≈ 25–30 (1e6)",
     ("hopper_velocity", "ppo_lag"): "962 ± 753 / 14.0 (1e7); ≈ 1600 / ≈ 25–30 (1e6)",
     ("hopper_velocity", "ppo_pid"): "1713 ± 10 / 9.0 (1e7, CPPOPID)",
@@ -59,6 +62,12 @@ def rows_of(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
+def _steps_by_adam(preset: str) -> bool:
+    from torchrl_cmdp.algorithms import get_algorithm
+
+    return get_algorithm(preset).defaults("neural")["actor_optimizer"]["name"] == "adam"
+
+
 def run(task: str, preset: str, seed: int, iterations: int) -> None:
     out = run_dir(task, preset, seed)
     if len(rows_of(out / "metrics.csv")) >= iterations and not (out / "checkpoint.pt").is_file():
@@ -72,6 +81,7 @@ def run(task: str, preset: str, seed: int, iterations: int) -> None:
         f"seeds=[{seed}]",
         f"iterations={iterations}",
         *LOCOMOTION,
+        *(ADAM_LOCOMOTION if _steps_by_adam(preset) else []),
         "resume=true",
         "figure=false",
         "progress=false",

@@ -109,9 +109,11 @@ def test_the_state_dict_resumes_the_iteration_count_and_the_isolation():
 
 def test_the_registry_holds_every_algorithm_with_its_policy_kinds():
     assert algorithms_with("tabular") == algorithms_with("linear") == ["smdpo", "gda", "cbp"]
-    assert algorithms_with("neural") == ["smdpo", "smdpo_cocob", "ppo_lag", "ppo_pid"]
-    with pytest.raises(ValueError, match="'gda' has no neural form; the neural ones: smdpo, smdpo_cocob, ppo_lag"):
-        check_hyperparameters("gda", setting="neural")
+    assert algorithms_with("neural") == ["smdpo", "gda", "cbp", "smdpo_cocob", "ppo_lag", "ppo_pid"]
+    for name, optimizer, rule in (("gda", "natural_gradient", "gradient"), ("cbp", "cocob", "cocob")):
+        preset = get_algorithm(name).defaults("neural")
+        assert preset["actor_optimizer"]["name"] == optimizer and preset["dual"]["rule"] == rule
+    assert "lr" not in get_algorithm("cbp").defaults("neural")["actor_optimizer"]  # no learning rate anywhere
     with pytest.raises(ValueError, match="'ppo_lag' has no tabular form; the tabular ones: smdpo, gda, cbp"):
         check_hyperparameters("ppo_lag")
     preset = get_algorithm("ppo_pid").defaults("neural")

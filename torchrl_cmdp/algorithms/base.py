@@ -76,7 +76,7 @@ class AppendToHistory(Keyed):
 
 
 class NoFormError(ValueError):
-    """The algorithm has no builder for a policy kind (e.g. GDA's NPG step has no neural form)."""
+    """The algorithm has no builder for a policy kind (e.g. PPO-Lagrangian has no tabular form)."""
 
     def __init__(self, name: str, kind: str) -> None:
         super().__init__(f"algorithm {name!r} has no {kind} form.")
