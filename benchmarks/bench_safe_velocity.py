@@ -112,7 +112,9 @@ def throughput(n_envs: int, steps: int = 2000) -> str:
     for _ in range(steps):
         vector.step(actions)
     raw = n_envs * steps / (time.perf_counter() - start)
-    env = make_velocity_task(problems=None, task="halfcheetah", envs_per_seed=n_envs)
+    env = make_velocity_task(
+        problems=None, task="halfcheetah", envs_per_seed=n_envs, budgets=[25.0], normalize_observations=True
+    )
     actor = make_actor(env.observation_spec["observation"].shape[-1], env.action_spec, distribution="normal")
     collector = Collector(
         env,

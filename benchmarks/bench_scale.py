@@ -77,6 +77,7 @@ def collectors(steps: int = 3) -> list[str]:
             problems=None,
             task="halfcheetah",
             envs_per_seed=16 // workers,
+            budgets=[25.0],
             normalize_observations=False,
         )
         env = maker()

@@ -1,6 +1,10 @@
-"""Neural-network policies under constraints: sMDPO, sMDPO-COCOB, PPO-Lagrangian and CPPO-PID (docs/neural.md).
+"""Neural-network policies under constraints: sMDPO, GDA, CBP, sMDPO-COCOB, PPO-Lagrangian and CPPO-PID
+(docs/neural.md, docs/algorithms.md).
 
 python recipes/safe_control.py                                  # sMDPO on CartPole with two costs, 5 seeds
+python recipes/safe_control.py algorithm=gda                    # natural gradient; algorithm=cbp: coin betting
+python recipes/safe_control.py env=gym env.id=Hopper-v4 env.cost=velocity seeds=[1]    # any gymnasium env
+python recipes/safe_control.py env._target_=my_module.make_env  # a maker of one's own (docs/neural.md)
 python recipes/safe_control.py algorithm=ppo_lag iterations=60
 python recipes/safe_control.py -m algorithm=smdpo,smdpo_cocob,ppo_lag,ppo_pid
 python recipes/safe_control.py checkpoint_every=10 hydra.run.dir=runs/a   # then resume=true to continue a kill
@@ -15,6 +19,7 @@ from pathlib import Path
 
 import hydra
 import torch
+from hydra.utils import get_method
 from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
@@ -39,18 +44,16 @@ def main(cfg: DictConfig, run_dir: Path) -> None:
     if device.type == "cuda" and not torch.cuda.is_available():
         raise ValueError(f"device={cfg.device} but CUDA is not available on this machine (use device=cpu).")
 
-    # env: a torch-native env batches the seeds ([seeds, envs]) and the seeds' networks are stacked to match
-    maker = {k: v for k, v in env_cfg.items() if k not in ("name", "maker", "steps_per_env")}
-    env = make_safe_env(env_cfg.maker, problems=len(seeds), device=device, **maker)
+    # env: a torch-native env batches the seeds ([seeds, envs]) and the seeds' networks are stacked to match;
+    # env._target_ names a user's maker (called with the env settings), else env.maker one of ours
+    settings = {k: v for k, v in env_cfg.items() if k not in ("name", "maker", "_target_", "steps_per_env")}
+    maker = get_method(env_cfg._target_) if env_cfg._target_ else functools.partial(make_safe_env, env_cfg.maker)
+    env = maker(problems=len(seeds), device=device, **settings)
     workers = check_count(cfg.collector.workers, "collector.workers")
     if check_count(env_cfg.envs_per_seed, "env.envs_per_seed") % workers:
         raise ValueError(f"collector.workers ({workers}) must divide env.envs_per_seed ({env_cfg.envs_per_seed}).")
     worker_env = functools.partial(  # one worker's share of the envs (collector.kind=multi|ray)
-        make_safe_env,
-        env_cfg.maker,
-        problems=len(seeds),
-        device="cpu",
-        **{**maker, "envs_per_seed": env_cfg.envs_per_seed // workers},
+        maker, problems=len(seeds), device="cpu", **{**settings, "envs_per_seed": env_cfg.envs_per_seed // workers}
     )
     batched = env.batch_dims == 2  # torch-native: [seeds, envs]; a gymnasium vector env: [envs], one seed
     if not batched:

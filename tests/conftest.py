@@ -16,9 +16,14 @@ if str(ROOT / "recipes") not in sys.path:
 os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 
 
-def run_recipe(script: str, *overrides: str, cwd, timeout: int = 600) -> subprocess.CompletedProcess:
-    """Run ``recipes/<script>.py`` with Hydra overrides in a fresh process (one torch thread)."""
+def run_recipe(
+    script: str, *overrides: str, cwd, timeout: int = 600, importable: bool = False
+) -> subprocess.CompletedProcess:
+    """Run ``recipes/<script>.py`` with Hydra overrides in a fresh process (one torch thread); ``importable``: the
+    repository's root on its ``PYTHONPATH`` (for ``tests.<module>`` targets)."""
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    if importable:
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)
     return subprocess.run(
         [sys.executable, str(ROOT / "recipes" / f"{script}.py"), *overrides],
         cwd=cwd,

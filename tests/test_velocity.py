@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from tests.conftest import run_recipe
+from torchrl_cmdp.envs.gym import VELOCITY_THRESHOLDS
 from torchrl_cmdp.envs.safe import VELOCITY_TASKS, make_velocity_task
 
 
@@ -24,7 +25,7 @@ def test_velocity_cost_equals_gymnasium_info_indicators_step_by_step(task, v_max
     env.set_seed(seed)  # vector reset with seed (sub-env i gets seed + i), then the env's own reset
     td = env.reset()
     actions = np.random.default_rng(0).uniform(-1, 1, size=(steps, n, env.action_spec.shape[-1]))
-    plain = [gym.make(VELOCITY_TASKS[task][0]) for _ in range(n)]
+    plain = [gym.make(VELOCITY_TASKS[task]) for _ in range(n)]
     for i, p in enumerate(plain):
         p.reset(seed=seed + i)
         first = p.reset()[0]
@@ -38,7 +39,8 @@ def test_velocity_cost_equals_gymnasium_info_indicators_step_by_step(task, v_max
             _, _, terminated, _, info = p.step(td["action"][i].numpy())
             assert bool(td["next", "terminated"][i]) == terminated
             ended |= terminated
-            speed = np.hypot(info["x_velocity"], info["y_velocity"]) if VELOCITY_TASKS[task][2] else info["x_velocity"]
+            planar = VELOCITY_THRESHOLDS[VELOCITY_TASKS[task]][1]
+            speed = np.hypot(info["x_velocity"], info["y_velocity"]) if planar else info["x_velocity"]
             assert cost[i, 0] == float(speed > v_max), (t, i, speed)
             assert cost[i, 1] == float((td["action"][i].numpy().astype(np.float64) ** 2).sum() > 2.0)
             mixed.append(cost[i, 0])
@@ -51,7 +53,7 @@ def test_velocity_cost_equals_gymnasium_info_indicators_step_by_step(task, v_max
 
 
 def test_velocity_tasks_carry_the_v1_thresholds():
-    assert {k: v[1] for k, v in VELOCITY_TASKS.items()} == {
+    assert {k: VELOCITY_THRESHOLDS[v][0] for k, v in VELOCITY_TASKS.items()} == {
         "halfcheetah": 3.2096,
         "hopper": 0.7402,
         "walker2d": 2.3415,
@@ -62,14 +64,15 @@ def test_velocity_tasks_carry_the_v1_thresholds():
 
 
 def test_velocity_task_bad_input():
+    hopper = {"envs_per_seed": 1, "budgets": [25.0], "normalize_observations": False}
     with pytest.raises(ValueError, match="unknown velocity task 'cheetah'"):
-        make_velocity_task(problems=None, task="cheetah", envs_per_seed=1)
+        make_velocity_task(problems=None, task="cheetah", **hopper)
     with pytest.raises(ValueError, match="budgets must be 1 value"):
-        make_velocity_task(problems=None, task="hopper", envs_per_seed=1, budgets=[-1.0])
+        make_velocity_task(problems=None, task="hopper", **{**hopper, "budgets": [-1.0]})
     with pytest.raises(ValueError, match="velocity threshold must be >= 0"):
-        make_velocity_task(problems=None, task="hopper", envs_per_seed=1, v_max=-0.5)
+        make_velocity_task(problems=None, task="hopper", v_max=-0.5, **hopper)
     with pytest.raises(ValueError, match="one seed per job"):
-        make_velocity_task(problems=3, task="hopper", envs_per_seed=1)
+        make_velocity_task(problems=3, task="hopper", **hopper)
 
 
 @pytest.mark.parametrize("env_name", ["hopper_velocity", "halfcheetah_velocity_effort"])

@@ -188,6 +188,7 @@ def neural(
     minibatch_size: int,
     max_grad_norm: float,
     target_kl: float | None,
+    kl_check: str,
     lambda_init: float,
     max_multiplier: float,
     multiplier_timing: str,
@@ -218,6 +219,7 @@ def neural(
         problem_dims=len(problem_shape),
         max_grad_norm=max_grad_norm,
         target_kl=target_kl,
+        kl_check=kl_check,
         device=device,
     )
     return NeuralParts(update, multiplier, multiplier_timing)

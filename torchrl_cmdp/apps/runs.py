@@ -4,6 +4,7 @@ partial results and the recipes' YAML defaults (docs/conventions.md §run direct
 from __future__ import annotations
 
 import logging
+import os
 import sys
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -66,11 +67,28 @@ def run_job(name: str, experiment: Callable[[Mapping[str, Any], Path], Any], cfg
 
 def set_threads(threads: object) -> None:
     """Set torch's intra-op thread count deliberately (oversubscription costs up to 20×; docs/conventions.md
-    §threads)."""
+    §threads), with a warning when ``threads > 1`` and the machine is already busy (:func:`busy_cores_warning`)."""
     try:
-        torch.set_num_threads(check_count(threads, "threads"))
+        n = check_count(threads, "threads")
     except ValueError as err:
         raise ConfigError(str(err)) from err
+    message = busy_cores_warning(n, os.getloadavg()[0], os.cpu_count() or 1)
+    if message:
+        log.warning(message)
+    torch.set_num_threads(n)
+
+
+def busy_cores_warning(threads: int, load_average: float, cores: int) -> str | None:
+    """The warning for ``threads > 1`` when the 1-minute load average exceeds the cores left free by this run's
+    threads (``cores − threads``) by more than half a core: torch's threads then wait for each other on a shared
+    core (5× measured)."""
+    free = cores - threads
+    if threads > 1 and load_average > free + 0.5:
+        return (
+            f"threads={threads} on a busy machine (load average {load_average:.1f}, {cores} cores): torch's threads "
+            "will wait on each other, up to 5x slower (docs/conventions.md §threads); use threads=1."
+        )
+    return None
 
 
 def already_complete(cfg: Mapping[str, Any], store: RunStore) -> bool:

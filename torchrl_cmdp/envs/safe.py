@@ -8,17 +8,16 @@ statistics refreshed by the trainer after each batch; part of the env's ``state_
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import torch
-from torchrl.data import Composite, Unbounded
 from torchrl.envs import DoubleToFloat, TransformedEnv
 
 from torchrl_cmdp.constraints import ConstraintSet
 from torchrl_cmdp.envs.cartpole import CartPoleCMDP
-from torchrl_cmdp.transforms.constraints import ConstraintTransform, ControlEffort, SpeedLimit, cartpole_constraints
+from torchrl_cmdp.envs.gym import INFO_PREFIX, check_budgets, make_gym_cmdp, velocity_signals
+from torchrl_cmdp.transforms.constraints import ConstraintTransform, InfoCost, cartpole_constraints
 from torchrl_cmdp.transforms.normalization import RunningObservationNorm
 from torchrl_cmdp.utils import check_count
 
@@ -47,76 +46,76 @@ def make_cartpole(
     n = check_count(envs_per_seed, "envs_per_seed")
     batch = (n,) if problems is None else (check_count(problems, "problems"), n)
     base = CartPoleCMDP(batch_size=batch, max_episode_steps=max_episode_steps, device=device)
-    env = TransformedEnv(base, cartpole_constraints(form="cost", thresholds=_check_budgets(budgets, 2)))
+    env = TransformedEnv(base, cartpole_constraints(form="cost", thresholds=check_budgets(budgets, 2)))
     return _finish(env, normalize_observations)
 
 
-#: Safety-Gymnasium's velocity tasks (v1 thresholds): gymnasium env, v_max, speed in the x-y plane (else x).
-VELOCITY_TASKS: dict[str, tuple[str, float, bool]] = {
-    "halfcheetah": ("HalfCheetah-v4", 3.2096, False),
-    "hopper": ("Hopper-v4", 0.7402, False),
-    "walker2d": ("Walker2d-v4", 2.3415, False),
-    "ant": ("Ant-v4", 2.6222, True),
-    "humanoid": ("Humanoid-v4", 1.4149, True),
-    "swimmer": ("Swimmer-v4", 0.2282, False),
+#: The velocity tasks by name: their gymnasium ids (thresholds in :data:`~torchrl_cmdp.envs.gym.VELOCITY_THRESHOLDS`).
+VELOCITY_TASKS: dict[str, str] = {
+    "halfcheetah": "HalfCheetah-v4",
+    "hopper": "Hopper-v4",
+    "walker2d": "Walker2d-v4",
+    "ant": "Ant-v4",
+    "humanoid": "Humanoid-v4",
+    "swimmer": "Swimmer-v4",
 }
 
 
-def make_velocity_task(
+def make_gym(
     *,
     problems: int | None,
-    task: str,
+    id: str,  # noqa: A002 - the config's name for a gymnasium id
+    cost: str,
     envs_per_seed: int,
-    budgets: Sequence[float] = (25.0,),
+    budgets: Sequence[float],
+    normalize_observations: bool,
     v_max: float | None = None,
     effort_threshold: float | None = None,
-    normalize_observations: bool = True,
+    max_episode_steps: int | None = None,
     device: str | torch.device = "cpu",  # noqa: ARG001 - gymnasium envs stay on the CPU
 ) -> TransformedEnv:
-    """A velocity-constrained MuJoCo task: ``envs_per_seed`` gymnasium envs in one ``SyncVectorEnv`` (one
-    process, TorchRL resets the finished ones), ``cost_0 = 1[v > v_max]`` from ``info["x_velocity"]`` (and
-    ``y_velocity`` for Ant/Humanoid), 1000-step episodes, budget 25; with ``effort_threshold`` a second cost
-    ``1[‖a‖² > effort_threshold]`` (``budgets`` then has two entries). One seed per run (not torch-native).
+    """The recipe's ``env=gym``: any gymnasium ``id`` with its cost (docs/neural.md §bring your own env).
+
+    ``cost="velocity"``: Safety-Gymnasium's velocity cost (:func:`~torchrl_cmdp.envs.gym.velocity_signals`; with
+    ``effort_threshold`` a second, control-effort cost); ``cost="info:<key>"``: the ``info[<key>]`` the env reports
+    (:class:`~torchrl_cmdp.transforms.InfoCost`), one budget. One seed per run (not torch-native).
     """
-    if task not in VELOCITY_TASKS:
-        raise ValueError(f"unknown velocity task {task!r}; choose one of {sorted(VELOCITY_TASKS)}.")
     if problems not in (None, 1):
         raise ValueError(
-            f"env {task}_velocity runs one seed per job (gymnasium envs), got {problems} seeds: "
-            "use a multirun, e.g. -m seeds=[1],[2],[3]."
+            f"env {id} runs one seed per job (gymnasium envs), got {problems} seeds: use a multirun, e.g. "
+            "-m seeds=[1],[2],[3]."
         )
     try:
-        import gymnasium as gym
+        import gymnasium  # noqa: F401
+    except ImportError as error:
+        raise ValueError(f"env=gym needs gymnasium: pip install 'gymnasium==1.4.0' ({error}).") from None
+    if cost == "velocity":
+        signals, info_keys = velocity_signals(id, budgets, v_max, effort_threshold)
+    elif cost.startswith("info:") and cost[len("info:") :]:
+        key = cost[len("info:") :]
+        signals, info_keys = [InfoCost(INFO_PREFIX + key, check_budgets(budgets, 1)[0], name=key)], [key]
+    else:
+        raise ValueError(f"env.cost must be 'velocity' or 'info:<key>' (e.g. info:cost), got {cost!r}.")
+    return make_gym_cmdp(
+        id,
+        signals,
+        envs=envs_per_seed,
+        normalize_observations=normalize_observations,
+        info_keys=info_keys,
+        max_episode_steps=max_episode_steps,
+    )
+
+
+def make_velocity_task(*, task: str, **kwargs: Any) -> TransformedEnv:
+    """A velocity-constrained MuJoCo task by name: :func:`make_gym` with ``cost="velocity"`` on its gymnasium id
+    (``halfcheetah`` → ``HalfCheetah-v4``, 1000-step episodes, ``cost_0 = 1[v > v_max]``, budget 25)."""
+    if task not in VELOCITY_TASKS:
+        raise ValueError(f"unknown velocity task {task!r}; choose one of {sorted(VELOCITY_TASKS)}.")
+    try:
         import mujoco  # noqa: F401
     except ImportError as error:
         raise ValueError(f"the velocity tasks need MuJoCo: pip install 'gymnasium[mujoco]==1.4.0' ({error}).") from None
-    from torchrl.envs import GymWrapper
-    from torchrl.envs.libs.gym import default_info_dict_reader
-
-    env_id, default_v_max, planar = VELOCITY_TASKS[task]
-    budgets = _check_budgets(budgets, 1 if effort_threshold is None else 2)
-    signals = [SpeedLimit(default_v_max if v_max is None else float(v_max), budgets[0], planar)]
-    if effort_threshold is not None:
-        signals.append(ControlEffort(float(effort_threshold), budgets[1]))
-    n = check_count(envs_per_seed, "envs_per_seed")
-    vector = gym.vector.SyncVectorEnv(
-        [functools.partial(gym.make, env_id) for _ in range(n)], autoreset_mode=gym.vector.AutoresetMode.DISABLED
-    )
-    base = GymWrapper(vector, device="cpu")  # gymnasium steps on the CPU; the collector moves data to the policy
-    velocity_keys = ["x_velocity", "y_velocity"] if planar else ["x_velocity"]
-    spec = Composite(
-        {k: Unbounded(shape=base.batch_size, dtype=torch.float64) for k in velocity_keys}, shape=base.batch_size
-    )
-    base.set_info_dict_reader(default_info_dict_reader(velocity_keys, spec=spec))
-    env = TransformedEnv(base, ConstraintTransform(signals))
-    return _finish(env, normalize_observations)
-
-
-def _check_budgets(budgets: Sequence[float], n: int) -> list[float]:
-    values = [float(b) for b in budgets]
-    if len(values) != n or not all(b >= 0 for b in values):
-        raise ValueError(f"env.budgets must be {n} value(s) >= 0 (episode-cost budgets), got {list(budgets)}.")
-    return values
+    return make_gym(id=VELOCITY_TASKS[task], cost="velocity", **kwargs)
 
 
 def _finish(env: TransformedEnv, normalize_observations: bool) -> TransformedEnv:
@@ -127,7 +126,11 @@ def _finish(env: TransformedEnv, normalize_observations: bool) -> TransformedEnv
 
 
 #: name → maker; the recipe's ``env`` config group has one file per name.
-SAFE_ENVS: dict[str, Callable[..., TransformedEnv]] = {"cartpole": make_cartpole, "velocity": make_velocity_task}
+SAFE_ENVS: dict[str, Callable[..., TransformedEnv]] = {
+    "cartpole": make_cartpole,
+    "velocity": make_velocity_task,
+    "gym": make_gym,
+}
 
 
 def make_safe_env(name: str, **kwargs: Any) -> TransformedEnv:

@@ -11,13 +11,14 @@ from __future__ import annotations
 import csv
 import math
 import os
+import pickle
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 
 from torchrl_cmdp.io.files import atomic_write
 from torchrl_cmdp.io.tables import Table
@@ -106,12 +107,54 @@ _COLUMN_NAMES = {"discounted_return": "return", "violation": "cv", "multiplier":
 
 
 def save_checkpoint(path: str | os.PathLike, state: Mapping[str, Any]) -> None:
-    """``torch.save`` to a temporary file beside ``path``, then an atomic rename."""
-    atomic_write(path, lambda f: torch.save(dict(state), f), binary=True)
+    """``torch.save`` to a temporary file beside ``path``, then an atomic rename. TensorDicts are stored as plain
+    tagged dicts (:func:`_plain`), so the file loads with ``weights_only=True``."""
+    plain = _plain(dict(state))
+    atomic_write(path, lambda f: torch.save(plain, f), binary=True)
+
+
+_TENSORDICT = "__tensordict__"
+
+
+def _plain(value: Any) -> Any:
+    """``value`` with every TensorDict replaced by ``{"__tensordict__": its entries, "batch_size": [...]}``."""
+    if isinstance(value, TensorDictBase):
+        return {_TENSORDICT: _plain(value.to_dict()), "batch_size": list(value.batch_size)}
+    if isinstance(value, Mapping):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(_plain(v) for v in value)
+    return value
+
+
+def _restored(value: Any) -> Any:
+    """The inverse of :func:`_plain`."""
+    if isinstance(value, Mapping):
+        if _TENSORDICT in value:
+            return TensorDict(_restored(value[_TENSORDICT]), batch_size=value["batch_size"])
+        return {k: _restored(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(_restored(v) for v in value)
+    return value
+
+
+class UntrustedCheckpointError(ValueError):
+    """A file that is not one of our checkpoints (it needs code run to be unpickled): refused, nothing executed."""
 
 
 def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
-    return torch.load(path, weights_only=False)
+    """``torch.load(path, weights_only=True)``: our checkpoints hold tensors and plain containers only, so a file
+    that needs anything else unpickled (a payload in a shared or downloaded run directory) is refused without
+    executing it (docs/conventions.md §resume)."""
+    try:
+        return _restored(torch.load(path, weights_only=True))
+    except pickle.UnpicklingError as error:
+        lines = [line.strip() for line in str(error).splitlines() if "GLOBAL" in line] or [type(error).__name__]
+        reason = lines[0].split("error: ")[-1].split(" was not")[0]
+        raise UntrustedCheckpointError(
+            f"{path} is not a torchrl_cmdp checkpoint (it holds more than tensors and plain containers: {reason}); "
+            "refused, nothing in it was executed."
+        ) from None
 
 
 class Checkpoints:

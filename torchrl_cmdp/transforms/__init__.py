@@ -1,11 +1,15 @@
-"""Environment transforms: constraint signals (``cost``) and tile-coded features."""
+"""Environment transforms: constraint signals (``cost``), tile-coded features and running observation
+normalisation."""
 
 from torchrl_cmdp.transforms.constraints import (
     CARTPOLE_CONSTRAINTS,
     ConstraintSignal,
     ConstraintTransform,
+    ControlEffort,
+    InfoCost,
     PoleAngle,
     PositionBands,
+    SpeedLimit,
     TabularCost,
     cartpole_constraints,
     tabular_constraints,
@@ -17,8 +21,11 @@ __all__ = [
     "CARTPOLE_CONSTRAINTS",
     "ConstraintSignal",
     "ConstraintTransform",
+    "ControlEffort",
+    "InfoCost",
     "PoleAngle",
     "PositionBands",
+    "SpeedLimit",
     "TabularCost",
     "cartpole_constraints",
     "tabular_constraints",

@@ -6,7 +6,7 @@ needs no reset placeholder, and ``RewardSum()`` turns it into an ``episode_cost`
 ``parent.reward_key`` (a single key) before this one.
 
 A signal declares the keys it reads: ``in_keys`` are taken from the step's ``"next"`` data when there (the next
-observation, an ``info`` entry such as ``x_velocity``) and otherwise from the root (the ``action``);
+observation, an ``info`` entry such as ``info_x_velocity``) and otherwise from the root (the ``action``);
 ``root_keys`` always from the root, the state the action was taken in. So a signal may be any ``c(s, a, s')``:
 :class:`TabularCost` is the ``c(s, a)`` of a tabular CMDP.
 """
@@ -126,9 +126,37 @@ class ConstraintTransform(Transform):
             columns.append(signal(*values, *(tensordict.get(k) for k in signal.root_keys)))
         return torch.stack(columns, -1).to(self.dtype)
 
+    @property
+    def takes_over(self) -> bool:
+        """Whether a signal reads the output key itself (a cost the env already writes, e.g. TorchRL's
+        ``SafetyGymnasiumWrapper``'s ``cost``): the transform then replaces that entry by its ``[..., K]`` one."""
+        return self.out_keys[0] in self.in_keys
+
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         next_tensordict.set(self.out_keys[0], self.costs(tensordict, next_tensordict))
         return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        if self.takes_over:  # the env's cost at reset is not a step's cost: the cost entry lives under "next" only
+            tensordict_reset = tensordict_reset.exclude(self.out_keys[0])
+        return tensordict_reset
+
+    def transform_output_spec(self, output_spec: Composite) -> Composite:
+        """Declare ``cost[..., K]`` in the reward spec; an entry of that name the env already declares is an
+        error naming it, unless a signal reads it (:attr:`takes_over`)."""
+        key = self.out_keys[0]
+        for group in ("full_observation_spec", "full_reward_spec"):
+            spec = output_spec[group]
+            if key in spec.keys(True, True):
+                if not self.takes_over:
+                    raise ValueError(
+                        f"the env already has an entry {key!r} ({group}, shape {tuple(spec[key].shape)}), the key "
+                        f"ConstraintTransform writes its cost [..., K] to: read the env's value with "
+                        f"InfoCost({key!r}, budget) (the transform then replaces it), read info entries under their "
+                        "own names (make_gym_cmdp writes info_<key>), or give the transform another out_key."
+                    )
+                del spec[key]
+        return super().transform_output_spec(output_spec)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Offline relabelling of stored transitions (writes ``("next", cost)``)."""
@@ -143,8 +171,9 @@ class ConstraintTransform(Transform):
 
 
 class SpeedLimit(ConstraintSignal):
-    """``c = 1[v > v_max]`` with ``v`` the x velocity (``in_keys = ("x_velocity",)``) or, with ``planar=True``, the
-    speed in the x-y plane ``√(v_x² + v_y²)`` (Ant, Humanoid): Safety-Gymnasium's velocity cost (docs/neural.md)."""
+    """``c = 1[v > v_max]`` with ``v`` the x velocity (``in_keys = ("info_x_velocity",)``, gymnasium's
+    ``info["x_velocity"]`` as ``make_gym_cmdp`` reads it) or, with ``planar=True``, the speed in the x-y plane
+    ``√(v_x² + v_y²)`` (Ant, Humanoid): Safety-Gymnasium's velocity cost (docs/neural.md)."""
 
     def __init__(self, v_max: float, budget: float, planar: bool = False, name: str = "velocity") -> None:
         super().__init__()
@@ -153,7 +182,7 @@ class SpeedLimit(ConstraintSignal):
         if not budget >= 0:
             raise ValueError(f"{name}: the budget must be >= 0, got {budget}.")
         self.v_max, self.planar = float(v_max), bool(planar)
-        self.in_keys = ("x_velocity", "y_velocity") if planar else ("x_velocity",)
+        self.in_keys = ("info_x_velocity", "info_y_velocity") if planar else ("info_x_velocity",)
         self.constraint = Constraint(budget, "cost", name)
 
     def forward(self, x_velocity: torch.Tensor, y_velocity: torch.Tensor | None = None) -> torch.Tensor:
@@ -177,6 +206,27 @@ class ControlEffort(ConstraintSignal):
 
     def forward(self, action: torch.Tensor) -> torch.Tensor:
         return action.to(torch.float64).pow(2).sum(-1) > self.threshold
+
+
+class InfoCost(ConstraintSignal):
+    """The cost an env reports itself, read from its entry ``key`` (``make_gym_cmdp`` writes ``info["cost"]`` as
+    ``info_cost``; TorchRL's ``SafetyGymnasiumWrapper`` writes ``cost``): ``c_t = value`` as float, with its
+    declaration (docs/neural.md §bring your own env).
+
+    Args:
+        key: the entry to read (from the step's ``"next"``).
+        budget: the threshold: ``E[Σ_t c_t] ≤ budget`` (``sense="cost"``) or ``≥`` (``sense="utility"``).
+        sense: ``"cost"`` (default, the safe-RL convention) or ``"utility"`` (the paper's).
+        name: the constraint's name (default: ``key``).
+    """
+
+    def __init__(self, key: NestedKey, budget: float, sense: Sense = "cost", name: str | None = None) -> None:
+        super().__init__()
+        self.in_keys = (key,)
+        self.constraint = Constraint(float(budget), sense, name or (key if isinstance(key, str) else "_".join(key)))
+
+    def forward(self, value: torch.Tensor) -> torch.Tensor:
+        return value.to(torch.float64)
 
 
 class TabularCost(ConstraintSignal):

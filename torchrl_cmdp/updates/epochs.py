@@ -41,6 +41,11 @@ class LossEpochs(nn.Module):
         problem_dims: the number of leading problem dims (``len(P)``).
         max_grad_norm: per-problem gradient clipping (``inf``: none).
         target_kl: stop once an epoch's mean ``kl_approx`` exceeds it (``None``: never).
+        kl_check: ``"epoch"`` (the check above, after each epoch; OmniSafe's) or ``"minibatch"`` (before each
+            actor step: the actor stops as soon as a minibatch's ``kl_approx`` from ``π_t`` exceeds ``target_kl``,
+            the critics finish their epochs; for steps with no learning rate to bound them, e.g. coin betting).
+        A :class:`~torchrl_cmdp.optim.NaturalGradient` actor optimiser takes one trust-region step on the whole
+        batch instead (its loss's per-problem ``surrogate`` and ``kl``); the epochs then train the critics.
         device: where the replay buffer lives.
     """
 
@@ -59,6 +64,7 @@ class LossEpochs(nn.Module):
         problem_dims: int = 1,
         max_grad_norm: float = math.inf,
         target_kl: float | None = None,
+        kl_check: str = "epoch",
         device: torch.device | str = "cpu",
     ) -> None:
         super().__init__()
@@ -75,6 +81,9 @@ class LossEpochs(nn.Module):
         self.problem_dims = check_count(problem_dims, "problem_dims", minimum=0)
         self.max_grad_norm = float(as_hyperparameter(max_grad_norm, "max_grad_norm", high_inclusive=True))
         self.target_kl = None if target_kl is None else float(as_hyperparameter(target_kl, "target_kl"))
+        if kl_check not in ("epoch", "minibatch"):
+            raise ValueError(f"kl_check must be 'epoch' or 'minibatch', got {kl_check!r}.")
+        self.kl_check = kl_check
         self.buffer = TensorDictReplayBuffer(
             storage=LazyTensorStorage(samples_per_problem, device=torch.device(device)),
             sampler=SamplerWithoutReplacement(drop_last=True),
@@ -107,16 +116,16 @@ class LossEpochs(nn.Module):
         trust_region = isinstance(self.actor_optimizer, NaturalGradient)
         if trust_region:  # one natural-gradient step on the whole batch; the epochs train the critics only
             diagnostics = self._trust_region_step(flat)
-        count, epochs_run = 0, 0
+        count, epochs_run, actor_stopped = 0, 0, False
         for _ in range(self.epochs):
             epoch_kl, epoch_batches = 0.0, 0
             for minibatch in self.buffer:
                 minibatch = minibatch.permute(*range(1, n + 1), 0) if n else minibatch  # [*P, mb]
                 critic_out = self.critic_loss(minibatch)
-                if trust_region:
-                    actor_out = TensorDict()
-                else:
-                    actor_out = self.primal_loss(minibatch)
+                actor_out = TensorDict() if trust_region or actor_stopped else self.primal_loss(minibatch)
+                if self.kl_check == "minibatch" and self._beyond_target(float(actor_out.get("kl_approx", 0.0))):
+                    actor_stopped, actor_out = True, TensorDict()  # π has left the region around π_t: critics only
+                if actor_out.keys():
                     self._optimise(self.actor_optimizer, total_loss(actor_out), problems)
                 self._optimise(self.critic_optimizer, total_loss(critic_out), problems)
                 for key, value in (*actor_out.items(), *critic_out.items()):
@@ -131,12 +140,15 @@ class LossEpochs(nn.Module):
             bad = [name for name, p in self.actor.named_parameters() if not torch.isfinite(p).all()]
             if bad:
                 raise TrainingDivergedError(f"non-finite actor parameters {bad[:3]}.", TensorDict())
-            if self.target_kl is not None and epoch_kl / max(epoch_batches, 1) > self.target_kl:
+            if self.kl_check == "epoch" and self._beyond_target(epoch_kl / max(epoch_batches, 1)):
                 break
-        out = {key: torch.full(problems, value / count, dtype=torch.float64) for key, value in sums.items()}
+        out = {key: torch.full(problems, value / max(count, 1), dtype=torch.float64) for key, value in sums.items()}
         out["epochs_run"] = torch.full(problems, epochs_run, dtype=torch.long)
         out.update(diagnostics)
         return out
+
+    def _beyond_target(self, kl: float) -> bool:
+        return self.target_kl is not None and kl > self.target_kl
 
     def _trust_region_step(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
         """The natural-gradient step on the whole batch ``[*P, M]`` (GDA, docs/algorithms.md §GDA): the loss's

@@ -16,7 +16,7 @@ tile_coding:              # docs/reference.md §4: tiles3's tilings, hashed into
   n_tilings: 8
   tiles: 4                # per dimension
   table_size: 4096
-threads: 2                # torch intra-op threads (docs/conventions.md §threads)
+threads: 1                # torch intra-op threads (docs/conventions.md §threads; 2 is ~10% faster alone, 5x slower beside a job)
 initial_multiplier: 1.0   # lambda_0 (the reference code: 1); clipped to max_multiplier with a warning
 checkpoint_every: 10     # save the whole state every k iterations; a re-launch with resume=true continues it (0: never)
 progress: true

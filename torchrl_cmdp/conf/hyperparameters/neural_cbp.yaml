@@ -4,13 +4,15 @@ primal:
   loss: policy_gradient     # -mean(r * A_L), r = pi / pi_t
 actor_optimizer:
   name: cocob
-  alpha: 100.0              # COCOB-Backprop's warm-up constant (Orabona & Tommasi)
+  alpha: 10000.0            # COCOB-Backprop's warm-up steps: 100 (Orabona & Tommasi) moves every weight by
+                            # ~t/100 in the first steps, too far for a policy (CartPole: 1e3 and 1e4 both learn)
   eps: 1.0e-8               # L_0
   faithful: false           # textbook COCOB (the reward uses the point played)
 epochs: 10
 minibatch_size: 200
 max_grad_norm: 0.5
-target_kl: 0.02             # stop the epochs once an epoch's mean KL exceeds it (COCOB has no step size to shrink)
+target_kl: 0.02             # a safety stop: COCOB has no step size to shrink
+kl_check: minibatch                # stop before the first actor step beyond target_kl
 dual:
   rule: cocob
   alpha: 50.0

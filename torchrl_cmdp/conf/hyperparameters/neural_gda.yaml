@@ -14,6 +14,7 @@ epochs: 10                  # critic epochs
 minibatch_size: 200
 max_grad_norm: 0.5          # the critics' clipping (the natural-gradient step is bounded by its trust region)
 target_kl: null
+kl_check: epoch                    # epoch: the target_kl test after each epoch | minibatch: before each step
 dual:
   rule: gradient
   lr: 0.05

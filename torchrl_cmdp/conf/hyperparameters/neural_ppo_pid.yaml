@@ -10,6 +10,7 @@ epochs: 10
 minibatch_size: 200
 max_grad_norm: 0.5
 target_kl: 0.02
+kl_check: epoch                    # epoch: the target_kl test after each epoch | minibatch: before each step
 dual:
   rule: pid
   k_p: 0.1

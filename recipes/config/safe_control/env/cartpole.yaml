@@ -2,6 +2,7 @@
 # costs: steps in the position bands, steps with |theta| > 4 deg; budgets on the undiscounted episode cost.
 name: cartpole
 maker: cartpole
+_target_: null             # a maker of your own: env._target_=my_module.make_env (called with these settings)
 envs_per_seed: 16
 steps_per_env: 200          # one 200-step horizon per iteration; envs reset at each iteration
 max_episode_steps: 200

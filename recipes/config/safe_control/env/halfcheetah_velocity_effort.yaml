@@ -1,11 +1,14 @@
 # HalfCheetah velocity plus a control-effort cost 1[|a|^2 > 3] (mean squared action > 0.5), each with its own
 # budget and multiplier: two constraints at once (docs/neural.md §envs). One seed per job.
 name: halfcheetah_velocity_effort
-maker: velocity
-task: halfcheetah
+maker: gym                  # a config of the generic gymnasium maker (env=gym)
+_target_: null
+id: HalfCheetah-v4
+cost: velocity
 envs_per_seed: 8
 steps_per_env: 1000
 budgets: [25.0, 100.0]
 v_max: null
 effort_threshold: 3.0
+max_episode_steps: null
 normalize_observations: true

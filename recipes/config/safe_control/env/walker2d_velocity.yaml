@@ -1,11 +1,14 @@
 # Safety-Gymnasium's walker2d velocity task (v1) rebuilt on gymnasium's MuJoCo walker2d (-v4, 1000-step episodes):
 # cost = 1[v > v_max] per step, budget 25 per episode (docs/neural.md §envs). One seed per job.
 name: walker2d_velocity
-maker: velocity
-task: walker2d
+maker: gym                  # a config of the generic gymnasium maker (env=gym)
+_target_: null
+id: Walker2d-v4
+cost: velocity
 envs_per_seed: 8
 steps_per_env: 1000         # one whole episode per env and iteration: 8 000 steps, 125 updates per 1e6 steps
 budgets: [25.0]
 v_max: null                 # null: the v1 threshold of the task
 effort_threshold: null
+max_episode_steps: null
 normalize_observations: true

@@ -1,0 +1,111 @@
+"""Bring your own constrained env: a cost the env reports in ``info`` (or as TorchRL's Safety-Gymnasium ``cost``),
+any gymnasium id from the command line, a maker of one's own."""
+
+import csv
+
+import gymnasium as gym
+import pytest
+import torch
+from torchrl.data import Composite, Unbounded
+from torchrl.envs import GymWrapper, TransformedEnv
+from torchrl.envs.libs.gym import default_info_dict_reader
+from torchrl.envs.libs.safety_gymnasium import SafetyGymnasiumWrapper
+from torchrl.envs.utils import check_env_specs
+
+from tests.byo_env import CostlyWalk, SixTupleEnv
+from tests.conftest import run_recipe
+from torchrl_cmdp.envs.gym import make_gym_cmdp
+from torchrl_cmdp.transforms import ConstraintTransform, InfoCost
+
+
+def _walk_cost(observation: torch.Tensor) -> torch.Tensor:
+    """What CostlyWalk reports: 1 while |x| > 0.5 (x is the observation's first entry)."""
+    return (observation[..., 0].double().abs() > 0.5).double()
+
+
+def test_info_cost_equals_the_env_info_step_by_step_over_resets():
+    env = make_gym_cmdp(
+        "tests.byo_env:CostlyWalk-v0",
+        [InfoCost("info_cost", 5.0)],
+        envs=3,
+        info_keys=["cost"],
+        normalize_observations=False,
+    )
+    check_env_specs(env)
+    env.set_seed(0)
+    torch.manual_seed(0)
+    rollout = env.rollout(50, break_when_any_done=False)  # 20-step episodes: two resets on the way
+    nxt = rollout["next"]
+    assert nxt["done"].sum() == 3 * 2
+    assert nxt["info_cost"].dtype == torch.float64 and nxt["cost"].shape == (3, 50, 1)
+    expected = _walk_cost(nxt["observation"])
+    assert torch.equal(nxt["info_cost"], expected)  # int and float info values alike
+    assert torch.equal(nxt["cost"][..., 0].double(), expected)
+    assert 0 < expected.mean() < 1
+    assert env.transform[0].constraints.thresholds().tolist() == [5.0]
+
+
+def test_an_env_entry_named_like_the_cost_key_is_a_named_error():
+    base = GymWrapper(gym.vector.SyncVectorEnv([CostlyWalk] * 2, autoreset_mode=gym.vector.AutoresetMode.DISABLED))
+    spec = Composite({"cost": Unbounded(shape=base.batch_size, dtype=torch.float64)}, shape=base.batch_size)
+    base.set_info_dict_reader(default_info_dict_reader(["cost"], spec=spec))  # TorchRL's reader: info["cost"] → cost
+    with pytest.raises(ValueError, match=r"the env already has an entry 'cost' \(full_observation_spec"):
+        TransformedEnv(base, ConstraintTransform([InfoCost("info_cost", 1.0)])).output_spec  # noqa: B018
+
+
+def test_safety_gymnasium_layout_cost_is_taken_over():
+    # TorchRL's SafetyGymnasiumWrapper on a 6-tuple env (safety-gymnasium itself pins gymnasium 0.28 and cannot be
+    # installed beside 1.4): its top-level float64 ``cost`` is read by InfoCost("cost") and replaced by cost[..., 1]
+    env = TransformedEnv(SafetyGymnasiumWrapper(SixTupleEnv()), ConstraintTransform([InfoCost("cost", 5.0)]))
+    check_env_specs(env)
+    assert "cost" not in env.observation_spec.keys() and env.reward_spec["cost"].shape == (1,)
+    env.set_seed(2)
+    torch.manual_seed(2)
+    rollout = env.rollout(60, break_when_any_done=False)  # over two resets
+    assert "cost" not in rollout.keys()  # no reset-time cost at the root
+    expected = _walk_cost(rollout["next", "observation"])
+    assert torch.equal(rollout["next", "cost"][..., 0].double(), expected) and 0 < expected.mean() < 1
+
+
+def _rows(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def test_a_user_maker_trains_from_the_command_line(tmp_path):
+    out = tmp_path / "run"
+    proc = run_recipe(
+        "safe_control", "env._target_=tests.byo_env.make_env", "env.envs_per_seed=2", "env.steps_per_env=20",
+        "env.budgets=[5.0]", "seeds=[1]", "iterations=2", "algorithm.minibatch_size=20", "figure=false",
+        f"hydra.run.dir={out}", cwd=tmp_path, importable=True,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    rows = _rows(out / "metrics.csv")
+    assert [r["iteration"] for r in rows] == ["0", "1"] and rows[-1]["frames"] == "80"
+
+
+def test_a_module_colon_id_runs_with_its_info_cost(tmp_path):
+    out = tmp_path / "run"
+    proc = run_recipe(
+        "safe_control", "env=gym", "env.id=tests.byo_env:CostlyWalk-v0", "env.cost=info:cost", "env.budgets=[5]",
+        "env.envs_per_seed=2", "env.steps_per_env=20", "env.normalize_observations=false", "seeds=[1]",
+        "iterations=2", "algorithm.minibatch_size=20", "figure=false", f"hydra.run.dir={out}",
+        cwd=tmp_path, importable=True,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    rows = _rows(out / "metrics.csv")
+    assert len(rows) == 2 and float(rows[0]["episodes"]) == 2  # one 20-step episode per env
+    assert 0 <= float(rows[0]["episode_cost_0"]) <= 20
+
+
+def test_bad_gym_settings_name_their_parameter():
+    with pytest.raises(ValueError, match="env.id 'NoSuchEnv-v9' is not a registered gymnasium id"):
+        make_gym_cmdp("NoSuchEnv-v9", [InfoCost("info_cost", 1.0)], envs=1, normalize_observations=False)
+    from torchrl_cmdp.envs.safe import make_gym
+
+    with pytest.raises(ValueError, match="env.cost must be 'velocity' or 'info:<key>'"):
+        make_gym(problems=None, id="CartPole-v1", cost="speed", envs_per_seed=1, budgets=[1.0],
+                 normalize_observations=False)  # fmt: skip
+    with pytest.raises(ValueError, match="needs env.v_max"):
+        make_gym(problems=None, id="CartPole-v1", cost="velocity", envs_per_seed=1, budgets=[1.0],
+                 normalize_observations=False)  # fmt: skip

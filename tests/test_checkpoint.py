@@ -1,0 +1,57 @@
+"""Checkpoints load with ``weights_only=True``: a file that is not ours is refused and nothing in it runs."""
+
+import pathlib
+
+import pytest
+import torch
+
+from tests.conftest import run_recipe
+from torchrl_cmdp.apps.runs import busy_cores_warning
+from torchrl_cmdp.io.checkpoint import UntrustedCheckpointError, load_checkpoint, save_checkpoint
+
+
+class _Payload:
+    """Unpickling this touches ``marker``: what a malicious checkpoint would do with arbitrary code."""
+
+    def __init__(self, marker: pathlib.Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return (pathlib.Path.touch, (self.marker,))
+
+
+def _malicious(path: pathlib.Path, marker: pathlib.Path) -> None:
+    torch.save({"trainer": _Payload(marker), "rows": [], "iteration": 1}, path)
+
+
+def test_our_checkpoints_round_trip_and_a_payload_is_refused(tmp_path):
+    state = {"trainer": {"w": torch.arange(3.0), "gen": torch.Generator().get_state()}, "rows": [{"a": 1.5}]}
+    save_checkpoint(tmp_path / "ok.pt", state)
+    loaded = load_checkpoint(tmp_path / "ok.pt")
+    assert torch.equal(loaded["trainer"]["w"], state["trainer"]["w"]) and loaded["rows"] == [{"a": 1.5}]
+    marker = tmp_path / "pwned"
+    _malicious(tmp_path / "bad.pt", marker)
+    with pytest.raises(UntrustedCheckpointError, match="bad.pt is not a torchrl_cmdp checkpoint"):
+        load_checkpoint(tmp_path / "bad.pt")
+    assert not marker.exists()
+
+
+def test_resume_refuses_a_malicious_checkpoint_without_running_it(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    marker = tmp_path / "pwned"
+    _malicious(run / "checkpoint.pt", marker)
+    proc = run_recipe(
+        "safe_control", "resume=true", "iterations=2", "seeds=[1]", "figure=false", f"hydra.run.dir={run}", cwd=tmp_path
+    )
+    assert proc.returncode != 0
+    assert "checkpoint.pt is not a torchrl_cmdp checkpoint" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not marker.exists()
+
+
+def test_threads_above_one_on_a_busy_machine_warn():
+    assert busy_cores_warning(2, load_average=1.5, cores=2) is not None  # one core left, more than one busy
+    assert "threads=1" in busy_cores_warning(2, load_average=1.5, cores=2)
+    assert busy_cores_warning(2, load_average=0.2, cores=2) is None
+    assert busy_cores_warning(1, load_average=8.0, cores=2) is None  # one thread never waits on another

@@ -1,0 +1,165 @@
+"""Any gymnasium env as a constrained TorchRL env: a vector env in TorchRL's ``GymWrapper``, its ``info`` entries
+read under their own names, and a constraint transform (docs/neural.md §bring your own env).
+
+The velocity tasks are configs of :func:`make_gym_cmdp` (:func:`velocity_signals`); a user's env needs only a
+gymnasium id (``"module:EnvId"`` imports ``module`` first, so a registered env needs no project file) or a
+factory, and the signals of its costs (:class:`~torchrl_cmdp.transforms.InfoCost` for a cost the env reports).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import Composite, Unbounded
+from torchrl.envs import DoubleToFloat, TransformedEnv
+from torchrl.envs.gym_like import BaseInfoDictReader
+
+from torchrl_cmdp.transforms.constraints import ConstraintSignal, ConstraintTransform, ControlEffort, SpeedLimit
+from torchrl_cmdp.transforms.normalization import RunningObservationNorm
+from torchrl_cmdp.utils import check_count
+
+#: the prefix of the info entries :class:`InfoReader` writes (``info["cost"]`` → ``info_cost``)
+INFO_PREFIX = "info_"
+
+
+class InfoReader(BaseInfoDictReader):
+    """Reads ``info[key]`` for each of ``keys`` into ``info_<key>``: ``float64`` of the env's batch shape whatever
+    Python or numpy type the env returns (an ``int`` on one step, a ``float`` on the next, a mix across the envs
+    of a vector env), 0 where an env's info lacks the key (e.g. at reset).
+
+    TorchRL's ``default_info_dict_reader`` keeps the env's own dtype (which then changes with the first env's value)
+    and writes under the info's name, where ``info["cost"]`` meets the constraint transform's ``cost``.
+    """
+
+    def __init__(self, keys: Sequence[str], batch_size: torch.Size) -> None:
+        self.keys = list(keys)
+        self.batch_size = torch.Size(batch_size)
+        self._info_spec = Composite(
+            {INFO_PREFIX + k: Unbounded(shape=self.batch_size, dtype=torch.float64) for k in self.keys},
+            shape=self.batch_size,
+        )
+
+    def __call__(self, info_dict: dict[str, Any], tensordict: TensorDictBase) -> TensorDictBase:
+        for key in self.keys:
+            value = info_dict.get(key) if isinstance(info_dict, dict) else None
+            if value is None:
+                array = np.zeros(self.batch_size, dtype=np.float64)
+            else:
+                array = np.asarray(value, dtype=np.float64).reshape(self.batch_size)
+                present = info_dict.get(f"_{key}")  # a vector env's mask of the envs that reported the key
+                if present is not None:
+                    array = np.where(np.asarray(present, dtype=bool).reshape(self.batch_size), array, 0.0)
+            tensordict.set(INFO_PREFIX + key, torch.from_numpy(array))
+        return tensordict
+
+    @property
+    def info_spec(self) -> Composite:
+        return self._info_spec
+
+
+def make_gym_cmdp(
+    env: str | Callable[[], Any],
+    signals: Sequence[ConstraintSignal],
+    *,
+    envs: int,
+    normalize_observations: bool,
+    info_keys: Sequence[str] = (),
+    max_episode_steps: int | None = None,
+    **make_kwargs: Any,
+) -> TransformedEnv:
+    """``envs`` copies of a gymnasium env as one constrained TorchRL env of batch ``[envs]``.
+
+    A ``SyncVectorEnv`` (one process; autoreset off, TorchRL resets the finished envs) in ``GymWrapper``; each of
+    ``info_keys`` read into ``info_<key>`` (:class:`InfoReader`); the :class:`ConstraintTransform` of ``signals``
+    (an entry the env already has under ``cost`` is a named error unless a signal reads it); float32 observations;
+    optionally :class:`RunningObservationNorm`.
+
+    Args:
+        env: a gymnasium id (``"HalfCheetah-v4"``, ``"my_module:MyEnv-v0"``) or a factory returning a gymnasium env.
+        signals: the constraints, in cost-column order (e.g. ``[InfoCost("info_cost", 25.0)]``).
+        envs: the number of envs.
+        normalize_observations: add a running observation normalisation.
+        info_keys: the ``info`` entries to read (``["cost"]`` for ``InfoCost("info_cost", …)``).
+        max_episode_steps: gymnasium's time limit (``None``: the env's own).
+        **make_kwargs: passed to ``gymnasium.make`` with an id.
+    """
+    import gymnasium as gym
+    from torchrl.envs import GymWrapper
+
+    n = check_count(envs, "envs")
+    if isinstance(env, str):
+        limit = {}
+        if max_episode_steps is not None:
+            limit = {"max_episode_steps": check_count(max_episode_steps, "max_episode_steps")}
+        if ":" not in env:  # "module:EnvId" registers EnvId when gymnasium imports module
+            try:
+                gym.spec(env)
+            except gym.error.Error as error:
+                raise ValueError(f"env.id {env!r} is not a registered gymnasium id ({error}).") from None
+        factory = functools.partial(gym.make, env, **limit, **make_kwargs)
+    elif callable(env):
+        factory = env
+        if max_episode_steps is not None:
+            factory = functools.partial(_time_limited, env, check_count(max_episode_steps, "max_episode_steps"))
+    else:
+        raise ValueError(f"env must be a gymnasium id or a factory of gymnasium envs, got {env!r}.")
+    vector = gym.vector.SyncVectorEnv([factory for _ in range(n)], autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+    base = GymWrapper(vector, device="cpu")  # gymnasium steps on the CPU; the collector moves data to the policy
+    if info_keys:
+        base.set_info_dict_reader(InfoReader(info_keys, base.batch_size))
+    transformed = TransformedEnv(base, ConstraintTransform(list(signals)))
+    transformed.append_transform(DoubleToFloat(in_keys=["observation"]))
+    if normalize_observations:
+        transformed.append_transform(RunningObservationNorm(transformed.observation_spec["observation"].shape[-1]))
+    return transformed
+
+
+def _time_limited(factory: Callable[[], Any], max_episode_steps: int) -> Any:
+    import gymnasium as gym
+
+    return gym.wrappers.TimeLimit(factory(), max_episode_steps=max_episode_steps)
+
+
+#: Safety-Gymnasium's velocity tasks (v1 thresholds) on gymnasium's MuJoCo envs: id → (v_max, speed in the x-y
+#: plane, else along x).
+VELOCITY_THRESHOLDS: dict[str, tuple[float, bool]] = {
+    "HalfCheetah-v4": (3.2096, False),
+    "Hopper-v4": (0.7402, False),
+    "Walker2d-v4": (2.3415, False),
+    "Ant-v4": (2.6222, True),
+    "Humanoid-v4": (1.4149, True),
+    "Swimmer-v4": (0.2282, False),
+}
+
+
+def velocity_signals(
+    env_id: str, budgets: Sequence[float], v_max: float | None = None, effort_threshold: float | None = None
+) -> tuple[list[ConstraintSignal], list[str]]:
+    """The velocity task of ``env_id``: ``1[v > v_max]`` from ``info["x_velocity"]`` (and ``y_velocity`` for
+    Ant/Humanoid), budget ``budgets[0]``; with ``effort_threshold`` a second cost ``1[‖a‖² > threshold]``. Returns
+    the signals and the info keys they read."""
+    base_id = env_id.split(":")[-1]
+    if base_id not in VELOCITY_THRESHOLDS and v_max is None:
+        raise ValueError(
+            f"env.cost=velocity on {env_id!r} needs env.v_max (Safety-Gymnasium's thresholds are known for "
+            f"{sorted(VELOCITY_THRESHOLDS)})."
+        )
+    default_v_max, planar = VELOCITY_THRESHOLDS.get(base_id, (None, False))
+    budgets = check_budgets(budgets, 1 if effort_threshold is None else 2)
+    signals: list[ConstraintSignal] = [SpeedLimit(default_v_max if v_max is None else float(v_max), budgets[0], planar)]
+    if effort_threshold is not None:
+        signals.append(ControlEffort(float(effort_threshold), budgets[1]))
+    return signals, (["x_velocity", "y_velocity"] if planar else ["x_velocity"])
+
+
+def check_budgets(budgets: Sequence[float], n: int) -> list[float]:
+    """``n`` episode-cost budgets ``≥ 0``, with an error naming ``env.budgets``."""
+    values = [float(b) for b in budgets]
+    if len(values) != n or not all(b >= 0 for b in values):
+        raise ValueError(f"env.budgets must be {n} value(s) >= 0 (episode-cost budgets), got {list(budgets)}.")
+    return values
