@@ -82,6 +82,7 @@ def _natural_gradient(
     cg_iters: int,
     backtrack_steps: int,
     backtrack_coeff: float,
+    fisher_subsample: int,
 ) -> torch.optim.Optimizer:
     return NaturalGradient(
         params,
@@ -91,6 +92,7 @@ def _natural_gradient(
         backtrack_steps=backtrack_steps,
         backtrack_coeff=backtrack_coeff,
         problem_dims=problem_dims,
+        fisher_subsample=fisher_subsample,
     )
 
 

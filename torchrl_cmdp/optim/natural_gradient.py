@@ -42,6 +42,9 @@ class NaturalGradient(Optimizer):
         backtrack_steps: line-search trials.
         backtrack_coeff: the line search's shrink factor in ``(0, 1)``.
         problem_dims: the number of leading parameter dims that index independent problems (``0``: one problem).
+        fisher_subsample: ``k ≥ 1``: the caller's Fisher-vector products may use every ``k``-th sample (OpenAI
+            baselines' TRPO uses 5; OmniSafe 1, the default); read by
+            :class:`~torchrl_cmdp.updates.LossEpochs`, which passes such a ``fisher_kl_fn`` to :meth:`step`.
     """
 
     def __init__(
@@ -54,6 +57,7 @@ class NaturalGradient(Optimizer):
         backtrack_steps: int = 15,
         backtrack_coeff: float = 0.8,
         problem_dims: int = 0,
+        fisher_subsample: int = 1,
     ) -> None:
         defaults = {
             "max_kl": float(as_hyperparameter(max_kl, "max_kl (delta)")),
@@ -66,6 +70,7 @@ class NaturalGradient(Optimizer):
         if len(self.param_groups) != 1:
             raise ValueError("NaturalGradient takes one parameter group (one trust region).")
         self.problem_dims = check_count(problem_dims, "problem_dims", minimum=0)
+        self.fisher_subsample = check_count(fisher_subsample, "fisher_subsample")
         self.rejected = 0
 
     # ------------------------------------------------------------------------------------------------ helpers
@@ -94,8 +99,8 @@ class NaturalGradient(Optimizer):
         return [h.detach() + damping * x for h, x in zip(hv, v, strict=True)]
 
     def direction(self, loss_fn: Closure, kl_fn: Closure) -> tuple[list[torch.Tensor], torch.Tensor, torch.Tensor]:
-        """``(x, xᵀFx, loss)``: the conjugate-gradient solution of ``(F + damping·I) x = −∇ℓ`` per problem, its
-        Fisher norm and the loss before the step."""
+        """``(x, xᵀFx, loss)``: the conjugate-gradient solution of ``(F + damping·I) x = −∇ℓ`` per problem (``F``
+        the Hessian of ``kl_fn`` at the current parameters), its Fisher norm and the loss before the step."""
         params = self._params
         loss = loss_fn()
         grads = torch.autograd.grad(loss.sum(), params)
@@ -122,16 +127,19 @@ class NaturalGradient(Optimizer):
         return x, xFx, loss.detach()
 
     # ------------------------------------------------------------------------------------------------ the step
-    def step(self, loss_fn: Closure, kl_fn: Closure) -> dict[str, torch.Tensor]:  # type: ignore[override]
+    def step(  # type: ignore[override]
+        self, loss_fn: Closure, kl_fn: Closure, fisher_kl_fn: Closure | None = None
+    ) -> dict[str, torch.Tensor]:
         """One trust-region step. ``loss_fn()`` returns the per-problem loss ``[*P]`` (a scalar for one problem),
         ``kl_fn()`` the per-problem mean ``KL(π_old ‖ π_θ)``; both are re-evaluated during the line search.
+        ``fisher_kl_fn`` (default ``kl_fn``) is the KL whose Hessian gives the Fisher-vector products.
 
         Returns per problem: ``accepted`` (bool), ``step_fraction`` (``β^j``, 0 if rejected), ``kl`` and
         ``loss_improvement`` after the step.
         """
         group = self.param_groups[0]
         params = self._params
-        x, xFx, loss_old = self.direction(loss_fn, kl_fn)
+        x, xFx, loss_old = self.direction(loss_fn, kl_fn if fisher_kl_fn is None else fisher_kl_fn)
         ok_norm = torch.isfinite(xFx) & (xFx > 0)
         scale = torch.where(ok_norm, (2 * group["max_kl"] / xFx.clamp_min(1e-30)).sqrt(), torch.zeros_like(xFx))
         full_step = self._scale(scale, x)

@@ -153,10 +153,15 @@ class LossEpochs(nn.Module):
     def _trust_region_step(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
         """The natural-gradient step on the whole batch ``[*P, M]`` (GDA, docs/algorithms.md §GDA): the loss's
         per-problem ``surrogate`` and its mean KL from the policy before the step."""
-        loss = self.primal_loss
+        loss, k = self.primal_loss, self.actor_optimizer.fisher_subsample
+        fisher_batch = batch[..., ::k] if k > 1 else batch  # every k-th sample of each problem for Fv
         with torch.no_grad():
-            reference = loss.distribution(batch)
-        result = self.actor_optimizer.step(lambda: -loss(batch)["surrogate"], lambda: loss.kl(batch, reference))
+            reference, fisher_reference = loss.distribution(batch), loss.distribution(fisher_batch)
+        result = self.actor_optimizer.step(
+            lambda: -loss(batch)["surrogate"],
+            lambda: loss.kl(batch, reference),
+            lambda: loss.kl(fisher_batch, fisher_reference),
+        )
         if not all(torch.isfinite(p).all() for p in self.actor.parameters()):
             raise TrainingDivergedError("non-finite actor parameters after the natural-gradient step.", TensorDict())
         return {
