@@ -110,12 +110,14 @@ def test_kt_falls_back_to_the_initial_policy_when_all_bets_are_negative():
     p1 = torch.tensor([[[0.5, 0.5]]], dtype=torch.float64)
     policy = TabularSoftmaxPolicy.from_probs(p1)
     update = KTPolicyUpdate(policy, gradient_bound=1.0)
-    update.bet.fill_(-1.0)
+    with torch.no_grad():
+        update.bet.fill_(-1.0)
     update(TensorDict(probs=p1, q_value=torch.tensor([[[0.3, -0.3]]], dtype=torch.float64), batch_size=[1]))
     # w ≤ 0 everywhere: g̃ clipped at 0 → [0.3, 0]; w = sum_g · wealth = [0.3 · (1 − 0.3), 0] → p̂ = [.., 0]
     assert policy.probs()[0, 0].tolist() == pytest.approx([1.0, 0.0])
-    update.bet.fill_(-1.0)
-    update.sum_grad.fill_(0.0)
+    with torch.no_grad():
+        update.bet.fill_(-1.0)
+        update.sum_grad.fill_(0.0)
     update(TensorDict(probs=p1, q_value=torch.zeros(1, 1, 2, dtype=torch.float64), batch_size=[1]))
     assert policy.probs()[0, 0].tolist() == [0.5, 0.5]
 

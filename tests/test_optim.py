@@ -215,3 +215,49 @@ def test_natural_gradient_rejects_bad_hyperparameters():
         NaturalGradient(x, max_kl=0.0)
     with pytest.raises(ValueError, match="backtrack_coeff"):
         NaturalGradient(x, backtrack_coeff=1.5)
+
+
+# ------------------------------------------------------------------------------------------------ tabular forms
+def _tabular(seed=0, B=3, S=4, A=3):
+    g = torch.Generator().manual_seed(seed)
+    probs = torch.softmax(torch.randn(B, S, A, generator=g, dtype=torch.float64), -1)
+    qs = [torch.randn(B, S, A, generator=g, dtype=torch.float64) for _ in range(6)]
+    return probs, qs
+
+
+def test_npg_tabular_step_is_one_sgd_step_on_the_linear_surrogate():
+    from torchrl_cmdp.modules import TabularSoftmaxPolicy
+    from torchrl_cmdp.modules.policy_steps import npg_step
+    from torchrl_cmdp.updates import NPGPolicyUpdate
+
+    probs, qs = _tabular()
+    lr = torch.tensor([0.1, 1.0, 5.0], dtype=torch.float64)
+    policy = TabularSoftmaxPolicy(probs.log())
+    update = NPGPolicyUpdate(policy, lr)
+    expected = probs.log()
+    for q in qs:
+        update(TensorDict(q_value=q, batch_size=[3]))
+        expected = npg_step(expected, q, lr)  # the reference code's π' ∝ π exp(α Q), in log space
+        assert torch.equal(policy.logits.detach(), expected)  # bit for bit
+    # and by hand: θ ← θ + α Q is π ∝ π exp(α Q)
+    theta = probs.log() + lr.view(3, 1, 1) * qs[0]
+    direct = probs * torch.exp(lr.view(3, 1, 1) * qs[0])
+    assert torch.allclose(torch.softmax(theta, -1), direct / direct.sum(-1, keepdim=True), atol=1e-14)
+
+
+def test_kt_policy_update_is_the_kt_optimizer_on_the_reference_bets():
+    from torchrl_cmdp.modules import TabularSoftmaxPolicy
+    from torchrl_cmdp.modules.policy_steps import kt_step
+    from torchrl_cmdp.updates import KTPolicyUpdate
+
+    probs, qs = _tabular(1)
+    policy = TabularSoftmaxPolicy(probs.log())
+    update = KTPolicyUpdate(policy, gradient_bound=2.0)
+    initial = policy.probs()
+    sum_g, wealth, bet, current = torch.zeros_like(probs), torch.ones_like(probs), torch.ones_like(probs), initial
+    for t, q in enumerate(qs, start=1):
+        update(TensorDict(probs=current, q_value=q, batch_size=[3]))
+        sum_g, wealth, bet, current = kt_step(sum_g, wealth, bet, q / 2.0, current, torch.tensor(t), initial)
+        assert torch.equal(update.bet.detach(), bet) and torch.equal(update.wealth, wealth)
+        assert torch.allclose(policy.probs(), current, atol=1e-15, rtol=0)
+        current = policy.probs()

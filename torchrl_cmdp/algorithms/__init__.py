@@ -1,6 +1,6 @@
 """The algorithms as registry entries, each building its parts per policy kind (tabular, linear, neural) for the
 one primal-dual protocol of the trainers (docs/algorithms.md §registry): the paper's sMDPO, GDA and CBP, and the
-neural baselines sMDPO-COCOB, PPO-Lagrangian and CPPO-PID."""
+neural baselines sMDPO-COCOB, PPO-Lagrangian, CPPO-PID and CRPO."""
 
 from __future__ import annotations
 
@@ -18,7 +18,15 @@ from torchrl_cmdp.envs.tabular import TabularCMDP
 #: name → :class:`Algorithm`; defaults in ``torchrl_cmdp/conf/hyperparameters``.
 ALGORITHMS: dict[str, Algorithm] = {
     a.name: a
-    for a in (smdpo.ALGORITHM, gda.ALGORITHM, cbp.ALGORITHM, neural.SMDPO_COCOB, neural.PPO_LAGRANGIAN, neural.PPO_PID)
+    for a in (
+        smdpo.ALGORITHM,
+        gda.ALGORITHM,
+        cbp.ALGORITHM,
+        neural.SMDPO_COCOB,
+        neural.PPO_LAGRANGIAN,
+        neural.PPO_PID,
+        neural.CRPO,
+    )
 }
 
 

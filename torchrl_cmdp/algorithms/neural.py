@@ -24,6 +24,7 @@ from torchrl_cmdp.constraints import ConstraintSet
 from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
 from torchrl_cmdp.modules.multipliers import (
     COCOB,
+    CRPOSwitch,
     LagrangeMultiplier,
     MultiplierUpdateRule,
     OptimizerRule,
@@ -118,6 +119,10 @@ def _cocob(*, alpha: float, faithful: bool) -> MultiplierUpdateRule:
     return COCOB(alpha, faithful=faithful)
 
 
+def _crpo(*, tolerance: float) -> MultiplierUpdateRule:
+    return CRPOSwitch(tolerance)
+
+
 def _optimizer(*, optimizer: str, lr: float) -> MultiplierUpdateRule:
     classes = {"adam": torch.optim.Adam, "sgd": torch.optim.SGD, "rmsprop": torch.optim.RMSprop}
     if optimizer not in classes:
@@ -133,6 +138,7 @@ DUAL_RULES: dict[str, Callable[..., MultiplierUpdateRule]] = {
     "cocob": _cocob,
     "pid": PIDLagrangian,
     "optimizer": _optimizer,
+    "crpo": _crpo,
 }
 
 
@@ -231,3 +237,4 @@ def neural(
 SMDPO_COCOB = Algorithm("smdpo_cocob", neural=neural)
 PPO_LAGRANGIAN = Algorithm("ppo_lag", neural=neural)
 PPO_PID = Algorithm("ppo_pid", neural=neural)
+CRPO = Algorithm("crpo", neural=neural)

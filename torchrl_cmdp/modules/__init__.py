@@ -4,6 +4,7 @@ from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
 from torchrl_cmdp.modules.linear import LinearSoftmaxPolicy, ReplayedPolicy, gather_features, make_linear_actor
 from torchrl_cmdp.modules.multipliers import (
     COCOB,
+    CRPOSwitch,
     LagrangeMultiplier,
     MultiplierUpdateRule,
     OptimizerRule,
@@ -20,6 +21,7 @@ __all__ = [
     "LagrangianAdvantage",
     "LinearSoftmaxPolicy",
     "MultiplierUpdateRule",
+    "CRPOSwitch",
     "OptimizerRule",
     "PIDLagrangian",
     "ProblemLinear",

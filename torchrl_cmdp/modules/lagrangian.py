@@ -29,6 +29,10 @@ class LagrangianAdvantage(KeyedTensorDictModule):
         standardize: standardise ``A_r`` and centre each ``A_{c,k}`` over each problem's samples first
             (OmniSafe's defaults; off for the paper's algorithms).
         rescale: divide ``A_L`` by ``1 + Σ_k λ_k`` (OmniSafe, FSRL; off for the paper's algorithms).
+        switch: CRPO's mix (docs/algorithms.md §CRPO): the multipliers are selection weights ``w ∈ {0, 1}^K``
+            (at most one 1, :class:`~torchrl_cmdp.modules.CRPOSwitch`) and
+            ``A = (1 − Σ_k w_k) A_r + Σ_k w_k σ_k A_{c,k}``: the reward advantage while every constraint holds,
+            else the (sign-corrected) advantage of the selected constraint alone.
     """
 
     @dataclass
@@ -47,12 +51,16 @@ class LagrangianAdvantage(KeyedTensorDictModule):
         *,
         standardize: bool = False,
         rescale: bool = False,
+        switch: bool = False,
         eps: float = 1e-8,
     ) -> None:
         super().__init__()
         self.constraints = constraints
         self.__dict__["multiplier"] = multiplier  # by reference: λ is not a parameter of whoever holds this
         self.standardize, self.rescale, self.eps = bool(standardize), bool(rescale), float(eps)
+        if switch and rescale:
+            raise ValueError("LagrangianAdvantage: switch (CRPO) and rescale exclude each other.")
+        self.switch = bool(switch)
 
     @property
     def in_keys(self) -> list[NestedKey]:
@@ -77,6 +85,11 @@ class LagrangianAdvantage(KeyedTensorDictModule):
                 reward_term.std(dims, keepdim=True) + self.eps
             )
             cost_advantage = cost_advantage - cost_advantage.mean(dims, keepdim=True)
+        if self.switch:  # CRPO: A_r while nothing is selected, else the selected constraint's advantage
+            selected = lam.sum(-1)
+            reward_term = reward_term * (
+                1.0 - selected.reshape(*selected.shape, *([1] * (reward_term.ndim - selected.ndim)))
+            )
         mixed = self.constraints.lagrangian(reward_term, cost_advantage, lam)
         if self.rescale:
             total = 1.0 + lam.sum(-1)

@@ -149,6 +149,29 @@ class PIDLagrangian(MultiplierUpdateRule):
         return (k_p * self.p_value + self.integral + k_d * derivative).clamp_min(0.0)
 
 
+class CRPOSwitch(MultiplierUpdateRule):
+    """CRPO's selection (Xu, Liang & Lan 2021; OmniSafe's CRPO; docs/algorithms.md §CRPO): no multiplier, a switch.
+
+    With ``violation_k = −slack_k`` (``Ĉ_k − d_k`` for a cost): if every ``violation_k ≤ tolerance`` the output is
+    ``0`` (the primal step follows the reward), else the indicator ``e_k`` of the most violated constraint (the
+    step follows that constraint alone). Read with ``LagrangianAdvantage(switch=True)``; ``λ_max`` must be ≥ 1.
+
+    Args:
+        tolerance: ``η ≥ 0`` in the constraints' units (OmniSafe: 2.0 on a budget of 25).
+    """
+
+    def __init__(self, tolerance: float) -> None:
+        super().__init__()
+        self.register_buffer("tolerance", as_hyperparameter(tolerance, "CRPO tolerance", low_inclusive=True))
+
+    def forward(self, multipliers: torch.Tensor, slack: torch.Tensor) -> torch.Tensor:
+        violation = -slack
+        worst = violation.argmax(-1, keepdim=True)
+        selected = torch.zeros_like(violation).scatter_(-1, worst, 1.0)
+        beyond = (violation.amax(-1, keepdim=True) > self.tolerance.to(violation)).to(violation)
+        return selected * beyond
+
+
 class OptimizerRule(MultiplierUpdateRule):
     """Drives ``λ`` with any ``torch.optim`` optimiser on the loss ``λ · slack`` (``= −λ·(Ĉ − d)`` for a cost):
     OmniSafe's ``Lagrange`` uses Adam with lr 0.035 (docs/algorithms.md §dual).

@@ -3,25 +3,29 @@
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
+from torch import nn
 
 from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy
-from torchrl_cmdp.modules.policy_steps import kt_step
+from torchrl_cmdp.optim.coin_betting import KT
 from torchrl_cmdp.updates.base import PolicyUpdate
 from torchrl_cmdp.utils import as_hyperparameter, expand_right
 
 
 class KTPolicyUpdate(PolicyUpdate):
-    """Coin-betting policy update with actions as experts (Orabona & Pál 2016, Alg. 2), as the reference code codes it.
+    """Coin-betting policy update with actions as experts (Orabona & Pál 2016, Alg. 2), as the reference code codes it:
+    the linear loss ``−Σ_{s,a} g̃(s, a) · w(s, a)`` stepped by the :class:`~torchrl_cmdp.optim.KT` optimiser on the
+    bets ``w`` (docs/algorithms.md §CBP).
 
     Per ``(s, a)``, with ``sum_g = 0``, ``wealth = 1``, ``w = 1`` and ``π₁`` the initial policy, at step
     ``t = 1, 2, …`` with ``g = Q_L / G_max``::
 
-        g̃ = g − ⟨g(s, ·), π_t(·|s)⟩            (then max(g̃, 0) wherever w ≤ 0)
+        g̃ = g − ⟨g(s, ·), π_t(·|s)⟩            (then max(g̃, 0) wherever w ≤ 0: KT's faithful form)
         sum_g += g̃;   wealth += g̃ · w;   w = sum_g · wealth / t
         p̂ = π₁ · max(0, w);   π_{t+1}(·|s) = p̂ / ‖p̂‖₁   (π₁(·|s) if ‖p̂‖₁ = 0)
 
@@ -41,22 +45,40 @@ class KTPolicyUpdate(PolicyUpdate):
         self.register_buffer("gradient_bound", as_hyperparameter(gradient_bound, "gradient_bound (G_max)"))
         initial = policy.probs()
         self.register_buffer("initial_probs", initial.clone())
-        self.register_buffer("sum_grad", torch.zeros_like(initial))
-        self.register_buffer("wealth", torch.ones_like(initial))
-        self.register_buffer("bet", torch.ones_like(initial))
-        self.register_buffer("step_count", torch.zeros((), dtype=torch.long))
+        self.bet = nn.Parameter(torch.ones_like(initial))
+        self.optimizer = KT([self.bet], initial_wealth=1.0, faithful=True)
 
-    @torch.no_grad()
+    @property
+    def sum_grad(self) -> torch.Tensor:
+        """``Σ g̃`` per ``(s, a)`` (the optimiser's state; zeros before the first step)."""
+        return self.optimizer.state[self.bet].get("sum_outcomes", torch.zeros_like(self.bet))
+
+    @property
+    def wealth(self) -> torch.Tensor:
+        return self.optimizer.state[self.bet].get("wealth", torch.ones_like(self.bet))
+
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         probs = tensordict.get(self.tensor_keys.probs)
         q = tensordict.get(self.tensor_keys.q_value)
-        self.step_count += 1
         g = q / expand_right(self.gradient_bound.to(q), q.ndim)
-        self.sum_grad, self.wealth, self.bet, new_probs = kt_step(
-            self.sum_grad, self.wealth, self.bet, g, probs, self.step_count, self.initial_probs
-        )
-        self.policy.set_probs_(new_probs)
+        outcome = (g - (g * probs).sum(-1, keepdim=True)).detach()  # the centred coin outcomes g̃
+        self.optimizer.zero_grad(set_to_none=True)
+        with torch.enable_grad():
+            (-(outcome * self.bet).sum()).backward()  # ∂/∂w = −g̃
+        self.optimizer.step()
+        with torch.no_grad():
+            p_hat = self.initial_probs * self.bet.clamp_min(0.0)
+            norm = p_hat.sum(-1, keepdim=True)
+            tiny = torch.finfo(p_hat.dtype).tiny
+            self.policy.set_probs_(torch.where(norm > 0, p_hat / norm.clamp_min(tiny), self.initial_probs))
         return tensordict
+
+    def get_extra_state(self) -> dict:
+        return {"optimizer": copy.deepcopy(self.optimizer.state_dict())}
+
+    def set_extra_state(self, state: dict) -> None:
+        self.optimizer = KT([self.bet], initial_wealth=1.0, faithful=True)
+        self.optimizer.load_state_dict(copy.deepcopy(state["optimizer"]))
 
 
 def cbp_gradient_bound(max_multipliers: torch.Tensor, gamma: float, entropy: float = 0.0) -> float:

@@ -9,13 +9,13 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
 from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy
-from torchrl_cmdp.modules.policy_steps import npg_step
 from torchrl_cmdp.updates.base import PolicyUpdate
-from torchrl_cmdp.utils import as_hyperparameter
+from torchrl_cmdp.utils import as_hyperparameter, expand_right
 
 
 class NPGPolicyUpdate(PolicyUpdate):
-    """``π_{t+1}(a|s) ∝ π_t(a|s) · exp(α_π Q_L(s, a))`` — i.e. ``θ ← θ + α_π Q_L`` on softmax logits.
+    """``π_{t+1}(a|s) ∝ π_t(a|s) · exp(α_π Q_L(s, a))`` — i.e. ``θ ← θ + α_π Q_L`` on softmax logits: one SGD step
+    on the linear surrogate ``−Σ Q_L · θ`` (docs/algorithms.md §GDA).
 
     As coded in the reference code (docs/reference.md §5.2): no ``1/(1−γ)`` factor; ``Q_L`` and ``A_L`` give the same
     update per state.
@@ -35,8 +35,17 @@ class NPGPolicyUpdate(PolicyUpdate):
         self.policy = policy
         self.register_buffer("policy_lr", as_hyperparameter(policy_lr, "policy_lr (alpha_pi)"))
 
-    @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        q = tensordict.get(self.tensor_keys.q_value)
-        self.policy.logits.copy_(npg_step(self.policy.logits, q, self.policy_lr))
+        """One SGD step of size 1 on the linear surrogate ``−Σ α_π Q_L · θ`` (``α_π`` per problem inside the loss,
+        so the step is ``θ ← θ + α_π Q_L``), then the logits renormalised (docs/algorithms.md §GDA)."""
+        q = tensordict.get(self.tensor_keys.q_value).detach()
+        logits = self.policy.logits
+        step = torch.optim.SGD([logits], lr=1.0)
+        step.zero_grad(set_to_none=True)
+        with torch.enable_grad():
+            (-(expand_right(self.policy_lr.to(q), q.ndim) * q * logits).sum()).backward()
+        step.step()
+        logits.grad = None
+        with torch.no_grad():
+            logits.sub_(torch.logsumexp(logits, -1, keepdim=True))
         return tensordict

@@ -23,3 +23,4 @@ multiplier_timing: next
 lagrangian:
   standardize: true
   rescale: true
+  switch: false             # CRPO's reward-or-cost switch (docs/algorithms.md §CRPO)

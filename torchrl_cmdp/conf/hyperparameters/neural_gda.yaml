@@ -25,3 +25,4 @@ multiplier_timing: next     # OmniSafe's order: lambda first
 lagrangian:
   standardize: true         # standardise A_r, centre A_c per batch
   rescale: true             # OmniSafe's (A_r - lambda A_c) / (1 + lambda)
+  switch: false             # CRPO's reward-or-cost switch (docs/algorithms.md §CRPO)

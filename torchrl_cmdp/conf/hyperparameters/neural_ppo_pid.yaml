@@ -25,3 +25,4 @@ multiplier_timing: next
 lagrangian:
   standardize: true
   rescale: true             # OmniSafe's (A_r - lambda A_c) / (1 + lambda)
+  switch: false             # CRPO's reward-or-cost switch (docs/algorithms.md §CRPO)

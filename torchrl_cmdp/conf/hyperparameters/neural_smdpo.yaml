@@ -20,3 +20,4 @@ multiplier_timing: next     # next: the dual step comes first (OmniSafe) | curre
 lagrangian:
   standardize: true         # standardise A_r, centre A_c per batch
   rescale: false            # divide A_L by 1 + sum(lambda)
+  switch: false             # CRPO's reward-or-cost switch (docs/algorithms.md §CRPO)
