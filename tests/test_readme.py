@@ -27,3 +27,11 @@ def test_readme_neural_snippet_runs(capsys):
     snippet = next(b for b in blocks if "ClipPPOLoss" in b)
     exec(compile(snippet, str(README), "exec"), {})
     assert "λ = tensor([" in capsys.readouterr().out
+
+
+def test_readme_bring_your_own_env_example_prints_its_numbers(capsys):
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
+    snippet = next(b for b in blocks if "make_gym_cmdp" in b)
+    exec(compile(snippet, str(README), "exec"), {})
+    out = capsys.readouterr().out.splitlines()
+    assert out == ["episode cost per env: [0.0, 44.0, 85.0, 77.0]", "equals the steps spinning beyond 4 rad/s: True"]

@@ -76,8 +76,8 @@ def make_gym_cmdp(
 
     A ``SyncVectorEnv`` (one process; autoreset off, TorchRL resets the finished envs) in ``GymWrapper``; each of
     ``info_keys`` read into ``info_<key>`` (:class:`InfoReader`); the :class:`ConstraintTransform` of ``signals``
-    (an entry the env already has under ``cost`` is a named error unless a signal reads it); float32 observations;
-    optionally :class:`RunningObservationNorm`.
+    (an entry the env already has under ``cost`` is a named error unless a signal reads it); float64
+    observations cast to float32; optionally :class:`RunningObservationNorm`.
 
     Args:
         env: a gymnasium id (``"HalfCheetah-v4"``, ``"my_module:MyEnv-v0"``) or a factory returning a gymnasium env.
@@ -113,7 +113,8 @@ def make_gym_cmdp(
     if info_keys:
         base.set_info_dict_reader(InfoReader(info_keys, base.batch_size))
     transformed = TransformedEnv(base, ConstraintTransform(list(signals)))
-    transformed.append_transform(DoubleToFloat(in_keys=["observation"]))
+    if transformed.observation_spec["observation"].dtype == torch.float64:  # MuJoCo's; Pendulum's is float32
+        transformed.append_transform(DoubleToFloat(in_keys=["observation"]))
     if normalize_observations:
         transformed.append_transform(RunningObservationNorm(transformed.observation_spec["observation"].shape[-1]))
     return transformed
