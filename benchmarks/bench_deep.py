@@ -21,7 +21,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
-PRESETS = ("smdpo", "smdpo_cocob", "ppo_lag", "ppo_pid")
+PRESETS = ("smdpo", "smdpo_cocob", "ppo_lag", "ppo_pid", "gda", "cbp", "crpo")
 BUDGETS = (7.6, 6.6)
 
 
@@ -51,6 +51,7 @@ def level(rows: list[dict[str, str]]) -> dict[str, float]:
         return sum(float(r[key]) for r in tail) / len(tail)
 
     frames = sum(int(r["frames"]) for r in rows if int(r["iteration"]) == iterations[-1])
+    kls = sorted(float(r["kl_approx"]) for r in rows)
     train = sum(float(r["seconds"]) for r in rows) / len({r["seed"] for r in rows})
     return {
         "return": mean("return"),
@@ -59,10 +60,13 @@ def level(rows: list[dict[str, str]]) -> dict[str, float]:
         "episode_cost_1": mean("episode_cost_1"),
         "frames": frames,
         "train_seconds": train,
+        "kl_median": kls[len(kls) // 2],
+        "kl_max": kls[-1],
     }
 
 
 def presets(names: list[str]) -> None:
+    """Run ``names``; the table keeps the earlier rows of the presets not run again."""
     table = []
     with tempfile.TemporaryDirectory() as tmp:
         for name in names:
@@ -78,8 +82,13 @@ def presets(names: list[str]) -> None:
                 flush=True,
             )
     RESULTS.mkdir(parents=True, exist_ok=True)
-    with open(RESULTS / "safe_control_cartpole.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(table[0]))
+    path = RESULTS / "safe_control_cartpole.csv"
+    if path.is_file():
+        with open(path) as f:
+            kept = [{k: _number(v) for k, v in r.items()} for r in csv.DictReader(f) if r["preset"] not in names]
+        table = sorted([*kept, *table], key=lambda r: PRESETS.index(r["preset"]))
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(table[-1]), restval="")
         writer.writeheader()
         writer.writerows(table)
     lines = [
@@ -87,15 +96,24 @@ def presets(names: list[str]) -> None:
         " defaults, seeds 1–5 batched, one thread; mean over seeds of the last 10 % of iterations.",
         "",
         "| preset | discounted return (max 86.6) | episode cost 0 (budget 7.6) | episode cost 1 (budget 6.6) |"
-        " within budgets | wall s (5 seeds) | trainer frames/s |",
-        "|---|---|---|---|---|---|---|",
+        " within budgets | wall s (5 seeds) | trainer frames/s | kl_approx median / max |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in table:
+        kl = f"{r['kl_median']:.4f} / {r['kl_max']:.4f}" if r.get("kl_max", "") != "" else "—"
         lines.append(
             f"| {r['preset']} | {r['return']:.2f} | {r['episode_cost_0']:.2f} | {r['episode_cost_1']:.2f} |"
-            f" {'yes' if r['within_budgets'] else 'no'} | {r['wall_seconds']:.0f} | {r['frames_per_second']:,.0f} |"
+            f" {'yes' if r['within_budgets'] in (True, 'True') else 'no'} | {r['wall_seconds']:.0f} |"
+            f" {r['frames_per_second']:,.0f} | {kl} |"
         )
     (RESULTS / "safe_control_cartpole.md").write_text("\n".join(lines) + "\n")
+
+
+def _number(value: str) -> str | float:
+    try:
+        return float(value)
+    except ValueError:
+        return value
 
 
 def seeds(iterations: int) -> None:
