@@ -7,11 +7,12 @@ PACKAGE = Path(__file__).resolve().parents[1] / "torchrl_cmdp"
 LAYERS = [
     {"utils", "keys", "constraints", "launchers", "io", "conf"},
     {"optim"},
+    {"objectives"},
     {"transforms"},
     {"envs"},
     {"exact"},
     {"modules"},
-    {"estimators", "objectives"},
+    {"estimators"},
     {"updates"},
     {"algorithms"},
     {"trainers"},

@@ -68,6 +68,10 @@ def test_smdpo_loss_mean_without_weights_sum_with_and_none_per_sample():
     total = SMDPOLoss(actor, eta=2.0, reduction="sum")
     total.actor_network_params.data.copy_(mean.actor_network_params.data)
     assert total(td)["loss_objective"].item() == pytest.approx(terms.mean().item(), rel=1e-6)
+    # TorchRL's weighted mean: Σ w x / Σ w (not Σ w x / N)
+    td["sample_weight"] = torch.arange(1.0, 11.0)
+    expected = (td["sample_weight"] * terms).sum() / td["sample_weight"].sum()
+    assert mean(td)["loss_objective"].item() == pytest.approx(expected.item(), rel=1e-6)
 
 
 def test_smdpo_loss_errors_name_the_key_and_the_shape():

@@ -261,3 +261,22 @@ def test_kt_policy_update_is_the_kt_optimizer_on_the_reference_bets():
         assert torch.equal(update.bet.detach(), bet) and torch.equal(update.wealth, wealth)
         assert torch.allclose(policy.probs(), current, atol=1e-15, rtol=0)
         current = policy.probs()
+
+
+def test_the_dual_loss_gradient_is_the_slack_and_sgd_on_it_is_projected_gradient_descent():
+    from torchrl_cmdp.modules.multipliers import ProjectedGradientDescent
+    from torchrl_cmdp.objectives import LagrangeDualLoss
+
+    constraints = ConstraintSet([Constraint(25.0, "cost"), Constraint(2.0, "utility")])
+    values = torch.tensor([[30.0, 1.0], [20.0, 3.5]], dtype=torch.float64)
+    slack = constraints.slack(values)  # cost: d − Ĉ; utility: J − b
+    assert slack.tolist() == [[-5.0, -1.0], [5.0, 1.5]]
+    lam = torch.tensor([[0.5, 1.0], [2.0, 0.0]], dtype=torch.float64, requires_grad=True)
+    out = LagrangeDualLoss()(TensorDict(lagrange_multiplier=lam, slack=slack, batch_size=[]))
+    assert out["loss_multiplier"].item() == pytest.approx(0.5 * -5 + 1.0 * -1 + 2.0 * 5 + 0.0)  # −λ(Ĉ − d) summed
+    out["loss_multiplier"].backward()
+    assert torch.equal(lam.grad, slack)
+    gradient_rule = LagrangeMultiplier(constraints, ProjectedGradientDescent(0.1), 100.0, (2,), init=1.0)
+    sgd_rule = LagrangeMultiplier(constraints, OptimizerRule(functools.partial(torch.optim.SGD, lr=0.1)), 100.0, (2,))
+    for _ in range(3):
+        assert torch.allclose(gradient_rule.step(values), sgd_rule.step(values), atol=1e-15, rtol=0)

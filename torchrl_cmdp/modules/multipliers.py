@@ -18,6 +18,7 @@ from torch import nn
 
 from torchrl_cmdp.constraints import ConstraintSet
 from torchrl_cmdp.envs.tabular import TabularCMDP
+from torchrl_cmdp.objectives.dual import LagrangeDualLoss, dual_loss_gradient_step
 from torchrl_cmdp.utils import as_hyperparameter, check_count, expand_right
 
 
@@ -173,8 +174,9 @@ class CRPOSwitch(MultiplierUpdateRule):
 
 
 class OptimizerRule(MultiplierUpdateRule):
-    """Drives ``λ`` with any ``torch.optim`` optimiser on the loss ``λ · slack`` (``= −λ·(Ĉ − d)`` for a cost):
-    OmniSafe's ``Lagrange`` uses Adam with lr 0.035 (docs/algorithms.md §dual).
+    """Drives ``λ`` with any ``torch.optim`` optimiser on :class:`~torchrl_cmdp.objectives.LagrangeDualLoss`
+    ``λ · slack`` (``= −λ·(Ĉ − d)`` for a cost): OmniSafe's ``Lagrange`` uses Adam with lr 0.035; COCOB gives CBP's
+    dual (docs/algorithms.md §dual).
 
     The optimiser sees ``λ`` as played (after projection), so its gradient is ``slack``; its state (Adam's
     moments, step count) is in ``state_dict()``.
@@ -187,6 +189,7 @@ class OptimizerRule(MultiplierUpdateRule):
     def __init__(self, optimizer: Callable[[list[torch.Tensor]], torch.optim.Optimizer] | None = None) -> None:
         super().__init__()
         self.make_optimizer = optimizer if optimizer is not None else _default_lambda_optimizer
+        self.loss = LagrangeDualLoss()
         self.register_buffer("parameter", torch.zeros(0))
         self.optimizer = self.make_optimizer([self.parameter])
 
@@ -196,9 +199,9 @@ class OptimizerRule(MultiplierUpdateRule):
 
     def forward(self, multipliers: torch.Tensor, slack: torch.Tensor) -> torch.Tensor:
         self.parameter.copy_(multipliers)
-        self.parameter.grad = slack.to(self.parameter).clone()
-        self.optimizer.step()
-        self.parameter.grad = None
+        self.parameter.requires_grad_(True)
+        dual_loss_gradient_step(self.loss, self.optimizer, self.parameter, slack)
+        self.parameter.requires_grad_(False)
         return self.parameter.clone()
 
     def _apply(self, fn: Callable, recurse: bool = True) -> OptimizerRule:  # type: ignore[override]

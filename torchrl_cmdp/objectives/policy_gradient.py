@@ -85,7 +85,7 @@ class LagrangianPGLoss(LossModule):
         """TorchRL's reduction of each problem's samples: ``[*P, ...] → [*P]``."""
         n = self.problem_dims
         problems = per_sample.shape[:n]
-        flat = per_sample.reshape(-1, *per_sample.shape[n:]) if n else per_sample.unsqueeze(0)
+        flat = per_sample.reshape(-1, per_sample.shape[n:].numel())  # [problems, samples]
         w = None if weight is None else weight.reshape(flat.shape)
         if w is None:
             reduced = torch.vmap(lambda x: _reduce(x, self.reduction))(flat)

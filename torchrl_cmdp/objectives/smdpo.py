@@ -10,6 +10,7 @@ from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import ProbabilisticTensorDictSequential
 from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule
+from torchrl.objectives.utils import _reduce
 
 from torchrl_cmdp.utils import as_hyperparameter, expand_right
 
@@ -34,9 +35,10 @@ class SMDPOLoss(LossModule):
     Args:
         actor_network: a probabilistic actor (``get_dist``) for ``π_ω``: Categorical, Normal, TanhNormal, ...
         eta: the functional step size ``η > 0`` (float or ``[*B]``, one per independent problem).
-        reduction: over the samples of a problem, as in TorchRL's losses: ``"mean"`` (``(1/N) Σ_i w_i x_i``,
-            ``w = 1`` without a ``sample_weight`` entry), ``"sum"`` (``Σ_i w_i x_i``: use it when the weights are
-            the measure, as in the tabular expectation form) or ``"none"`` (the per-sample terms ``−w_i x_i``).
+        reduction: over the samples of a problem, TorchRL's (``torchrl.objectives.utils._reduce``): ``"mean"``
+            (``Σ_i w_i x_i / Σ_i w_i``; ``(1/N) Σ_i x_i`` without a ``sample_weight`` entry), ``"sum"``
+            (``Σ_i w_i x_i``: use it when the weights are the measure, as in the tabular expectation form) or
+            ``"none"`` (the per-sample terms ``−w_i x_i``).
         kl_estimator: ``"log_ratio"`` (default, the paper) or ``"ratio"``.
 
     The advantage may be ``[...]`` or TorchRL's ``[..., 1]`` (what ``GAE`` writes): both give the same loss.
@@ -99,15 +101,19 @@ class SMDPOLoss(LossModule):
         ratio_term = log_ratio.exp() - 1.0 if self.kl_estimator == "ratio" else 0.0
         per_sample = advantage * log_ratio - (ratio_term - log_ratio) / eta
         weight = tensordict.get(self.tensor_keys.sample_weight, None)
-        weight = torch.ones_like(per_sample) if weight is None else weight.reshape(per_sample.shape)
-        weighted = weight * per_sample
+        weight = None if weight is None else weight.reshape(per_sample.shape)
         with torch.no_grad():
             kl = ((log_ratio.exp() - 1.0) - log_ratio).mean()
         if self.reduction == "none":
+            weighted = per_sample if weight is None else weight * per_sample
             return TensorDict(loss_objective=-weighted, surrogate=weighted.detach(), kl_approx=kl, batch_size=[])
-        n = self.eta.ndim
-        samples = weighted.flatten(n) if weighted.ndim > n else weighted.unsqueeze(-1)
-        surrogate = samples.sum(-1) if self.reduction == "sum" else samples.mean(-1)
+        n = self.eta.ndim  # TorchRL's reduction per problem: Σ w x / Σ w ("mean") or Σ w x ("sum")
+        flat = per_sample.reshape(-1, per_sample.shape[n:].numel())  # [problems, samples]
+        if weight is None:
+            surrogate = torch.vmap(lambda x: _reduce(x, self.reduction))(flat)
+        else:
+            surrogate = torch.vmap(lambda x, w: _reduce(x, self.reduction, weights=w))(flat, weight.reshape(flat.shape))
+        surrogate = surrogate.reshape(per_sample.shape[:n])
         return TensorDict(loss_objective=-surrogate.sum(), surrogate=surrogate.detach(), kl_approx=kl, batch_size=[])
 
 
