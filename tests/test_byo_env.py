@@ -109,3 +109,15 @@ def test_bad_gym_settings_name_their_parameter():
     with pytest.raises(ValueError, match="needs env.v_max"):
         make_gym(problems=None, id="CartPole-v1", cost="velocity", envs_per_seed=1, budgets=[1.0],
                  normalize_observations=False)  # fmt: skip
+
+
+def test_a_velocity_task_is_the_gym_maker_with_the_velocity_cost(tmp_path):
+    common = ["seeds=[1]", "iterations=2", "env.envs_per_seed=1", "env.steps_per_env=50",
+              "algorithm.minibatch_size=50", "algorithm.epochs=1", "figure=false"]  # fmt: skip
+    rows = {}
+    for name, env in (("task", ["env=halfcheetah_velocity"]), ("gym", ["env=gym", "env.id=HalfCheetah-v4"])):
+        out = tmp_path / name
+        proc = run_recipe("safe_control", *env, "env.cost=velocity", *common, f"hydra.run.dir={out}", cwd=tmp_path)
+        assert proc.returncode == 0, proc.stderr
+        rows[name] = [{k: v for k, v in r.items() if k not in ("env", "seconds")} for r in _rows(out / "metrics.csv")]
+    assert rows["task"] == rows["gym"] and len(rows["gym"]) == 2

@@ -104,16 +104,16 @@ def make_actor(
     num_cells: Sequence[int] = (64, 64),
     activation: str = "tanh",
     seeds: Sequence[int] | None = None,
-    distribution: str = "tanh_normal",
+    distribution: str = "normal",
     observation_key: str = "observation",
 ) -> ProbabilisticActor:
     """A stochastic MLP actor for ``action_spec`` that writes ``action`` and ``action_log_prob``.
 
     * ``Categorical`` spec → ``torch.distributions.Categorical`` (index actions);
       ``OneHot`` spec (``GymEnv``'s default) → TorchRL's ``OneHotCategorical``;
-    * ``Bounded`` continuous spec → ``distribution="tanh_normal"`` (TorchRL's ``TanhNormal`` on the bounds, the
-      state-dependent scale of TorchRL's PPO recipe) or ``"normal"`` (a Gaussian with a state-independent
-      learned σ, OmniSafe's; the env clips).
+    * ``Bounded`` continuous spec → ``distribution="normal"`` (default, as the recipe's: a Gaussian with a
+      state-independent learned σ, OmniSafe's; the env clips) or ``"tanh_normal"`` (TorchRL's ``TanhNormal`` on
+      the bounds, the state-dependent scale of TorchRL's PPO recipe).
     """
     n_problems = None if seeds is None else len(seeds)
     if isinstance(action_spec, (Categorical, OneHot)):
