@@ -1,6 +1,6 @@
 """The algorithms as registry entries, each building its parts per policy kind (tabular, linear, neural) for the
 one primal-dual protocol of the trainers (docs/algorithms.md §registry): the paper's sMDPO, GDA and CBP, and the
-neural baselines sMDPO-COCOB, PPO-Lagrangian, CPPO-PID and CRPO."""
+neural baselines sMDPO-COCOB, PPO-Lagrangian, CPPO-PID, CRPO and CPO."""
 
 from __future__ import annotations
 
@@ -26,6 +26,7 @@ ALGORITHMS: dict[str, Algorithm] = {
         neural.PPO_LAGRANGIAN,
         neural.PPO_PID,
         neural.CRPO,
+        neural.CPO,
     )
 }
 

@@ -25,6 +25,7 @@ from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
 from torchrl_cmdp.modules.multipliers import (
     COCOB,
     CRPOSwitch,
+    FixedMultiplier,
     LagrangeMultiplier,
     MultiplierUpdateRule,
     OptimizerRule,
@@ -34,6 +35,7 @@ from torchrl_cmdp.modules.multipliers import (
 from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
 from torchrl_cmdp.objectives.policy_gradient import LagrangianPGLoss
 from torchrl_cmdp.objectives.smdpo import SMDPOLoss
+from torchrl_cmdp.optim.cpo import CPOStep
 from torchrl_cmdp.optim.natural_gradient import NaturalGradient
 from torchrl_cmdp.updates.epochs import LossEpochs
 from torchrl_cmdp.utils import as_hyperparameter
@@ -74,27 +76,32 @@ def _adam(params: Iterable[torch.Tensor], problem_dims: int, *, lr: float) -> to
     return torch.optim.Adam(params, lr=float(as_hyperparameter(lr, "actor_optimizer.lr")))
 
 
-def _natural_gradient(
-    params: Iterable[torch.Tensor],
-    problem_dims: int,
-    *,
-    max_kl: float,
-    damping: float,
-    cg_iters: int,
-    backtrack_steps: int,
-    backtrack_coeff: float,
-    fisher_subsample: int,
-) -> torch.optim.Optimizer:
-    return NaturalGradient(
-        params,
-        max_kl=max_kl,
-        damping=damping,
-        cg_iters=cg_iters,
-        backtrack_steps=backtrack_steps,
-        backtrack_coeff=backtrack_coeff,
-        problem_dims=problem_dims,
-        fisher_subsample=fisher_subsample,
-    )
+def _trust_region(step_class: type[NaturalGradient]) -> Callable[..., torch.optim.Optimizer]:
+    """The builder of a KL-trust-region step (``NaturalGradient`` for GDA and CRPO, ``CPOStep`` for CPO)."""
+
+    def build(
+        params: Iterable[torch.Tensor],
+        problem_dims: int,
+        *,
+        max_kl: float,
+        damping: float,
+        cg_iters: int,
+        backtrack_steps: int,
+        backtrack_coeff: float,
+        fisher_subsample: int,
+    ) -> torch.optim.Optimizer:
+        return step_class(
+            params,
+            max_kl=max_kl,
+            damping=damping,
+            cg_iters=cg_iters,
+            backtrack_steps=backtrack_steps,
+            backtrack_coeff=backtrack_coeff,
+            problem_dims=problem_dims,
+            fisher_subsample=fisher_subsample,
+        )
+
+    return build
 
 
 def _cocob_optimizer(
@@ -106,7 +113,8 @@ def _cocob_optimizer(
 #: name → builder ``(actor parameters, problem_dims, **hyperparameters) -> optimiser`` of the policy's step.
 ACTOR_OPTIMIZERS: dict[str, Callable[..., torch.optim.Optimizer]] = {
     "adam": _adam,
-    "natural_gradient": _natural_gradient,
+    "natural_gradient": _trust_region(NaturalGradient),
+    "cpo": _trust_region(CPOStep),
     "cocob": _cocob_optimizer,
 }
 
@@ -139,6 +147,7 @@ DUAL_RULES: dict[str, Callable[..., MultiplierUpdateRule]] = {
     "pid": PIDLagrangian,
     "optimizer": _optimizer,
     "crpo": _crpo,
+    "none": FixedMultiplier,
 }
 
 
@@ -238,3 +247,4 @@ SMDPO_COCOB = Algorithm("smdpo_cocob", neural=neural)
 PPO_LAGRANGIAN = Algorithm("ppo_lag", neural=neural)
 PPO_PID = Algorithm("ppo_pid", neural=neural)
 CRPO = Algorithm("crpo", neural=neural)
+CPO = Algorithm("cpo", neural=neural)

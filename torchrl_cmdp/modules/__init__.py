@@ -5,6 +5,7 @@ from torchrl_cmdp.modules.linear import LinearSoftmaxPolicy, ReplayedPolicy, gat
 from torchrl_cmdp.modules.multipliers import (
     COCOB,
     CRPOSwitch,
+    FixedMultiplier,
     LagrangeMultiplier,
     MultiplierUpdateRule,
     OptimizerRule,
@@ -22,6 +23,7 @@ __all__ = [
     "LinearSoftmaxPolicy",
     "MultiplierUpdateRule",
     "CRPOSwitch",
+    "FixedMultiplier",
     "OptimizerRule",
     "PIDLagrangian",
     "ProblemLinear",

@@ -150,6 +150,14 @@ class PIDLagrangian(MultiplierUpdateRule):
         return (k_p * self.p_value + self.integral + k_d * derivative).clamp_min(0.0)
 
 
+class FixedMultiplier(MultiplierUpdateRule):
+    """``λ`` stays at its initial value: for methods with no multiplier in the mix (CPO's constraints are in its
+    step; docs/algorithms.md §CPO)."""
+
+    def forward(self, multipliers: torch.Tensor, slack: torch.Tensor) -> torch.Tensor:
+        return multipliers
+
+
 class CRPOSwitch(MultiplierUpdateRule):
     """CRPO's selection (Xu, Liang & Lan 2021; OmniSafe's CRPO; docs/algorithms.md §CRPO): no multiplier, a switch.
 

@@ -105,6 +105,18 @@ class LagrangianPGLoss(LossModule):
             kl = ((ratio - 1.0) - log_ratio).mean()
         return TensorDict(loss_objective=-surrogate.mean(), surrogate=surrogate, kl_approx=kl, batch_size=[])
 
+    def ratio_weighted_mean(self, tensordict: TensorDictBase, values: torch.Tensor) -> torch.Tensor:
+        """``reduce_i(w_i r_i(θ) v_{i,k})`` per problem and column of ``values [*P, ..., K]`` → ``[*P, K]``: the
+        surrogate of other signals than the Lagrangian (CPO's linearised costs)."""
+        dist = self.distribution(tensordict)
+        log_prob = dist.log_prob(self._get(tensordict, "action"))
+        ratio = (log_prob - self._get(tensordict, "sample_log_prob").reshape(log_prob.shape)).exp()
+        weight = tensordict.get(self.tensor_keys.sample_weight, None)
+        columns = [
+            self._per_problem(ratio * values[..., k].reshape(ratio.shape), weight) for k in range(values.shape[-1])
+        ]
+        return torch.stack(columns, -1)
+
     def kl(self, tensordict: TensorDictBase, reference: torch.distributions.Distribution) -> torch.Tensor:
         """Per-problem mean ``KL(π_ref ‖ π_θ)`` over the samples (``[*P]``; analytic where torch has it)."""
         current = self.distribution(tensordict)

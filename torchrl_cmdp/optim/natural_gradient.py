@@ -86,29 +86,22 @@ class NaturalGradient(Optimizer):
     def _scale(self, factor: torch.Tensor, v: list[torch.Tensor]) -> list[torch.Tensor]:
         return [expand_right(factor.to(x), x.ndim) * x for x in v]
 
-    def fisher_vector_product(self, kl: torch.Tensor, v: list[torch.Tensor]) -> list[torch.Tensor]:
-        """``F v + damping · v`` from the per-problem mean KL ``kl`` (a graph at the current parameters)."""
-        params = self._params
-        grads = torch.autograd.grad(kl.sum(), params, create_graph=True)
-        return self._fvp(grads, v)
-
     def _fvp(self, kl_grads: tuple[torch.Tensor, ...], v: list[torch.Tensor]) -> list[torch.Tensor]:
+        """``F v + damping · v`` from ``∇KL̄`` (:meth:`kl_gradients`), per problem."""
         inner = sum((g * x).sum() for g, x in zip(kl_grads, v, strict=True))
         hv = torch.autograd.grad(inner, self._params, retain_graph=True)
         damping = self.param_groups[0]["damping"]
         return [h.detach() + damping * x for h, x in zip(hv, v, strict=True)]
 
-    def direction(self, loss_fn: Closure, kl_fn: Closure) -> tuple[list[torch.Tensor], torch.Tensor, torch.Tensor]:
-        """``(x, xᵀFx, loss)``: the conjugate-gradient solution of ``(F + damping·I) x = −∇ℓ`` per problem (``F``
-        the Hessian of ``kl_fn`` at the current parameters), its Fisher norm and the loss before the step."""
-        params = self._params
-        loss = loss_fn()
-        grads = torch.autograd.grad(loss.sum(), params)
-        kl_grads = torch.autograd.grad(kl_fn().sum(), params, create_graph=True)
-        b = [-g.detach() for g in grads]
-        x = [torch.zeros_like(g) for g in b]
-        r = [g.clone() for g in b]
-        p = [g.clone() for g in b]
+    def kl_gradients(self, kl_fn: Closure) -> tuple[torch.Tensor, ...]:
+        """``∇KL̄`` with its graph, at the current parameters: what :meth:`solve`'s Fisher-vector products use."""
+        return torch.autograd.grad(kl_fn().sum(), self._params, create_graph=True)
+
+    def solve(self, kl_grads: tuple[torch.Tensor, ...], rhs: list[torch.Tensor]) -> list[torch.Tensor]:
+        """``(F + damping·I)⁻¹ rhs`` per problem by ``cg_iters`` conjugate-gradient iterations."""
+        x = [torch.zeros_like(v) for v in rhs]
+        r = [v.clone() for v in rhs]
+        p = [v.clone() for v in rhs]
         rr = self._dot(r, r)
         tiny = torch.finfo(rr.dtype).tiny
         for _ in range(self.param_groups[0]["cg_iters"]):
@@ -123,60 +116,77 @@ class NaturalGradient(Optimizer):
             rr = rr_new
             if bool((rr < 1e-20).all()):
                 break
+        return x
+
+    def direction(self, loss_fn: Closure, kl_fn: Closure) -> tuple[list[torch.Tensor], torch.Tensor, torch.Tensor]:
+        """``(x, xᵀFx, loss)``: the conjugate-gradient solution of ``(F + damping·I) x = −∇ℓ`` per problem (``F``
+        the Hessian of ``kl_fn`` at the current parameters), its Fisher norm and the loss before the step."""
+        loss = loss_fn()
+        grads = torch.autograd.grad(loss.sum(), self._params)
+        kl_grads = self.kl_gradients(kl_fn)
+        x = self.solve(kl_grads, [-g.detach() for g in grads])
         xFx = self._dot(x, self._fvp(kl_grads, x))
         return x, xFx, loss.detach()
+
+    @torch.no_grad()
+    def line_search(
+        self, full_step: list[torch.Tensor], kl_fn: Closure, acceptable: Callable[[], torch.Tensor], what: str
+    ) -> dict[str, torch.Tensor]:
+        """Trials ``θ_old + β^j · full_step``, ``j = 0 … backtrack_steps − 1``, per problem: the first where
+        ``acceptable()`` holds (a ``[*P]`` mask at the trial parameters) and ``KL̄ ≤ δ`` is kept; a problem with none
+        keeps ``θ_old`` (logged, counted in :attr:`rejected`). Returns ``accepted``, ``step_fraction``, ``kl``."""
+        group = self.param_groups[0]
+        params = self._params
+        start = [q.detach().clone() for q in params]
+        shape = kl_fn().shape
+        accepted = torch.zeros(shape, dtype=torch.bool)
+        fraction = torch.zeros(shape, dtype=start[0].dtype)
+        trial = torch.ones(shape, dtype=start[0].dtype)
+        kl_after = torch.zeros(shape, dtype=start[0].dtype)
+        for _ in range(group["backtrack_steps"]):
+            frac = torch.where(accepted, fraction, trial)
+            for q, q0, s in zip(params, start, self._scale(frac, full_step), strict=True):
+                q.copy_(q0 + s)
+            new_kl = kl_fn().detach()
+            good = torch.isfinite(new_kl) & (new_kl <= group["max_kl"]) & acceptable() & ~accepted
+            fraction = torch.where(good, trial, fraction)
+            kl_after = torch.where(good, new_kl, kl_after)
+            accepted |= good
+            if bool(accepted.all()):
+                break
+            trial = trial * group["backtrack_coeff"]
+        for q, q0, s in zip(params, start, self._scale(fraction, full_step), strict=True):
+            q.copy_(q0 + s)  # rejected problems: fraction 0, θ_old
+        n_rejected = int((~accepted).sum())
+        if n_rejected:
+            self.rejected += n_rejected
+            logger.info("%s: the line search found no step for %d problem(s); kept θ_old.", what, n_rejected)
+        return {"accepted": accepted, "step_fraction": fraction, "kl": kl_after}
 
     # ------------------------------------------------------------------------------------------------ the step
     def step(  # type: ignore[override]
         self, loss_fn: Closure, kl_fn: Closure, fisher_kl_fn: Closure | None = None
     ) -> dict[str, torch.Tensor]:
         """One trust-region step. ``loss_fn()`` returns the per-problem loss ``[*P]`` (a scalar for one problem),
-        ``kl_fn()`` the per-problem mean ``KL(π_old ‖ π_θ)``; both are re-evaluated during the line search.
-        ``fisher_kl_fn`` (default ``kl_fn``) is the KL whose Hessian gives the Fisher-vector products.
+        ``kl_fn()`` the per-problem mean ``KL(π_old ‖ π_θ)``; both are re-evaluated during the line search, which
+        accepts a trial where the loss decreases. ``fisher_kl_fn`` (default ``kl_fn``) is the KL whose Hessian gives
+        the Fisher-vector products.
 
         Returns per problem: ``accepted`` (bool), ``step_fraction`` (``β^j``, 0 if rejected), ``kl`` and
         ``loss_improvement`` after the step.
         """
-        group = self.param_groups[0]
-        params = self._params
         x, xFx, loss_old = self.direction(loss_fn, kl_fn if fisher_kl_fn is None else fisher_kl_fn)
         ok_norm = torch.isfinite(xFx) & (xFx > 0)
-        scale = torch.where(ok_norm, (2 * group["max_kl"] / xFx.clamp_min(1e-30)).sqrt(), torch.zeros_like(xFx))
-        full_step = self._scale(scale, x)
-        start = [q.detach().clone() for q in params]
-        shape = loss_old.shape
-        accepted = torch.zeros(shape, dtype=torch.bool)
-        fraction = torch.zeros(shape, dtype=loss_old.dtype)
-        trial = torch.ones(shape, dtype=loss_old.dtype)
-        kl_after = torch.zeros(shape, dtype=loss_old.dtype)
-        loss_after = loss_old.clone()
+        scale = torch.where(ok_norm, (2 * self.param_groups[0]["max_kl"] / xFx.clamp_min(1e-30)).sqrt(), 0.0)
+
+        def improves() -> torch.Tensor:
+            new_loss = loss_fn().detach()
+            return torch.isfinite(new_loss) & (new_loss < loss_old) & ok_norm
+
+        result = self.line_search(self._scale(scale, x), kl_fn, improves, "natural gradient")
         with torch.no_grad():
-            for _ in range(group["backtrack_steps"]):
-                frac = torch.where(accepted, fraction, trial)
-                for q, q0, s in zip(params, start, self._scale(frac, full_step), strict=True):
-                    q.copy_(q0 + s)
-                new_loss, new_kl = loss_fn().detach(), kl_fn().detach()
-                good = torch.isfinite(new_loss) & torch.isfinite(new_kl) & (new_loss < loss_old)
-                good &= (new_kl <= group["max_kl"]) & ok_norm & ~accepted
-                fraction = torch.where(good, trial, fraction)
-                kl_after = torch.where(good, new_kl, kl_after)
-                loss_after = torch.where(good, new_loss, loss_after)
-                accepted |= good
-                if bool(accepted.all()):
-                    break
-                trial = trial * group["backtrack_coeff"]
-            for q, q0, s in zip(params, start, self._scale(fraction, full_step), strict=True):
-                q.copy_(q0 + s)  # rejected problems: fraction 0, θ_old
-        n_rejected = int((~accepted).sum())
-        if n_rejected:
-            self.rejected += n_rejected
-            logger.info("natural gradient: the line search found no step for %d problem(s); kept θ_old.", n_rejected)
-        return {
-            "accepted": accepted,
-            "step_fraction": fraction,
-            "kl": kl_after,
-            "loss_improvement": loss_old - loss_after,
-        }
+            result["loss_improvement"] = loss_old - loss_fn().detach()
+        return result
 
 
 def mean_kl(

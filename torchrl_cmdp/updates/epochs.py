@@ -15,6 +15,7 @@ from torchrl.objectives import LossModule
 from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
 from torchrl_cmdp.objectives.common import total_loss
 from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
+from torchrl_cmdp.optim.cpo import CPOStep
 from torchrl_cmdp.optim.natural_gradient import NaturalGradient
 from torchrl_cmdp.utils import TrainingDivergedError, as_hyperparameter, check_count
 
@@ -65,6 +66,7 @@ class LossEpochs(nn.Module):
         max_grad_norm: float = math.inf,
         target_kl: float | None = None,
         kl_check: str = "epoch",
+        cost_estimate_key: str = "cost_estimate",
         device: torch.device | str = "cpu",
     ) -> None:
         super().__init__()
@@ -84,6 +86,7 @@ class LossEpochs(nn.Module):
         if kl_check not in ("epoch", "minibatch"):
             raise ValueError(f"kl_check must be 'epoch' or 'minibatch', got {kl_check!r}.")
         self.kl_check = kl_check
+        self.cost_estimate_key = cost_estimate_key
         self.buffer = TensorDictReplayBuffer(
             storage=LazyTensorStorage(samples_per_problem, device=torch.device(device)),
             sampler=SamplerWithoutReplacement(drop_last=True),
@@ -114,8 +117,8 @@ class LossEpochs(nn.Module):
         sums: dict[str, float] = {}
         diagnostics: dict[str, torch.Tensor] = {}
         trust_region = isinstance(self.actor_optimizer, NaturalGradient)
-        if trust_region:  # one natural-gradient step on the whole batch; the epochs train the critics only
-            diagnostics = self._trust_region_step(flat)
+        if trust_region:  # one natural-gradient (or CPO) step on the whole batch; the epochs train the critics only
+            diagnostics = self._trust_region_step(flat, estimates, horizon=data.shape[-1])
         count, epochs_run, actor_stopped = 0, 0, False
         for _ in range(self.epochs):
             epoch_kl, epoch_batches = 0.0, 0
@@ -150,25 +153,44 @@ class LossEpochs(nn.Module):
     def _beyond_target(self, kl: float) -> bool:
         return self.target_kl is not None and kl > self.target_kl
 
-    def _trust_region_step(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
+    def _trust_region_step(
+        self, batch: TensorDictBase, estimates: TensorDictBase, horizon: int
+    ) -> dict[str, torch.Tensor]:
         """The natural-gradient step on the whole batch ``[*P, M]`` (GDA, docs/algorithms.md §GDA): the loss's
-        per-problem ``surrogate`` and its mean KL from the policy before the step."""
-        loss, k = self.primal_loss, self.actor_optimizer.fisher_subsample
+        per-problem ``surrogate`` and its mean KL from the policy before the step. A :class:`CPOStep` also gets the
+        linearised episode costs ``horizon · mean_i r_i (−σ_k) Ā_{c,k,i}`` (centred cost advantages; ``horizon``
+        the steps per env of the batch) and the violations ``Ĉ − d`` of the estimates (docs/algorithms.md §CPO)."""
+        loss, optimizer, k = self.primal_loss, self.actor_optimizer, self.actor_optimizer.fisher_subsample
         fisher_batch = batch[..., ::k] if k > 1 else batch  # every k-th sample of each problem for Fv
         with torch.no_grad():
             reference, fisher_reference = loss.distribution(batch), loss.distribution(fisher_batch)
-        result = self.actor_optimizer.step(
+        closures = (
             lambda: -loss(batch)["surrogate"],
             lambda: loss.kl(batch, reference),
-            lambda: loss.kl(fisher_batch, fisher_reference),
         )
+        fisher = lambda: loss.kl(fisher_batch, fisher_reference)  # noqa: E731
+        if isinstance(optimizer, CPOStep):
+            constraints = self.lagrangian.constraints
+            n = self.problem_dims
+            cost_adv = batch.get(self.lagrangian.tensor_keys.cost_advantage)
+            cost_adv = cost_adv - cost_adv.mean(tuple(range(n, cost_adv.ndim - 1)), keepdim=True)
+            cost_like = cost_adv * -constraints.signs(cost_adv)  # a utility's advantage counts against it
+            violation = constraints.violation(estimates.get(self.cost_estimate_key).to(cost_adv))
+            result = optimizer.step(
+                *closures, lambda: horizon * loss.ratio_weighted_mean(batch, cost_like), violation, fisher
+            )
+        else:
+            result = optimizer.step(*closures, fisher)
         if not all(torch.isfinite(p).all() for p in self.actor.parameters()):
             raise TrainingDivergedError("non-finite actor parameters after the natural-gradient step.", TensorDict())
-        return {
+        out = {
             "kl_approx": result["kl"].double(),
             "step_fraction": result["step_fraction"].double(),
             "step_accepted": result["accepted"].long(),
         }
+        if "recovery" in result:
+            out["recovery_step"] = result["recovery"].long()
+        return out
 
     def _optimise(self, optimizer: torch.optim.Optimizer, loss: torch.Tensor, problems: torch.Size) -> None:
         """A step on ``loss × n_problems``: every problem's parameters get the gradient of its own mean loss."""

@@ -1,0 +1,26 @@
+# CPO (Achiam et al. 2017): the natural-gradient trust region with the linearised episode-cost constraints and its
+# recovery step (docs/algorithms.md §CPO); no multiplier in the mix.
+primal:
+  loss: policy_gradient     # the reward surrogate -mean(r * A_r), r = pi / pi_t
+actor_optimizer:
+  name: cpo
+  max_kl: 0.01              # delta: the trust region's radius in mean KL
+  damping: 0.1
+  cg_iters: 15
+  backtrack_steps: 15
+  backtrack_coeff: 0.8
+  fisher_subsample: 1       # Fisher-vector products on every k-th sample (OpenAI baselines' TRPO: 5)
+epochs: 10                  # critic epochs
+minibatch_size: 200
+max_grad_norm: 0.5          # the critics' clipping (the natural-gradient step is bounded by its trust region)
+target_kl: null
+kl_check: epoch                    # epoch: the target_kl test after each epoch | minibatch: before each step
+dual:
+  rule: none                # lambda stays 0: the constraints are in the step
+lambda_init: 0.0
+max_multiplier: 100.0
+multiplier_timing: next     # the step reads this batch's episode costs (the estimates)
+lagrangian:
+  standardize: true         # standardise A_r, centre A_c per batch
+  rescale: false
+  switch: false             # CRPO's reward-or-cost switch (docs/algorithms.md §CRPO)
