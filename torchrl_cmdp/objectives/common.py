@@ -1,11 +1,93 @@
-"""Helpers shared by the losses."""
+"""What the losses share: TorchRL's loss-sum convention and the base of the losses on a policy's samples."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDictBase, TensorDictParams
+from tensordict.nn import ProbabilisticTensorDictSequential
+from tensordict.utils import NestedKey
+from torchrl.objectives import LossModule
+from torchrl.objectives.utils import _reduce
 
 
 def total_loss(losses: TensorDictBase) -> torch.Tensor:
     """The sum of a loss TensorDict's ``loss_*`` entries (TorchRL's convention for what to back-propagate)."""
     return sum(value for key, value in losses.items() if isinstance(key, str) and key.startswith("loss_"))
+
+
+class SampledPolicyLoss(LossModule):
+    """Base of the losses on samples ``(s_i, a_i)`` of the current policy ``π_t`` (``SMDPOLoss``,
+    ``LagrangianPGLoss``): the keys (``_AcceptedKeys``: ``action``, ``action_log_prob``, ``advantage``,
+    ``sample_weight``), the actor in functional form, ``log π_θ(a_i|s_i) − log π_t(a_i|s_i)`` and TorchRL's
+    reduction of each independent problem's samples (``_reduce``: ``Σ w x / Σ w`` for ``"mean"``)."""
+
+    @dataclass
+    class _AcceptedKeys:
+        action: NestedKey = "action"
+        sample_log_prob: NestedKey = "action_log_prob"
+        advantage: NestedKey = "advantage"
+        sample_weight: NestedKey = "sample_weight"
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+    actor_network: ProbabilisticTensorDictSequential
+    actor_network_params: TensorDictParams
+    target_actor_network_params: TensorDictParams
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        keys = [getattr(self.tensor_keys, f) for f in self._AcceptedKeys.__dataclass_fields__]
+        return keys + [k for k in self.actor_network.in_keys if k not in keys]
+
+    @property
+    def out_keys(self) -> list[NestedKey]:
+        return ["loss_objective", "surrogate", "kl_approx"]
+
+    def _get(self, tensordict: TensorDictBase, name: str) -> torch.Tensor:
+        key = getattr(self.tensor_keys, name)
+        value = tensordict.get(key, None)
+        if value is None:
+            raise KeyError(f"{type(self).__name__} needs the key {key!r} ({name}) in its input tensordict.")
+        return value
+
+    def distribution(self, tensordict: TensorDictBase) -> torch.distributions.Distribution:
+        """``π_θ(·|s)`` at the samples' states, with the loss's (the actor's) parameters."""
+        with self.actor_network_params.to_module(self.actor_network):
+            return self.actor_network.get_dist(tensordict)
+
+    def log_ratio(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """``ℓ_i = log π_θ(a_i|s_i) − log π_t(a_i|s_i)``."""
+        log_prob = self.distribution(tensordict).log_prob(self._get(tensordict, "action"))
+        return log_prob - self._get(tensordict, "sample_log_prob").reshape(log_prob.shape)
+
+    def weights(self, tensordict: TensorDictBase, like: torch.Tensor) -> torch.Tensor | None:
+        weight = tensordict.get(self.tensor_keys.sample_weight, None)
+        return None if weight is None else weight.reshape(like.shape)
+
+
+def reduce_per_problem(
+    per_sample: torch.Tensor, reduction: str, weight: torch.Tensor | None, problem_dims: int
+) -> torch.Tensor:
+    """TorchRL's ``_reduce`` over each problem's samples: ``[*P, ...] → [*P]`` (the leading ``problem_dims``)."""
+    problems = per_sample.shape[:problem_dims]
+    flat = per_sample.reshape(-1, per_sample.shape[problem_dims:].numel())  # [problems, samples]
+    if weight is None:
+        reduced = torch.vmap(lambda x: _reduce(x, reduction))(flat)
+    else:
+        reduced = torch.vmap(lambda x, w: _reduce(x, reduction, weights=w))(flat, weight.reshape(flat.shape))
+    return reduced.reshape(problems)
+
+
+def match_advantage(advantage: torch.Tensor, log_ratio: torch.Tensor) -> torch.Tensor:
+    """``advantage`` as ``log_ratio``'s shape: a trailing singleton (TorchRL's ``[..., 1]``) is dropped; any
+    other mismatch is an error rather than a silent broadcast."""
+    if advantage.shape == log_ratio.shape:
+        return advantage
+    if advantage.shape[-1:] == (1,) and advantage.shape[:-1] == log_ratio.shape:
+        return advantage.squeeze(-1)
+    raise ValueError(
+        f"advantage of shape {tuple(advantage.shape)} does not match the log-probabilities "
+        f"{tuple(log_ratio.shape)} (expected that shape, or that shape with a trailing 1)."
+    )

@@ -2,24 +2,20 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Literal
 
 import torch
-from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import ProbabilisticTensorDictSequential
-from tensordict.utils import NestedKey
-from torchrl.objectives import LossModule
-from torchrl.objectives.utils import _reduce
 
-from torchrl_cmdp.objectives.smdpo import _match_advantage
+from torchrl_cmdp.objectives.common import SampledPolicyLoss, match_advantage, reduce_per_problem
 from torchrl_cmdp.optim.natural_gradient import mean_kl
 from torchrl_cmdp.utils import check_count
 
 Reduction = Literal["mean", "sum"]
 
 
-class LagrangianPGLoss(LossModule):
+class LagrangianPGLoss(SampledPolicyLoss):
     """``ℓ(θ) = −mean_p L_p(θ)``, ``L_p(θ) = reduce_i(w_i · r_i(θ) · A_L,i)``, ``r_i = π_θ(a_i|s_i) / π_t(a_i|s_i)``.
 
     The importance-weighted surrogate of the Lagrangian ``J_r − Σ_k λ_k J_{c,k}`` (cost form): at ``θ = θ_t`` its
@@ -37,19 +33,6 @@ class LagrangianPGLoss(LossModule):
     trust-region step line-searches) and ``kl_approx`` (the mean of ``(r − 1) − log r``, detached).
     """
 
-    @dataclass
-    class _AcceptedKeys:
-        action: NestedKey = "action"
-        sample_log_prob: NestedKey = "action_log_prob"
-        advantage: NestedKey = "advantage"
-        sample_weight: NestedKey = "sample_weight"
-
-    default_keys = _AcceptedKeys
-    tensor_keys: _AcceptedKeys
-    actor_network: ProbabilisticTensorDictSequential
-    actor_network_params: TensorDictParams
-    target_actor_network_params: TensorDictParams
-
     def __init__(
         self, actor_network: ProbabilisticTensorDictSequential, *, reduction: Reduction = "mean", problem_dims: int = 0
     ) -> None:
@@ -60,47 +43,14 @@ class LagrangianPGLoss(LossModule):
         self.reduction = reduction
         self.problem_dims = check_count(problem_dims, "problem_dims", minimum=0)
 
-    @property
-    def in_keys(self) -> list[NestedKey]:
-        keys = [getattr(self.tensor_keys, f) for f in self._AcceptedKeys.__dataclass_fields__]
-        return keys + [k for k in self.actor_network.in_keys if k not in keys]
-
-    @property
-    def out_keys(self) -> list[NestedKey]:
-        return ["loss_objective", "surrogate", "kl_approx"]
-
-    def _get(self, tensordict: TensorDictBase, name: str) -> torch.Tensor:
-        key = getattr(self.tensor_keys, name)
-        value = tensordict.get(key, None)
-        if value is None:
-            raise KeyError(f"{type(self).__name__} needs the key {key!r} ({name}) in its input tensordict.")
-        return value
-
-    def distribution(self, tensordict: TensorDictBase) -> torch.distributions.Distribution:
-        """``π_θ(·|s)`` at the samples' states, with the loss's (the actor's) parameters."""
-        with self.actor_network_params.to_module(self.actor_network):
-            return self.actor_network.get_dist(tensordict)
-
     def _per_problem(self, per_sample: torch.Tensor, weight: torch.Tensor | None) -> torch.Tensor:
-        """TorchRL's reduction of each problem's samples: ``[*P, ...] → [*P]``."""
-        n = self.problem_dims
-        problems = per_sample.shape[:n]
-        flat = per_sample.reshape(-1, per_sample.shape[n:].numel())  # [problems, samples]
-        w = None if weight is None else weight.reshape(flat.shape)
-        if w is None:
-            reduced = torch.vmap(lambda x: _reduce(x, self.reduction))(flat)
-        else:
-            reduced = torch.vmap(lambda x, v: _reduce(x, self.reduction, weights=v))(flat, w)
-        return reduced.reshape(problems)
+        return reduce_per_problem(per_sample, self.reduction, weight, self.problem_dims)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
-        dist = self.distribution(tensordict)
-        log_prob = dist.log_prob(self._get(tensordict, "action"))
-        log_ratio = log_prob - self._get(tensordict, "sample_log_prob").reshape(log_prob.shape)
-        advantage = _match_advantage(self._get(tensordict, "advantage"), log_ratio)
+        log_ratio = self.log_ratio(tensordict)
+        advantage = match_advantage(self._get(tensordict, "advantage"), log_ratio)
         ratio = log_ratio.exp()
-        weight = tensordict.get(self.tensor_keys.sample_weight, None)
-        surrogate = self._per_problem(ratio * advantage, weight)
+        surrogate = self._per_problem(ratio * advantage, self.weights(tensordict, ratio))
         with torch.no_grad():
             kl = ((ratio - 1.0) - log_ratio).mean()
         return TensorDict(loss_objective=-surrogate.mean(), surrogate=surrogate, kl_approx=kl, batch_size=[])
@@ -108,10 +58,8 @@ class LagrangianPGLoss(LossModule):
     def ratio_weighted_mean(self, tensordict: TensorDictBase, values: torch.Tensor) -> torch.Tensor:
         """``reduce_i(w_i r_i(θ) v_{i,k})`` per problem and column of ``values [*P, ..., K]`` → ``[*P, K]``: the
         surrogate of other signals than the Lagrangian (CPO's linearised costs)."""
-        dist = self.distribution(tensordict)
-        log_prob = dist.log_prob(self._get(tensordict, "action"))
-        ratio = (log_prob - self._get(tensordict, "sample_log_prob").reshape(log_prob.shape)).exp()
-        weight = tensordict.get(self.tensor_keys.sample_weight, None)
+        ratio = self.log_ratio(tensordict).exp()
+        weight = self.weights(tensordict, ratio)
         columns = [
             self._per_problem(ratio * values[..., k].reshape(ratio.shape), weight) for k in range(values.shape[-1])
         ]

@@ -21,11 +21,35 @@ from torchrl_cmdp.utils import as_hyperparameter
 
 
 class _CoinBetting(Optimizer):
-    """Common parts: non-finite gradients are skipped per coordinate and counted."""
+    """Common parts: the step over every parameter with a gradient (``_init_state``, ``_update``, one coin per
+    coordinate); non-finite gradients are skipped per coordinate and counted."""
 
     def __init__(self, params: Iterable, defaults: dict) -> None:
         super().__init__(params, defaults)
         self.skipped = 0
+
+    @torch.no_grad()
+    def step(self, closure: Callable[[], torch.Tensor] | None = None) -> torch.Tensor | None:
+        loss = None
+        if closure is not None:
+            with torch.enable_grad():
+                loss = closure()
+        for group in self.param_groups:
+            for p in group["params"]:
+                if p.grad is None:
+                    continue
+                state = self.state[p]
+                if not state:
+                    self._init_state(p, state, group)
+                outcome, finite = self._outcome(p)
+                self._update(p, state, group, outcome, finite)
+        return loss
+
+    def _init_state(self, p: torch.Tensor, state: dict, group: dict) -> None:
+        raise NotImplementedError
+
+    def _update(self, p: torch.Tensor, state: dict, group: dict, outcome: torch.Tensor, finite: torch.Tensor) -> None:
+        raise NotImplementedError
 
     def _outcome(self, p: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(g̃, finite)``: the coin outcome ``−grad`` (0 where not finite) and where it is finite."""
@@ -59,35 +83,24 @@ class KT(_CoinBetting):
         wealth = float(as_hyperparameter(initial_wealth, "KT initial_wealth"))
         super().__init__(params, {"initial_wealth": wealth, "faithful": bool(faithful)})
 
-    @torch.no_grad()
-    def step(self, closure: Callable[[], torch.Tensor] | None = None) -> torch.Tensor | None:
-        loss = None
-        if closure is not None:
-            with torch.enable_grad():
-                loss = closure()
-        for group in self.param_groups:
-            for p in group["params"]:
-                if p.grad is None:
-                    continue
-                state = self.state[p]
-                if not state:
-                    state["step"] = torch.zeros((), dtype=torch.long)
-                    state["sum_outcomes"] = torch.zeros_like(p)
-                    state["wealth"] = torch.full_like(p, group["initial_wealth"])
-                    state["origin"] = torch.zeros_like(p) if group["faithful"] else p.detach().clone()
-                outcome, finite = self._outcome(p)
-                bet = p - state["origin"]
-                if group["faithful"]:
-                    outcome = torch.where(bet <= 0, outcome.clamp_min(0.0), outcome)
-                state["step"] = state["step"] + 1  # not in place: a loaded state may share its tensors
-                t = state["step"].to(p.dtype)
-                sum_outcomes = state["sum_outcomes"] + outcome
-                wealth = state["wealth"] + outcome * bet
-                new_bet = sum_outcomes * wealth / (t if group["faithful"] else t + 1)
-                state["sum_outcomes"] = torch.where(finite, sum_outcomes, state["sum_outcomes"])
-                state["wealth"] = torch.where(finite, wealth, state["wealth"])
-                p.copy_(torch.where(finite, state["origin"] + new_bet, p))
-        return loss
+    def _init_state(self, p: torch.Tensor, state: dict, group: dict) -> None:
+        state["step"] = torch.zeros((), dtype=torch.long)
+        state["sum_outcomes"] = torch.zeros_like(p)
+        state["wealth"] = torch.full_like(p, group["initial_wealth"])
+        state["origin"] = torch.zeros_like(p) if group["faithful"] else p.detach().clone()
+
+    def _update(self, p: torch.Tensor, state: dict, group: dict, outcome: torch.Tensor, finite: torch.Tensor) -> None:
+        bet = p - state["origin"]
+        if group["faithful"]:
+            outcome = torch.where(bet <= 0, outcome.clamp_min(0.0), outcome)
+        state["step"] = state["step"] + 1  # not in place: a loaded state may share its tensors
+        t = state["step"].to(p.dtype)
+        sum_outcomes = state["sum_outcomes"] + outcome
+        wealth = state["wealth"] + outcome * bet
+        new_bet = sum_outcomes * wealth / (t if group["faithful"] else t + 1)
+        state["sum_outcomes"] = torch.where(finite, sum_outcomes, state["sum_outcomes"])
+        state["wealth"] = torch.where(finite, wealth, state["wealth"])
+        p.copy_(torch.where(finite, state["origin"] + new_bet, p))
 
 
 class COCOB(_CoinBetting):
@@ -113,34 +126,22 @@ class COCOB(_CoinBetting):
         eps = float(as_hyperparameter(eps, "COCOB eps", low_inclusive=True))
         super().__init__(params, {"alpha": alpha, "eps": eps, "faithful": bool(faithful)})
 
-    @torch.no_grad()
-    def step(self, closure: Callable[[], torch.Tensor] | None = None) -> torch.Tensor | None:
-        loss = None
-        if closure is not None:
-            with torch.enable_grad():
-                loss = closure()
-        for group in self.param_groups:
-            for p in group["params"]:
-                if p.grad is None:
-                    continue
-                state = self.state[p]
-                if not state:
-                    state["origin"] = p.detach().clone()
-                    state["max_grad"] = torch.full_like(p, group["eps"])
-                    state["sum_abs_grad"] = torch.zeros_like(p)
-                    state["sum_outcomes"] = torch.zeros_like(p)
-                    state["reward"] = torch.zeros_like(p)
-                outcome, finite = self._outcome(p)
-                origin = state["origin"]
-                played = origin if group["faithful"] else p
-                L = torch.maximum(state["max_grad"], outcome.abs())
-                G = state["sum_abs_grad"] + outcome.abs()
-                theta = state["sum_outcomes"] + outcome
-                R = (state["reward"] + outcome * (played - origin)).clamp_min(0.0)
-                denominator = L * torch.maximum(G + L, group["alpha"] * L)
-                tiny = torch.finfo(p.dtype).tiny
-                step = torch.where(L > 0, theta * (L + R) / denominator.clamp_min(tiny), torch.zeros_like(p))
-                for name, value in (("max_grad", L), ("sum_abs_grad", G), ("sum_outcomes", theta), ("reward", R)):
-                    state[name] = torch.where(finite, value, state[name])
-                p.copy_(torch.where(finite, origin + step, p))
-        return loss
+    def _init_state(self, p: torch.Tensor, state: dict, group: dict) -> None:
+        state["origin"] = p.detach().clone()
+        state["max_grad"] = torch.full_like(p, group["eps"])
+        for name in ("sum_abs_grad", "sum_outcomes", "reward"):
+            state[name] = torch.zeros_like(p)
+
+    def _update(self, p: torch.Tensor, state: dict, group: dict, outcome: torch.Tensor, finite: torch.Tensor) -> None:
+        origin = state["origin"]
+        played = origin if group["faithful"] else p
+        L = torch.maximum(state["max_grad"], outcome.abs())
+        G = state["sum_abs_grad"] + outcome.abs()
+        theta = state["sum_outcomes"] + outcome
+        R = (state["reward"] + outcome * (played - origin)).clamp_min(0.0)
+        denominator = L * torch.maximum(G + L, group["alpha"] * L)
+        tiny = torch.finfo(p.dtype).tiny
+        step = torch.where(L > 0, theta * (L + R) / denominator.clamp_min(tiny), torch.zeros_like(p))
+        for name, value in (("max_grad", L), ("sum_abs_grad", G), ("sum_outcomes", theta), ("reward", R)):
+            state[name] = torch.where(finite, value, state[name])
+        p.copy_(torch.where(finite, origin + step, p))
