@@ -29,6 +29,7 @@ from torchrl_cmdp.envs.safe import constraints_of, make_safe_env
 from torchrl_cmdp.estimators.advantages import ConstrainedGAE
 from torchrl_cmdp.estimators.on_policy import GAEEpisodeEstimator
 from torchrl_cmdp.io.checkpoint import Checkpoints, MetricsCSV
+from torchrl_cmdp.io.loggers import MetricsLogger
 from torchrl_cmdp.launchers import exit_if_launcher_unavailable
 from torchrl_cmdp.modules.networks import make_actor, make_critic
 from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
@@ -110,13 +111,14 @@ def main(cfg: DictConfig, run_dir: Path) -> None:
     metrics = MetricsCSV(
         run_dir / "metrics.csv", {}, [{"algorithm": algo.name, "env": env_cfg.name, "seed": s} for s in seeds]
     )
+    logger = MetricsLogger(cfg.logger, run_dir, f"{env_cfg.name}_{algo.name}", id_columns=("seed",))
     checkpoints = Checkpoints(run_dir / "checkpoint.pt", check_count(cfg.checkpoint_every, "checkpoint_every", 0))
     if not cfg.resume:
         checkpoints.path.unlink(missing_ok=True)
     start = checkpoints.resume(trainer, metrics)
     try:
         for iteration in tqdm(range(start, iterations), desc=f"{env_cfg.name} {algo.name}", disable=not cfg.progress):
-            metrics.append(iteration, trainer.step(iteration))
+            logger.log(metrics.append(iteration, trainer.step(iteration)))
             checkpoints.after(iteration + 1, trainer, metrics)
     except TrainingDivergedError as error:
         message = f"{error} The {len(metrics.rows)} rows so far are in {metrics.path}."

@@ -13,6 +13,7 @@ threads: 1                  # torch intra-op threads: small per-call tensors; ov
 checkpoint_every: 0         # k > 0: write checkpoint.pt every k iterations
 resume: false               # true: continue from checkpoint.pt in the run directory (set hydra.run.dir)
 progress: true
+logger: csv                 # csv (metrics.csv only) | tensorboard | wandb | mlflow: TorchRL's loggers beside it
 figure: true
 network:
   num_cells: [64, 64]
