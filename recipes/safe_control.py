@@ -122,7 +122,7 @@ def main(cfg: DictConfig, run_dir: Path) -> None:
             checkpoints.after(iteration + 1, trainer, metrics)
     except TrainingDivergedError as error:
         message = f"{error} The {len(metrics.rows)} rows so far are in {metrics.path}."
-        raise TrainingDivergedError(message, error.log) from error
+        raise TrainingDivergedError(message) from error
     finally:
         trainer.shutdown()
     if cfg.figure:

@@ -146,7 +146,8 @@ def test_6_a_truncated_metrics_file_is_not_complete_and_is_redone(tmp_path):
 
 # ------------------------------------------------------------------------------ 7: resume after SIGKILL
 def _kill_midway(script: str, overrides: tuple[str, ...], out, cwd) -> None:
-    """Start the recipe, SIGKILL it at a random moment after its first checkpoint, before it finishes."""
+    """Start the recipe, SIGKILL it at a moment after its first checkpoint (drawn from a generator seeded by the
+    command), before it finishes."""
     cmd = [sys.executable, str(ROOT / "recipes" / f"{script}.py"), *overrides, f"hydra.run.dir={out}"]
     proc = subprocess.Popen(cmd, cwd=cwd, env={**os.environ, "OMP_NUM_THREADS": "1"}, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 300
@@ -154,7 +155,7 @@ def _kill_midway(script: str, overrides: tuple[str, ...], out, cwd) -> None:
         assert proc.poll() is None, "the run ended before its first checkpoint"
         assert time.monotonic() < deadline
         time.sleep(0.02)
-    time.sleep(random.Random().uniform(0.0, 0.3))
+    time.sleep(random.Random(" ".join((script, *overrides))).uniform(0.0, 0.3))  # seeded: the same moment each run
     proc.send_signal(signal.SIGKILL)
     assert proc.wait() == -signal.SIGKILL, "the run finished before it could be killed"
 
@@ -255,14 +256,17 @@ def test_10_result_files_get_the_ordinary_mode(tmp_path):
 
 
 def test_10_a_sweep_worker_exits_when_the_sweep_process_dies(tmp_path):
-    child = "import time; from torchrl_cmdp.launchers import exit_with_sweep; exit_with_sweep(0.1); time.sleep(60)"
+    child = (
+        "import time; from torchrl_cmdp.launchers import exit_with_sweep; exit_with_sweep(0.1); "
+        "print('watching', flush=True); time.sleep(60)"
+    )
     parent = (
         "import os, subprocess, sys, time; os.environ['TORCHRL_CMDP_SWEEP_PID'] = str(os.getpid()); "
         f"p = subprocess.Popen([sys.executable, '-c', {child!r}]); print(p.pid, flush=True); time.sleep(60)"
     )
     proc = subprocess.Popen([sys.executable, "-c", parent], stdout=subprocess.PIPE, text=True)
     worker = int(proc.stdout.readline())
-    time.sleep(3.0)  # the worker imports and starts watching
+    assert proc.stdout.readline().strip() == "watching"  # the worker says so once it watches (shared stdout)
     assert _alive(worker)
     proc.kill()
     proc.wait()

@@ -3,6 +3,7 @@ import torch
 
 from torchrl_cmdp.constraints import Constraint, ConstraintSet
 from torchrl_cmdp.envs import gridworld_model
+from torchrl_cmdp.exact.lp import dual_bound
 from torchrl_cmdp.modules import COCOB, LagrangeMultiplier, ProjectedGradientDescent
 
 UTILITY = ConstraintSet([Constraint(1.5, "utility")])
@@ -30,7 +31,7 @@ def test_projection_bounds_hold_batched_with_per_entry_step_sizes():
 
 def test_max_value_defaults_to_twice_the_dual_bound():
     model = gridworld_model(0.9)
-    lam = LagrangeMultiplier.from_model(model, ProjectedGradientDescent(0.01))
+    lam = LagrangeMultiplier(model.constraints, ProjectedGradientDescent(0.01), 2.0 * dual_bound(model))
     assert lam.max_value.item() == pytest.approx(2 * 9.4583, abs=1e-3)
 
 

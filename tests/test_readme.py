@@ -19,14 +19,16 @@ def test_readme_python_example_runs(capsys):
     code = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)[0]
     exec(compile(code, str(README), "exec"), {})
     gaps = capsys.readouterr().out
-    assert "tensor([" in gaps
+    # sMDPO from the uniform policy (every seed the same start): a gap of −0.0085 per seed after 1500 iterations
+    # (a little above the optimum, as the constraint is still a little violated: docs/algorithms.md §sMDPO)
+    assert gaps.strip() == "tensor([-0.0085, -0.0085, -0.0085, -0.0085, -0.0085], dtype=torch.float64)"
 
 
 def test_readme_neural_snippet_runs(capsys):
     blocks = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
     snippet = next(b for b in blocks if "ClipPPOLoss" in b)
     exec(compile(snippet, str(README), "exec"), {})
-    assert "λ = tensor([" in capsys.readouterr().out
+    assert capsys.readouterr().out.strip().splitlines()[-1] == "λ = tensor([0.0000, 0.3813])"  # seeded torch and env
 
 
 def test_readme_bring_your_own_env_example_prints_its_numbers(capsys):

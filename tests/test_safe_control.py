@@ -86,7 +86,7 @@ def test_a_killed_run_resumes_to_the_same_metrics(tmp_path):
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    kill_after = random.Random().choice([5, 6])  # iterations 4, 5 (0-based) run after the checkpoint at 4
+    kill_after = random.Random("safe_control resume").choice([5, 6])  # seeded; iterations 4, 5 follow the checkpoint
     deadline = time.time() + 300
     while time.time() < deadline:
         if (killed / "metrics.csv").is_file() and len(_rows(killed / "metrics.csv")) >= 2 * kill_after:

@@ -100,9 +100,5 @@ def check_number(
 
 
 class TrainingDivergedError(FloatingPointError):
-    """A non-finite estimate, loss or parameter stopped a run; ``log`` holds every iteration recorded before it
-    (docs/conventions.md §divergence)."""
-
-    def __init__(self, message: str, log: object) -> None:
-        super().__init__(message)
-        self.log = log
+    """A non-finite estimate, loss or parameter stopped a run (docs/conventions.md §divergence); what was recorded
+    before it is on disk (the message names the file)."""

@@ -11,7 +11,6 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from tensordict import TensorDict
 
 from torchrl_cmdp.io.store import RunDirectoryConflict, RunStore
 from torchrl_cmdp.io.tables import Table
@@ -135,9 +134,7 @@ def finish_run(
     if cfg["figure"]:
         figure(store.directory / "figure.png")
     if len(diverged) == entries:
-        raise TrainingDivergedError(
-            f"every run diverged; the iterations before it are in {store.metrics_path}.", TensorDict()
-        )
+        raise TrainingDivergedError(f"every run diverged; the iterations before it are in {store.metrics_path}.")
 
 
 def write_partial(store: RunStore, table: Table | None) -> None:

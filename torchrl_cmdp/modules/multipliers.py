@@ -17,7 +17,6 @@ import torch
 from torch import nn
 
 from torchrl_cmdp.constraints import ConstraintSet
-from torchrl_cmdp.envs.tabular import TabularCMDP
 from torchrl_cmdp.objectives.dual import LagrangeDualLoss, dual_loss_gradient_step
 from torchrl_cmdp.utils import as_hyperparameter, check_count, expand_right
 
@@ -238,7 +237,8 @@ class LagrangeMultiplier(nn.Module):
     Args:
         constraints: the declared constraints (``K = len(constraints)``).
         rule: the update rule (:class:`ProjectedGradientDescent` or :class:`COCOB`).
-        max_value: ``λ_max`` (float or ``[K]``, ``math.inf`` allowed); the paper uses ``2U`` (:meth:`from_model`).
+        max_value: ``λ_max`` (float or ``[K]``, ``math.inf`` allowed); the paper uses ``2U``
+            (``2 * exact.lp.dual_bound(model)``).
         batch_shape: the batch of independent problems ``B``.
         init: ``λ₀ ≥ 0`` (the reference code: 1); clipped to ``λ_max`` with a warning where it exceeds it.
 
@@ -273,20 +273,6 @@ class LagrangeMultiplier(nn.Module):
         self.register_buffer("value", init_t)
         self.rule = rule
         rule.reset_state(init_t, constraints)
-
-    @classmethod
-    def from_model(
-        cls,
-        model: TabularCMDP,
-        rule: MultiplierUpdateRule,
-        batch_shape: tuple[int, ...] = (),
-        init: float = 1.0,
-    ) -> LagrangeMultiplier:
-        """``λ_max = 2U`` with ``U`` the dual bound of the model (docs/reference.md §2: every algorithm projects on
-        [0, 2U])."""
-        from torchrl_cmdp.exact.lp import dual_bound
-
-        return cls(model.constraints, rule, 2.0 * dual_bound(model), batch_shape=batch_shape, init=init)
 
     @torch.no_grad()
     def project(self, multipliers: torch.Tensor) -> torch.Tensor:

@@ -154,7 +154,7 @@ class OnPolicyPrimalDualTrainer(nn.Module):
         try:  # the multiplier module now holds the λ of the primal step (λ_t if "current")
             diagnostics = self.primal_update(data, estimates, self.multiplier.value, ~self.alive)
         except TrainingDivergedError as error:
-            raise TrainingDivergedError(f"at iteration {iteration}: {error}", error.log) from error
+            raise TrainingDivergedError(f"at iteration {iteration}: {error}") from error
         if self.multiplier_timing == "current":
             self.multiplier.step(cost_hat)
         self.collector.update_policy_weights_()

@@ -138,11 +138,11 @@ class LossEpochs(nn.Module):
                 epoch_kl += float(actor_out.get("kl_approx", torch.zeros(())).detach().mean())
                 epoch_batches += 1
                 if not all(math.isfinite(v) for v in sums.values()):
-                    raise TrainingDivergedError(f"a non-finite loss: {sums}.", TensorDict())
+                    raise TrainingDivergedError(f"a non-finite loss: {sums}.")
             epochs_run += 1
             bad = [name for name, p in self.actor.named_parameters() if not torch.isfinite(p).all()]
             if bad:
-                raise TrainingDivergedError(f"non-finite actor parameters {bad[:3]}.", TensorDict())
+                raise TrainingDivergedError(f"non-finite actor parameters {bad[:3]}.")
             if self.kl_check == "epoch" and self._beyond_target(epoch_kl / max(epoch_batches, 1)):
                 break
         out = {key: torch.full(problems, value / max(count, 1), dtype=torch.float64) for key, value in sums.items()}
@@ -182,7 +182,7 @@ class LossEpochs(nn.Module):
         else:
             result = optimizer.step(*closures, fisher)
         if not all(torch.isfinite(p).all() for p in self.actor.parameters()):
-            raise TrainingDivergedError("non-finite actor parameters after the natural-gradient step.", TensorDict())
+            raise TrainingDivergedError("non-finite actor parameters after the natural-gradient step.")
         out = {
             "kl_approx": result["kl"].double(),
             "step_fraction": result["step_fraction"].double(),
