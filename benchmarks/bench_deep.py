@@ -21,7 +21,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
-PRESETS = ("smdpo", "smdpo_cocob", "ppo_lag", "ppo_pid", "gda", "cbp", "crpo")
+PRESETS = ("smdpo", "smdpo_cocob", "ppo_lag", "ppo_pid", "gda", "cbp", "crpo", "cpo")
 BUDGETS = (7.6, 6.6)
 
 
