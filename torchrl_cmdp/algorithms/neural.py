@@ -1,10 +1,11 @@
-"""Neural-network policies: an algorithm is a primal loss × a dual rule, run by epochs of minibatches
-(docs/neural.md §presets).
+"""Neural-network policies: an algorithm is a primal loss × an actor optimiser × a dual rule (docs/neural.md
+§presets, docs/algorithms.md).
 
-The registry's neural entries — ``smdpo`` (its neural form), ``smdpo_cocob``, ``ppo_lag``, ``ppo_pid`` — share
-one builder, :func:`neural`; what tells them apart is their table of defaults
-(``torchrl_cmdp/conf/hyperparameters/neural_<name>.yaml``): which loss, which rule, and their hyperparameters.
-Any loss combines with any rule (``primal.loss``, ``dual.rule``).
+The registry's neural entries — the neural forms of ``smdpo``, ``gda`` and ``cbp``, and ``smdpo_cocob``,
+``ppo_lag``, ``ppo_pid``, ``crpo``, ``cpo`` — share one builder, :func:`neural`; what tells them apart is their
+table of defaults (``torchrl_cmdp/conf/hyperparameters/neural_<name>.yaml``): which loss, which optimiser, which
+rule, and their hyperparameters. Any loss combines with any optimiser and any rule (``primal.loss``,
+``actor_optimizer.name``, ``dual.rule``).
 """
 
 from __future__ import annotations
