@@ -112,12 +112,17 @@ def make_gym_cmdp(
     base = GymWrapper(vector, device="cpu")  # gymnasium steps on the CPU; the collector moves data to the policy
     if info_keys:
         base.set_info_dict_reader(InfoReader(info_keys, base.batch_size))
-    transformed = TransformedEnv(base, ConstraintTransform(list(signals)))
-    if transformed.observation_spec["observation"].dtype == torch.float64:  # MuJoCo's; Pendulum's is float32
-        transformed.append_transform(DoubleToFloat(in_keys=["observation"]))
+    return finish_observations(TransformedEnv(base, ConstraintTransform(list(signals))), normalize_observations)
+
+
+def finish_observations(env: TransformedEnv, normalize_observations: bool) -> TransformedEnv:
+    """float64 observations cast to float32 (MuJoCo's and CartPoleCMDP's; Pendulum's are float32 already), then
+    optionally :class:`RunningObservationNorm` (docs/neural.md §envs)."""
+    if env.observation_spec["observation"].dtype == torch.float64:
+        env.append_transform(DoubleToFloat(in_keys=["observation"]))
     if normalize_observations:
-        transformed.append_transform(RunningObservationNorm(transformed.observation_spec["observation"].shape[-1]))
-    return transformed
+        env.append_transform(RunningObservationNorm(env.observation_spec["observation"].shape[-1]))
+    return env
 
 
 def _time_limited(factory: Callable[[], Any], max_episode_steps: int) -> Any:

@@ -12,13 +12,12 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import torch
-from torchrl.envs import DoubleToFloat, TransformedEnv
+from torchrl.envs import TransformedEnv
 
 from torchrl_cmdp.constraints import ConstraintSet
 from torchrl_cmdp.envs.cartpole import CartPoleCMDP
-from torchrl_cmdp.envs.gym import INFO_PREFIX, check_budgets, make_gym_cmdp, velocity_signals
+from torchrl_cmdp.envs.gym import INFO_PREFIX, check_budgets, finish_observations, make_gym_cmdp, velocity_signals
 from torchrl_cmdp.transforms.constraints import ConstraintTransform, InfoCost, cartpole_constraints
-from torchrl_cmdp.transforms.normalization import RunningObservationNorm
 from torchrl_cmdp.utils import check_count
 
 
@@ -47,7 +46,7 @@ def make_cartpole(
     batch = (n,) if problems is None else (check_count(problems, "problems"), n)
     base = CartPoleCMDP(batch_size=batch, max_episode_steps=max_episode_steps, device=device)
     env = TransformedEnv(base, cartpole_constraints(form="cost", thresholds=check_budgets(budgets, 2)))
-    return _finish(env, normalize_observations)
+    return finish_observations(env, normalize_observations)
 
 
 #: The velocity tasks by name: their gymnasium ids (thresholds in :data:`~torchrl_cmdp.envs.gym.VELOCITY_THRESHOLDS`).
@@ -85,10 +84,6 @@ def make_gym(
             f"env {id} runs one seed per job (gymnasium envs), got {problems} seeds: use a multirun, e.g. "
             "-m seeds=[1],[2],[3]."
         )
-    try:
-        import gymnasium  # noqa: F401
-    except ImportError as error:
-        raise ValueError(f"env=gym needs gymnasium: pip install 'gymnasium==1.4.0' ({error}).") from None
     if cost == "velocity":
         signals, info_keys = velocity_signals(id, budgets, v_max, effort_threshold)
     elif cost.startswith("info:") and cost[len("info:") :]:
@@ -116,13 +111,6 @@ def make_velocity_task(*, task: str, **kwargs: Any) -> TransformedEnv:
     except ImportError as error:
         raise ValueError(f"the velocity tasks need MuJoCo: pip install 'gymnasium[mujoco]==1.4.0' ({error}).") from None
     return make_gym(id=VELOCITY_TASKS[task], cost="velocity", **kwargs)
-
-
-def _finish(env: TransformedEnv, normalize_observations: bool) -> TransformedEnv:
-    env.append_transform(DoubleToFloat(in_keys=["observation"]))
-    if normalize_observations:
-        env.append_transform(RunningObservationNorm(env.observation_spec["observation"].shape[-1]))
-    return env
 
 
 #: name → maker; the recipe's ``env`` config group has one file per name.

@@ -42,7 +42,11 @@ def kt_step(
     sum_grad = sum_grad + g_tilde
     wealth = wealth + g_tilde * bet
     bet = sum_grad * wealth / step
+    return sum_grad, wealth, bet, kt_policy(initial_probs, bet)
+
+
+def kt_policy(initial_probs: torch.Tensor, bet: torch.Tensor) -> torch.Tensor:
+    """The policy of KT bets with actions as experts: ``π = π₁ max(0, w) / ‖·‖₁`` (``π₁`` where the norm is 0)."""
     p_hat = initial_probs * bet.clamp_min(0.0)
     norm = p_hat.sum(-1, keepdim=True)
-    new_probs = torch.where(norm > 0, p_hat / norm.clamp_min(torch.finfo(p_hat.dtype).tiny), initial_probs)
-    return sum_grad, wealth, bet, new_probs
+    return torch.where(norm > 0, p_hat / norm.clamp_min(torch.finfo(p_hat.dtype).tiny), initial_probs)

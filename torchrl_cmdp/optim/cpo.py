@@ -22,6 +22,7 @@ import torch
 from scipy.optimize import minimize
 
 from torchrl_cmdp.optim.natural_gradient import NaturalGradient
+from torchrl_cmdp.utils import expand_right
 
 _TIGHT = {"ftol": 1e-15, "gtol": 1e-12, "maxiter": 1000}
 
@@ -100,13 +101,13 @@ class CPOStep(NaturalGradient):
         nu_t = torch.as_tensor(np.stack(nu), dtype=q.dtype).reshape(*shape, K)
         rec_t = torch.tensor(recovery).reshape(shape)
         # feasible: x = (H⁻¹g − Σ_k ν_k H⁻¹b_k)/λ; recovery: −Σ_k ν_k H⁻¹b_k scaled to ½xᵀHx = δ
-        away = [sum(self._scale(nu_t[..., k], [Hb[k][j]])[0] for k in range(K)) for j in range(len(params))]
+        away = [sum(parts) for parts in zip(*(self._scale(nu_t[..., k], Hb[k]) for k in range(K)), strict=True)]
         inverse_lam = torch.where(lam_t > 0, 1.0 / lam_t.clamp_min(1e-30), torch.zeros_like(lam_t))
         feasible = self._scale(inverse_lam, [hg - a for hg, a in zip(Hg, away, strict=True)])
         away_norm = self._dot(away, self._fvp(kl_grads, away))
         rec_scale = torch.where(away_norm > 0, (2 * delta / away_norm.clamp_min(1e-30)).sqrt(), 0.0)
         recover = self._scale(-rec_scale, away)
-        full = [torch.where(_expand(rec_t, f), rx, f) for f, rx in zip(feasible, recover, strict=True)]
+        full = [torch.where(expand_right(rec_t, f.ndim), rx, f) for f, rx in zip(feasible, recover, strict=True)]
         loss_old, costs_old = loss.detach(), costs.detach()
         allowed = (-c).clamp_min(0.0)
         violated = (c > 0).any(-1)
@@ -117,10 +118,6 @@ class CPOStep(NaturalGradient):
             within = ((new_costs - costs_old) <= allowed).all(-1)
             return finite & within & ((new_loss < loss_old) | violated)  # a violating policy may trade reward
 
-        result = self.line_search(full, kl_fn, acceptable, "CPO")
+        result = self.line_search(full, kl_fn, acceptable, shape, "CPO")
         result["recovery"] = rec_t
         return result
-
-
-def _expand(mask: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
-    return mask.reshape(*mask.shape, *([1] * (like.ndim - mask.ndim)))

@@ -130,15 +130,20 @@ class NaturalGradient(Optimizer):
 
     @torch.no_grad()
     def line_search(
-        self, full_step: list[torch.Tensor], kl_fn: Closure, acceptable: Callable[[], torch.Tensor], what: str
+        self,
+        full_step: list[torch.Tensor],
+        kl_fn: Closure,
+        acceptable: Callable[[], torch.Tensor],
+        shape: torch.Size,
+        what: str,
     ) -> dict[str, torch.Tensor]:
         """Trials ``θ_old + β^j · full_step``, ``j = 0 … backtrack_steps − 1``, per problem: the first where
         ``acceptable()`` holds (a ``[*P]`` mask at the trial parameters) and ``KL̄ ≤ δ`` is kept; a problem with none
-        keeps ``θ_old`` (logged, counted in :attr:`rejected`). Returns ``accepted``, ``step_fraction``, ``kl``."""
+        keeps ``θ_old`` (logged, counted in :attr:`rejected`). ``shape``: the problems' (``[*P]``). Returns
+        ``accepted``, ``step_fraction``, ``kl``."""
         group = self.param_groups[0]
         params = self._params
         start = [q.detach().clone() for q in params]
-        shape = kl_fn().shape
         accepted = torch.zeros(shape, dtype=torch.bool)
         fraction = torch.zeros(shape, dtype=start[0].dtype)
         trial = torch.ones(shape, dtype=start[0].dtype)
@@ -172,8 +177,8 @@ class NaturalGradient(Optimizer):
         accepts a trial where the loss decreases. ``fisher_kl_fn`` (default ``kl_fn``) is the KL whose Hessian gives
         the Fisher-vector products.
 
-        Returns per problem: ``accepted`` (bool), ``step_fraction`` (``β^j``, 0 if rejected), ``kl`` and
-        ``loss_improvement`` after the step.
+        Returns per problem: ``accepted`` (bool), ``step_fraction`` (``β^j``, 0 if rejected) and ``kl`` after the
+        step.
         """
         x, xFx, loss_old = self.direction(loss_fn, kl_fn if fisher_kl_fn is None else fisher_kl_fn)
         ok_norm = torch.isfinite(xFx) & (xFx > 0)
@@ -183,10 +188,7 @@ class NaturalGradient(Optimizer):
             new_loss = loss_fn().detach()
             return torch.isfinite(new_loss) & (new_loss < loss_old) & ok_norm
 
-        result = self.line_search(self._scale(scale, x), kl_fn, improves, "natural gradient")
-        with torch.no_grad():
-            result["loss_improvement"] = loss_old - loss_fn().detach()
-        return result
+        return self.line_search(self._scale(scale, x), kl_fn, improves, loss_old.shape, "natural gradient")
 
 
 def mean_kl(

@@ -12,6 +12,7 @@ from tensordict.utils import NestedKey
 from torch import nn
 
 from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy
+from torchrl_cmdp.modules.policy_steps import kt_policy
 from torchrl_cmdp.optim.coin_betting import KT
 from torchrl_cmdp.updates.base import PolicyUpdate
 from torchrl_cmdp.utils import as_hyperparameter, expand_right
@@ -67,10 +68,7 @@ class KTPolicyUpdate(PolicyUpdate):
             (-(outcome * self.bet).sum()).backward()  # ∂/∂w = −g̃
         self.optimizer.step()
         with torch.no_grad():
-            p_hat = self.initial_probs * self.bet.clamp_min(0.0)
-            norm = p_hat.sum(-1, keepdim=True)
-            tiny = torch.finfo(p_hat.dtype).tiny
-            self.policy.set_probs_(torch.where(norm > 0, p_hat / norm.clamp_min(tiny), self.initial_probs))
+            self.policy.set_probs_(kt_policy(self.initial_probs, self.bet))
         return tensordict
 
     def get_extra_state(self) -> dict:

@@ -34,17 +34,17 @@ class NPGPolicyUpdate(PolicyUpdate):
         super().__init__()
         self.policy = policy
         self.register_buffer("policy_lr", as_hyperparameter(policy_lr, "policy_lr (alpha_pi)"))
+        self.optimizer = torch.optim.SGD([policy.logits], lr=1.0)  # stateless: α_π is in the loss, per problem
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """One SGD step of size 1 on the linear surrogate ``−Σ α_π Q_L · θ`` (``α_π`` per problem inside the loss,
         so the step is ``θ ← θ + α_π Q_L``), then the logits renormalised (docs/algorithms.md §GDA)."""
         q = tensordict.get(self.tensor_keys.q_value).detach()
         logits = self.policy.logits
-        step = torch.optim.SGD([logits], lr=1.0)
-        step.zero_grad(set_to_none=True)
+        self.optimizer.zero_grad(set_to_none=True)
         with torch.enable_grad():
             (-(expand_right(self.policy_lr.to(q), q.ndim) * q * logits).sum()).backward()
-        step.step()
+        self.optimizer.step()
         logits.grad = None
         with torch.no_grad():
             logits.sub_(torch.logsumexp(logits, -1, keepdim=True))
