@@ -106,6 +106,9 @@ def test_bad_gym_settings_name_their_parameter():
     with pytest.raises(ValueError, match="env.cost must be 'velocity' or 'info:<key>'"):
         make_gym(problems=None, id="CartPole-v1", cost="speed", envs_per_seed=1, budgets=[1.0],
                  normalize_observations=False)  # fmt: skip
+    with pytest.raises(ValueError, match="env.id 'NoSuchEnv-v9' is not a registered gymnasium id"):
+        make_gym(problems=None, id="NoSuchEnv-v9", cost="velocity", envs_per_seed=1, budgets=[1.0],
+                 normalize_observations=False)  # fmt: skip  # the id is checked before its cost
     with pytest.raises(ValueError, match="needs env.v_max"):
         make_gym(problems=None, id="CartPole-v1", cost="velocity", envs_per_seed=1, budgets=[1.0],
                  normalize_observations=False)  # fmt: skip

@@ -96,11 +96,7 @@ def make_gym_cmdp(
         limit = {}
         if max_episode_steps is not None:
             limit = {"max_episode_steps": check_count(max_episode_steps, "max_episode_steps")}
-        if ":" not in env:  # "module:EnvId" registers EnvId when gymnasium imports module
-            try:
-                gym.spec(env)
-            except gym.error.Error as error:
-                raise ValueError(f"env.id {env!r} is not a registered gymnasium id ({error}).") from None
+        check_gym_id(env)
         factory = functools.partial(gym.make, env, **limit, **make_kwargs)
     elif callable(env):
         factory = env
@@ -123,6 +119,17 @@ def finish_observations(env: TransformedEnv, normalize_observations: bool) -> Tr
     if normalize_observations:
         env.append_transform(RunningObservationNorm(env.observation_spec["observation"].shape[-1]))
     return env
+
+
+def check_gym_id(env_id: str) -> None:
+    """A clear error for an id gymnasium does not know (``module:EnvId`` is checked when gymnasium imports it)."""
+    import gymnasium as gym
+
+    if ":" not in env_id:  # "module:EnvId" registers EnvId when gymnasium imports module
+        try:
+            gym.spec(env_id)
+        except gym.error.Error as error:
+            raise ValueError(f"env.id {env_id!r} is not a registered gymnasium id ({error}).") from None
 
 
 def _time_limited(factory: Callable[[], Any], max_episode_steps: int) -> Any:

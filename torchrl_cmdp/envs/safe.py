@@ -16,7 +16,14 @@ from torchrl.envs import TransformedEnv
 
 from torchrl_cmdp.constraints import ConstraintSet
 from torchrl_cmdp.envs.cartpole import CartPoleCMDP
-from torchrl_cmdp.envs.gym import INFO_PREFIX, check_budgets, finish_observations, make_gym_cmdp, velocity_signals
+from torchrl_cmdp.envs.gym import (
+    INFO_PREFIX,
+    check_budgets,
+    check_gym_id,
+    finish_observations,
+    make_gym_cmdp,
+    velocity_signals,
+)
 from torchrl_cmdp.transforms.constraints import ConstraintTransform, InfoCost, cartpole_constraints
 from torchrl_cmdp.utils import check_count
 
@@ -84,6 +91,7 @@ def make_gym(
             f"env {id} runs one seed per job (gymnasium envs), got {problems} seeds: use a multirun, e.g. "
             "-m seeds=[1],[2],[3]."
         )
+    check_gym_id(id)
     if cost == "velocity":
         signals, info_keys = velocity_signals(id, budgets, v_max, effort_threshold)
     elif cost.startswith("info:") and cost[len("info:") :]:
