@@ -15,6 +15,8 @@ Reads top to bottom: env → actor, critics and estimator → the algorithm's pa
 from __future__ import annotations
 
 import functools
+import json
+import logging
 from pathlib import Path
 
 import hydra
@@ -24,17 +26,22 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
 from torchrl_cmdp.algorithms import check_hyperparameters, get_algorithm
+from torchrl_cmdp.algorithms.neural import make_actor_optimizer
 from torchrl_cmdp.apps.runs import ConfigError, run_job
 from torchrl_cmdp.envs.safe import constraints_of, make_safe_env
 from torchrl_cmdp.estimators.advantages import ConstrainedGAE
 from torchrl_cmdp.estimators.on_policy import GAEEpisodeEstimator
 from torchrl_cmdp.io.checkpoint import Checkpoints, MetricsCSV
+from torchrl_cmdp.io.files import atomic_write
 from torchrl_cmdp.io.loggers import MetricsLogger
 from torchrl_cmdp.launchers import exit_if_launcher_unavailable
 from torchrl_cmdp.modules.networks import make_actor, make_critic
+from torchrl_cmdp.modules.sampling import PerProblemSampler
 from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
 from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDualTrainer
 from torchrl_cmdp.utils import TrainingDivergedError, check_count, check_seeds
+
+log = logging.getLogger(__name__)
 
 
 def main(cfg: DictConfig, run_dir: Path) -> None:
@@ -56,7 +63,7 @@ def main(cfg: DictConfig, run_dir: Path) -> None:
     worker_env = functools.partial(  # one worker's share of the envs (collector.kind=multi|ray)
         maker, problems=len(seeds), device="cpu", **{**settings, "envs_per_seed": env_cfg.envs_per_seed // workers}
     )
-    batched = env.batch_dims == 2  # torch-native: [seeds, envs]; a gymnasium vector env: [envs], one seed
+    batched = env.batch_dims == 2  # [seeds, envs] (ours); a user's maker may return [envs] for one seed
     if not batched:
         torch.manual_seed(seeds[0])  # plain networks draw their initial parameters from torch's generator
     constraints = constraints_of(env)
@@ -71,6 +78,7 @@ def main(cfg: DictConfig, run_dir: Path) -> None:
     # windowed episode cost of the dual step and GAE advantages
     problems = (len(seeds),) if batched else ()
     actor = make_actor(obs_dim, env.action_spec, distribution=cfg.network.distribution, **net).to(device)
+    policy = PerProblemSampler(actor, len(seeds) if batched else None)  # each seed's actions from its own stream
     critic = make_critic(obs_dim, 1, "state_value", stream=1, **net).to(device)
     cost_critic = make_critic(obs_dim, len(constraints), "cost_value", stream=2, **net).to(device)
     gae = ConstrainedGAE(critic, cost_critic, gamma=cfg.gae.gamma, lmbda=cfg.gae.lmbda)
@@ -79,11 +87,11 @@ def main(cfg: DictConfig, run_dir: Path) -> None:
     # the algorithm (a registry entry; its defaults are its preset): the Lagrangian advantage and epochs of its primal
     # loss, the multipliers with its dual rule
     hyperparameters = check_hyperparameters(algo.name, {k: v for k, v in algo.items() if k != "name"}, "neural")
-    critic_loss = ConstrainedCriticLoss(critic, cost_critic)
+    critic_loss = ConstrainedCriticLoss(critic, cost_critic, reduction="none")
     parts = get_algorithm(algo.name).neural(
         actor,
         critic_loss,
-        torch.optim.Adam(critic_loss.parameters(), lr=cfg.critic.lr),
+        make_actor_optimizer("adam", critic_loss.parameters(), {"lr": cfg.critic.lr}, len(problems)),
         constraints,
         problems,
         env_cfg.envs_per_seed * env_cfg.steps_per_env,
@@ -93,7 +101,7 @@ def main(cfg: DictConfig, run_dir: Path) -> None:
 
     trainer = OnPolicyPrimalDualTrainer(
         env,
-        actor,
+        policy,
         estimator,
         parts.multiplier,
         parts.primal_update,
@@ -118,13 +126,23 @@ def main(cfg: DictConfig, run_dir: Path) -> None:
     start = checkpoints.resume(trainer, metrics)
     try:
         for iteration in tqdm(range(start, iterations), desc=f"{env_cfg.name} {algo.name}", disable=not cfg.progress):
-            logger.log(metrics.append(iteration, trainer.step(iteration)))
+            row = trainer.step(iteration)
+            logger.log(metrics.append(iteration, row, keep=trainer.alive))  # a diverged seed's rows end
             checkpoints.after(iteration + 1, trainer, metrics)
+            if not trainer.alive.any():
+                raise TrainingDivergedError(f"every seed diverged (a non-finite loss or parameter) by iteration {iteration}.")
     except TrainingDivergedError as error:
         message = f"{error} The {len(metrics.rows)} rows so far are in {metrics.path}."
         raise TrainingDivergedError(message) from error
     finally:
         trainer.shutdown()
+    diverged = [
+        {"seed": seeds[p], "iteration": int(trainer.diverged_at.reshape(-1)[p])}
+        for p in (~trainer.alive).reshape(-1).nonzero().flatten().tolist()
+    ]
+    for entry in diverged:
+        log.warning("seed %s diverged at iteration %s: its rows end before it", entry["seed"], entry["iteration"])
+    atomic_write(run_dir / "complete.json", lambda f: json.dump({"iterations": iterations, "diverged": diverged}, f))
     if cfg.figure:
         from torchrl_cmdp.analysis.figures import learning_curves
 

@@ -132,9 +132,11 @@ def test_a_diverging_run_stops_with_its_iterations_written(tmp_path):
         "algorithm.lagrangian.standardize=false",
     )
     proc = run_recipe("safe_control", *SMALL, "iterations=5", *overflow, f"hydra.run.dir={out}", cwd=tmp_path)
-    assert proc.returncode != 0 and "non-finite" in proc.stderr and "Traceback" not in proc.stderr
+    assert proc.returncode != 0 and "every seed diverged" in proc.stderr and "Traceback" not in proc.stderr
     rows = _rows(out / "metrics.csv")
-    assert len(rows) >= 2 and len(rows) % 2 == 0  # whole iterations, both seeds
+    for seed in ("1", "2"):  # each seed's rows run from iteration 0 to the one before it diverged
+        iterations = [int(r["iteration"]) for r in rows if r["seed"] == seed]
+        assert iterations == list(range(len(iterations))) and 1 <= len(iterations) < 5
 
 
 def test_actor_for_another_action_space_is_rejected():
@@ -204,9 +206,9 @@ def collected_log_probs_match_the_local_actor(kind, ray_address=None):
     critic, cost_critic = make_critic(4, 1, "state_value", seeds=seeds), make_critic(4, 2, "cost_value", seeds=seeds)
     constraints = env.transform[0].constraints
     multiplier = LagrangeMultiplier(constraints, ProjectedGradientDescent(0.05), 100.0, batch_shape=(2,), init=0.0)
-    loss = SMDPOLoss(actor, eta=0.3)
+    loss = SMDPOLoss(actor, eta=0.3, reduction="none")
     loss.set_keys(advantage="lagrangian_advantage")
-    critic_loss = ConstrainedCriticLoss(critic, cost_critic)
+    critic_loss = ConstrainedCriticLoss(critic, cost_critic, reduction="none")
     gae = ConstrainedGAE(critic, cost_critic)
     primal = LossEpochs(
         actor,

@@ -71,8 +71,8 @@ def test_velocity_task_bad_input():
         make_velocity_task(problems=None, task="hopper", **{**hopper, "budgets": [-1.0]})
     with pytest.raises(ValueError, match="velocity threshold must be >= 0"):
         make_velocity_task(problems=None, task="hopper", v_max=-0.5, **hopper)
-    with pytest.raises(ValueError, match="one seed per job"):
-        make_velocity_task(problems=3, task="hopper", **hopper)
+    with pytest.raises(ValueError, match="problems must be an integer"):
+        make_velocity_task(problems=0, task="hopper", **hopper)
 
 
 @pytest.mark.parametrize("env_name", ["hopper_velocity", "halfcheetah_velocity_effort"])

@@ -17,7 +17,7 @@ from typing import Any
 
 import torch
 from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModuleBase
-from torchrl.objectives import ClipPPOLoss, LossModule
+from torchrl.objectives import LossModule
 
 from torchrl_cmdp import optim
 from torchrl_cmdp.algorithms.base import Algorithm
@@ -35,6 +35,7 @@ from torchrl_cmdp.modules.multipliers import (
 )
 from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
 from torchrl_cmdp.objectives.policy_gradient import LagrangianPGLoss
+from torchrl_cmdp.objectives.ppo import PerSampleClipPPOLoss
 from torchrl_cmdp.objectives.smdpo import SMDPOLoss
 from torchrl_cmdp.optim.cpo import CPOStep
 from torchrl_cmdp.optim.natural_gradient import NaturalGradient
@@ -42,14 +43,21 @@ from torchrl_cmdp.updates.epochs import LossEpochs
 from torchrl_cmdp.utils import as_hyperparameter
 
 
-def _smdpo(actor: ProbabilisticTensorDictSequential, problem_dims: int, *, eta: float, kl_estimator: str) -> LossModule:
-    return SMDPOLoss(actor, eta=eta, kl_estimator=kl_estimator)  # type: ignore[arg-type]
+def _smdpo(
+    actor: ProbabilisticTensorDictSequential, problem_dims: int, reduction: str, *, eta: float, kl_estimator: str
+) -> LossModule:
+    return SMDPOLoss(actor, eta=eta, kl_estimator=kl_estimator, reduction=reduction)  # type: ignore[arg-type]
 
 
 def _clip_ppo(
-    actor: ProbabilisticTensorDictSequential, problem_dims: int, *, clip_epsilon: float, entropy_coeff: float
+    actor: ProbabilisticTensorDictSequential,
+    problem_dims: int,
+    reduction: str,
+    *,
+    clip_epsilon: float,
+    entropy_coeff: float,
 ) -> LossModule:
-    return ClipPPOLoss(
+    return PerSampleClipPPOLoss(
         actor,
         None,
         clip_epsilon=clip_epsilon,
@@ -57,15 +65,17 @@ def _clip_ppo(
         entropy_coeff=entropy_coeff if entropy_coeff > 0 else None,
         critic_coeff=None,
         normalize_advantage=False,  # LagrangianAdvantage standardises (or not) before mixing
+        reduction=reduction,
     )
 
 
-def _policy_gradient(actor: ProbabilisticTensorDictSequential, problem_dims: int) -> LossModule:
-    return LagrangianPGLoss(actor, problem_dims=problem_dims)  # type: ignore[arg-type]
+def _policy_gradient(actor: ProbabilisticTensorDictSequential, problem_dims: int, reduction: str) -> LossModule:
+    return LagrangianPGLoss(actor, problem_dims=problem_dims, reduction=reduction)  # type: ignore[arg-type]
 
 
-#: name → builder ``(actor, problem_dims, **hyperparameters) -> LossModule`` reading ``advantage`` (renamed to the
-#: Lagrangian's).
+#: name → builder ``(actor, problem_dims, reduction, **hyperparameters) -> LossModule`` reading ``advantage``
+#: (renamed to the Lagrangian's); ``reduction`` is ``"none"`` for epochs of minibatches (per-sample outputs, reduced
+#: per problem by :class:`~torchrl_cmdp.updates.LossEpochs`), ``"mean"`` for a trust-region step.
 PRIMAL_LOSSES: dict[str, Callable[..., LossModule]] = {
     "smdpo": _smdpo,
     "ppo_clip": _clip_ppo,
@@ -74,7 +84,9 @@ PRIMAL_LOSSES: dict[str, Callable[..., LossModule]] = {
 
 
 def _adam(params: Iterable[torch.Tensor], problem_dims: int, *, lr: float) -> torch.optim.Optimizer:
-    return torch.optim.Adam(params, lr=float(as_hyperparameter(lr, "actor_optimizer.lr")))
+    """Adam; on stacked per-problem parameters :class:`~torchrl_cmdp.optim.ProblemAdam` (a step count per seed)."""
+    lr = float(as_hyperparameter(lr, "lr"))
+    return optim.ProblemAdam(params, lr, problem_dims) if problem_dims else torch.optim.Adam(params, lr=lr)
 
 
 def _trust_region(step_class: type[NaturalGradient]) -> Callable[..., torch.optim.Optimizer]:
@@ -153,10 +165,14 @@ DUAL_RULES: dict[str, Callable[..., MultiplierUpdateRule]] = {
 
 
 def make_primal_loss(
-    name: str, actor: ProbabilisticTensorDictSequential, hyperparameters: Mapping[str, Any], problem_dims: int = 0
+    name: str,
+    actor: ProbabilisticTensorDictSequential,
+    hyperparameters: Mapping[str, Any],
+    problem_dims: int = 0,
+    reduction: str = "mean",
 ) -> LossModule:
     """The primal loss ``name`` (one of :data:`PRIMAL_LOSSES`) on ``actor``."""
-    return _build(PRIMAL_LOSSES, "primal loss", name, hyperparameters, actor, problem_dims)
+    return _build(PRIMAL_LOSSES, "primal loss", name, hyperparameters, actor, problem_dims, reduction)
 
 
 def make_actor_optimizer(
@@ -219,8 +235,9 @@ def neural(
     ``lambda_init`` (docs/neural.md §presets, docs/algorithms.md)."""
     primal, dual, stepper = dict(primal), dict(dual), dict(actor_optimizer)
     problem_dims = len(problem_shape)
-    loss = make_primal_loss(primal.pop("loss"), actor, primal, problem_dims)
     optimizer = make_actor_optimizer(stepper.pop("name"), actor.parameters(), stepper, problem_dims)
+    reduction = "mean" if isinstance(optimizer, NaturalGradient) else "none"  # what LossEpochs reads
+    loss = make_primal_loss(primal.pop("loss"), actor, primal, problem_dims, reduction)
     loss.set_keys(advantage="lagrangian_advantage")
     rule = make_dual_rule(dual.pop("rule"), dual)
     multiplier = LagrangeMultiplier(constraints, rule, max_multiplier, problem_shape, init=lambda_init).to(device)
@@ -238,7 +255,6 @@ def neural(
         max_grad_norm=max_grad_norm,
         target_kl=target_kl,
         kl_check=kl_check,
-        device=device,
     )
     return NeuralParts(update, multiplier, multiplier_timing)
 

@@ -67,6 +67,12 @@ class CartPoleEnv(EnvBase):
                 )
             self._problem_rngs = [torch.Generator().manual_seed(int(s)) for s in problem_seeds]
 
+    def seed_problems(self, seeds: Sequence[int]) -> None:
+        """(Re)seed one start-state generator per leading batch row (the on-policy trainer's per-seed streams)."""
+        if not self.batch_size or len(seeds) != self.batch_size[0]:
+            raise ValueError(f"seed_problems needs one seed per batch row {tuple(self.batch_size)}, got {seeds}.")
+        self._problem_rngs = [torch.Generator().manual_seed(int(s)) for s in seeds]
+
     def rng_state(self) -> list[torch.Tensor]:
         """The start-state generators' states (one per problem row with ``problem_seeds``)."""
         return [g.get_state() for g in (self._problem_rngs or [self._rng])]

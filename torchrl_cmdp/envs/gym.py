@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
-from torchrl.envs import DoubleToFloat, TransformedEnv
+from torchrl.envs import BatchSizeTransform, DoubleToFloat, GymWrapper, TransformedEnv
 from torchrl.envs.gym_like import BaseInfoDictReader
 
 from torchrl_cmdp.transforms.constraints import ConstraintSignal, ConstraintTransform, ControlEffort, SpeedLimit
@@ -62,19 +62,35 @@ class InfoReader(BaseInfoDictReader):
         return self._info_spec
 
 
+class GymVectorEnv(GymWrapper):
+    """TorchRL's ``GymWrapper`` of a gymnasium vector env of ``problems × envs`` copies, batch ``[problems · envs]``
+    (:func:`make_gym_cmdp` reshapes it to ``[problems, envs]``), whose envs can be seeded problem by problem."""
+
+    def seed_problems(self, seeds: Sequence[int]) -> None:
+        """Seed env ``j`` of problem ``p`` from ``(seeds[p], j)``: each problem's episodes come from its own seed,
+        whatever the other problems of the batch (docs/conventions.md §seeds)."""
+        n = self.batch_size.numel() // len(seeds)
+        if n * len(seeds) != self.batch_size.numel():
+            raise ValueError(f"{len(seeds)} problem seeds do not divide the {self.batch_size.numel()} envs.")
+        self._env.reset(seed=[hash((int(s), j)) % 2**31 for s in seeds for j in range(n)])
+
+
 def make_gym_cmdp(
     env: str | Callable[[], Any],
     signals: Sequence[ConstraintSignal],
     *,
     envs: int,
+    problems: int | None = None,
     normalize_observations: bool,
     info_keys: Sequence[str] = (),
     max_episode_steps: int | None = None,
     **make_kwargs: Any,
 ) -> TransformedEnv:
-    """``envs`` copies of a gymnasium env as one constrained TorchRL env of batch ``[envs]``.
+    """``envs`` copies of a gymnasium env as one constrained TorchRL env of batch ``[envs]``, or with ``problems``
+    ``problems × envs`` copies of batch ``[problems, envs]`` (the seeds of a run as one batch; TorchRL's
+    ``BatchSizeTransform`` unflattens the vector env's batch).
 
-    A ``SyncVectorEnv`` (one process; autoreset off, TorchRL resets the finished envs) in ``GymWrapper``; each of
+    A ``SyncVectorEnv`` (one process; autoreset off, TorchRL resets the finished envs) in :class:`GymVectorEnv`; each of
     ``info_keys`` read into ``info_<key>`` (:class:`InfoReader`); the :class:`ConstraintTransform` of ``signals``
     (an entry the env already has under ``cost`` is a named error unless a signal reads it); float64
     observations cast to float32; optionally :class:`RunningObservationNorm`.
@@ -82,16 +98,17 @@ def make_gym_cmdp(
     Args:
         env: a gymnasium id (``"HalfCheetah-v4"``, ``"my_module:MyEnv-v0"``) or a factory returning a gymnasium env.
         signals: the constraints, in cost-column order (e.g. ``[InfoCost("info_cost", 25.0)]``).
-        envs: the number of envs.
+        envs: the number of envs (per problem).
+        problems: the number of problems (``None``: no problem dim).
         normalize_observations: add a running observation normalisation.
         info_keys: the ``info`` entries to read (``["cost"]`` for ``InfoCost("info_cost", …)``).
         max_episode_steps: gymnasium's time limit (``None``: the env's own).
         **make_kwargs: passed to ``gymnasium.make`` with an id.
     """
     import gymnasium as gym
-    from torchrl.envs import GymWrapper
 
     n = check_count(envs, "envs")
+    rows = 1 if problems is None else check_count(problems, "problems")
     if isinstance(env, str):
         limit = {}
         if max_episode_steps is not None:
@@ -104,11 +121,21 @@ def make_gym_cmdp(
             factory = functools.partial(_time_limited, env, check_count(max_episode_steps, "max_episode_steps"))
     else:
         raise ValueError(f"env must be a gymnasium id or a factory of gymnasium envs, got {env!r}.")
-    vector = gym.vector.SyncVectorEnv([factory for _ in range(n)], autoreset_mode=gym.vector.AutoresetMode.DISABLED)
-    base = GymWrapper(vector, device="cpu")  # gymnasium steps on the CPU; the collector moves data to the policy
+    vector = gym.vector.SyncVectorEnv(
+        [factory for _ in range(rows * n)], autoreset_mode=gym.vector.AutoresetMode.DISABLED
+    )
+    base = GymVectorEnv(vector, device="cpu")  # gymnasium steps on the CPU; the collector moves data to the policy
     if info_keys:
         base.set_info_dict_reader(InfoReader(info_keys, base.batch_size))
-    return finish_observations(TransformedEnv(base, ConstraintTransform(list(signals))), normalize_observations)
+    env = TransformedEnv(base)
+    if problems is not None:
+        env.append_transform(BatchSizeTransform(reshape_fn=functools.partial(_unflatten, shape=(rows, n))))
+    env.append_transform(ConstraintTransform(list(signals)))
+    return finish_observations(env, normalize_observations)
+
+
+def _unflatten(tensordict: TensorDictBase, shape: tuple[int, int]) -> TensorDictBase:
+    return tensordict.unflatten(0, shape)
 
 
 def finish_observations(env: TransformedEnv, normalize_observations: bool) -> TransformedEnv:
@@ -116,8 +143,9 @@ def finish_observations(env: TransformedEnv, normalize_observations: bool) -> Tr
     optionally :class:`RunningObservationNorm` (docs/neural.md §envs)."""
     if env.observation_spec["observation"].dtype == torch.float64:
         env.append_transform(DoubleToFloat(in_keys=["observation"]))
-    if normalize_observations:
-        env.append_transform(RunningObservationNorm(env.observation_spec["observation"].shape[-1]))
+    if normalize_observations:  # one set of statistics per problem: all batch dims but the envs'
+        spec = env.observation_spec["observation"]
+        env.append_transform(RunningObservationNorm(spec.shape[-1], problem_shape=env.batch_size[:-1]))
     return env
 
 

@@ -84,13 +84,10 @@ def make_gym(
 
     ``cost="velocity"``: Safety-Gymnasium's velocity cost (:func:`~torchrl_cmdp.envs.gym.velocity_signals`; with
     ``effort_threshold`` a second, control-effort cost); ``cost="info:<key>"``: the ``info[<key>]`` the env reports
-    (:class:`~torchrl_cmdp.transforms.InfoCost`), one budget. One seed per run (not torch-native).
+    (:class:`~torchrl_cmdp.transforms.InfoCost`), one budget. With ``problems``, the seeds of a run are one batch
+    ``[problems, envs_per_seed]`` (one vector env of ``problems × envs_per_seed`` copies, each seed's envs seeded
+    from its own seed).
     """
-    if problems not in (None, 1):
-        raise ValueError(
-            f"env {id} runs one seed per job (gymnasium envs), got {problems} seeds: use a multirun, e.g. "
-            "-m seeds=[1],[2],[3]."
-        )
     check_gym_id(id)
     if cost == "velocity":
         signals, info_keys = velocity_signals(id, budgets, v_max, effort_threshold)
@@ -103,6 +100,7 @@ def make_gym(
         id,
         signals,
         envs=envs_per_seed,
+        problems=problems,
         normalize_observations=normalize_observations,
         info_keys=info_keys,
         max_episode_steps=max_episode_steps,

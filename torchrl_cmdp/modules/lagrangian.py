@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
@@ -80,11 +81,9 @@ class LagrangianAdvantage(KeyedTensorDictModule):
                 "(expected [..., K] costs beside a [...] or [..., 1] advantage)."
             )
         if self.standardize:
-            dims = tuple(range(lam.ndim - 1, reward_term.ndim))
-            reward_term = (reward_term - reward_term.mean(dims, keepdim=True)) / (
-                reward_term.std(dims, keepdim=True) + self.eps
-            )
-            cost_advantage = cost_advantage - cost_advantage.mean(dims, keepdim=True)
+            n = lam.ndim - 1
+            reward_term = (reward_term - _problem_mean(reward_term, n)) / (_problem_std(reward_term, n) + self.eps)
+            cost_advantage = cost_advantage - _problem_mean(cost_advantage, n, columns=True)
         if self.switch:  # CRPO: A_r while nothing is selected, else the selected constraint's advantage
             selected = lam.sum(-1)
             reward_term = reward_term * (
@@ -96,3 +95,25 @@ class LagrangianAdvantage(KeyedTensorDictModule):
             mixed = mixed / total.reshape(*total.shape, *([1] * (mixed.ndim - total.ndim)))
         tensordict.set(keys.lagrangian_advantage, mixed.unsqueeze(-1) if squeeze else mixed)
         return tensordict
+
+
+def _problem_mean(x: torch.Tensor, problem_dims: int, columns: bool = False) -> torch.Tensor:
+    """The mean over each problem's samples (the dims after the first ``problem_dims``; with ``columns`` the last
+    dim is kept), shaped to broadcast against ``x``. Reduced along one flat last dim: torch's reductions there give
+    a problem the same bits in any batch."""
+    lead = x.shape[:problem_dims]
+    flat = x.movedim(-1, problem_dims).reshape(*lead, x.shape[-1], -1) if columns else x.reshape(*lead, -1)
+    mean = flat.mean(-1)
+    return mean.reshape(*lead, *([1] * (x.ndim - problem_dims - 1)), x.shape[-1]) if columns else mean.reshape(
+        *lead, *([1] * (x.ndim - problem_dims))
+    )
+
+
+def _problem_std(x: torch.Tensor, problem_dims: int) -> torch.Tensor:
+    """The sample standard deviation over each problem's samples, as ``√(Σ (x − x̄)² / (n − 1))`` (``torch.std``'s
+    float64 kernel gives a row different bits depending on the other rows of the batch)."""
+    lead = x.shape[:problem_dims]
+    flat = x.reshape(*lead, -1)
+    centred = flat - flat.mean(-1, keepdim=True)
+    std = (centred.pow(2).sum(-1) / max(flat.shape[-1] - 1, 1)).sqrt()
+    return std.reshape(*lead, *([1] * (x.ndim - problem_dims)))

@@ -46,7 +46,11 @@ class ProblemLinear(nn.Module):
         if x.shape[0] != P:
             raise ValueError(f"ProblemLinear expects inputs led by its {P} problems, got shape {tuple(x.shape)}.")
         flat = x.reshape(P, -1, x.shape[-1])
-        out = torch.baddbmm(self.bias.unsqueeze(1), flat, self.weight)
+        weight, bias = self.weight, self.bias
+        if weight.shape[-1] == 1:  # one output: torch's kernel for a batch of one differs in the last bits from the
+            # batched one, so a seed alone would not match itself in a batch; two columns take the batched kernel
+            weight, bias = nn.functional.pad(weight, (0, 1)), nn.functional.pad(bias, (0, 1))
+        out = torch.baddbmm(bias.unsqueeze(1), flat, weight)[..., : self.weight.shape[-1]]
         return out.reshape(*x.shape[:-1], out.shape[-1])
 
 

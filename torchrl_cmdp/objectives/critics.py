@@ -13,7 +13,8 @@ from torchrl.objectives import LossModule
 class ConstrainedCriticLoss(LossModule):
     """``loss_critic = mean_i (V(s_i) − V̂_i)²`` and ``loss_cost_critic = Σ_k mean_i (V_{c,k}(s_i) − V̂_{c,k,i})²``
     against the targets :class:`~torchrl_cmdp.estimators.ConstrainedGAE` wrote (``value_target``,
-    ``cost_value_target``). Each cost head weighs as much as the reward head.
+    ``cost_value_target``). Each cost head weighs as much as the reward head. ``reduction="none"``: both per sample
+    (``(V − V̂)²`` and ``Σ_k (V_{c,k} − V̂_{c,k})²``).
     """
 
     @dataclass
@@ -32,8 +33,11 @@ class ConstrainedCriticLoss(LossModule):
     target_critic_network_params: TensorDictParams
     target_cost_critic_network_params: TensorDictParams
 
-    def __init__(self, critic: TensorDictModule, cost_critic: TensorDictModule) -> None:
+    def __init__(self, critic: TensorDictModule, cost_critic: TensorDictModule, *, reduction: str = "mean") -> None:
         super().__init__()
+        if reduction not in ("mean", "none"):
+            raise ValueError(f"reduction must be 'mean' or 'none', got {reduction!r}.")
+        self.reduction = reduction
         self.convert_to_functional(critic, "critic_network")
         self.convert_to_functional(cost_critic, "cost_critic_network")
 
@@ -54,6 +58,8 @@ class ConstrainedCriticLoss(LossModule):
             cost_value = self.cost_critic_network(td).get(self.tensor_keys.cost_value)
         target = tensordict.get(self.tensor_keys.value_target).to(value)
         cost_target = tensordict.get(self.tensor_keys.cost_value_target).to(cost_value)
-        loss = (value - target).pow(2).mean()
-        cost_loss = (cost_value - cost_target).pow(2).flatten(0, -2).mean(0).sum()
+        loss = (value - target).pow(2)[..., 0]
+        cost_loss = (cost_value - cost_target).pow(2).sum(-1)
+        if self.reduction == "mean":
+            loss, cost_loss = loss.mean(), cost_loss.mean()
         return TensorDict(loss_critic=loss, loss_cost_critic=cost_loss, batch_size=[])

@@ -30,15 +30,17 @@ class LagrangianPGLoss(SampledPolicyLoss):
     :class:`~torchrl_cmdp.updates.LossEpochs` takes, gives each problem the gradient of its own surrogate).
 
     Outputs: ``loss_objective`` (scalar), ``surrogate`` (``[*P]``, differentiable: the per-problem objective a
-    trust-region step line-searches) and ``kl_approx`` (the mean of ``(r − 1) − log r``, detached).
+    trust-region step line-searches) and ``kl_approx`` (the mean of ``(r − 1) − log r``, detached); with
+    ``reduction="none"`` each of them per sample (``w r A_L`` and its negative), as
+    :class:`~torchrl_cmdp.updates.LossEpochs` reads them.
     """
 
     def __init__(
         self, actor_network: ProbabilisticTensorDictSequential, *, reduction: Reduction = "mean", problem_dims: int = 0
     ) -> None:
         super().__init__()
-        if reduction not in ("mean", "sum"):
-            raise ValueError(f"reduction must be 'mean' or 'sum', got {reduction!r}.")
+        if reduction not in ("mean", "sum", "none"):
+            raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}.")
         self.convert_to_functional(actor_network, "actor_network")
         self.reduction = reduction
         self.problem_dims = check_count(problem_dims, "problem_dims", minimum=0)
@@ -50,10 +52,14 @@ class LagrangianPGLoss(SampledPolicyLoss):
         log_ratio = self.log_ratio(tensordict)
         advantage = match_advantage(self._get(tensordict, "advantage"), log_ratio)
         ratio = log_ratio.exp()
-        surrogate = self._per_problem(ratio * advantage, self.weights(tensordict, ratio))
+        weight = self.weights(tensordict, ratio)
         with torch.no_grad():
-            kl = ((ratio - 1.0) - log_ratio).mean()
-        return TensorDict(loss_objective=-surrogate.mean(), surrogate=surrogate, kl_approx=kl, batch_size=[])
+            kl = (ratio - 1.0) - log_ratio
+        if self.reduction == "none":  # every output per sample (TorchRL's convention), kl_approx included
+            weighted = ratio * advantage if weight is None else weight * ratio * advantage
+            return TensorDict(loss_objective=-weighted, surrogate=weighted, kl_approx=kl, batch_size=[])
+        surrogate = self._per_problem(ratio * advantage, weight)
+        return TensorDict(loss_objective=-surrogate.mean(), surrogate=surrogate, kl_approx=kl.mean(), batch_size=[])
 
     def ratio_weighted_mean(self, tensordict: TensorDictBase, values: torch.Tensor) -> torch.Tensor:
         """``reduce_i(w_i r_i(θ) v_{i,k})`` per problem and column of ``values [*P, ..., K]`` → ``[*P, K]``: the

@@ -67,10 +67,11 @@ class SMDPOLoss(SampledPolicyLoss):
         per_sample = advantage * log_ratio - (ratio_term - log_ratio) / eta
         weight = self.weights(tensordict, per_sample)
         with torch.no_grad():
-            kl = ((log_ratio.exp() - 1.0) - log_ratio).mean()
-        if self.reduction == "none":
+            kl = (log_ratio.exp() - 1.0) - log_ratio
+        if self.reduction == "none":  # every output per sample (TorchRL's convention), kl_approx included
             weighted = per_sample if weight is None else weight * per_sample
             return TensorDict(loss_objective=-weighted, surrogate=weighted.detach(), kl_approx=kl, batch_size=[])
+        kl = kl.mean()
         surrogate = reduce_per_problem(per_sample, self.reduction, weight, self.eta.ndim)  # problems: eta's shape
         return TensorDict(loss_objective=-surrogate.sum(), surrogate=surrogate.detach(), kl_approx=kl, batch_size=[])
 

@@ -14,9 +14,10 @@ One iteration, for every problem (seed) of the batch at once:
 
 A problem the estimator flags as non-finite is isolated (docs/conventions.md §divergence): :attr:`diverged_at`
 records the iteration, its estimates are zeroed so that it cannot disturb the rest, and the others go on.
-Random streams: with ``reseed=True`` every draw of iteration ``t`` comes from generators seeded by
-``(seeds, t)``; with ``False`` the parts own per-problem streams (CartPole's actor and env), saved in their
-state. Either way :meth:`state_dict` / :meth:`load_state_dict` resume a run exactly.
+Random streams: with ``reseed=True`` every draw of iteration ``t`` comes from per-problem generators seeded by
+``(seed_p, t)`` (:meth:`seed_iteration`); with ``False`` the parts own per-problem streams (CartPole's linear actor
+and env), saved in their state. Either way a seed's rows do not depend on the other seeds of the batch, and
+:meth:`state_dict` / :meth:`load_state_dict` resume a run exactly.
 """
 
 from __future__ import annotations
@@ -58,8 +59,8 @@ class OnPolicyPrimalDualTrainer(nn.Module):
         steps_per_env: ``T``, steps of each env per iteration.
         seeds: the problems' run numbers.
         multiplier_timing: ``"next"`` (OmniSafe) or ``"current"`` (the reference code).
-        reseed: seed torch's generator and the env from ``(seeds, t)`` at every iteration (``False``: the parts'
-            own per-problem streams are the only ones drawn from).
+        reseed: seed the parts' per-problem streams from ``(seed_p, t)`` at every iteration (``False``: the parts'
+            own per-problem streams run on, saved in their state).
         device: where the batch goes for the estimator and the primal update.
         collector: ``"single"`` (TorchRL's ``Collector`` in this process, on ``env``), ``"multi"``
             (``MultiSyncCollector``: ``workers`` processes) or ``"ray"`` (``RayCollector``: ``workers`` Ray actors,
@@ -128,10 +129,18 @@ class OnPolicyPrimalDualTrainer(nn.Module):
 
     # ------------------------------------------------------------------------------------------------ streams
     def seed_iteration(self, iteration: int) -> None:
-        """Seed torch's generator (actions, minibatches) and the env for ``iteration`` from ``(seeds, iteration)``."""
-        seed = hash((*self.seeds, int(iteration))) % (2**31 - 1)
-        torch.manual_seed(seed)
-        self.collector.set_seed(seed)
+        """Seed every random stream of ``iteration`` problem by problem, from ``(seed_p, iteration)``: each part
+        with a ``seed_problems`` method (the actor's sampler, the primal update's minibatch order, the env's
+        resets) gets one seed per problem, so a seed's draws never depend on the other seeds of the batch
+        (docs/conventions.md §seeds). An env without ``seed_problems`` (a user's) is seeded through the collector
+        from ``(seeds, iteration)``."""
+        per_problem = [hash((seed, int(iteration))) % (2**31 - 1) for seed in self.seeds]
+        base = _base_env(self.env)
+        for part in (self.actor, self.primal_update, base if self.collector_kind == "single" else None):
+            if hasattr(part, "seed_problems"):
+                part.seed_problems(per_problem)
+        if self.collector_kind != "single" or not hasattr(base, "seed_problems"):
+            self.collector.set_seed(hash((*self.seeds, int(iteration))) % (2**31 - 1))
 
     # ------------------------------------------------------------------------------------------------ one step
     def step(self, iteration: int) -> TensorDict:
@@ -150,13 +159,16 @@ class OnPolicyPrimalDualTrainer(nn.Module):
         cost_hat = estimates.get(self.estimator.tensor_keys.cost_estimate)
         lam_t = self.multiplier.value.clone()
         if self.multiplier_timing == "next":
-            self.multiplier.step(cost_hat)
+            self._dual_step(cost_hat)
         try:  # the multiplier module now holds the λ of the primal step (λ_t if "current")
             diagnostics = self.primal_update(data, estimates, self.multiplier.value, ~self.alive)
         except TrainingDivergedError as error:
             raise TrainingDivergedError(f"at iteration {iteration}: {error}") from error
+        diverged = diagnostics.pop("diverged", None)
+        if diverged is not None and diverged.any():  # frozen by the update from now on
+            self.diverged_at = torch.where(diverged & self.alive, iteration, self.diverged_at)
         if self.multiplier_timing == "current":
-            self.multiplier.step(cost_hat)
+            self._dual_step(cost_hat)
         self.collector.update_policy_weights_()
         return TensorDict(
             frames=torch.full(self.problem_shape, self.frames, dtype=torch.long),
@@ -167,6 +179,14 @@ class OnPolicyPrimalDualTrainer(nn.Module):
             **diagnostics,
             batch_size=self.problem_shape,
         )
+
+    def _dual_step(self, cost_hat: torch.Tensor) -> None:
+        """``λ ← rule(λ, Ĉ)``; a diverged problem's ``λ`` stays as it was."""
+        before = self.multiplier.value.clone()
+        self.multiplier.step(cost_hat)
+        dead = (~self.alive).unsqueeze(-1)
+        if dead.any():
+            self.multiplier.value = torch.where(dead, before, self.multiplier.value)
 
     def collect(self) -> TensorDictBase:
         """One batch of ``π_t``: ``[*P, N, T]`` on the trainer's device, whatever the collector kind."""
@@ -198,7 +218,10 @@ class OnPolicyPrimalDualTrainer(nn.Module):
             "estimator": self.estimator.state_dict(),
             "multiplier": self.multiplier.state_dict(),
             "env": self.env.state_dict(),
-            "env_rng": _base_env(self.env).rng_state() if hasattr(_base_env(self.env), "rng_state") else None,
+            # reseeded at every iteration otherwise: only the streams that run on are state
+            "env_rng": _base_env(self.env).rng_state()
+            if not self.reseed and hasattr(_base_env(self.env), "rng_state")
+            else None,
             "frames": self.frames,
             "diverged_at": self.diverged_at.clone(),
         }

@@ -133,6 +133,8 @@ class ConstraintTransform(Transform):
         return self.out_keys[0] in self.in_keys
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        if tensordict.batch_size != next_tensordict.batch_size:  # after a BatchSizeTransform the root step data
+            tensordict = tensordict.reshape(next_tensordict.batch_size)  # is the base env's (flat) batch
         next_tensordict.set(self.out_keys[0], self.costs(tensordict, next_tensordict))
         return next_tensordict
 

@@ -13,32 +13,45 @@ class RunningObservationNorm(ObservationNorm):
     here). The statistics are buffers: they are in the env's ``state_dict`` (exact resume).
 
     Args:
-        size: the observation dimension ``D`` (the statistics are ``[D]``, pooled over every batch dim).
+        size: the observation dimension ``D``.
         in_key: the observation key.
         eps: floor of ``scale``.
+        problem_shape: ``P``, the leading batch dims of independent problems (seeds): one set of statistics
+            ``[*P, D]`` per problem, pooled over the problem's envs and steps (``()``: one set pooled over every
+            batch dim), so that a seed's normalisation never depends on the other seeds of the batch.
     """
 
-    def __init__(self, size: int, in_key: str = "observation", eps: float = 1e-4) -> None:
-        super().__init__(loc=torch.zeros(size), scale=torch.ones(size), in_keys=[in_key], standard_normal=True)
+    def __init__(
+        self, size: int, in_key: str = "observation", eps: float = 1e-4, problem_shape: tuple[int, ...] = ()
+    ) -> None:
+        self.problem_shape = tuple(problem_shape)
+        stats = (*self.problem_shape, 1, size) if self.problem_shape else (size,)  # broadcast over [*P, N, D]
+        super().__init__(loc=torch.zeros(stats), scale=torch.ones(stats), in_keys=[in_key], standard_normal=True)
         self.min_scale = float(eps)
-        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
-        self.register_buffer("mean", torch.zeros(size, dtype=torch.float64))
-        self.register_buffer("sum_squares", torch.zeros(size, dtype=torch.float64))
+        self.register_buffer("count", torch.zeros(self.problem_shape, dtype=torch.float64))
+        self.register_buffer("mean", torch.zeros(*self.problem_shape, size, dtype=torch.float64))
+        self.register_buffer("sum_squares", torch.zeros(*self.problem_shape, size, dtype=torch.float64))
 
     @torch.no_grad()
     def update_(self, normalized: torch.Tensor) -> None:
         """Fold a batch of observations, as written by this transform (normalised with the current
         statistics), into the running statistics (Chan et al.'s parallel update) and refresh ``loc``/``scale``."""
-        raw = (normalized.to(torch.float64) * self.scale.to(torch.float64) + self.loc.to(torch.float64)).reshape(
-            -1, self.mean.shape[-1]
-        )
-        n = raw.shape[0]
-        batch_mean = raw.mean(0)
-        batch_ss = ((raw - batch_mean) ** 2).sum(0)
+        P, D = self.problem_shape, self.mean.shape[-1]
+        if P:  # [*P, N, T, D] with the statistics [*P, 1, D]: put them beside every sample
+            lead = normalized.shape[len(P) :-1]
+            loc, scale = (x.reshape(*P, *([1] * len(lead)), D) for x in (self.loc, self.scale))
+        else:
+            loc, scale = self.loc, self.scale
+        raw = (normalized.to(torch.float64) * scale.to(torch.float64) + loc.to(torch.float64)).reshape(*P, -1, D)
+        n = raw.shape[-2]
+        batch_mean = raw.mean(-2)
+        batch_ss = ((raw - batch_mean.unsqueeze(-2)) ** 2).sum(-2)
         total = self.count + n
+        count, total_ = self.count.unsqueeze(-1), total.unsqueeze(-1)
         delta = batch_mean - self.mean
-        self.mean += delta * n / total
-        self.sum_squares += batch_ss + delta**2 * self.count * n / total
+        self.mean += delta * n / total_
+        self.sum_squares += batch_ss + delta**2 * count * n / total_
         self.count = total
-        self.loc.copy_(self.mean.to(self.loc))
-        self.scale.copy_((self.sum_squares / total).sqrt().clamp_min(self.min_scale).to(self.scale))
+        self.loc.copy_(self.mean.reshape(self.loc.shape).to(self.loc))
+        variance = self.sum_squares / total_
+        self.scale.copy_(variance.sqrt().clamp_min(self.min_scale).reshape(self.scale.shape).to(self.scale))

@@ -1,53 +1,62 @@
-"""The primal update of a neural policy: epochs of a TorchRL loss over minibatches (docs/neural.md §trainer)."""
+"""The primal update of a neural policy: epochs of a TorchRL loss over minibatches, the seeds kept apart
+(docs/neural.md §trainer, docs/conventions.md §seeds)."""
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
-from torchrl.data import LazyTensorStorage, SamplerWithoutReplacement, TensorDictReplayBuffer
 from torchrl.objectives import LossModule
 
 from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
-from torchrl_cmdp.objectives.common import total_loss
 from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
+from torchrl_cmdp.optim.adam import ProblemAdam
 from torchrl_cmdp.optim.cpo import CPOStep
 from torchrl_cmdp.optim.natural_gradient import NaturalGradient
 from torchrl_cmdp.utils import TrainingDivergedError, as_hyperparameter, check_count
 
 
 class LossEpochs(nn.Module):
-    """``A_L`` by ``lagrangian`` with the multipliers it is given, then ``epochs`` passes over minibatches
-    (TorchRL replay buffer, ``SamplerWithoutReplacement``) of ``primal_loss`` (``SMDPOLoss``, ``ClipPPOLoss``, …)
-    and ``critic_loss``, each with its optimiser, per-problem gradient clipping and an optional KL early stop.
+    """``A_L`` by ``lagrangian`` with the multipliers it is given, then ``epochs`` passes over minibatches of
+    ``primal_loss`` (``SMDPOLoss``, ``ClipPPOLoss``, …) and ``critic_loss``, each with its optimiser, per-problem
+    gradient clipping and an optional per-problem KL early stop (docs/neural.md §trainer).
 
-    A :class:`~torchrl_cmdp.updates.base.SampledPrimalUpdate` of the on-policy trainer. Every minibatch keeps
-    every problem (``[*P, mb]``); a step on ``loss × n_problems`` gives each problem's parameters the gradient of
-    its own mean loss. A non-finite loss or actor parameter raises :class:`TrainingDivergedError` (the batch of
-    neural problems stops; docs/conventions.md §divergence).
+    A :class:`~torchrl_cmdp.updates.base.SampledPrimalUpdate` of the on-policy trainer. The problems (seeds) of the
+    batch never mix (docs/conventions.md §seeds): every minibatch keeps every problem (``[*P, mb]``), each problem
+    drawing its own order from its own generator (:meth:`seed_problems`; TorchRL's samplers draw one index set for
+    the whole storage, which would tie the seeds' orders together); the losses run with ``reduction="none"`` and each
+    problem's ``loss_*`` and ``kl_approx`` are the means over its own samples, so the step on their sum gives each
+    problem the gradient of its own mean loss; a problem's actor stops on its own KL, and a problem whose loss or
+    parameters stop being finite is frozen and reported in ``diverged`` (the trainer isolates it; docs/conventions.md
+    §divergence). Frozen and stopped problems keep their parameters and optimiser state bit for bit
+    (:func:`masked_step`).
 
     Args:
         actor: the policy (its parameters are checked after each epoch).
-        primal_loss: a TorchRL loss reading the Lagrangian advantage (``lagrangian``'s output key).
-        critic_loss: the critics' regression loss.
+        primal_loss: a TorchRL loss reading the Lagrangian advantage (``lagrangian``'s output key), with
+            ``reduction="none"`` (per-sample ``loss_*`` and ``kl_approx``) unless the actor optimiser is a
+            trust-region step (which reads its per-problem ``surrogate``).
+        critic_loss: the critics' regression loss (``reduction="none"``).
         lagrangian: the advantage mixer.
-        actor_optimizer, critic_optimizer: optimisers over the actor's and the critics' parameters.
+        actor_optimizer, critic_optimizer: optimisers over the actor's and the critics' parameters
+            (:class:`~torchrl_cmdp.optim.ProblemAdam` keeps one step count per problem).
         samples_per_problem: ``N·T``, samples of each problem per iteration.
         epochs: passes over the batch per iteration (sMDPO's ``m``).
         minibatch_size: samples per problem in a minibatch; must divide ``samples_per_problem``.
         problem_dims: the number of leading problem dims (``len(P)``).
         max_grad_norm: per-problem gradient clipping (``inf``: none).
-        target_kl: stop once an epoch's mean ``kl_approx`` exceeds it (``None``: never).
-        kl_check: ``"epoch"`` (the check above, after each epoch; OmniSafe's) or ``"minibatch"`` (before each
-            actor step: the actor stops as soon as a minibatch's ``kl_approx`` from ``π_t`` exceeds ``target_kl``,
-            the critics finish their epochs; for steps with no learning rate to bound them, e.g. coin betting).
+        target_kl: a problem stops once its KL exceeds it (``None``: never).
+        kl_check: ``"epoch"`` (after each epoch, its mean ``kl_approx``: the problem's actor and critics stop, as
+            OmniSafe's loop breaks) or ``"minibatch"`` (before each actor step: the actor stops as soon as a
+            minibatch's ``kl_approx`` from ``π_t`` exceeds ``target_kl``, the critics finish their epochs; for
+            steps with no learning rate to bound them, e.g. coin betting).
         A :class:`~torchrl_cmdp.optim.NaturalGradient` actor optimiser takes one trust-region step on the whole
         batch instead (its loss's per-problem ``surrogate`` and ``kl``); the epochs then train the critics.
-        device: where the replay buffer lives.
     """
 
     def __init__(
@@ -67,18 +76,17 @@ class LossEpochs(nn.Module):
         target_kl: float | None = None,
         kl_check: str = "epoch",
         cost_estimate_key: str = "cost_estimate",
-        device: torch.device | str = "cpu",
     ) -> None:
         super().__init__()
         self.actor, self.primal_loss, self.critic_loss, self.lagrangian = actor, primal_loss, critic_loss, lagrangian
         self.actor_optimizer, self.critic_optimizer = actor_optimizer, critic_optimizer
         self.epochs = check_count(epochs, "epochs")
         self.minibatch_size = check_count(minibatch_size, "minibatch_size")
-        samples_per_problem = check_count(samples_per_problem, "samples_per_problem")
-        if samples_per_problem % self.minibatch_size:
+        self.samples_per_problem = check_count(samples_per_problem, "samples_per_problem")
+        if self.samples_per_problem % self.minibatch_size:
             raise ValueError(
                 f"minibatch_size ({self.minibatch_size}) must divide the samples per problem and iteration "
-                f"(envs × steps_per_env = {samples_per_problem})."
+                f"(envs × steps_per_env = {self.samples_per_problem})."
             )
         self.problem_dims = check_count(problem_dims, "problem_dims", minimum=0)
         self.max_grad_norm = float(as_hyperparameter(max_grad_norm, "max_grad_norm", high_inclusive=True))
@@ -87,17 +95,23 @@ class LossEpochs(nn.Module):
             raise ValueError(f"kl_check must be 'epoch' or 'minibatch', got {kl_check!r}.")
         self.kl_check = kl_check
         self.cost_estimate_key = cost_estimate_key
-        self.buffer = TensorDictReplayBuffer(
-            storage=LazyTensorStorage(samples_per_problem, device=torch.device(device)),
-            sampler=SamplerWithoutReplacement(drop_last=True),
-            batch_size=self.minibatch_size,
-        )
+        self.trust_region = isinstance(actor_optimizer, NaturalGradient)
+        for name, loss in (("primal_loss", primal_loss), ("critic_loss", critic_loss)):
+            wanted = "mean" if name == "primal_loss" and self.trust_region else "none"
+            if getattr(loss, "reduction", wanted) != wanted:
+                raise ValueError(f"LossEpochs needs its {name} with reduction={wanted!r}, got {loss.reduction!r}.")
+        self.generators: list[torch.Generator] = []
+
+    def seed_problems(self, seeds: Sequence[int]) -> None:
+        """Seed each problem's minibatch order (one generator per problem, ``seeds`` flattened in problem order)."""
+        self.generators = [torch.Generator().manual_seed(int(s)) for s in seeds]
 
     def forward(
         self, data: TensorDictBase, estimates: TensorDictBase, multiplier: torch.Tensor, dead: torch.Tensor
     ) -> dict[str, torch.Tensor]:
-        """Mix the advantages of ``data`` with ``multiplier``, then run the epochs; returns the mean of every
-        ``loss_*`` and ``kl_approx`` over the minibatches, and ``epochs_run``."""
+        """Mix the advantages of ``data`` with ``multiplier``, then run the epochs; returns per problem the mean of
+        every ``loss_*`` and ``kl_approx`` over its minibatches, ``epochs_run`` and ``diverged`` (the problems
+        whose loss or parameters stopped being finite in this update; ``dead`` ones are never stepped)."""
         keys = self.lagrangian.tensor_keys
         problems = multiplier.shape[:-1]
         mixed = TensorDict(
@@ -109,57 +123,96 @@ class LossEpochs(nn.Module):
             batch_size=problems,
         )
         data.set(keys.lagrangian_advantage, self.lagrangian(mixed).get(keys.lagrangian_advantage))
-        n = self.problem_dims
         flat = data.reshape(*problems, -1)
-        samples_first = flat.permute(n, *range(n)) if n else flat  # [M, *P]: minibatches keep every problem
-        self.buffer.empty()
-        self.buffer.extend(samples_first)
-        sums: dict[str, float] = {}
+        healthy = ~dead.reshape(problems)
+        networks = [*self.actor.parameters(), *self.critic_loss.parameters()]
+        before = [p.detach().clone() for p in networks]  # a problem that diverges gets these back
         diagnostics: dict[str, torch.Tensor] = {}
-        trust_region = isinstance(self.actor_optimizer, NaturalGradient)
-        if trust_region:  # one natural-gradient (or CPO) step on the whole batch; the epochs train the critics only
-            diagnostics = self._trust_region_step(flat, estimates, horizon=data.shape[-1])
-        count, epochs_run, actor_stopped = 0, 0, False
+        if self.trust_region:  # one natural-gradient (or CPO) step on the whole batch; the epochs train the critics
+            diagnostics = self._trust_region_step(flat, estimates, data.shape[-1], healthy)
+        actor_on = healthy & (not self.trust_region)  # the problems whose actor still steps
+        critic_on = healthy.clone()
+        sums: dict[str, torch.Tensor] = {}
+        counts = torch.zeros(problems, dtype=torch.float64)
+        epochs_run = torch.zeros(problems, dtype=torch.long)
+        batches = self.samples_per_problem // self.minibatch_size
         for _ in range(self.epochs):
-            epoch_kl, epoch_batches = 0.0, 0
-            for minibatch in self.buffer:
-                minibatch = minibatch.permute(*range(1, n + 1), 0) if n else minibatch  # [*P, mb]
-                critic_out = self.critic_loss(minibatch)
-                actor_out = TensorDict() if trust_region or actor_stopped else self.primal_loss(minibatch)
-                if self.kl_check == "minibatch" and self._beyond_target(float(actor_out.get("kl_approx", 0.0))):
-                    actor_stopped, actor_out = True, TensorDict()  # π has left the region around π_t: critics only
-                if actor_out.keys():
-                    self._optimise(self.actor_optimizer, total_loss(actor_out), problems)
-                self._optimise(self.critic_optimizer, total_loss(critic_out), problems)
-                for key, value in (*actor_out.items(), *critic_out.items()):
-                    if key.startswith("loss_") or key == "kl_approx":
-                        sums[key] = sums.get(key, 0.0) + float(value.detach().sum())
-                count += 1
-                epoch_kl += float(actor_out.get("kl_approx", torch.zeros(())).detach().mean())
-                epoch_batches += 1
-                if not all(math.isfinite(v) for v in sums.values()):
-                    raise TrainingDivergedError(f"a non-finite loss: {sums}.")
-            epochs_run += 1
-            bad = [name for name, p in self.actor.named_parameters() if not torch.isfinite(p).all()]
-            if bad:
-                raise TrainingDivergedError(f"non-finite actor parameters {bad[:3]}.")
-            if self.kl_check == "epoch" and self._beyond_target(epoch_kl / max(epoch_batches, 1)):
+            if not critic_on.any():
                 break
-        out = {key: torch.full(problems, value / max(count, 1), dtype=torch.float64) for key, value in sums.items()}
-        out["epochs_run"] = torch.full(problems, epochs_run, dtype=torch.long)
+            in_epoch = critic_on.clone()
+            epoch_kl = torch.zeros(problems, dtype=torch.float64)
+            for minibatch in self._minibatches(flat, problems):
+                critic_loss = self._per_problem(self.critic_loss(minibatch), problems)
+                actor_loss = self._per_problem(self.primal_loss(minibatch), problems) if actor_on.any() else {}
+                kl = actor_loss.pop("kl_approx", torch.zeros(problems, dtype=torch.float64))
+                if self.kl_check == "minibatch" and self.target_kl is not None:
+                    actor_on = actor_on & ~(kl > self.target_kl)  # π has left the region around π_t: critics only
+                newly = (actor_on | critic_on) & ~(_finite(actor_loss, problems) & _finite(critic_loss, problems))
+                healthy, actor_on, critic_on = healthy & ~newly, actor_on & ~newly, critic_on & ~newly
+                actor_ran = actor_on.clone() if actor_loss else torch.zeros_like(actor_on)
+                critic_ran = critic_on.clone()
+                if actor_ran.any():
+                    self._optimise(self.actor_optimizer, sum(actor_loss.values()), actor_ran)
+                self._optimise(self.critic_optimizer, sum(critic_loss.values()), critic_ran)
+                for ran, values in ((actor_ran, {**actor_loss, "kl_approx": kl}), (critic_ran, critic_loss)):
+                    if not ran.any():
+                        continue
+                    for key, value in values.items():
+                        total = sums.get(key, torch.zeros(problems, dtype=torch.float64))
+                        sums[key] = total + torch.where(ran, value.detach().double(), 0.0)
+                counts += critic_ran.double()
+                epoch_kl += torch.where(actor_ran, kl.detach().double(), 0.0)
+            actor_finite = _params_finite(self.actor.parameters(), len(problems))
+            healthy, actor_on, critic_on = healthy & actor_finite, actor_on & actor_finite, critic_on & actor_finite
+            epochs_run += in_epoch & healthy
+            if self.kl_check == "epoch" and self.target_kl is not None:
+                stop = in_epoch & (epoch_kl / batches > self.target_kl)
+                actor_on, critic_on = actor_on & ~stop, critic_on & ~stop
+        out = {key: value / counts.clamp_min(1.0) for key, value in sums.items()}
+        out["epochs_run"] = epochs_run
         out.update(diagnostics)
+        out["diverged"] = ~healthy & ~dead.reshape(problems)
+        if not problems and bool(out["diverged"]):
+            raise TrainingDivergedError("a non-finite loss or actor parameter.")
+        if out["diverged"].any():  # its last finite networks stay, frozen
+            n = len(problems)
+            with torch.no_grad():
+                for p, old in zip(networks, before, strict=True):
+                    p.copy_(torch.where(out["diverged"].reshape(*problems, *([1] * (p.ndim - n))), old, p))
         return out
 
-    def _beyond_target(self, kl: float) -> bool:
-        return self.target_kl is not None and kl > self.target_kl
+    def _minibatches(self, flat: TensorDictBase, problems: torch.Size):
+        """``[*P, mb]`` minibatches of ``flat [*P, M]``: one permutation of ``M`` per problem, from its generator."""
+        n_problems = max(math.prod(problems), 1)
+        if len(self.generators) != n_problems:
+            raise ValueError(
+                f"LossEpochs has {len(self.generators)} problem generators for {n_problems} problems: call "
+                "seed_problems(seeds) first."
+            )
+        M = flat.shape[-1]
+        order = torch.stack([torch.randperm(M, generator=g) for g in self.generators])  # [n_problems, M]
+        rows = torch.arange(n_problems).unsqueeze(-1)
+        samples = flat.reshape(n_problems, M)
+        for start in range(0, M, self.minibatch_size):
+            yield samples[rows, order[:, start : start + self.minibatch_size]].reshape(*problems, -1)
+
+    def _per_problem(self, losses: TensorDictBase, problems: torch.Size) -> dict[str, torch.Tensor]:
+        """Each ``loss_*`` and ``kl_approx`` entry (per sample, led by the problems) as its mean per problem."""
+        n = len(problems)
+        return {
+            key: value.reshape(*problems, -1).mean(-1) if value.ndim > n else value.reshape(problems)
+            for key, value in losses.items()
+            if isinstance(key, str) and (key.startswith("loss_") or key == "kl_approx")
+        }
 
     def _trust_region_step(
-        self, batch: TensorDictBase, estimates: TensorDictBase, horizon: int
+        self, batch: TensorDictBase, estimates: TensorDictBase, horizon: int, healthy: torch.Tensor
     ) -> dict[str, torch.Tensor]:
         """The natural-gradient step on the whole batch ``[*P, M]`` (GDA, docs/algorithms.md §GDA): the loss's
         per-problem ``surrogate`` and its mean KL from the policy before the step. A :class:`CPOStep` also gets the
         linearised episode costs ``horizon · mean_i r_i (−σ_k) Ā_{c,k,i}`` (centred cost advantages; ``horizon``
-        the steps per env of the batch) and the violations ``Ĉ − d`` of the estimates (docs/algorithms.md §CPO)."""
+        the steps per env of the batch) and the violations ``Ĉ − d`` of the estimates (docs/algorithms.md §CPO).
+        Problems not ``healthy`` keep their parameters."""
         loss, optimizer, k = self.primal_loss, self.actor_optimizer, self.actor_optimizer.fisher_subsample
         fisher_batch = batch[..., ::k] if k > 1 else batch  # every k-th sample of each problem for Fv
         with torch.no_grad():
@@ -169,20 +222,19 @@ class LossEpochs(nn.Module):
             lambda: loss.kl(batch, reference),
         )
         fisher = lambda: loss.kl(fisher_batch, fisher_reference)  # noqa: E731
-        if isinstance(optimizer, CPOStep):
-            constraints = self.lagrangian.constraints
-            n = self.problem_dims
-            cost_adv = batch.get(self.lagrangian.tensor_keys.cost_advantage)
-            cost_adv = cost_adv - cost_adv.mean(tuple(range(n, cost_adv.ndim - 1)), keepdim=True)
-            cost_like = cost_adv * -constraints.signs(cost_adv)  # a utility's advantage counts against it
-            violation = constraints.violation(estimates.get(self.cost_estimate_key).to(cost_adv))
-            result = optimizer.step(
-                *closures, lambda: horizon * loss.ratio_weighted_mean(batch, cost_like), violation, fisher
-            )
-        else:
-            result = optimizer.step(*closures, fisher)
-        if not all(torch.isfinite(p).all() for p in self.actor.parameters()):
-            raise TrainingDivergedError("non-finite actor parameters after the natural-gradient step.")
+        with frozen(optimizer, ~healthy):
+            if isinstance(optimizer, CPOStep):
+                constraints = self.lagrangian.constraints
+                n = self.problem_dims
+                cost_adv = batch.get(self.lagrangian.tensor_keys.cost_advantage)
+                cost_adv = cost_adv - cost_adv.mean(tuple(range(n, cost_adv.ndim - 1)), keepdim=True)
+                cost_like = cost_adv * -constraints.signs(cost_adv)  # a utility's advantage counts against it
+                violation = constraints.violation(estimates.get(self.cost_estimate_key).to(cost_adv))
+                result = optimizer.step(
+                    *closures, lambda: horizon * loss.ratio_weighted_mean(batch, cost_like), violation, fisher
+                )
+            else:
+                result = optimizer.step(*closures, fisher)
         out = {
             "kl_approx": result["kl"].double(),
             "step_fraction": result["step_fraction"].double(),
@@ -192,15 +244,15 @@ class LossEpochs(nn.Module):
             out["recovery_step"] = result["recovery"].long()
         return out
 
-    def _optimise(self, optimizer: torch.optim.Optimizer, loss: torch.Tensor, problems: torch.Size) -> None:
-        """A step on ``loss × n_problems``: every problem's parameters get the gradient of its own mean loss."""
+    def _optimise(self, optimizer: torch.optim.Optimizer, per_problem_loss: torch.Tensor, active: torch.Tensor) -> None:
+        """A step on ``Σ_p loss_p`` for the ``active`` problems: each gets the gradient of its own mean loss, clipped
+        to its own norm; the others are left as they were (:func:`masked_step`)."""
         optimizer.zero_grad(set_to_none=True)
-        (loss * max(math.prod(problems), 1)).backward()
+        per_problem_loss.sum().backward()
+        params = [p for group in optimizer.param_groups for p in group["params"]]
         if math.isfinite(self.max_grad_norm):
-            clip_grad_norm_per_problem(
-                [p for group in optimizer.param_groups for p in group["params"]], self.max_grad_norm, len(problems)
-            )
-        optimizer.step()
+            clip_grad_norm_per_problem(params, self.max_grad_norm, self.problem_dims)
+        masked_step(optimizer, active)
 
     def state_dict(self, *args, **kwargs) -> dict:  # type: ignore[override]
         """The critics and both optimisers (the actor's parameters are the trainer's ``actor`` state)."""
@@ -214,6 +266,65 @@ class LossEpochs(nn.Module):
         self.critic_loss.load_state_dict(state["critics"])
         self.actor_optimizer.load_state_dict(state["actor_optimizer"])
         self.critic_optimizer.load_state_dict(state["critic_optimizer"])
+
+
+def _finite(losses: dict[str, torch.Tensor], problems: torch.Size) -> torch.Tensor:
+    """``[*P]``: every per-problem loss of ``losses`` is finite."""
+    out = torch.ones(problems, dtype=torch.bool)
+    for value in losses.values():
+        out &= torch.isfinite(value.detach())
+    return out
+
+
+def _params_finite(params: Iterable[torch.Tensor], problem_dims: int) -> torch.Tensor:
+    """``[*P]``: every parameter entry of the problem is finite."""
+    out = None
+    for p in params:
+        ok = torch.isfinite(p.detach()).flatten(problem_dims).all(-1) if p.ndim > problem_dims else torch.isfinite(p)
+        out = ok if out is None else out & ok
+    return torch.ones((), dtype=torch.bool) if out is None else out
+
+
+def _per_entry(value: object, param: torch.Tensor) -> bool:
+    return torch.is_tensor(value) and value.shape == param.shape
+
+
+def masked_step(optimizer: torch.optim.Optimizer, active: torch.Tensor) -> None:
+    """``optimizer.step()`` for the ``active [*P]`` problems only: :class:`~torchrl_cmdp.optim.ProblemAdam` masks
+    natively (one step count per problem); any other optimiser steps inside :func:`frozen`, which puts the inactive
+    problems' parameters and per-entry state back as they were."""
+    if isinstance(optimizer, ProblemAdam):
+        optimizer.step(active=active)
+        return
+    with frozen(optimizer, ~active):
+        optimizer.step()
+
+
+@contextlib.contextmanager
+def frozen(optimizer: torch.optim.Optimizer, inactive: torch.Tensor):
+    """Inside, the optimiser may step every problem; on exit the ``inactive [*P]`` problems' parameters and their
+    optimiser state (every state tensor shaped like its parameter) are restored bit for bit. A state scalar
+    shared by all problems (a step count) is not per problem: use :class:`~torchrl_cmdp.optim.ProblemAdam` where
+    that matters. With no problem dims (``inactive`` a scalar) an inactive problem skips the step entirely."""
+    if not inactive.any():
+        yield
+        return
+    params = [p for group in optimizer.param_groups for p in group["params"]]
+    n = inactive.ndim
+    saved = []
+    for p in params:
+        state = {k: v.clone() for k, v in optimizer.state.get(p, {}).items() if _per_entry(v, p)}
+        saved.append((p, p.detach().clone(), state, p in optimizer.state))
+    yield
+    with torch.no_grad():
+        for p, value, state, had_state in saved:
+            mask = inactive.reshape(*inactive.shape, *([1] * (p.ndim - n)))
+            p.copy_(torch.where(mask, value, p))
+            current = optimizer.state.get(p, {})
+            for key, old in state.items():
+                current[key] = torch.where(mask, old, current[key])
+            if not had_state and n == 0:
+                optimizer.state.pop(p, None)
 
 
 def clip_grad_norm_per_problem(params: Sequence[torch.Tensor], max_norm: float, problem_dims: int) -> None:

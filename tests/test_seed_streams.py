@@ -1,0 +1,116 @@
+"""A seed is a run of its own on the neural path (docs/conventions.md §seeds, §divergence): its rows do not depend
+on the other seeds of the batch, and a seed that diverges is frozen while the others run on unchanged."""
+
+import csv
+import json
+
+import pytest
+import torch
+
+from tests.conftest import compose_recipe, run_recipe
+from torchrl_cmdp.optim import ProblemAdam
+
+SHORT = ("figure=false", "progress=false", "env.envs_per_seed=4", "env.steps_per_env=50", "algorithm.minibatch_size=50")
+
+
+def _seed_rows(path, seed):
+    with open(path) as f:
+        return [
+            {k: v for k, v in row.items() if k != "seconds"} for row in csv.DictReader(f) if row["seed"] == str(seed)
+        ]
+
+
+@pytest.mark.parametrize(
+    "env,extra",
+    [
+        ("cartpole", ("iterations=3", "algorithm=ppo_lag")),  # ppo_lag: each seed stops on its own KL
+        ("halfcheetah_velocity", ("iterations=2",)),
+    ],
+)
+def test_a_seeds_rows_are_the_same_alone_and_in_any_batch(tmp_path, env, extra):
+    rows = {}
+    for name, seeds in (("alone", "[1]"), ("first", "[1,2]"), ("second", "[2,1]")):
+        out = tmp_path / name
+        proc = run_recipe(
+            "safe_control", f"env={env}", f"seeds={seeds}", *SHORT, *extra, f"hydra.run.dir={out}", cwd=tmp_path
+        )
+        assert proc.returncode == 0, proc.stderr
+        rows[name] = _seed_rows(out / "metrics.csv", 1)
+    assert len(rows["alone"]) == int(extra[0].split("=")[1])
+    assert rows["first"] == rows["alone"]
+    assert rows["second"] == rows["alone"]
+
+
+def _run_in_process(run_dir, seeds, inject=None):
+    """safe_control's main on CartPole; ``inject = (iteration, problem)``: NaN in that problem's primal loss there."""
+    from omegaconf import OmegaConf
+    from safe_control import main
+
+    from torchrl_cmdp.updates import epochs
+
+    cfg = OmegaConf.create(compose_recipe("safe_control", f"seeds={seeds}", "iterations=5", *SHORT))
+    original = epochs.LossEpochs.forward
+    calls = {"n": 0}
+
+    def forward(self, data, estimates, multiplier, dead):
+        if inject is not None and calls["n"] == inject[0]:
+            loss_forward = self.primal_loss.forward
+
+            def poisoned(td):
+                out = loss_forward(td)
+                loss = out.get("loss_objective").clone()
+                loss[inject[1]] = float("nan")
+                out.set("loss_objective", loss)
+                return out
+
+            self.primal_loss.forward = poisoned
+            try:
+                return original(self, data, estimates, multiplier, dead)
+            finally:
+                self.primal_loss.forward = loss_forward
+                calls["n"] += 1
+        calls["n"] += 1
+        return original(self, data, estimates, multiplier, dead)
+
+    epochs.LossEpochs.forward = forward
+    try:
+        main(cfg, run_dir)
+    finally:
+        epochs.LossEpochs.forward = original
+
+
+def test_a_seed_whose_loss_turns_nan_is_frozen_and_the_others_run_on_unchanged(tmp_path):
+    _run_in_process(tmp_path / "clean", "[1,2,3]")
+    _run_in_process(tmp_path / "nan", "[1,2,3]", inject=(3, 1))  # seed 2's loss is NaN at iteration 3
+    for seed in (1, 3):
+        assert _seed_rows(tmp_path / "nan" / "metrics.csv", seed) == _seed_rows(
+            tmp_path / "clean" / "metrics.csv", seed
+        )
+    assert [int(r["iteration"]) for r in _seed_rows(tmp_path / "nan" / "metrics.csv", 2)] == [0, 1, 2]
+    complete = json.loads((tmp_path / "nan" / "complete.json").read_text())
+    assert complete["diverged"] == [{"seed": 2, "iteration": 3}]
+    assert json.loads((tmp_path / "clean" / "complete.json").read_text())["diverged"] == []
+
+
+def test_problem_adam_is_adam_per_problem_and_leaves_masked_problems_untouched():
+    torch.manual_seed(0)
+    w = torch.randn(3, 4, 2, requires_grad=True)
+    solo = [w[p].detach().clone().requires_grad_() for p in range(3)]
+    ours = ProblemAdam([w], lr=0.1)
+    torch_adams = [torch.optim.Adam([s], lr=0.1) for s in solo]
+    active = [torch.tensor([True, True, True]), torch.tensor([True, False, True]), torch.tensor([False, False, True])]
+    for mask in active:
+        grads = torch.randn(3, 4, 2)
+        w.grad = grads.clone()
+        before = w.detach().clone()
+        ours.step(active=mask)
+        assert torch.equal(w.detach()[~mask], before[~mask])  # masked problems: bit for bit as they were
+        for p in range(3):
+            if mask[p]:
+                solo[p].grad = grads[p].clone()
+                torch_adams[p].step()
+    assert ours.state[w]["step"].tolist() == [2.0, 1.0, 3.0]
+    for p in range(3):  # each problem follows torch's Adam with its own step count
+        torch.testing.assert_close(w.detach()[p], solo[p].detach(), rtol=1e-6, atol=1e-7)
+    with pytest.raises(ValueError, match="lr must be"):
+        ProblemAdam([w], lr=-1.0)
