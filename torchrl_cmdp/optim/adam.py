@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 
 import torch
@@ -48,37 +49,78 @@ class ProblemAdam(torch.optim.Optimizer):
 
     @torch.no_grad()
     def step(self, closure=None, active: torch.Tensor | None = None):  # type: ignore[override]
-        """One step for the ``active`` problems (``None``: all); parameters without a gradient are skipped."""
+        """One step for the ``active [*P]`` problems (``None``: all). A parameter without a gradient counts as a zero
+        gradient (its moments decay); all of a group's parameters move in a handful of operations on one flat
+        ``[P, D]`` buffer."""
         loss = None
         if closure is not None:
             with torch.enable_grad():
                 loss = closure()
-        n = self.problem_dims
-        for group in self.param_groups:
-            lr, (beta1, beta2), eps = group["lr"], group["betas"], group["eps"]
-            for p in group["params"]:
-                if p.grad is None:
-                    continue
-                problems = p.shape[:n]
-                state = self.state[p]
-                if not state:
-                    state["step"] = torch.zeros(problems, dtype=torch.float64, device=p.device)
-                    state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-                    state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-                mask = torch.ones(problems, dtype=torch.bool, device=p.device) if active is None else active
-                if not mask.any():
-                    continue
-                shape = (*problems, *([1] * (p.ndim - n)))
-                step = torch.where(mask, state["step"] + 1, state["step"])
-                grad = p.grad
-                exp_avg = torch.lerp(state["exp_avg"], grad, 1 - beta1)
-                exp_avg_sq = state["exp_avg_sq"] * beta2 + (1 - beta2) * grad * grad
-                bias1 = (1 - beta1 ** step).to(p.dtype).reshape(shape)
-                bias2_sqrt = (1 - beta2 ** step).sqrt().to(p.dtype).reshape(shape)
-                update = (exp_avg / bias1) / (exp_avg_sq.sqrt() / bias2_sqrt + eps)
-                m = mask.reshape(shape)
-                p.copy_(torch.where(m, p - lr * update, p))
-                state["exp_avg"] = torch.where(m, exp_avg, state["exp_avg"])
-                state["exp_avg_sq"] = torch.where(m, exp_avg_sq, state["exp_avg_sq"])
-                state["step"] = step
+        for index, group in enumerate(self.param_groups):
+            self._step_group(index, group, active)
         return loss
+
+    def _flat_state(self, index: int, params: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The group's moments as flat ``[P, D]`` buffers whose column blocks are the parameters' ``exp_avg`` and
+        ``exp_avg_sq`` (views), and its ``[*P]`` step counts; created at the first step, rebuilt after a load."""
+        n = self.problem_dims
+        problems = params[0].shape[:n]
+        first = self.state[params[0]]
+        flat = self.__dict__.setdefault("_flat", {}).get(index)  # not in the state: a state dict holds the views
+        if flat is not None and all(self.state[p].get("exp_avg") is not None for p in params):
+            m, v = flat
+            offsets = zip(params, self._offsets(params), strict=True)
+            if all(self.state[p]["exp_avg"].data_ptr() == m[:, o].data_ptr() for p, o in offsets):
+                return m, v, first["step"]
+        rows = math.prod(problems)
+        blocks = [(self.state[p].get("exp_avg"), self.state[p].get("exp_avg_sq"), p) for p in params]
+        m = torch.cat([(a if a is not None else torch.zeros_like(p)).reshape(rows, -1) for a, _, p in blocks], 1)
+        v = torch.cat([(b if b is not None else torch.zeros_like(p)).reshape(rows, -1) for _, b, p in blocks], 1)
+        step = first.get("step", torch.zeros(problems, dtype=torch.float64, device=params[0].device)).clone()
+        for p, o in zip(params, self._offsets(params), strict=True):
+            width = p[(0,) * n].numel() if n else p.numel()
+            self.state[p]["exp_avg"] = m[:, o : o + width].view(p.shape)
+            self.state[p]["exp_avg_sq"] = v[:, o : o + width].view(p.shape)
+            self.state[p]["step"] = step
+        self._flat[index] = (m, v)
+        return m, v, step
+
+    def _offsets(self, params: list[torch.Tensor]) -> list[int]:
+        n, out, total = self.problem_dims, [], 0
+        for p in params:
+            out.append(total)
+            total += p[(0,) * n].numel() if n else p.numel()
+        return out
+
+    def _step_group(self, index: int, group: dict, active: torch.Tensor | None) -> None:
+        params = list(group["params"])
+        if not params:
+            return
+        n = self.problem_dims
+        problems = params[0].shape[:n]
+        rows = math.prod(problems)
+        lr, (beta1, beta2), eps = group["lr"], group["betas"], group["eps"]
+        m, v, step = self._flat_state(index, params)
+        mask = torch.ones(problems, dtype=torch.bool, device=m.device) if active is None else active.reshape(problems)
+        if not mask.any():
+            return
+        grad = torch.cat(
+            [(p.grad if p.grad is not None else torch.zeros_like(p)).reshape(rows, -1) for p in params], 1
+        )
+        # an inactive problem: zero gradient, decay factors of 1 and a step size of 0 leave its entries exactly as
+        # they were (x + 0·y = x), so every operation runs in place on the whole batch
+        on = mask.reshape(rows, 1)
+        grad = torch.where(on, grad, 0.0)
+        step = step + mask.to(step)  # a new tensor: a loaded state dict may share the old one
+        for p in params:
+            self.state[p]["step"] = step
+        counts = step.reshape(rows, 1)
+        m.lerp_(grad, (on * (1 - beta1)).to(m.dtype))
+        v.mul_(torch.where(on, beta2, 1.0).to(v.dtype)).addcmul_(grad, grad, value=1 - beta2)
+        stepped = counts > 0  # a problem never stepped has no bias correction (and a step size of 0)
+        step_size = torch.where(on & stepped, lr / (1 - beta1**counts), 0.0).to(m.dtype)
+        bias2_sqrt = torch.where(stepped, (1 - beta2**counts).sqrt(), 1.0).to(v.dtype)
+        update = (m * step_size) / (v.sqrt() / bias2_sqrt).add_(eps)
+        for p, o in zip(params, self._offsets(params), strict=True):
+            width = p[(0,) * n].numel() if n else p.numel()
+            p.sub_(update[:, o : o + width].view(p.shape))
