@@ -4,11 +4,14 @@ python benchmarks/bench_safe_velocity.py --throughput             # raw gymnasiu
 python benchmarks/bench_safe_velocity.py                          # the default plan (HalfCheetah, Hopper, effort)
 python benchmarks/bench_safe_velocity.py --tasks hopper_velocity --presets smdpo --seeds 1 --frames 200000
 python benchmarks/bench_safe_velocity.py --report                 # tables and figures from what is finished
+python benchmarks/bench_safe_velocity.py --batching --iterations 4  # 3 seeds in one process vs 3 processes
 
-Each run is ``recipes/safe_control.py env=<task> algorithm=<preset> seeds=[s]`` in its own directory under
-``benchmarks/results/safe_velocity/runs/<task>/<preset>/seed<s>`` with a checkpoint every 5 iterations and
-``resume=true``: a killed or unfinished benchmark, run again (in a later sitting too), continues every
-unfinished run from its last checkpoint and skips the finished ones. The locomotion settings below are
+Each cell is one run, ``recipes/safe_control.py env=<task> algorithm=<preset> seeds=[1,2,3]`` (the seeds as one
+batch, docs/conventions.md §seeds), in ``benchmarks/results/safe_velocity/runs/<task>/<preset>/seeds`` with a
+checkpoint every 5 iterations and ``resume=true``: a killed or unfinished benchmark, run again (in a later
+sitting too), continues every unfinished run from its last checkpoint and skips the finished ones. The report
+reads a cell's ``seeds`` run where it exists, else its ``seed<s>`` runs (one process per seed, made by the code
+before the seeds were batched: the same algorithm and settings, other random streams). The locomotion settings below are
 passed to every run (minibatches of 100, 10 epochs; to the Adam presets OmniSafe's lr 3e-4 and target KL 0.02).
 
 Writes ``benchmarks/results/safe_velocity.csv`` (a row per task, algorithm, seed and evaluation point),
@@ -51,10 +54,6 @@ OMNISAFE = {
 }
 
 
-def run_dir(task: str, preset: str, seed: int) -> Path:
-    return RUNS / task / preset / f"seed{seed}"
-
-
 def rows_of(path: Path) -> list[dict[str, str]]:
     if not path.is_file():
         return []
@@ -68,17 +67,13 @@ def _steps_by_adam(preset: str) -> bool:
     return get_algorithm(preset).defaults("neural")["actor_optimizer"]["name"] == "adam"
 
 
-def run(task: str, preset: str, seed: int, iterations: int) -> None:
-    out = run_dir(task, preset, seed)
-    if len(rows_of(out / "metrics.csv")) >= iterations and not (out / "checkpoint.pt").is_file():
-        print(f"{task} {preset} seed {seed}: complete", flush=True)
-        return
-    cmd = [
+def command(task: str, preset: str, seeds: list[int], iterations: int, out: Path) -> list[str]:
+    return [
         sys.executable,
         str(ROOT / "recipes" / "safe_control.py"),
         f"env={task}",
         f"algorithm={preset}",
-        f"seeds=[{seed}]",
+        f"seeds=[{','.join(str(s) for s in seeds)}]",
         f"iterations={iterations}",
         *LOCOMOTION,
         *(ADAM_LOCOMOTION if _steps_by_adam(preset) else []),
@@ -87,12 +82,56 @@ def run(task: str, preset: str, seed: int, iterations: int) -> None:
         "progress=false",
         f"hydra.run.dir={out}",
     ]
+
+
+def run(task: str, preset: str, seeds: list[int], iterations: int) -> None:
+    """One cell: every seed in one process (resumed from its checkpoint if unfinished)."""
+    out = RUNS / task / preset / "seeds"
+    if len(rows_of(out / "metrics.csv")) >= iterations * len(seeds) and not (out / "checkpoint.pt").is_file():
+        print(f"{task} {preset}: complete", flush=True)
+        return
     start = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True)
+    proc = subprocess.run(command(task, preset, seeds, iterations, out), capture_output=True, text=True)
     if proc.returncode:
-        raise SystemExit(f"{task} {preset} seed {seed} failed:\n{proc.stderr[-3000:]}")
+        raise SystemExit(f"{task} {preset} seeds {seeds} failed:\n{proc.stderr[-3000:]}")
     (out / "checkpoint.pt").unlink(missing_ok=True)  # finished: the metrics are the record
-    print(f"{task} {preset} seed {seed}: {time.perf_counter() - start:.0f} s", flush=True)
+    print(f"{task} {preset} seeds {seeds}: {time.perf_counter() - start:.0f} s", flush=True)
+
+
+def batching(task: str, preset: str, seeds: list[int], iterations: int, workdir: Path) -> str:
+    """Seconds per 10⁶ steps per seed: the seeds as one batch in one process, vs one process per seed run two at a
+    time (the 2 cores), from the runs' own ``seconds`` column (training time; start-up excluded)."""
+
+    def seconds(path: Path) -> float:  # one iteration's seconds, counted once per iteration
+        by_iteration = {int(r["iteration"]): float(r["seconds"]) for r in rows_of(path)}
+        return sum(by_iteration.values())
+
+    batched_dir = workdir / "batched"
+    subprocess.run(command(task, preset, seeds, iterations, batched_dir), check=True, capture_output=True)
+    batched = seconds(batched_dir / "metrics.csv")
+    wall = time.perf_counter()
+    pending, running, alone = list(seeds), [], 0.0
+    while pending or running:
+        while pending and len(running) < 2:
+            seed = pending.pop(0)
+            out = workdir / f"seed{seed}"
+            running.append(
+                (out, subprocess.Popen(command(task, preset, [seed], iterations, out), stderr=subprocess.DEVNULL))
+            )
+        out, proc = running.pop(0)
+        if proc.wait():
+            raise SystemExit(f"{task} {preset} one-seed run failed")
+        alone += seconds(out / "metrics.csv")
+    wall = time.perf_counter() - wall
+    per_million = 1e6 / (iterations * STEPS_PER_ITERATION)
+    batched_s, processes_s = batched * per_million / len(seeds), alone * per_million / len(seeds)
+    return (
+        f"`python benchmarks/bench_safe_velocity.py --batching --iterations {iterations}` ({task}, {preset}, seeds "
+        f"{seeds}, one thread per process): seeds as one batch in one process **{batched_s:.0f} s** per 10⁶ steps "
+        f"per seed (one core); one process per seed, two at a time on the 2 cores, {processes_s:.0f} s of training "
+        f"per 10⁶ steps per seed ({wall:.0f} s wall for the {len(seeds)} runs of {iterations} iterations, start-ups "
+        f"included): **{processes_s / batched_s:.2f}×** less time per seed batched, on half the cores.\n"
+    )
 
 
 def throughput(n_envs: int, steps: int = 2000) -> str:
@@ -157,11 +196,14 @@ def report(iterations: int) -> None:
     for task, presets in PLAN:
         fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), squeeze=False)
         for preset in presets:
-            per_seed = {}
-            for seed_dir in sorted((RUNS / task / preset).glob("seed*")):
-                rows = rows_of(seed_dir / "metrics.csv")
-                if rows:
-                    per_seed[int(seed_dir.name[4:])] = rows
+            per_seed: dict[int, list[dict[str, str]]] = {}
+            for r in rows_of(RUNS / task / preset / "seeds" / "metrics.csv"):  # the seeds as one batch
+                per_seed.setdefault(int(r["seed"]), []).append(r)
+            if not per_seed:  # the earlier one-process-per-seed runs
+                for seed_dir in sorted((RUNS / task / preset).glob("seed[0-9]*")):
+                    rows = rows_of(seed_dir / "metrics.csv")
+                    if rows:
+                        per_seed[int(seed_dir.name[4:])] = rows
             if not per_seed:
                 continue
             for seed, rows in per_seed.items():
@@ -234,20 +276,29 @@ def main() -> None:
     parser.add_argument("--seeds", nargs="+", type=int, default=[1, 2, 3])
     parser.add_argument("--frames", type=int, default=1_000_000)
     parser.add_argument("--envs", nargs="+", type=int, default=[ENVS, 2 * ENVS], help="env counts for --throughput")
+    parser.add_argument("--batching", action="store_true", help="only: seeds batched in one process vs one per seed")
+    parser.add_argument("--iterations", type=int, default=4, help="iterations per run for --batching")
     args = parser.parse_args()
     RESULTS.mkdir(parents=True, exist_ok=True)
     iterations = max(1, args.frames // STEPS_PER_ITERATION)
+    if args.batching:
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as workdir:
+            text = batching(args.tasks[0], (args.presets or ["ppo_lag"])[0], args.seeds, args.iterations, Path(workdir))
+        print(text, end="")
+        (RESULTS / "safe_velocity_batching.md").write_text(text)
+        return
     if args.throughput:
         text = "".join(throughput(n) for n in args.envs)
         (RESULTS / "safe_velocity_throughput.md").write_text(text)
         return
     if not args.report:
-        for seed in args.seeds:  # seed by seed, so that an unfinished benchmark has every preset side by side
-            for task, presets in PLAN:
-                for preset in presets:
-                    if task in args.tasks and (args.presets is None or preset in args.presets):
-                        run(task, preset, seed, iterations)
-                        report(iterations)
+        for task, presets in PLAN:
+            for preset in presets:
+                if task in args.tasks and (args.presets is None or preset in args.presets):
+                    run(task, preset, args.seeds, iterations)
+                    report(iterations)
     report(iterations)
 
 

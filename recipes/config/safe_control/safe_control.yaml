@@ -6,7 +6,7 @@ defaults:
   - hyperparameters@algorithm: neural_${algorithm}  # the preset's defaults (torchrl_cmdp/conf)
   - _self_
 
-seeds: [1, 2, 3, 4, 5]      # run numbers; on a torch-native env they train as one batch (stacked networks)
+seeds: [1, 2, 3, 4, 5]      # run numbers; they train as one batch (stacked networks, a stream per seed)
 iterations: 60              # collection + update rounds (60 × 16 envs × 200 steps = 192k steps per seed)
 device: cpu                 # cpu | cuda: networks, losses, advantages and the replay buffer
 threads: 1                  # torch intra-op threads: small per-call tensors; oversubscribed threads cost up to 20×

@@ -1,7 +1,7 @@
 # Any gymnasium env with its cost (docs/neural.md §bring your own env):
 #   env=gym env.id=HalfCheetah-v4 env.cost=velocity              Safety-Gymnasium's velocity cost
 #   env=gym env.id=my_module:MyEnv-v0 env.cost=info:cost env.budgets=[10]   the info["cost"] the env reports
-# One seed per job (gymnasium envs).
+# The seeds of a run are one batch: one vector env of seeds × envs_per_seed copies.
 name: gym
 maker: gym
 _target_: null

@@ -1,5 +1,5 @@
 # HalfCheetah velocity plus a control-effort cost 1[|a|^2 > 3] (mean squared action > 0.5), each with its own
-# budget and multiplier: two constraints at once (docs/neural.md §envs). One seed per job.
+# budget and multiplier: two constraints at once (docs/neural.md §envs). The seeds of a run are one batch [seeds, envs_per_seed].
 name: halfcheetah_velocity_effort
 maker: gym                  # a config of the generic gymnasium maker (env=gym)
 _target_: null

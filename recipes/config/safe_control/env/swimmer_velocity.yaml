@@ -1,5 +1,5 @@
 # Safety-Gymnasium's swimmer velocity task (v1) rebuilt on gymnasium's MuJoCo swimmer (-v4, 1000-step episodes):
-# cost = 1[v > v_max] per step, budget 25 per episode (docs/neural.md §envs). One seed per job.
+# cost = 1[v > v_max] per step, budget 25 per episode (docs/neural.md §envs). The seeds of a run are one batch [seeds, envs_per_seed].
 name: swimmer_velocity
 maker: gym                  # a config of the generic gymnasium maker (env=gym)
 _target_: null
