@@ -114,3 +114,23 @@ def test_problem_adam_is_adam_per_problem_and_leaves_masked_problems_untouched()
         torch.testing.assert_close(w.detach()[p], solo[p].detach(), rtol=1e-6, atol=1e-7)
     with pytest.raises(ValueError, match="lr must be"):
         ProblemAdam([w], lr=-1.0)
+
+
+def test_masked_step_of_any_optimizer_leaves_the_inactive_problems_bit_for_bit():
+    from torchrl_cmdp.optim import COCOB
+    from torchrl_cmdp.updates.epochs import masked_step
+
+    torch.manual_seed(0)
+    w = torch.randn(3, 5, requires_grad=True)
+    optimizer = COCOB([w], alpha=100.0, eps=1e-8, faithful=False)
+    for mask in (torch.tensor([True, True, True]), torch.tensor([True, False, True])):
+        w.grad = torch.randn(3, 5)
+        w.grad[1] = float("nan")  # a diverged problem's gradient must not reach its state
+        before = w.detach().clone()
+        state = {k: v.clone() for k, v in optimizer.state[w].items() if torch.is_tensor(v)} if optimizer.state else {}
+        masked_step(optimizer, mask)
+        assert torch.equal(w.detach()[1], before[1]) or mask[1]
+        for key, value in state.items():
+            if value.shape == w.shape and not mask[1]:
+                assert torch.equal(optimizer.state[w][key][1], value[1]), key
+        assert torch.isfinite(w.detach()[[0, 2]]).all()
