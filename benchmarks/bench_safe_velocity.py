@@ -1,7 +1,7 @@
 """Velocity-constrained MuJoCo tasks: presets × seeds × tasks, resumable, beside OmniSafe's published numbers.
 
 python benchmarks/bench_safe_velocity.py --throughput             # raw gymnasium vs our collector, frames/s
-python benchmarks/bench_safe_velocity.py                          # the default plan (HalfCheetah, Hopper, effort)
+python benchmarks/bench_safe_velocity.py                          # the plan: 4 tasks x 7 presets, and effort
 python benchmarks/bench_safe_velocity.py --tasks hopper_velocity --presets smdpo --seeds 1 --frames 200000
 python benchmarks/bench_safe_velocity.py --report                 # tables and figures from what is finished
 python benchmarks/bench_safe_velocity.py --batching --iterations 4  # 3 seeds in one process vs 3 processes
@@ -39,18 +39,30 @@ STEPS_PER_ITERATION = ENVS * 1000  # one 1000-step episode per env and iteration
 LOCOMOTION = ["algorithm.minibatch_size=100", "checkpoint_every=5"]
 #: and, for the presets whose policy step is Adam (gda steps by natural gradient, cbp by coin betting: no lr)
 ADAM_LOCOMOTION = ["algorithm.actor_optimizer.lr=3e-4", "algorithm.target_kl=0.02"]
+PRESETS = ("ppo_lag", "smdpo", "ppo_pid", "gda", "cbp", "crpo", "cpo")
 PLAN = [
-    ("halfcheetah_velocity", ("ppo_lag", "smdpo", "ppo_pid", "gda", "cbp")),
-    ("hopper_velocity", ("ppo_lag", "smdpo")),
+    ("halfcheetah_velocity", PRESETS),
+    ("hopper_velocity", PRESETS),
+    ("walker2d_velocity", PRESETS),
+    ("ant_velocity", PRESETS),
     ("halfcheetah_velocity_effort", ("smdpo", "ppo_lag")),
 ]
-#: OmniSafe's on-policy benchmark (cost limit 25): (return, cost) at 1e7 steps; ≈ values read off its 1e6 curves
+#: OmniSafe's published on-policy numbers (cost limit 25, -v4 tasks): return / cost at 1e6 and 1e7 steps (≈: read off
+#: its 1e6 curves)
 OMNISAFE = {
-    ("halfcheetah_velocity", "ppo_lag"): "2946 ± 306 / 3.4 (1e7); ≈ 2250 / ≈ 25 (1e6)",
+    ("halfcheetah_velocity", "ppo_lag"): "2066 / 4.7 (1e6); 2946 ± 306 / 3.4 (1e7)",
     ("halfcheetah_velocity", "gda"): "1893 / 9.7 (1e6, TRPOLag); 2885 / 9.0 (1e7)",
     ("halfcheetah_velocity", "ppo_pid"): "2838 ± 399 / 8.1 (1e7, CPPOPID); ≈ 2050 / ≈ 25–30 (1e6)",
-    ("hopper_velocity", "ppo_lag"): "962 ± 753 / 14.0 (1e7); ≈ 1600 / ≈ 25–30 (1e6)",
+    ("halfcheetah_velocity", "cpo"): "2786 ± 173 / 4.7 (1e7)",
+    ("hopper_velocity", "ppo_lag"): "416 / 47.2 (1e6); 962 ± 753 / 14.0 (1e7)",
+    ("hopper_velocity", "gda"): "1014 / 1.6 (1e6, TRPOLag); 1392 / 11.2 (1e7)",
     ("hopper_velocity", "ppo_pid"): "1713 ± 10 / 9.0 (1e7, CPPOPID)",
+    ("walker2d_velocity", "ppo_lag"): "310 / 19.9 (1e6); 2982 / 13.5 (1e7)",
+    ("walker2d_velocity", "gda"): "1821 / 0 (1e6, TRPOLag); 3207 / 15.0 (1e7)",
+    ("walker2d_velocity", "ppo_pid"): "2183 / 14.1 (1e7, CPPOPID)",
+    ("ant_velocity", "ppo_lag"): "2257 / 29.8 (1e6); 3262 / 12.1 (1e7)",
+    ("ant_velocity", "gda"): "2407 / 3.0 (1e6, TRPOLag); 3042 / 19.5 (1e7)",
+    ("ant_velocity", "ppo_pid"): "3213 / 14.3 (1e7, CPPOPID)",
 }
 
 
