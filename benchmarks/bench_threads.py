@@ -6,8 +6,9 @@ busy core (issue #15); for the model-free gridworld also `workers=` (the TD esti
     python benchmarks/bench_threads.py --only model-free
 
 Each cell is the wall time of one launch of the recipe as a user runs it (imports included), with its defaults
-except a shorter horizon. "Loaded" runs the same launch while another process keeps one core busy (a second
-job, a test run, an editor's indexer), the situation docs/conventions.md §threads warns about.
+except a shorter horizon. "One core busy" runs the same launch while another process keeps one core busy (a second
+job, a test run, an editor's indexer), "two cores busy" beside two such processes (every core of this machine
+taken), the situations docs/conventions.md §threads warns about.
 """
 
 from __future__ import annotations
@@ -36,6 +37,8 @@ JOBS = {
     "safe_control (sMDPO, 8 iterations)": ("safe_control", ["iterations=8"], "threads"),
 }
 BUSY = "while True:\n    pass\n"
+#: load → (spinning processes beside the launch, its name in the table)
+LOADS = {"alone": (0, "alone"), "busy": (1, "one core busy"), "two_busy": (2, "two cores busy")}
 
 
 def launch(recipe: str, overrides: list[str], setting: str, value: int) -> float:
@@ -56,28 +59,27 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=1)
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="the values tried")
     parser.add_argument("--only", default="", help="only the jobs whose name contains this")
-    parser.add_argument("--loads", nargs="+", default=["alone", "busy"], choices=["alone", "busy"])
+    parser.add_argument("--loads", nargs="+", default=list(LOADS), choices=list(LOADS))
     args = parser.parse_args()
     print("| job | setting | load | " + " | ".join(map(str, args.threads)) + " | fastest |")
     print("|---|---|---|" + "---|" * (len(args.threads) + 1))
     for name, (recipe, overrides, setting) in JOBS.items():
         if args.only not in name:
             continue
-        for loaded in [load == "busy" for load in args.loads]:
-            busy = subprocess.Popen([sys.executable, "-c", BUSY]) if loaded else None
+        for load in args.loads:
+            busy = [subprocess.Popen([sys.executable, "-c", BUSY]) for _ in range(LOADS[load][0])]
             try:
                 times = {
                     t: statistics.median(launch(recipe, overrides, setting, t) for _ in range(args.repeats))
                     for t in args.threads
                 }
             finally:
-                if busy is not None:
-                    busy.kill()
-                    busy.wait()
+                for process in busy:
+                    process.kill()
+                    process.wait()
             fastest = min(times, key=times.get)
             cells = " | ".join(f"{times[t]:.1f} s" for t in args.threads)
-            load = "one core busy" if loaded else "alone"
-            print(f"| {name} | {setting} | {load} | {cells} | {fastest} |", flush=True)
+            print(f"| {name} | {setting} | {LOADS[load][1]} | {cells} | {fastest} |", flush=True)
 
 
 if __name__ == "__main__":
