@@ -226,8 +226,7 @@ def _tabular(seed=0, B=3, S=4, A=3):
 
 
 def test_npg_tabular_step_is_one_sgd_step_on_the_linear_surrogate():
-    from torchrl_cmdp.modules import TabularSoftmaxPolicy
-    from torchrl_cmdp.modules.policy_steps import npg_step
+    from torchrl_cmdp.modules import TabularSoftmaxPolicy, npg_step
     from torchrl_cmdp.updates import NPGPolicyUpdate
 
     probs, qs = _tabular()
@@ -247,7 +246,6 @@ def test_npg_tabular_step_is_one_sgd_step_on_the_linear_surrogate():
 
 def test_kt_policy_update_is_the_kt_optimizer_on_the_reference_bets():
     from torchrl_cmdp.modules import TabularSoftmaxPolicy
-    from torchrl_cmdp.modules.policy_steps import kt_step
     from torchrl_cmdp.updates import KTPolicyUpdate
 
     probs, qs = _tabular(1)
@@ -257,7 +255,13 @@ def test_kt_policy_update_is_the_kt_optimizer_on_the_reference_bets():
     sum_g, wealth, bet, current = torch.zeros_like(probs), torch.ones_like(probs), torch.ones_like(probs), initial
     for t, q in enumerate(qs, start=1):
         update(TensorDict(probs=current, q_value=q, batch_size=[3]))
-        sum_g, wealth, bet, current = kt_step(sum_g, wealth, bet, q / 2.0, current, torch.tensor(t), initial)
+        # the reference code's KT step, by hand: centred outcomes, truncated where w <= 0, w = sum_g * W / t
+        g_tilde = q / 2.0 - (q / 2.0 * current).sum(-1, keepdim=True)
+        g_tilde = torch.where(bet <= 0, g_tilde.clamp_min(0.0), g_tilde)
+        sum_g, wealth = sum_g + g_tilde, wealth + g_tilde * bet
+        bet = sum_g * wealth / t
+        p_hat = initial * bet.clamp_min(0.0)
+        current = torch.where(p_hat.sum(-1, keepdim=True) > 0, p_hat / p_hat.sum(-1, keepdim=True), initial)
         assert torch.equal(update.bet.detach(), bet) and torch.equal(update.wealth, wealth)
         assert torch.allclose(policy.probs(), current, atol=1e-15, rtol=0)
         current = policy.probs()

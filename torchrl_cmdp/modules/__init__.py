@@ -1,7 +1,13 @@
 """Policies and Lagrange multipliers."""
 
 from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
-from torchrl_cmdp.modules.linear import LinearSoftmaxPolicy, ReplayedPolicy, gather_features, make_linear_actor
+from torchrl_cmdp.modules.linear import (
+    LinearSoftmaxPolicy,
+    ReplayedPolicy,
+    gather_features,
+    make_linear_actor,
+    npg_step,
+)
 from torchrl_cmdp.modules.multipliers import (
     COCOB,
     CRPOSwitch,
@@ -13,8 +19,7 @@ from torchrl_cmdp.modules.multipliers import (
     ProjectedGradientDescent,
 )
 from torchrl_cmdp.modules.networks import ProblemLinear, StateIndependentScale, make_actor, make_critic, make_mlp
-from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy, make_tabular_actor, tabular_softmax
-from torchrl_cmdp.modules.policy_steps import kt_step, npg_step
+from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy, kt_policy, make_tabular_actor, tabular_softmax
 
 __all__ = [
     "COCOB",
@@ -32,7 +37,7 @@ __all__ = [
     "StateIndependentScale",
     "TabularSoftmaxPolicy",
     "gather_features",
-    "kt_step",
+    "kt_policy",
     "make_actor",
     "make_critic",
     "make_linear_actor",

@@ -18,10 +18,11 @@ from torchrl.modules import ProbabilisticActor
 
 from torchrl_cmdp.constraints import ConstraintSet
 from torchrl_cmdp.modules.memo import FeatureRowMemo
-from torchrl_cmdp.modules.policy_steps import kt_step, npg_step
+from torchrl_cmdp.modules.policies import kt_policy
 from torchrl_cmdp.modules.sampling import PerProblemCategorical
+from torchrl_cmdp.optim.coin_betting import kt_bet
 from torchrl_cmdp.transforms.tile_coding import TileCoder
-from torchrl_cmdp.utils import as_hyperparameter
+from torchrl_cmdp.utils import as_hyperparameter, expand_right
 
 
 def gather_features(weights: torch.Tensor, tile_indices: torch.Tensor) -> torch.Tensor:
@@ -61,11 +62,19 @@ class LinearSoftmaxPolicy(nn.Module):
 class ReplayedPolicy(nn.Module):
     """A policy defined by its history of LSTDQ weights and multipliers, replayed at query time.
 
-    ``π_0`` is uniform; with ``Q_{L,k}(s, ·) = φ(s, ·)ᵀ W_k (1, σλ_k)`` the recursion for ``k = 0 … t−1`` is
+    ``π_0`` is uniform; with ``Q_{L,k}(s, ·) = φ(s, ·)ᵀ W_k (1, σλ_k)`` the recursion for ``k = 0 … t−1`` is, at
+    every state, the step the tabular forms take through their loss and optimiser (docs/algorithms.md §GDA, §CBP):
 
-    * ``rule="npg"`` (GDA, docs/reference.md §5.2): ``π_{k+1} ∝ π_k exp(α [Q_{L,k} − τ max(log π_k, −25)])``;
-    * ``rule="kt"`` (CBP, docs/reference.md §5.3): the KT coin-betting step on ``g = (Q_{L,k} − τ max(log π_k, −25)) /
-    G_max``.
+    * ``rule="npg"`` (GDA, docs/reference.md §5.2): ``π_{k+1} ∝ π_k exp(α [Q_{L,k} − τ max(log π_k, −25)])``, the
+      SGD step of size 1 on the linear surrogate ``−Σ α (Q_L − τ max(log π, −25)) · log π``
+      (:func:`npg_step`);
+    * ``rule="kt"`` (CBP, docs/reference.md §5.3): the :class:`~torchrl_cmdp.optim.KT` optimiser's bet
+      (:func:`~torchrl_cmdp.optim.coin_betting.kt_bet`) on the centred outcomes of ``g = (Q_{L,k} − τ max(log π_k,
+      −25)) / G_max``, the policy :func:`~torchrl_cmdp.modules.policies.kt_policy` of the bets.
+
+    Why a replay rather than one parameter vector: the policy at a state is a function of every past ``Q_{L,k}``
+    there — KT's bets are not linear in the features, and NPG's clip of ``log π`` at −25 breaks its linearity — so
+    the history is the policy's parameter.
 
     The policy at a state depends only on its active features, so the recursion state of every distinct
     feature row met so far is kept in a :class:`~torchrl_cmdp.modules.memo.FeatureRowMemo` and advanced by one
@@ -155,7 +164,9 @@ class ReplayedPolicy(nn.Module):
         sum_grad, wealth, bet, probs = state
         probs = probs.clamp_min(1e-11)
         grad = (q - self.entropy * probs.log().clamp_min(-25.0)) / self.gradient_bound
-        return kt_step(sum_grad, wealth, bet, grad, probs, step, self._uniform)
+        outcome = grad - (grad * probs).sum(-1, keepdim=True)  # the centred coin outcomes g̃ (actions as experts)
+        bet, sum_grad, wealth = kt_bet(bet, outcome, sum_grad, wealth, step)  # the KT optimiser's bet
+        return sum_grad, wealth, bet, kt_policy(self._uniform, bet)
 
     def _replay(self, problem: torch.Tensor, rows: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """The recursion state after all ``t`` steps, from ``π_0`` (NPG in closed form where no clip binds)."""
@@ -268,3 +279,15 @@ def make_feature_actor(policy: LinearSoftmaxPolicy) -> ProbabilisticActor:
     §5.1): ``tile_indices → logits → Categorical``."""
     module = TensorDictModule(policy, in_keys=["tile_indices"], out_keys=["logits"])
     return ProbabilisticActor(module, in_keys=["logits"], distribution_class=torch.distributions.Categorical)
+
+
+def npg_step(log_probs: torch.Tensor, q_value: torch.Tensor, lr: torch.Tensor, entropy: float = 0.0) -> torch.Tensor:
+    """``π' ∝ π · exp(α [Q_L − τ·max(log π, −25)])`` with π clipped at 1e-11 first (docs/reference.md §5.2), in log
+    space: one SGD step of size 1 on the linear surrogate ``−Σ α (Q_L − τ max(log π, −25)) · l`` of the (clipped)
+    log-probabilities ``l``, then renormalised (docs/algorithms.md §GDA). ``lr`` broadcasts from the left."""
+    lr = expand_right(lr.to(q_value), q_value.ndim)
+    if entropy:
+        log_probs = log_probs.clamp_min(torch.log(torch.tensor(1e-11, dtype=log_probs.dtype)))
+        q_value = q_value - entropy * log_probs.clamp_min(-25.0)
+    logits = log_probs + lr * q_value
+    return logits - torch.logsumexp(logits, -1, keepdim=True)

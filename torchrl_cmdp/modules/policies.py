@@ -17,6 +17,14 @@ def tabular_softmax(logits: torch.Tensor) -> torch.Tensor:
     return torch.softmax(logits.transpose(-1, -2), -2).transpose(-1, -2).contiguous()
 
 
+def kt_policy(initial_probs: torch.Tensor, bet: torch.Tensor) -> torch.Tensor:
+    """The policy of KT bets with actions as experts (Orabona & Pál 2016, Alg. 2; docs/algorithms.md §CBP):
+    ``π = π₁ max(0, w) / ‖·‖₁`` over the actions (``π₁`` where the norm is 0)."""
+    p_hat = initial_probs * bet.clamp_min(0.0)
+    norm = p_hat.sum(-1, keepdim=True)
+    return torch.where(norm > 0, p_hat / norm.clamp_min(torch.finfo(p_hat.dtype).tiny), initial_probs)
+
+
 class TabularSoftmaxPolicy(nn.Module):
     """``π_θ(a|s) = softmax_a θ[*B, s, a]`` for a batch ``B`` of independent tabular policies.
 

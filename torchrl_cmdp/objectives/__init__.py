@@ -1,17 +1,21 @@
-"""Losses (TorchRL ``LossModule``s): the sMDPO surrogate, the Lagrangian policy gradient (GDA, CBP) and the
-critics' regression; closed-form primal steps
-are in :mod:`torchrl_cmdp.updates`."""
+"""Losses (TorchRL ``LossModule``s): the sMDPO surrogate, the Lagrangian policy gradient (GDA, CBP), the linear
+surrogate of the tabular NPG and KT steps, TorchRL's clipped PPO loss with per-sample diagnostics, the dual loss and
+the critics' regression; the loops around a loss and its optimiser are in :mod:`torchrl_cmdp.updates`."""
 
 from torchrl_cmdp.objectives.common import total_loss
 from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
 from torchrl_cmdp.objectives.dual import LagrangeDualLoss
+from torchrl_cmdp.objectives.linear import LinearSurrogateLoss
 from torchrl_cmdp.objectives.policy_gradient import LagrangianPGLoss
+from torchrl_cmdp.objectives.ppo import PerSampleClipPPOLoss
 from torchrl_cmdp.objectives.smdpo import SMDPOLoss, tabular_surrogate_samples
 
 __all__ = [
     "ConstrainedCriticLoss",
     "LagrangeDualLoss",
     "LagrangianPGLoss",
+    "LinearSurrogateLoss",
+    "PerSampleClipPPOLoss",
     "SMDPOLoss",
     "tabular_surrogate_samples",
     "total_loss",

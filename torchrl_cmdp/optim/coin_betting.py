@@ -90,17 +90,35 @@ class KT(_CoinBetting):
         state["origin"] = torch.zeros_like(p) if group["faithful"] else p.detach().clone()
 
     def _update(self, p: torch.Tensor, state: dict, group: dict, outcome: torch.Tensor, finite: torch.Tensor) -> None:
-        bet = p - state["origin"]
-        if group["faithful"]:
-            outcome = torch.where(bet <= 0, outcome.clamp_min(0.0), outcome)
         state["step"] = state["step"] + 1  # not in place: a loaded state may share its tensors
-        t = state["step"].to(p.dtype)
-        sum_outcomes = state["sum_outcomes"] + outcome
-        wealth = state["wealth"] + outcome * bet
-        new_bet = sum_outcomes * wealth / (t if group["faithful"] else t + 1)
+        new_bet, sum_outcomes, wealth = kt_bet(
+            p - state["origin"], outcome, state["sum_outcomes"], state["wealth"], state["step"], group["faithful"]
+        )
         state["sum_outcomes"] = torch.where(finite, sum_outcomes, state["sum_outcomes"])
         state["wealth"] = torch.where(finite, wealth, state["wealth"])
         p.copy_(torch.where(finite, state["origin"] + new_bet, p))
+
+
+def kt_bet(
+    bet: torch.Tensor,
+    outcome: torch.Tensor,
+    sum_outcomes: torch.Tensor,
+    wealth: torch.Tensor,
+    step: int | torch.Tensor,
+    faithful: bool = True,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """One KT bet per coordinate, the update :class:`KT` makes (also run by the replayed linear CBP policy,
+    :class:`~torchrl_cmdp.modules.linear.ReplayedPolicy`): with the coin outcomes ``g̃`` of step ``t`` (``step``)::
+
+        g̃ ← max(g̃, 0) where w ≤ 0 (faithful);   Σg ← Σg + g̃;   W ← W + g̃·w;   w ← Σg · W / t  (t + 1: textbook)
+
+    Returns the new ``(w, Σg, W)``."""
+    if faithful:
+        outcome = torch.where(bet <= 0, outcome.clamp_min(0.0), outcome)
+    t = torch.as_tensor(step).to(bet.dtype)
+    sum_outcomes = sum_outcomes + outcome
+    wealth = wealth + outcome * bet
+    return sum_outcomes * wealth / (t if faithful else t + 1), sum_outcomes, wealth
 
 
 class COCOB(_CoinBetting):

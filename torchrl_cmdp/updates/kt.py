@@ -7,12 +7,12 @@ import copy
 from dataclasses import dataclass
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
 from torch import nn
 
-from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy
-from torchrl_cmdp.modules.policy_steps import kt_policy
+from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy, kt_policy
+from torchrl_cmdp.objectives.linear import LinearSurrogateLoss
 from torchrl_cmdp.optim.coin_betting import KT
 from torchrl_cmdp.updates.base import PolicyUpdate
 from torchrl_cmdp.utils import as_hyperparameter, expand_right
@@ -47,6 +47,7 @@ class KTPolicyUpdate(PolicyUpdate):
         initial = policy.probs()
         self.register_buffer("initial_probs", initial.clone())
         self.bet = nn.Parameter(torch.ones_like(initial))
+        self.loss = LinearSurrogateLoss(self.bet)
         self.optimizer = KT([self.bet], initial_wealth=1.0, faithful=True)
 
     @property
@@ -62,10 +63,10 @@ class KTPolicyUpdate(PolicyUpdate):
         probs = tensordict.get(self.tensor_keys.probs)
         q = tensordict.get(self.tensor_keys.q_value)
         g = q / expand_right(self.gradient_bound.to(q), q.ndim)
-        outcome = (g - (g * probs).sum(-1, keepdim=True)).detach()  # the centred coin outcomes g̃
+        outcome = TensorDict(slope=(g - (g * probs).sum(-1, keepdim=True)).detach())  # the centred coin outcomes g̃
         self.optimizer.zero_grad(set_to_none=True)
         with torch.enable_grad():
-            (-(outcome * self.bet).sum()).backward()  # ∂/∂w = −g̃
+            self.loss(outcome)["loss_objective"].backward()  # ∂/∂w = −g̃
         self.optimizer.step()
         with torch.no_grad():
             self.policy.set_probs_(kt_policy(self.initial_probs, self.bet))

@@ -5,10 +5,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
 
 from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy
+from torchrl_cmdp.objectives.linear import LinearSurrogateLoss
 from torchrl_cmdp.updates.base import PolicyUpdate
 from torchrl_cmdp.utils import as_hyperparameter, expand_right
 
@@ -19,7 +20,7 @@ class NPGPolicyUpdate(PolicyUpdate):
 
     As coded in the reference code (docs/reference.md §5.2): no ``1/(1−γ)`` factor; ``Q_L`` and ``A_L`` give the same
     update per state.
-    The logits are kept as normalised log-probabilities (:func:`npg_step` with ``τ = 0``), so they stay bounded.
+    The logits are kept as normalised log-probabilities, so they stay bounded.
 
     Args:
         policy: the tabular policy to update in place.
@@ -34,17 +35,19 @@ class NPGPolicyUpdate(PolicyUpdate):
         super().__init__()
         self.policy = policy
         self.register_buffer("policy_lr", as_hyperparameter(policy_lr, "policy_lr (alpha_pi)"))
-        self.optimizer = torch.optim.SGD([policy.logits], lr=1.0)  # stateless: α_π is in the loss, per problem
+        self.loss = LinearSurrogateLoss(policy.logits)
+        self.optimizer = torch.optim.SGD([policy.logits], lr=1.0)  # stateless: α_π is in the slope, per problem
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """One SGD step of size 1 on the linear surrogate ``−Σ α_π Q_L · θ`` (``α_π`` per problem inside the loss,
-        so the step is ``θ ← θ + α_π Q_L``), then the logits renormalised (docs/algorithms.md §GDA)."""
+        """One SGD step of size 1 on the linear surrogate ``−Σ α_π Q_L · θ`` (``α_π`` per problem in the slope, so
+        the step is ``θ ← θ + α_π Q_L``), then the logits renormalised (docs/algorithms.md §GDA)."""
         q = tensordict.get(self.tensor_keys.q_value).detach()
-        logits = self.policy.logits
+        slope = TensorDict(slope=expand_right(self.policy_lr.to(q), q.ndim) * q)
         self.optimizer.zero_grad(set_to_none=True)
         with torch.enable_grad():
-            (-(expand_right(self.policy_lr.to(q), q.ndim) * q * logits).sum()).backward()
+            self.loss(slope)["loss_objective"].backward()
         self.optimizer.step()
+        logits = self.policy.logits
         logits.grad = None
         with torch.no_grad():
             logits.sub_(torch.logsumexp(logits, -1, keepdim=True))
