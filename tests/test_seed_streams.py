@@ -52,7 +52,7 @@ def _run_in_process(run_dir, seeds, inject=None):
     original = epochs.LossEpochs.forward
     calls = {"n": 0}
 
-    def forward(self, data, estimates, multiplier, dead):
+    def forward(self, tensordict):
         if inject is not None and calls["n"] == inject[0]:
             loss_forward = self.primal_loss.forward
 
@@ -65,12 +65,12 @@ def _run_in_process(run_dir, seeds, inject=None):
 
             self.primal_loss.forward = poisoned
             try:
-                return original(self, data, estimates, multiplier, dead)
+                return original(self, tensordict)
             finally:
                 self.primal_loss.forward = loss_forward
                 calls["n"] += 1
         calls["n"] += 1
-        return original(self, data, estimates, multiplier, dead)
+        return original(self, tensordict)
 
     epochs.LossEpochs.forward = forward
     try:

@@ -21,8 +21,7 @@ from torchrl_cmdp.keys import Keyed
 from torchrl_cmdp.modules.linear import LinearSoftmaxPolicy, ReplayedPolicy
 from torchrl_cmdp.modules.multipliers import LagrangeMultiplier, MultiplierUpdateRule
 from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy
-from torchrl_cmdp.updates import PolicyUpdate
-from torchrl_cmdp.updates.base import SampledPrimalUpdate
+from torchrl_cmdp.updates.base import PolicyUpdate, PrimalStep, SampledStepKeys, sampled_step_inputs
 
 #: The settings and their tables of defaults: the paper's Table 1, Table 2, Table 3, and the neural presets.
 SETTINGS = {
@@ -51,7 +50,7 @@ class LinearParts:
     """An algorithm's parts for a batch of linear-policy problems (CartPole)."""
 
     policy: LinearSoftmaxPolicy | ReplayedPolicy
-    primal_step: SampledPrimalUpdate
+    primal_step: PrimalStep
     rule: MultiplierUpdateRule
 
 
@@ -60,16 +59,15 @@ class AppendToHistory(Keyed):
     ``(Q̂-weights, λ_t)``; the policy replays it (docs/reference.md §5.2). Reads the estimates' ``weights``."""
 
     @dataclass
-    class _AcceptedKeys:
+    class _AcceptedKeys(SampledStepKeys):
         weights: NestedKey = "weights"
 
     def __init__(self, policy: ReplayedPolicy) -> None:
         super().__init__()
         self.policy = policy
 
-    def __call__(
-        self, data: TensorDictBase, estimates: TensorDictBase, multiplier: torch.Tensor, dead: torch.Tensor
-    ) -> dict[str, torch.Tensor]:
+    def __call__(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
+        _, estimates, multiplier, _ = sampled_step_inputs(self, tensordict)
         # a dead problem's weights are zero: it stays put
         self.policy.append_(estimates[self.tensor_keys.weights], multiplier)
         return {}

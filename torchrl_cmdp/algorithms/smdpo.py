@@ -23,6 +23,7 @@ from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy
 from torchrl_cmdp.objectives.smdpo import SMDPOLoss
 from torchrl_cmdp.transforms.tile_coding import TileCoder
 from torchrl_cmdp.updates import SMDPOPolicyUpdate, TabularSMDPOUpdate
+from torchrl_cmdp.updates.base import SampledStepKeys, sampled_step_inputs
 
 
 def tabular(
@@ -53,7 +54,7 @@ class LinearSMDPOStep(Keyed):
     estimates' ``weights`` and ``samples`` (:class:`~torchrl_cmdp.estimators.on_policy.LSTDQTrajectoryEstimator`)."""
 
     @dataclass
-    class _AcceptedKeys:
+    class _AcceptedKeys(SampledStepKeys):
         weights: NestedKey = "weights"
         samples: NestedKey = "samples"
 
@@ -64,9 +65,8 @@ class LinearSMDPOStep(Keyed):
         loss = SMDPOLoss(make_feature_actor(policy), eta=eta, reduction="sum")
         self.update = SMDPOPolicyUpdate(loss, policy_lr, inner_steps)
 
-    def __call__(
-        self, data: TensorDictBase, estimates: TensorDictBase, multiplier: torch.Tensor, dead: torch.Tensor
-    ) -> dict[str, torch.Tensor]:
+    def __call__(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
+        _, estimates, multiplier, dead = sampled_step_inputs(self, tensordict)
         samples, weights = estimates[self.tensor_keys.samples], estimates[self.tensor_keys.weights]
         with torch.no_grad():
             q = gather_features(weights, samples["tile_indices"])  # [B, M, A, 1+K]

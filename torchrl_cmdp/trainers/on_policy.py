@@ -8,9 +8,9 @@ One iteration, for every problem (seed) of the batch at once:
    :mod:`torchrl_cmdp.estimators.on_policy`);
 3. dual step ``λ ← rule(λ, Ĉ)``: with ``multiplier_timing="next"`` the primal step uses the new ``λ``
    (OmniSafe's order), with ``"current"`` it uses ``λ_t`` (the reference code's);
-4. ``primal_update(batch, estimates, λ, dead)``: the Lagrangian advantage and the policy step — epochs of a
-   TorchRL loss (:class:`~torchrl_cmdp.updates.epochs.LossEpochs`) or a closed-form step (the registry's
-   linear steps).
+4. ``primal_update(td)`` (``batch``, ``estimates``, ``λ``, ``dead``): the Lagrangian advantage and the policy
+   step — epochs of a TorchRL loss (:class:`~torchrl_cmdp.updates.epochs.LossEpochs`) or a linear policy's step
+   (the registry's).
 
 A problem the estimator flags as non-finite is isolated (docs/conventions.md §divergence): :attr:`diverged_at`
 records the iteration, its estimates are zeroed so that it cannot disturb the rest, and the others go on.
@@ -38,7 +38,7 @@ from torchrl.envs import Compose, EnvBase
 from torchrl_cmdp.launchers import unreachable_ray_address
 from torchrl_cmdp.modules.multipliers import LagrangeMultiplier
 from torchrl_cmdp.transforms.normalization import RunningObservationNorm
-from torchrl_cmdp.updates.base import SampledPrimalUpdate
+from torchrl_cmdp.updates.base import PrimalStep, SampledStepKeys
 from torchrl_cmdp.utils import TrainingDivergedError, check_count, zero_entries
 
 MultiplierTiming = Literal["current", "next"]
@@ -55,7 +55,8 @@ class OnPolicyPrimalDualTrainer(nn.Module):
         estimator: ``batch [*P, N, T] → estimates [*P]`` with its ``cost_estimate`` key (and optionally a
             ``finite`` one) and its ``metric_keys`` (:mod:`torchrl_cmdp.estimators.on_policy`).
         multiplier: ``λ[*P, K]`` and its dual rule.
-        primal_update: a :class:`~torchrl_cmdp.updates.base.SampledPrimalUpdate`.
+        primal_update: a :class:`~torchrl_cmdp.updates.base.PrimalStep` reading
+            :class:`~torchrl_cmdp.updates.base.SampledStepKeys`.
         steps_per_env: ``T``, steps of each env per iteration.
         seeds: the problems' run numbers.
         multiplier_timing: ``"next"`` (OmniSafe) or ``"current"`` (the reference code).
@@ -74,7 +75,7 @@ class OnPolicyPrimalDualTrainer(nn.Module):
         actor: TensorDictModuleBase,
         estimator: nn.Module,
         multiplier: LagrangeMultiplier,
-        primal_update: SampledPrimalUpdate,
+        primal_update: PrimalStep,
         *,
         steps_per_env: int,
         seeds: Sequence[int],
@@ -161,7 +162,7 @@ class OnPolicyPrimalDualTrainer(nn.Module):
         if self.multiplier_timing == "next":
             self._dual_step(cost_hat)
         try:  # the multiplier module now holds the λ of the primal step (λ_t if "current")
-            diagnostics = self.primal_update(data, estimates, self.multiplier.value, ~self.alive)
+            diagnostics = dict(self.primal_update(self._step_input(data, estimates)))
         except TrainingDivergedError as error:
             raise TrainingDivergedError(f"at iteration {iteration}: {error}") from error
         diverged = diagnostics.pop("diverged", None)
@@ -179,6 +180,16 @@ class OnPolicyPrimalDualTrainer(nn.Module):
             **diagnostics,
             batch_size=self.problem_shape,
         )
+
+    def _step_input(self, data: TensorDictBase, estimates: TensorDictBase) -> TensorDict:
+        """The primal step's input (:class:`~torchrl_cmdp.updates.base.SampledStepKeys`), under its key names."""
+        keys = getattr(self.primal_update, "tensor_keys", SampledStepKeys())
+        td = TensorDict(batch_size=self.problem_shape)
+        td.set(keys.batch, data)
+        td.set(keys.estimates, estimates)
+        td.set(keys.lagrange_multiplier, self.multiplier.value)
+        td.set(keys.dead, ~self.alive)
+        return td
 
     def _dual_step(self, cost_hat: torch.Tensor) -> None:
         """``λ ← rule(λ, Ĉ)``; a diverged problem's ``λ`` stays as it was."""

@@ -1,8 +1,9 @@
-"""Primal updates: closed-form or in-place updates of a policy (GDA's NPG step, CBP's KT betting, sMDPO's inner
-loop), each reading a TensorDict with ``_AcceptedKeys``/``set_keys``, and :class:`LossEpochs`, the update that runs
-a TorchRL loss over minibatch epochs; :class:`SampledPrimalUpdate` is the on-policy trainer's protocol."""
+"""The primal steps: a loss and its optimiser with the loop around them (:class:`PrimalStep`, one TensorDict in,
+diagnostics out) — GDA's NPG step (SGD on the linear surrogate), CBP's KT step (the KT optimiser on the bets),
+sMDPO's inner steps (closed form on a table, autograd on samples) and :class:`LossEpochs`, epochs of a TorchRL loss
+over minibatches."""
 
-from torchrl_cmdp.updates.base import PolicyUpdate, SampledPrimalUpdate
+from torchrl_cmdp.updates.base import PolicyUpdate, PrimalStep, SampledStepKeys
 from torchrl_cmdp.updates.epochs import LossEpochs
 from torchrl_cmdp.updates.kt import KTPolicyUpdate, cbp_gradient_bound
 from torchrl_cmdp.updates.npg import NPGPolicyUpdate
@@ -13,7 +14,8 @@ __all__ = [
     "LossEpochs",
     "NPGPolicyUpdate",
     "PolicyUpdate",
-    "SampledPrimalUpdate",
+    "PrimalStep",
+    "SampledStepKeys",
     "SMDPOPolicyUpdate",
     "TabularSMDPOUpdate",
     "cbp_gradient_bound",

@@ -1,8 +1,10 @@
-"""The shared shapes of primal (policy) updates: ``PolicyUpdate`` for the tabular trainer's, ``SampledPrimalUpdate``
-for the on-policy trainer's (docs/algorithms.md §protocol)."""
+"""The one primal-step interface (:class:`PrimalStep`: a TensorDict in, diagnostics out) and its two input layouts:
+the tabular trainer's (:class:`PolicyUpdate`) and the on-policy trainer's (:class:`SampledStepKeys`)
+(docs/algorithms.md §protocol)."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -10,7 +12,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
-from torchrl_cmdp.keys import KeyedModule
+from torchrl_cmdp.keys import Keyed, KeyedModule
 
 
 class PolicyUpdate(KeyedModule):
@@ -24,7 +26,7 @@ class PolicyUpdate(KeyedModule):
     * ``q_value`` / ``advantage``: the Lagrangian ``Q_L`` / ``A_L`` formed with the current multipliers;
     * ``state_weight``: ``w[*B, S]`` (sMDPO's state weighting).
 
-    ``forward`` updates the policy it holds in place and returns the TensorDict.
+    ``forward`` updates the policy it holds in place and returns its diagnostics (none: ``{}``).
     """
 
     @dataclass
@@ -34,17 +36,35 @@ class PolicyUpdate(KeyedModule):
         advantage: NestedKey = "advantage"
         state_weight: NestedKey = "state_weight"
 
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+    def forward(self, tensordict: TensorDictBase) -> Mapping[str, torch.Tensor]:
         raise NotImplementedError
 
 
-class SampledPrimalUpdate(Protocol):
-    """The primal step of the on-policy trainer (docs/algorithms.md §protocol): from one iteration's batch
-    ``data`` (``[*P, N, T]``, as collected and annotated by the estimator), the estimator's per-problem output
-    ``estimates`` (``[*P]``), the multipliers ``λ [*P, K]`` the step must use and ``dead [*P]`` (problems
-    isolated after diverging, whose policy must stay harmless), update the policy in place; return the step's
-    diagnostics (losses, ``[*P]`` each; may be empty)."""
+@dataclass
+class SampledStepKeys:
+    """The keys of the on-policy trainer's primal-step input (docs/algorithms.md §protocol), batch ``[*P]``:
+    ``batch`` the iteration's collected data ``[*P, N, T]`` (annotated by the estimator), ``estimates`` the
+    estimator's per-problem output, ``lagrange_multiplier`` the ``λ [*P, K]`` the step must use and ``dead`` the
+    problems isolated after diverging (whose policy must stay harmless). A step's ``_AcceptedKeys`` derive from
+    it."""
 
-    def __call__(
-        self, data: TensorDictBase, estimates: TensorDictBase, multiplier: torch.Tensor, dead: torch.Tensor
-    ) -> dict[str, torch.Tensor]: ...
+    batch: NestedKey = "batch"
+    estimates: NestedKey = "estimates"
+    lagrange_multiplier: NestedKey = "lagrange_multiplier"
+    dead: NestedKey = "dead"
+
+
+def sampled_step_inputs(step: Keyed | KeyedModule, tensordict: TensorDictBase) -> tuple[TensorDictBase, ...]:
+    """``(batch, estimates, λ, dead)`` from a sampled primal step's input, under the step's key names."""
+    keys = step.tensor_keys
+    return tuple(tensordict.get(k) for k in (keys.batch, keys.estimates, keys.lagrange_multiplier, keys.dead))
+
+
+class PrimalStep(Protocol):
+    """The one primal-step interface of both trainers (docs/algorithms.md §protocol): a loss and its optimiser,
+    with the epochs or inner steps as the loop around them, called on one TensorDict whose keys the step declares in
+    ``_AcceptedKeys`` (renamed by ``set_keys``); it updates its policy in place and returns its diagnostics
+    (``[*P]`` each; may be empty). The tabular trainer passes ``probs``, ``q_value``, ``advantage`` and
+    ``state_weight`` (:class:`PolicyUpdate`), the on-policy one the :class:`SampledStepKeys`."""
+
+    def __call__(self, tensordict: TensorDictBase) -> Mapping[str, torch.Tensor]: ...

@@ -6,27 +6,30 @@ from __future__ import annotations
 import contextlib
 import math
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
-from torch import nn
 from torchrl.objectives import LossModule
 
+from torchrl_cmdp.keys import KeyedModule
 from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
 from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
 from torchrl_cmdp.optim.adam import ProblemAdam
 from torchrl_cmdp.optim.cpo import CPOStep
 from torchrl_cmdp.optim.natural_gradient import NaturalGradient
+from torchrl_cmdp.updates.base import SampledStepKeys, sampled_step_inputs
 from torchrl_cmdp.utils import TrainingDivergedError, as_hyperparameter, check_count
 
 
-class LossEpochs(nn.Module):
+class LossEpochs(KeyedModule):
     """``A_L`` by ``lagrangian`` with the multipliers it is given, then ``epochs`` passes over minibatches of
     ``primal_loss`` (``SMDPOLoss``, ``ClipPPOLoss``, …) and ``critic_loss``, each with its optimiser, per-problem
     gradient clipping and an optional per-problem KL early stop (docs/neural.md §trainer).
 
-    A :class:`~torchrl_cmdp.updates.base.SampledPrimalUpdate` of the on-policy trainer. The problems (seeds) of the
+    A :class:`~torchrl_cmdp.updates.base.PrimalStep` of the on-policy trainer (input keys:
+    :class:`~torchrl_cmdp.updates.base.SampledStepKeys`). The problems (seeds) of the
     batch never mix (docs/conventions.md §seeds): every minibatch keeps every problem (``[*P, mb]``), each problem
     drawing its own order from its own generator (:meth:`seed_problems`; TorchRL's samplers draw one index set for
     the whole storage, which would tie the seeds' orders together); the losses run with ``reduction="none"`` and each
@@ -58,6 +61,10 @@ class LossEpochs(nn.Module):
         A :class:`~torchrl_cmdp.optim.NaturalGradient` actor optimiser takes one trust-region step on the whole
         batch instead (its loss's per-problem ``surrogate`` and ``kl``); the epochs then train the critics.
     """
+
+    @dataclass
+    class _AcceptedKeys(SampledStepKeys):
+        pass
 
     def __init__(
         self,
@@ -106,12 +113,12 @@ class LossEpochs(nn.Module):
         """Seed each problem's minibatch order (one generator per problem, ``seeds`` flattened in problem order)."""
         self.generators = [torch.Generator().manual_seed(int(s)) for s in seeds]
 
-    def forward(
-        self, data: TensorDictBase, estimates: TensorDictBase, multiplier: torch.Tensor, dead: torch.Tensor
-    ) -> dict[str, torch.Tensor]:
-        """Mix the advantages of ``data`` with ``multiplier``, then run the epochs; returns per problem the mean of
-        every ``loss_*`` and ``kl_approx`` over its minibatches, ``epochs_run`` and ``diverged`` (the problems
-        whose loss or parameters stopped being finite in this update; ``dead`` ones are never stepped)."""
+    def forward(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
+        """Mix the advantages of the ``batch`` with the ``lagrange_multiplier``, then run the epochs; returns per
+        problem the mean of every ``loss_*`` and ``kl_approx`` over its minibatches, ``epochs_run`` and ``diverged``
+        (the problems whose loss or parameters stopped being finite in this update; ``dead`` ones are never
+        stepped)."""
+        data, estimates, multiplier, dead = sampled_step_inputs(self, tensordict)
         keys = self.lagrangian.tensor_keys
         problems = multiplier.shape[:-1]
         mixed = TensorDict(

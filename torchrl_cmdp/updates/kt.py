@@ -59,7 +59,7 @@ class KTPolicyUpdate(PolicyUpdate):
     def wealth(self) -> torch.Tensor:
         return self.optimizer.state[self.bet].get("wealth", torch.ones_like(self.bet))
 
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+    def forward(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
         probs = tensordict.get(self.tensor_keys.probs)
         q = tensordict.get(self.tensor_keys.q_value)
         g = q / expand_right(self.gradient_bound.to(q), q.ndim)
@@ -70,7 +70,7 @@ class KTPolicyUpdate(PolicyUpdate):
         self.optimizer.step()
         with torch.no_grad():
             self.policy.set_probs_(kt_policy(self.initial_probs, self.bet))
-        return tensordict
+        return {}
 
     def get_extra_state(self) -> dict:
         return {"optimizer": copy.deepcopy(self.optimizer.state_dict())}

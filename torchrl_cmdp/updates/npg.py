@@ -38,7 +38,7 @@ class NPGPolicyUpdate(PolicyUpdate):
         self.loss = LinearSurrogateLoss(policy.logits)
         self.optimizer = torch.optim.SGD([policy.logits], lr=1.0)  # stateless: α_π is in the slope, per problem
 
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+    def forward(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
         """One SGD step of size 1 on the linear surrogate ``−Σ α_π Q_L · θ`` (``α_π`` per problem in the slope, so
         the step is ``θ ← θ + α_π Q_L``), then the logits renormalised (docs/algorithms.md §GDA)."""
         q = tensordict.get(self.tensor_keys.q_value).detach()
@@ -51,4 +51,4 @@ class NPGPolicyUpdate(PolicyUpdate):
         logits.grad = None
         with torch.no_grad():
             logits.sub_(torch.logsumexp(logits, -1, keepdim=True))
-        return tensordict
+        return {}

@@ -39,7 +39,7 @@ class SMDPOPolicyUpdate(PolicyUpdate):
         self.register_buffer("policy_lr", as_hyperparameter(policy_lr, "policy_lr (alpha_pi)"))
         self.inner_steps = _check_inner_steps(inner_steps)
 
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+    def forward(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
         params = [p for p in self.loss.actor_network_params.values(True, True) if p.requires_grad]
         for _ in range(self.inner_steps):
             loss = self.loss(tensordict)["loss_objective"]
@@ -47,7 +47,7 @@ class SMDPOPolicyUpdate(PolicyUpdate):
             with torch.no_grad():
                 for p, g in zip(params, grads, strict=True):
                     p.sub_(expand_right(self.policy_lr.to(p), p.ndim) * g)
-        return tensordict
+        return {}
 
 
 class TabularSMDPOUpdate(PolicyUpdate):
@@ -89,7 +89,7 @@ class TabularSMDPOUpdate(PolicyUpdate):
         self.inner_steps = _check_inner_steps(inner_steps)
 
     @torch.no_grad()
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+    def forward(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
         probs = tensordict.get(self.tensor_keys.probs)
         advantage = tensordict.get(self.tensor_keys.advantage)
         weight = tensordict.get(self.tensor_keys.state_weight).unsqueeze(-1)
@@ -102,7 +102,7 @@ class TabularSMDPOUpdate(PolicyUpdate):
         for _ in range(self.inner_steps):
             omega.add_(constant - scale * tabular_softmax(omega))
         self.policy.recenter_()
-        return tensordict
+        return {}
 
 
 def _check_inner_steps(inner_steps: int) -> int:
