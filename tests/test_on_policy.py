@@ -39,13 +39,14 @@ class FixedEstimates(KeyedModule):
 
 
 class RecordingUpdate:
-    """A primal update that records what it is given."""
+    """A primal step that records what it is given (the on-policy input: ``updates.SampledStepKeys``)."""
 
     def __init__(self) -> None:
         self.seen: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = []
 
-    def __call__(self, data, estimates, multiplier, dead):
-        assert data.shape == (2, 2, 5)  # [P, N, T] as collected
+    def __call__(self, tensordict):
+        assert tensordict.shape == (2,) and tensordict["batch"].shape == (2, 2, 5)  # [P, N, T] as collected
+        estimates, multiplier, dead = (tensordict[k] for k in ("estimates", "lagrange_multiplier", "dead"))
         self.seen.append((estimates["c_hat"].clone(), multiplier.clone(), dead.clone()))
         return {}
 
@@ -90,10 +91,9 @@ def test_a_flagged_problem_is_isolated_and_the_other_goes_on():
     assert torch.equal(update.seen[0][0], COST)
     for cost, _, _ in update.seen[1:]:
         assert torch.equal(cost[0], COST[0]) and not cost[1].any()
-    lam = torch.ones(2, dtype=torch.float64)
-    for c in (COST[1], torch.zeros(2), torch.zeros(2)):  # problem 1's dual steps: Ĉ, then 0 after isolation
-        lam = (lam + 0.5 * (c - d[1])).clamp(0.0, 100.0)
-    assert torch.allclose(trainer.multiplier.value[1], lam)
+    # problem 1's one dual step (Ĉ at iteration 0); from its isolation on its λ stays (docs/conventions.md §divergence)
+    lam = (torch.ones(2, dtype=torch.float64) + 0.5 * (COST[1] - d)).clamp(0.0, 100.0)  # [0, 17.7]
+    assert torch.equal(trainer.multiplier.value[1], lam)
 
 
 def test_the_state_dict_resumes_the_iteration_count_and_the_isolation():
