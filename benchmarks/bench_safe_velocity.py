@@ -198,10 +198,12 @@ def report(iterations: int) -> None:
         f"`python benchmarks/bench_safe_velocity.py` — {iterations * STEPS_PER_ITERATION:,} env steps per run, seeds"
         f" 1–3; final = mean over the finished seeds of the last 5 iterations ({5 * STEPS_PER_ITERATION:,} steps);"
         " overshoot = Σ over the iterations of max(0, mean episode cost − 25), per seed; peak = largest seed-mean"
-        " episode cost after the first 10 % of training; s per run = training seconds.",
+        " episode cost after the first 10 % of training; s per seed = training seconds per seed (seeds batched in one"
+        " process: its seconds / 3, the rows made by this code; one process per seed: that process's seconds, the"
+        " earlier runs).",
         "",
         "| task | algorithm | seeds done | final return | final episode cost | cumulative overshoot | peak cost |"
-        " s per run | OmniSafe (return / cost) |",
+        " s per seed | OmniSafe (return / cost) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     plt = _pyplot()
@@ -211,6 +213,7 @@ def report(iterations: int) -> None:
             per_seed: dict[int, list[dict[str, str]]] = {}
             for r in rows_of(RUNS / task / preset / "seeds" / "metrics.csv"):  # the seeds as one batch
                 per_seed.setdefault(int(r["seed"]), []).append(r)
+            batched = bool(per_seed)
             if not per_seed:  # the earlier one-process-per-seed runs
                 for seed_dir in sorted((RUNS / task / preset).glob("seed[0-9]*")):
                     rows = rows_of(seed_dir / "metrics.csv")
@@ -246,12 +249,15 @@ def report(iterations: int) -> None:
             overshoot = np.clip(costs - 25.0, 0, None).sum(1).mean()
             peak = costs[:, max(1, length // 10) :].mean(0).max() if length > 1 else math.nan
             seconds = np.mean([sum(float(r["seconds"]) for r in rows) for rows in per_seed.values()])
+            if batched:  # one process trained every seed: its time, shared by the seeds
+                seconds /= len(per_seed)
             extra = ""
             if task.endswith("effort"):
                 effort = np.array([[float(r["episode_cost_1"]) for r in rows[:length]] for rows in per_seed.values()])
                 extra = f" (effort {effort[:, tail].mean():.1f} / budget 100)"
             lines.append(
                 f"| {task} | {preset} | {len(done)} done{f', {running} running' if running else ''}"
+                f"{' (batched)' if batched else ' (a process each)'}"
                 f"{'' if done else f' (at iteration {length})'} | {returns[:, tail].mean():.0f} |"
                 f" {costs[:, tail].mean():.1f}{extra} | {overshoot:.0f} | {peak:.1f} | {seconds:.0f} |"
                 f" {OMNISAFE.get((task, preset), '—')} |"
