@@ -131,6 +131,10 @@ class LossEpochs(KeyedModule):
         )
         data.set(keys.lagrangian_advantage, self.lagrangian(mixed).get(keys.lagrangian_advantage))
         flat = data.reshape(*problems, -1)
+        if not self.trust_region:  # the minibatches carry what the losses read (each gathered key costs a copy)
+            advantage = getattr(self.primal_loss.tensor_keys, "advantage", keys.lagrangian_advantage)
+            needed = (*self.primal_loss.in_keys, advantage, *self.critic_loss.in_keys)
+            flat = flat.select(*needed, strict=False)
         healthy = ~dead.reshape(problems)
         networks = [*self.actor.parameters(), *self.critic_loss.parameters()]
         before = [p.detach().clone() for p in networks]  # a problem that diverges gets these back
