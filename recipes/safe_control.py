@@ -130,7 +130,7 @@ def main(cfg: DictConfig, run_dir: Path) -> None:
             logger.log(metrics.append(iteration, row, keep=trainer.alive))  # a diverged seed's rows end
             checkpoints.after(iteration + 1, trainer, metrics)
             if not trainer.alive.any():
-                raise TrainingDivergedError(f"every seed diverged (a non-finite loss or parameter) by iteration {iteration}.")
+                raise TrainingDivergedError(f"every seed diverged (a non-finite loss or parameter) by {iteration=}.")
     except TrainingDivergedError as error:
         message = f"{error} The {len(metrics.rows)} rows so far are in {metrics.path}."
         raise TrainingDivergedError(message) from error
