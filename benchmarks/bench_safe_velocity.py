@@ -271,7 +271,8 @@ def report(iterations: int) -> None:
             if ax.get_legend_handles_labels()[0]:
                 ax.legend(fontsize=7)
         fig.tight_layout()
-        fig.savefig(RESULTS / f"safe_velocity_{task}.png", dpi=110)
+        if axes[0, 0].get_legend_handles_labels()[0]:  # a task with no run yet gets no figure
+            fig.savefig(RESULTS / f"safe_velocity_{task}.png", dpi=110)
         plt.close(fig)
     if tidy:
         fields = sorted(
