@@ -12,8 +12,10 @@ One iteration, for every problem (seed) of the batch at once:
    step — epochs of a TorchRL loss (:class:`~torchrl_cmdp.updates.epochs.LossEpochs`) or a linear policy's step
    (the registry's).
 
-A problem the estimator flags as non-finite is isolated (docs/conventions.md §divergence): :attr:`diverged_at`
-records the iteration, its estimates are zeroed so that it cannot disturb the rest, and the others go on.
+A problem the estimator flags as non-finite, or the primal step reports as ``diverged`` (a non-finite loss or
+parameter), is isolated (docs/conventions.md §divergence): :attr:`diverged_at` records the iteration, its estimates
+are zeroed and its λ kept so that it cannot disturb the rest, the primal step never steps it again, and the others
+go on.
 Random streams: with ``reseed=True`` every draw of iteration ``t`` comes from per-problem generators seeded by
 ``(seed_p, t)`` (:meth:`seed_iteration`); with ``False`` the parts own per-problem streams (CartPole's linear actor
 and env), saved in their state. Either way a seed's rows do not depend on the other seeds of the batch, and
