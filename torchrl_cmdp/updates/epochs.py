@@ -162,7 +162,7 @@ class LossEpochs(KeyedModule):
                 healthy, actor_on, critic_on = healthy & ~newly, actor_on & ~newly, critic_on & ~newly
                 actor_ran = actor_on.clone() if actor_loss else torch.zeros_like(actor_on)
                 critic_ran = critic_on.clone()
-                if actor_ran.any():
+                if actor_loss:
                     self._optimise(self.actor_optimizer, sum(actor_loss.values()), actor_ran)
                 self._optimise(self.critic_optimizer, sum(critic_loss.values()), critic_ran)
                 for ran, values in ((actor_ran, {**actor_loss, "kl_approx": kl}), (critic_ran, critic_loss)):
@@ -257,7 +257,9 @@ class LossEpochs(KeyedModule):
 
     def _optimise(self, optimizer: torch.optim.Optimizer, per_problem_loss: torch.Tensor, active: torch.Tensor) -> None:
         """A step on ``Σ_p loss_p`` for the ``active`` problems: each gets the gradient of its own mean loss, clipped
-        to its own norm; the others are left as they were (:func:`masked_step`)."""
+        to its own norm; the others are left as they were (:func:`masked_step`). No active problem: no step."""
+        if not active.any():
+            return
         optimizer.zero_grad(set_to_none=True)
         per_problem_loss.sum().backward()
         params = [p for group in optimizer.param_groups for p in group["params"]]
@@ -303,7 +305,9 @@ def _per_entry(value: object, param: torch.Tensor) -> bool:
 def masked_step(optimizer: torch.optim.Optimizer, active: torch.Tensor) -> None:
     """``optimizer.step()`` for the ``active [*P]`` problems only: :class:`~torchrl_cmdp.optim.ProblemAdam` masks
     natively (one step count per problem); any other optimiser steps inside :func:`frozen`, which puts the inactive
-    problems' parameters and per-entry state back as they were."""
+    problems' parameters and per-entry state back as they were. With no active problem nothing steps."""
+    if not active.any():
+        return
     if isinstance(optimizer, ProblemAdam):
         optimizer.step(active=active)
         return
@@ -316,7 +320,7 @@ def frozen(optimizer: torch.optim.Optimizer, inactive: torch.Tensor):
     """Inside, the optimiser may step every problem; on exit the ``inactive [*P]`` problems' parameters and their
     optimiser state (every state tensor shaped like its parameter) are restored bit for bit. A state scalar
     shared by all problems (a step count) is not per problem: use :class:`~torchrl_cmdp.optim.ProblemAdam` where
-    that matters. With no problem dims (``inactive`` a scalar) an inactive problem skips the step entirely."""
+    that matters."""
     if not inactive.any():
         yield
         return
@@ -325,17 +329,15 @@ def frozen(optimizer: torch.optim.Optimizer, inactive: torch.Tensor):
     saved = []
     for p in params:
         state = {k: v.clone() for k, v in optimizer.state.get(p, {}).items() if _per_entry(v, p)}
-        saved.append((p, p.detach().clone(), state, p in optimizer.state))
+        saved.append((p, p.detach().clone(), state))
     yield
     with torch.no_grad():
-        for p, value, state, had_state in saved:
+        for p, value, state in saved:
             mask = inactive.reshape(*inactive.shape, *([1] * (p.ndim - n)))
             p.copy_(torch.where(mask, value, p))
             current = optimizer.state.get(p, {})
             for key, old in state.items():
                 current[key] = torch.where(mask, old, current[key])
-            if not had_state and n == 0:
-                optimizer.state.pop(p, None)
 
 
 def clip_grad_norm_per_problem(params: Sequence[torch.Tensor], max_norm: float, problem_dims: int) -> None:
