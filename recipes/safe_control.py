@@ -39,7 +39,7 @@ from torchrl_cmdp.modules.networks import make_actor, make_critic
 from torchrl_cmdp.modules.sampling import PerProblemSampler
 from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
 from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDualTrainer
-from torchrl_cmdp.utils import TrainingDivergedError, check_count, check_seeds
+from torchrl_cmdp.utils import TrainingDivergedError, check_count, check_number, check_seeds
 
 log = logging.getLogger(__name__)
 
@@ -91,7 +91,12 @@ def main(cfg: DictConfig, run_dir: Path) -> None:
     parts = get_algorithm(algo.name).neural(
         actor,
         critic_loss,
-        make_actor_optimizer("adam", critic_loss.parameters(), {"lr": cfg.critic.lr}, len(problems)),
+        make_actor_optimizer(
+            "adam",
+            critic_loss.parameters(),
+            {"lr": check_number(cfg.critic.lr, "critic.lr", low=0.0, low_inclusive=False)},
+            len(problems),
+        ),
         constraints,
         problems,
         env_cfg.envs_per_seed * env_cfg.steps_per_env,

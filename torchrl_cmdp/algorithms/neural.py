@@ -85,7 +85,7 @@ PRIMAL_LOSSES: dict[str, Callable[..., LossModule]] = {
 
 def _adam(params: Iterable[torch.Tensor], problem_dims: int, *, lr: float) -> torch.optim.Optimizer:
     """Adam; on stacked per-problem parameters :class:`~torchrl_cmdp.optim.ProblemAdam` (a step count per seed)."""
-    lr = float(as_hyperparameter(lr, "lr"))
+    lr = float(as_hyperparameter(lr, "actor_optimizer.lr"))
     return optim.ProblemAdam(params, lr, problem_dims) if problem_dims else torch.optim.Adam(params, lr=lr)
 
 
