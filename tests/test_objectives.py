@@ -71,6 +71,39 @@ def test_smdpo_where_one_plus_eta_a_is_negative_the_surrogate_pushes_that_action
     assert policy.probs()[0, 0, 2] < 1e-100
 
 
+@pytest.mark.parametrize("kl_estimator", ["ratio", "log_ratio"])
+def test_smdpo_clip_epsilon_stops_the_unbounded_push_and_pulls_back_from_outside(kl_estimator):
+    # One state, samples of 4 actions at known ratios r = π_ω/π_t; η = 0.5, ε = 0.2 (r ∈ [0.8, 1.2]).
+    # a0: r = 1 inside, A = 1: its term is the unclipped one. a1: r = 0.7 < 0.8 with 1 + ηA = −1 < 0: lowering r
+    # raises f, the clipped term is constant, no gradient. a2: r = 1.5 > 1.2 with A = −1: under "ratio" f is past
+    # its maximum r* = 1 + ηA = 0.5 and falls, the unclipped term pulls back; under "log_ratio" f = (A + 1/η)ℓ still
+    # rises, constant. a3: r = 1.5 with A = 2 (f rises in both forms): constant, no gradient.
+    eta, eps = 0.5, 0.2
+    current = torch.tensor([0.4, 0.14, 0.3, 0.16], dtype=torch.float64)
+    ratio = torch.tensor([1.0, 0.7, 1.5, 1.5], dtype=torch.float64)
+    behaviour = current / ratio
+    adv = torch.tensor([1.0, -4.0, -1.0, 2.0], dtype=torch.float64)
+    policy = TabularSoftmaxPolicy(current.log().view(1, 1, 4))
+    loss = SMDPOLoss(make_tabular_actor(policy), eta, reduction="sum", kl_estimator=kl_estimator, clip_epsilon=eps)
+    samples = TensorDict(
+        observation=torch.zeros(1, 4, dtype=torch.long),
+        action=torch.arange(4).view(1, 4),
+        sample_weight=torch.ones(1, 4, dtype=torch.float64),
+        advantage=adv.view(1, 4),
+        action_log_prob=behaviour.log().view(1, 4),
+        batch_size=[1, 4],
+    )
+    (grad,) = torch.autograd.grad(loss(samples)["loss_objective"], policy.logits)
+    # f'(ℓ) = A + 1/η − r/η (ratio) or A + 1/η (log_ratio); dℓ_a/dθ = e_a − π_ω
+    slope = adv + 1 / eta - (ratio / eta if kl_estimator == "ratio" else 0.0)
+    pulls_back = 1.0 if kl_estimator == "ratio" else 0.0
+    active = torch.tensor([1.0, 0.0, pulls_back, 0.0], dtype=torch.float64)
+    expected = -sum(active[a] * slope[a] * (torch.eye(4, dtype=torch.float64)[a] - current) for a in range(4))
+    assert torch.allclose(grad.view(4), expected, atol=1e-12)
+    with pytest.raises(ValueError, match="clip_epsilon must be in \\(0, 1\\)"):
+        SMDPOLoss(make_tabular_actor(policy), eta, clip_epsilon=1.5)
+
+
 def test_gda_is_the_multiplicative_npg_update_exactly():
     logits, probs, q, adv, weight = _problem(4)
     policy = TabularSoftmaxPolicy(logits)

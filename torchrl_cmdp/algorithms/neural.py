@@ -44,9 +44,17 @@ from torchrl_cmdp.utils import as_hyperparameter
 
 
 def _smdpo(
-    actor: ProbabilisticTensorDictSequential, problem_dims: int, reduction: str, *, eta: float, kl_estimator: str
+    actor: ProbabilisticTensorDictSequential,
+    problem_dims: int,
+    reduction: str,
+    *,
+    eta: float,
+    kl_estimator: str,
+    clip_epsilon: float | None,
 ) -> LossModule:
-    return SMDPOLoss(actor, eta=eta, kl_estimator=kl_estimator, reduction=reduction)  # type: ignore[arg-type]
+    return SMDPOLoss(
+        actor, eta=eta, kl_estimator=kl_estimator, clip_epsilon=clip_epsilon, reduction=reduction  # type: ignore[arg-type]
+    )
 
 
 def _clip_ppo(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 import torch
@@ -23,6 +24,12 @@ class SMDPOLoss(SampledPolicyLoss):
     with the KL term ``k_i`` estimated by ``−ℓ_i`` (``kl_estimator="log_ratio"``, the paper's
     ``(A_L + 1/η)·ℓ`` form) or by ``(r_i − 1) − ℓ_i`` with ``r_i = exp(ℓ_i)`` (``"ratio"``: non-negative per
     sample and of lower variance, SPMA); both have expectation ``KL(π_t ‖ π_ω)`` under ``π_t``.
+
+    Per sample neither form has a maximum where ``1 + η·A_L ≤ 0`` (the log-ratio form wherever ``A_L ≤ −1/η``;
+    the ratio form's derivative ``A_L + 1/η − r/η`` is then negative for every ``r``): with ``clip_epsilon = ε``
+    each sample's term ``f(ℓ)`` becomes PPO's pessimistic ``min(f(ℓ), f(clip(ℓ, log(1 − ε), log(1 + ε))))``, which
+    stops pulling once ``r`` leaves ``[1 − ε, 1 + ε]`` in the direction that raises ``f`` and still pulls back
+    from outside (docs/algorithms.md §sMDPO, bounding the step).
     ``loss_objective = −Σ_problems ℓ_t``: independent problems (the leading dims, the shape of ``eta``) sum, so
     each gets its own gradient.
 
@@ -37,6 +44,7 @@ class SMDPOLoss(SampledPolicyLoss):
             (``Σ_i w_i x_i``: use it when the weights are the measure, as in the tabular expectation form) or
             ``"none"`` (the per-sample terms ``−w_i x_i``).
         kl_estimator: ``"log_ratio"`` (default, the paper) or ``"ratio"``.
+        clip_epsilon: ``ε ∈ (0, 1)``: the trust region above; ``None`` (default) the unclipped surrogate.
 
     The advantage may be ``[...]`` or TorchRL's ``[..., 1]`` (what ``GAE`` writes): both give the same loss.
     """
@@ -48,6 +56,7 @@ class SMDPOLoss(SampledPolicyLoss):
         *,
         reduction: Reduction = "mean",
         kl_estimator: KLEstimator = "log_ratio",
+        clip_epsilon: float | None = None,
     ) -> None:
         super().__init__()
         if reduction not in ("mean", "sum", "none"):
@@ -56,15 +65,20 @@ class SMDPOLoss(SampledPolicyLoss):
             raise ValueError(f"kl_estimator must be 'log_ratio' or 'ratio', got {kl_estimator!r}.")
         self.convert_to_functional(actor_network, "actor_network")
         self.register_buffer("eta", as_hyperparameter(eta, "eta"))
+        if clip_epsilon is not None and not 0.0 < clip_epsilon < 1.0:
+            raise ValueError(f"clip_epsilon must be in (0, 1) or None, got {clip_epsilon}.")
         self.reduction = reduction
         self.kl_estimator = kl_estimator
+        self.clip_epsilon = clip_epsilon
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         log_ratio = self.log_ratio(tensordict)
         advantage = match_advantage(self._get(tensordict, "advantage"), log_ratio)
         eta = expand_right(self.eta.to(advantage), advantage.ndim)
-        ratio_term = log_ratio.exp() - 1.0 if self.kl_estimator == "ratio" else 0.0
-        per_sample = advantage * log_ratio - (ratio_term - log_ratio) / eta
+        per_sample = self._per_sample(log_ratio, advantage, eta)
+        if self.clip_epsilon is not None:  # PPO's pessimistic bound on the trust region [1 − ε, 1 + ε]
+            low, high = math.log1p(-self.clip_epsilon), math.log1p(self.clip_epsilon)
+            per_sample = torch.minimum(per_sample, self._per_sample(log_ratio.clamp(low, high), advantage, eta))
         weight = self.weights(tensordict, per_sample)
         with torch.no_grad():
             kl = (log_ratio.exp() - 1.0) - log_ratio
@@ -74,6 +88,12 @@ class SMDPOLoss(SampledPolicyLoss):
         kl = kl.mean()
         surrogate = reduce_per_problem(per_sample, self.reduction, weight, self.eta.ndim)  # problems: eta's shape
         return TensorDict(loss_objective=-surrogate.sum(), surrogate=surrogate.detach(), kl_approx=kl, batch_size=[])
+
+
+    def _per_sample(self, log_ratio: torch.Tensor, advantage: torch.Tensor, eta: torch.Tensor) -> torch.Tensor:
+        """``f(ℓ) = A_L ℓ − k(ℓ)/η`` with ``k`` the chosen KL estimator."""
+        ratio_term = log_ratio.exp() - 1.0 if self.kl_estimator == "ratio" else 0.0
+        return advantage * log_ratio - (ratio_term - log_ratio) / eta
 
 
 def tabular_surrogate_samples(probs: torch.Tensor, advantage: torch.Tensor, state_weight: torch.Tensor) -> TensorDict:
