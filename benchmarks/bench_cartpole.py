@@ -23,7 +23,7 @@ from torchrl.collectors import Collector
 from torchrl.envs import GymEnv, TransformedEnv
 from torchrl.envs.utils import RandomPolicy
 
-from torchrl_cmdp.apps.runs import recipe_defaults
+from reproduction.runs import recipe_defaults
 from torchrl_cmdp.envs.cartpole import CartPoleCMDP
 from torchrl_cmdp.transforms import cartpole_constraints
 

@@ -191,7 +191,7 @@ def throughput(n_envs: int, steps: int = 2000) -> str:
 
 
 def report(iterations: int) -> None:
-    from torchrl_cmdp.analysis.figures import _pyplot, mean_confidence_interval
+    from reproduction.figures import _pyplot, mean_confidence_interval
 
     tidy, lines = [], []
     lines += [

@@ -44,7 +44,7 @@ def _sweep(launcher: list[str], out: Path) -> float:
 
 
 def sweeps() -> list[str]:
-    from torchrl_cmdp.launchers import local_ray_cluster
+    from reproduction.launchers import local_ray_cluster
 
     with tempfile.TemporaryDirectory() as tmp:
         joblib = _sweep(["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"], Path(tmp) / "joblib")

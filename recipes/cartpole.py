@@ -18,12 +18,12 @@ import hydra
 from omegaconf import DictConfig
 from tqdm.auto import tqdm
 
+from reproduction.launchers import exit_if_launcher_unavailable
+from reproduction.runs import ConfigError, already_complete, finish_run, run_job, start_run, write_partial
 from torchrl_cmdp.algorithms import check_hyperparameters
-from torchrl_cmdp.apps.runs import ConfigError, already_complete, finish_run, run_job, start_run, write_partial
 from torchrl_cmdp.io.checkpoint import Checkpoints, MetricsCSV
 from torchrl_cmdp.io.store import RunStore
 from torchrl_cmdp.io.tables import Table
-from torchrl_cmdp.launchers import exit_if_launcher_unavailable
 from torchrl_cmdp.trainers.cartpole import CARTPOLE_METRICS, cartpole_trainer
 from torchrl_cmdp.transforms.tile_coding import TileCoder
 from torchrl_cmdp.utils import check_count, check_number, check_seeds
@@ -89,7 +89,7 @@ def experiment(cfg: Mapping[str, Any], run_dir: str | Path) -> Table | None:
     policies = {"actor": trainer.actor.state_dict(), "multiplier": trainer.multiplier.state_dict(), "seeds": seeds}
 
     def figure(path: Path) -> None:
-        from torchrl_cmdp.analysis.figures import cartpole_figure
+        from reproduction.figures import cartpole_figure
 
         cartpole_figure([table], path)
 

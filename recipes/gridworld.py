@@ -21,12 +21,12 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig
 
-from torchrl_cmdp.apps.runs import ConfigError, already_complete, finish_run, run_job, start_run, write_partial
+from reproduction.launchers import exit_if_launcher_unavailable
+from reproduction.runs import ConfigError, already_complete, finish_run, run_job, start_run, write_partial
 from torchrl_cmdp.envs.gridworld import gridworld_model
 from torchrl_cmdp.estimators.config import EstimatorConfig
 from torchrl_cmdp.exact.lp import check_strictly_feasible
 from torchrl_cmdp.io.store import RunStore
-from torchrl_cmdp.launchers import exit_if_launcher_unavailable
 from torchrl_cmdp.trainers.sweep import SweepResult, run_tabular_sweep
 from torchrl_cmdp.utils import check_count, check_number, check_seeds
 
@@ -93,7 +93,7 @@ def experiment(cfg: Mapping[str, Any], run_dir: str | Path) -> SweepResult | Non
         raise
 
     def figure(path: Path) -> None:
-        from torchrl_cmdp.analysis.figures import gridworld_figure
+        from reproduction.figures import gridworld_figure
 
         gridworld_figure([result.table], path)
 

@@ -19,9 +19,9 @@ import gridworld
 import hydra
 from omegaconf import DictConfig
 
-from torchrl_cmdp.apps.report import Recipe, ReportRunsFailed, build_report
-from torchrl_cmdp.apps.runs import ConfigError, recipe_defaults, run_job
-from torchrl_cmdp.launchers import exit_if_launcher_unavailable
+from reproduction.launchers import exit_if_launcher_unavailable
+from reproduction.report import Recipe, ReportRunsFailed, build_report
+from reproduction.runs import ConfigError, recipe_defaults, run_job
 from torchrl_cmdp.utils import check_count
 
 CONFIG = Path(__file__).resolve().parent / "config"

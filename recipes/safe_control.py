@@ -17,6 +17,7 @@ from __future__ import annotations
 import functools
 import json
 import logging
+import math
 from pathlib import Path
 
 import hydra
@@ -25,16 +26,17 @@ from hydra.utils import get_method
 from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
+from reproduction.launchers import exit_if_launcher_unavailable
+from reproduction.runs import ConfigError, run_job
 from torchrl_cmdp.algorithms import check_hyperparameters, get_algorithm
 from torchrl_cmdp.algorithms.neural import make_actor_optimizer
-from torchrl_cmdp.apps.runs import ConfigError, run_job
+from torchrl_cmdp.constraints import ConstraintSet
 from torchrl_cmdp.envs.safe import constraints_of, make_safe_env
 from torchrl_cmdp.estimators.advantages import ConstrainedGAE
 from torchrl_cmdp.estimators.on_policy import GAEEpisodeEstimator
 from torchrl_cmdp.io.checkpoint import Checkpoints, MetricsCSV
 from torchrl_cmdp.io.files import atomic_write
 from torchrl_cmdp.io.loggers import MetricsLogger
-from torchrl_cmdp.launchers import exit_if_launcher_unavailable
 from torchrl_cmdp.modules.networks import make_actor, make_critic
 from torchrl_cmdp.modules.sampling import PerProblemSampler
 from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
@@ -44,10 +46,18 @@ from torchrl_cmdp.utils import TrainingDivergedError, check_count, check_number,
 log = logging.getLogger(__name__)
 
 
-def main(cfg: DictConfig, run_dir: Path) -> None:
+def main(cfg: DictConfig, run_dir: Path) -> float:
+    """Train, write ``metrics.csv`` and ``complete.json``; return the run's :func:`score` (what a search
+    maximises). With ``resume=true`` a finished run (its ``complete.json`` for these iterations) is not trained
+    again: its recorded score is returned (a search resumed through its run directories skips its finished trials).
+    """
     algo, env_cfg = cfg.algorithm, cfg.env
     seeds = check_seeds(cfg.seeds)
     iterations = check_count(cfg.iterations, "iterations")
+    finished = _finished(run_dir, iterations) if cfg.resume else None
+    if finished is not None:
+        log.info("%s is complete for %d iterations: skipped (resume=false reruns it)", run_dir, iterations)
+        return finished
     device = torch.device(cfg.device)
     if device.type == "cuda" and not torch.cuda.is_available():
         raise ValueError(f"device={cfg.device} but CUDA is not available on this machine (use device=cpu).")
@@ -147,23 +157,55 @@ def main(cfg: DictConfig, run_dir: Path) -> None:
     ]
     for entry in diverged:
         log.warning("seed %s diverged at iteration %s: its rows end before it", entry["seed"], entry["iteration"])
-    atomic_write(run_dir / "complete.json", lambda f: json.dump({"iterations": iterations, "diverged": diverged}, f))
+    value = score(metrics.rows, constraints, check_count(cfg.score_tail, "score_tail"))
+    record = {"iterations": iterations, "diverged": diverged, "score": value}
+    atomic_write(run_dir / "complete.json", lambda f: json.dump(record, f))
+    log.info("score %.3f (mean return of the last %d iterations minus 10 x the overshoot)", value, cfg.score_tail)
     if cfg.figure:
-        from torchrl_cmdp.analysis.figures import learning_curves
+        from reproduction.figures import learning_curves
 
         learning_curves(metrics.path, run_dir / "figure.png", budgets=list(env_cfg.budgets))
+    return value
 
 
-def experiment(cfg: dict, run_dir: Path) -> None:
+def score(rows: list[dict], constraints: ConstraintSet, tail: int) -> float:
+    """What a search maximises (docs/neural.md §search): over the seeds' rows of the last ``tail`` iterations,
+    ``mean episode return − 10 · Σ_k max(0, v_k)`` with ``v_k`` the constraint violation of the mean episode
+    cost (``J − d`` for a cost, ``b − J`` for a utility): each unit over a budget costs ten of return. Rows
+    without a finished episode (NaN) are left out; a run with none scores ``−inf``."""
+    last = max(int(r["iteration"]) for r in rows)
+    recent = [
+        [float(r["episode_return"]), *(float(r[f"episode_cost_{k}"]) for k in range(len(constraints)))]
+        for r in rows
+        if int(r["iteration"]) > last - tail
+    ]
+    finite = torch.tensor(recent, dtype=torch.float64)
+    finite = finite[finite.isfinite().all(-1)]
+    if not len(finite):
+        return -math.inf
+    overshoot = constraints.violation(finite[:, 1:].mean(0)).clamp_min(0).sum()
+    return float(finite[:, 0].mean() - 10.0 * overshoot)
+
+
+def _finished(run_dir: Path, iterations: int) -> float | None:
+    """The recorded score of a finished run of ``iterations`` iterations in ``run_dir``, else ``None``."""
+    path = run_dir / "complete.json"
+    if not path.is_file():
+        return None
+    record = json.loads(path.read_text())
+    return float(record["score"]) if record.get("iterations") == iterations and "score" in record else None
+
+
+def experiment(cfg: dict, run_dir: Path) -> float:
     try:
-        main(OmegaConf.create(cfg), run_dir)
+        return main(OmegaConf.create(cfg), run_dir)
     except ValueError as error:  # a bad value: one line naming the parameter, no traceback
         raise ConfigError(str(error)) from error
 
 
 @hydra.main(config_path="config/safe_control", config_name="safe_control", version_base=None)
-def app(cfg: DictConfig) -> None:
-    run_job("safe_control", experiment, cfg)
+def app(cfg: DictConfig) -> float | None:
+    return run_job("safe_control", experiment, cfg)  # the score: what hydra/sweeper=optuna maximises
 
 
 if __name__ == "__main__":

@@ -12,7 +12,7 @@ if str(ROOT / "recipes") not in sys.path:
     sys.path.append(str(ROOT / "recipes"))
 
 # Ray, if a test uses it, stays on the loopback interface (read by Ray when it is first imported): without this
-# it replaces 127.0.0.1 by the machine's network address (torchrl_cmdp.launchers.LOCAL_ONLY).
+# it replaces 127.0.0.1 by the machine's network address (reproduction.launchers.LOCAL_ONLY).
 os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 
 

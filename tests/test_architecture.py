@@ -1,11 +1,15 @@
-"""The package's import graph runs one way: each layer imports only the layers before it (README §Architecture)."""
+"""The import graph runs one way: each layer of the library imports only the layers before it, the library never
+imports the reproduction package, and ``import torchrl_cmdp`` loads no Hydra (README §Architecture)."""
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
-PACKAGE = Path(__file__).resolve().parents[1] / "torchrl_cmdp"
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "torchrl_cmdp"
 LAYERS = [
-    {"utils", "keys", "constraints", "launchers", "io", "conf"},
+    {"utils", "keys", "constraints", "io", "conf"},
     {"optim"},
     {"objectives"},
     {"transforms"},
@@ -16,13 +20,24 @@ LAYERS = [
     {"updates"},
     {"algorithms"},
     {"trainers"},
-    {"analysis"},
-    {"apps"},
 ]
 
 
 def _layer(name: str) -> int:
     return next(i for i, layer in enumerate(LAYERS) if name in layer)
+
+
+def _imports(path: Path) -> list[str]:
+    return [
+        node.module
+        for node in ast.walk(ast.parse(path.read_text()))
+        if isinstance(node, ast.ImportFrom) and node.module
+    ] + [
+        alias.name
+        for node in ast.walk(ast.parse(path.read_text()))
+        if isinstance(node, ast.Import)
+        for alias in node.names
+    ]
 
 
 def test_no_module_imports_a_later_layer():
@@ -32,9 +47,21 @@ def test_no_module_imports_a_later_layer():
         if parts == ("__init__.py",):
             continue
         source = parts[0].removesuffix(".py")
-        for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("torchrl_cmdp."):
-                target = node.module.split(".")[1]
+        for module in _imports(path):
+            if module.startswith("torchrl_cmdp."):
+                target = module.split(".")[1]
                 if target != source and _layer(target) >= _layer(source):
-                    upward.append(f"{path.relative_to(PACKAGE)} imports {node.module}")
+                    upward.append(f"{path.relative_to(PACKAGE)} imports {module}")
+            if module.split(".")[0] in ("reproduction", "hydra", "omegaconf"):
+                upward.append(f"{path.relative_to(PACKAGE)} imports {module}")
     assert upward == []
+
+
+def test_importing_the_library_loads_no_hydra():
+    code = (
+        "import importlib, pkgutil, sys, torchrl_cmdp\n"
+        "for m in pkgutil.walk_packages(torchrl_cmdp.__path__, 'torchrl_cmdp.'): importlib.import_module(m.name)\n"
+        "print(sorted(m for m in sys.modules if m.startswith(('hydra', 'omegaconf'))))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT).stdout
+    assert out.strip() == "[]"

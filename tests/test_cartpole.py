@@ -344,7 +344,7 @@ def test_cartpole_recipe_writes_metrics_and_figure(tmp_path):
 def test_tile_coding_is_configurable_and_checked(tmp_path):
     from cartpole import experiment as cartpole_experiment
 
-    from torchrl_cmdp.apps.runs import ConfigError
+    from reproduction.runs import ConfigError
     from torchrl_cmdp.io import Table
 
     base = ("algorithm=gda", "iterations=2", "trajectories=2", "seeds=[1]", "progress=false", "figure=false")

@@ -5,8 +5,8 @@ import pathlib
 import pytest
 import torch
 
+from reproduction.runs import busy_cores_warning
 from tests.conftest import run_recipe
-from torchrl_cmdp.apps.runs import busy_cores_warning
 from torchrl_cmdp.io.checkpoint import UntrustedCheckpointError, load_checkpoint, save_checkpoint
 
 

@@ -5,15 +5,15 @@ import pytest
 import report
 from hydra import compose, initialize_config_dir
 
-from tests.conftest import ROOT
-from torchrl_cmdp.analysis.claims import (
+from reproduction.claims import (
     final_per_seed,
     first_at_level,
     paper_claims,
     results_table,
     settled_iteration,
 )
-from torchrl_cmdp.apps.report import PlannedRun, ReportRunsFailed, plan_runs, run_pending
+from reproduction.report import PlannedRun, ReportRunsFailed, plan_runs, run_pending
+from tests.conftest import ROOT
 from torchrl_cmdp.io.store import RunStore
 from torchrl_cmdp.io.tables import Table
 

@@ -21,8 +21,8 @@ import torch
 from cartpole import experiment as cartpole_experiment
 from gridworld import experiment as gridworld_experiment
 
+from reproduction.runs import ConfigError
 from tests.conftest import ROOT, cartpole_table, compose_recipe, linear_policy, run_recipe
-from torchrl_cmdp.apps.runs import ConfigError
 from torchrl_cmdp.io import Table
 from torchrl_cmdp.io.store import IncompleteRunError, RunStore
 from torchrl_cmdp.trainers.cartpole import cartpole_trainer
@@ -257,7 +257,7 @@ def test_10_result_files_get_the_ordinary_mode(tmp_path):
 
 def test_10_a_sweep_worker_exits_when_the_sweep_process_dies(tmp_path):
     child = (
-        "import time; from torchrl_cmdp.launchers import exit_with_sweep; exit_with_sweep(0.1); "
+        "import time; from reproduction.launchers import exit_with_sweep; exit_with_sweep(0.1); "
         "print('watching', flush=True); time.sleep(60)"
     )
     parent = (

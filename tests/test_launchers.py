@@ -4,8 +4,8 @@ import importlib.util
 
 import pytest
 
+from reproduction import launchers
 from tests.conftest import run_recipe
-from torchrl_cmdp import launchers
 
 
 def test_no_check_for_the_other_launchers():

@@ -13,7 +13,7 @@ from tests.conftest import run_recipe
 pytest.importorskip("ray")
 pytest.importorskip("hydra_plugins.hydra_ray_launcher")
 
-from torchrl_cmdp.launchers import LOCAL_ONLY, local_ray_cluster  # noqa: E402
+from reproduction.launchers import LOCAL_ONLY, local_ray_cluster  # noqa: E402
 
 SWEEP = ("-m", "algorithm=smdpo,gda", "iterations=30", "seeds=[1,2]", "figure=false", "progress=false")
 

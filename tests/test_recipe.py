@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 from gridworld import experiment as gridworld_experiment
 
+from reproduction.figures import main as figure_main
+from reproduction.runs import ConfigError
 from tests.conftest import compose_recipe, run_recipe
-from torchrl_cmdp.analysis.figures import main as figure_main
-from torchrl_cmdp.apps.runs import ConfigError
 from torchrl_cmdp.io import Table
 
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from torchrl_cmdp.analysis.selection import CARTPOLE_RULE, GRIDWORLD_RULE, SelectionRule, markdown_table, select
+from reproduction.selection import CARTPOLE_RULE, GRIDWORLD_RULE, SelectionRule, markdown_table, select
 from torchrl_cmdp.io import Table
 
 

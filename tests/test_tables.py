@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from torchrl_cmdp.analysis.figures import mean_confidence_interval
+from reproduction.figures import mean_confidence_interval
 from torchrl_cmdp.io import Table
 
 

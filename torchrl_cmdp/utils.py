@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import socket
 
 import torch
 from tensordict import TensorDictBase
@@ -102,3 +103,16 @@ def check_number(
 class TrainingDivergedError(FloatingPointError):
     """A non-finite estimate, loss or parameter stopped a run (docs/conventions.md §divergence); what was recorded
     before it is on disk (the message names the file)."""
+
+
+def unreachable_ray_address(address: str, parameter: str) -> str | None:
+    """Why nothing answers at the Ray ``address`` (``host:port``, 3 s TCP connect), or ``None``."""
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    try:
+        socket.create_connection((host, int(port)), timeout=3.0).close()
+    except (OSError, ValueError) as error:
+        return (
+            f"cannot reach the Ray cluster at {parameter}={address} ({error}); "
+            "start it with `ray start --head --port=<port>` or fix the address."
+        )
+    return None

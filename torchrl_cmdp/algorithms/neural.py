@@ -53,7 +53,11 @@ def _smdpo(
     clip_epsilon: float | None,
 ) -> LossModule:
     return SMDPOLoss(
-        actor, eta=eta, kl_estimator=kl_estimator, clip_epsilon=clip_epsilon, reduction=reduction  # type: ignore[arg-type]
+        actor,
+        eta=eta,
+        kl_estimator=kl_estimator,
+        clip_epsilon=clip_epsilon,
+        reduction=reduction,  # type: ignore[arg-type]
     )
 
 

@@ -1,7 +1,6 @@
-"""Configuration shipped with the package: the launcher configs every recipe finds through
-``hydra.searchpath: [pkg://torchrl_cmdp.conf]`` and the paper's hyperparameter tables (``hyperparameters/``),
-the one source of every algorithm default — the recipes compose them, the Python API reads them with
-:func:`hyperparameter_defaults`."""
+"""The algorithms' presets shipped with the package (``hyperparameters/``): the paper's tables and the neural
+presets, the one source of every algorithm default — the recipes compose them (``hyperparameters@algorithm``), the
+Python API reads them with :func:`hyperparameter_defaults`."""
 
 from __future__ import annotations
 

@@ -37,11 +37,10 @@ from torch import nn
 from torchrl.collectors import BaseCollector, Collector, MultiSyncCollector
 from torchrl.envs import Compose, EnvBase
 
-from torchrl_cmdp.launchers import unreachable_ray_address
 from torchrl_cmdp.modules.multipliers import LagrangeMultiplier
 from torchrl_cmdp.transforms.normalization import RunningObservationNorm
 from torchrl_cmdp.updates.base import PrimalStep, SampledStepKeys
-from torchrl_cmdp.utils import TrainingDivergedError, check_count, zero_entries
+from torchrl_cmdp.utils import TrainingDivergedError, check_count, unreachable_ray_address, zero_entries
 
 MultiplierTiming = Literal["current", "next"]
 CollectorKind = Literal["single", "multi", "ray"]

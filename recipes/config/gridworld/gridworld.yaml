@@ -30,9 +30,10 @@ figure: true              # also write figure.png (OG, CV, running-average OG)
 hydra:
   callbacks:              # in a multirun a failed job is named at the end; the others run
     sweep_summary:
-      _target_: torchrl_cmdp.launchers.SweepSummary
-  searchpath:             # launchers shared by every recipe: hydra/launcher=joblib|submitit_local|slurm|ray|ray_cluster
-    - pkg://torchrl_cmdp.conf
+      _target_: reproduction.launchers.SweepSummary
+  searchpath:             # shared by every recipe: hydra/launcher=joblib|submitit_local|slurm|ray|ray_cluster
+    - pkg://torchrl_cmdp.conf     # the algorithms' presets (hyperparameters/)
+    - pkg://reproduction.conf     # the launchers (hydra/launcher) and the paper's grids
   job:
     config:
       override_dirname:  # sweep sub-directories are named by the overrides that change results

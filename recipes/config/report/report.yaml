@@ -14,7 +14,8 @@ jobs: null    # runs at a time, in worker processes (joblib/loky); null: one per
 progress: true
 
 hydra:
-  searchpath:             # launchers shared by every recipe: hydra/launcher=joblib|submitit_local|slurm|ray|ray_cluster
-    - pkg://torchrl_cmdp.conf
+  searchpath:             # shared by every recipe: hydra/launcher=joblib|submitit_local|slurm|ray|ray_cluster
+    - pkg://torchrl_cmdp.conf     # the algorithms' presets (hyperparameters/)
+    - pkg://reproduction.conf     # the launchers (hydra/launcher) and the paper's grids
   run:
     dir: outputs/report/${scale.name}/${now:%Y-%m-%d_%H-%M-%S}

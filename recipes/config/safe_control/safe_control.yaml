@@ -29,13 +29,15 @@ collector:
   workers: 1                # processes / Ray actors; must divide env.envs_per_seed
   ray_address: null         # collector.kind=ray: an existing cluster (host:port), null: a local Ray instance
 cost_window: 10             # batches of the running episode-cost window (used when no episode ended)
+score_tail: 5               # the score (what a search maximises) averages the last k iterations (docs/neural.md §search)
 
 hydra:
   callbacks:              # in a multirun a failed job is named at the end; the others run
     sweep_summary:
-      _target_: torchrl_cmdp.launchers.SweepSummary
-  searchpath:             # launchers shared by every recipe: hydra/launcher=joblib|submitit_local|slurm|ray|ray_cluster
-    - pkg://torchrl_cmdp.conf
+      _target_: reproduction.launchers.SweepSummary
+  searchpath:             # shared by every recipe: hydra/launcher=joblib|submitit_local|slurm|ray|ray_cluster
+    - pkg://torchrl_cmdp.conf     # the algorithms' presets (hyperparameters/)
+    - pkg://reproduction.conf     # the launchers (hydra/launcher) and the paper's grids
   run:
     dir: outputs/safe_control/${env.name}/${algorithm.name}/${now:%Y-%m-%d_%H-%M-%S_%f}
   sweep:

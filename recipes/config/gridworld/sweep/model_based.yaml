@@ -6,7 +6,7 @@
 #   python recipes/gridworld.py +sweep=model_based hydra/launcher=slurm    # a Slurm cluster (submitit)
 # Re-running skips finished jobs and redoes interrupted ones (complete.json in each job directory).
 defaults:
-  - /grids@seed_grids: gridworld_model_based  # torchrl_cmdp/conf/grids, shared with the report
+  - /grids@seed_grids: gridworld_model_based  # reproduction/conf/grids, shared with the report
 
 grid: ${seed_grids.${algorithm.name}}
 log_every: 10

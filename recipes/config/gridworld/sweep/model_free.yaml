@@ -2,7 +2,7 @@
 # The reference code's model-free grid searches (docs/reference.md §6) at n = 1000, 2000, 3000 samples per pair.
 #   python recipes/gridworld.py +sweep=model_free hydra/launcher=slurm
 defaults:
-  - /grids@seed_grids: gridworld_model_free  # torchrl_cmdp/conf/grids, shared with the report
+  - /grids@seed_grids: gridworld_model_free  # reproduction/conf/grids, shared with the report
   - override /estimator: td
 
 grid: ${seed_grids.${algorithm.name}}

@@ -1,5 +1,5 @@
 # The paper's grids (docs/reference.md §6) and run lengths; the CartPole configurations are Table 3's.
-defaults:  # the grids are the sweeps' (torchrl_cmdp/conf/grids)
+defaults:  # the grids are the sweeps' (reproduction/conf/grids)
   - /grids@model_based.grids: gridworld_model_based
   - /grids@model_free.grids: gridworld_model_free
   - _self_

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from reproduction.figures import mean_confidence_interval
 from torchrl_cmdp.algorithms import algorithms_with
-from torchrl_cmdp.analysis.figures import mean_confidence_interval
 from torchrl_cmdp.io.tables import Table
 
 #: the paper's algorithms: those with a tabular form (sMDPO, GDA, CBP)

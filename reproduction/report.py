@@ -18,9 +18,9 @@ import torch
 from joblib import Parallel, delayed
 from tqdm.auto import tqdm
 
-from torchrl_cmdp.analysis.claims import PAPER_ALGORITHMS, claims_table, final_rows, paper_claims, results_table
-from torchrl_cmdp.analysis.figures import cartpole_figure, gridworld_figure, hyperparameter_columns
-from torchrl_cmdp.analysis.selection import (
+from reproduction.claims import PAPER_ALGORITHMS, claims_table, final_rows, paper_claims, results_table
+from reproduction.figures import cartpole_figure, gridworld_figure, hyperparameter_columns
+from reproduction.selection import (
     CARTPOLE_RULE,
     GRIDWORLD_RULE,
     Selection,
@@ -38,7 +38,7 @@ log = logging.getLogger(__name__)
 @dataclass(frozen=True)
 class Recipe:
     """A recipe the report runs: its ``experiment(cfg, run_dir)`` (``recipes/<name>.py``) and the defaults of its
-    configuration (its YAML's top level, :func:`~torchrl_cmdp.apps.runs.recipe_defaults`), which every planned
+    configuration (its YAML's top level, :func:`~reproduction.runs.recipe_defaults`), which every planned
     configuration starts from (one source for every default)."""
 
     experiment: Callable[[Mapping[str, Any], Path], Any]

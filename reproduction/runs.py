@@ -3,6 +3,7 @@ partial results and the recipes' YAML defaults (docs/conventions.md §run direct
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import os
 import sys
@@ -12,12 +13,29 @@ from typing import Any
 
 import torch
 
+from reproduction.launchers import JOB_ERROR, exit_with_sweep, record_job_failure
 from torchrl_cmdp.io.store import RunDirectoryConflict, RunStore
 from torchrl_cmdp.io.tables import Table
-from torchrl_cmdp.launchers import JOB_ERROR, exit_with_sweep, record_job_failure
 from torchrl_cmdp.utils import TrainingDivergedError, check_count
 
 log = logging.getLogger(__name__)
+
+
+def _digest(text: object) -> str:
+    """``${digest:…}`` in a recipe's config: 16 hex digits of SHA-256, e.g. a search trial's directory named by its
+    overrides (the full names exceed the file-name limit)."""
+    return hashlib.sha256(str(text).encode()).hexdigest()[:16]
+
+
+def register_resolvers() -> None:
+    """The OmegaConf resolvers the recipes' configs use (``digest``); registered once, on import."""
+    from omegaconf import OmegaConf
+
+    if not OmegaConf.has_resolver("digest"):
+        OmegaConf.register_new_resolver("digest", _digest)
+
+
+register_resolvers()
 
 
 class ConfigError(ValueError):
@@ -29,9 +47,9 @@ def run_job(name: str, experiment: Callable[[Mapping[str, Any], Path], Any], cfg
 
     A single run turns a :class:`ConfigError` into a one-line message and a non-zero exit. Inside a multirun
     every failure stays the job's own (docs/conventions.md §sweeps): it is logged, recorded in the job's
-    ``job_error.txt`` and the sweep goes on; :class:`~torchrl_cmdp.launchers.SweepSummary` names the failed jobs
+    ``job_error.txt`` and the sweep goes on; :class:`~reproduction.launchers.SweepSummary` names the failed jobs
     at the end and makes the sweep exit non-zero. A launcher's worker process also stops when the process that
-    launched the sweep dies (:func:`~torchrl_cmdp.launchers.exit_with_sweep`).
+    launched the sweep dies (:func:`~reproduction.launchers.exit_with_sweep`).
     """
     from hydra.core.hydra_config import HydraConfig
     from hydra.types import RunMode

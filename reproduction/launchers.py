@@ -18,6 +18,8 @@ from collections.abc import Iterator, Sequence
 
 from hydra.experimental.callback import Callback
 
+from torchrl_cmdp.utils import unreachable_ray_address
+
 RAY_LAUNCHERS = ("ray", "ray_cluster")
 #: Ray's switch for "local instances only": with it at 0, Ray keeps a local instance on the loopback interface
 #: (otherwise it resolves 127.0.0.1 to the machine's network address).
@@ -66,19 +68,6 @@ def check_launcher(argv: Sequence[str]) -> str | None:
         return (
             "hydra/launcher=ray starts a local Ray instance; for the cluster at "
             f"{address} use hydra/launcher=ray_cluster hydra.launcher.ray.init.address={address}."
-        )
-    return None
-
-
-def unreachable_ray_address(address: str, parameter: str) -> str | None:
-    """Why nothing answers at the Ray ``address`` (``host:port``, 3 s TCP connect), or ``None``."""
-    host, _, port = address.removeprefix("ray://").rpartition(":")
-    try:
-        socket.create_connection((host, int(port)), timeout=3.0).close()
-    except (OSError, ValueError) as error:
-        return (
-            f"cannot reach the Ray cluster at {parameter}={address} ({error}); "
-            "start it with `ray start --head --port=<port>` or fix the address."
         )
     return None
 

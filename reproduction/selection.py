@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from torchrl_cmdp.analysis.figures import hyperparameter_columns, mean_confidence_interval
+from reproduction.figures import hyperparameter_columns, mean_confidence_interval
 from torchrl_cmdp.io.tables import Table
 
 

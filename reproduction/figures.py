@@ -2,9 +2,9 @@
 
 Command line (the paper's Figure 1 or 2 from any number of gridworld runs, Figure 3 from CartPole runs)::
 
-    python -m torchrl_cmdp.analysis.figures outputs/gridworld/exact/*/*/metrics.csv --out figure1.png
-    python -m torchrl_cmdp.analysis.figures outputs/gridworld/td/*/*/metrics.csv --facet n_samples --out figure2.png
-    python -m torchrl_cmdp.analysis.figures outputs/cartpole/*/*/metrics.csv --out figure3.png
+    python -m reproduction.figures outputs/gridworld/exact/*/*/metrics.csv --out figure1.png
+    python -m reproduction.figures outputs/gridworld/td/*/*/metrics.csv --facet n_samples --out figure2.png
+    python -m reproduction.figures outputs/cartpole/*/*/metrics.csv --out figure3.png
 """
 
 from __future__ import annotations

@@ -1,1 +1,0 @@
-"""Reading results: selection of configurations, confidence intervals, tables and figures."""
