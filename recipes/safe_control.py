@@ -1,15 +1,20 @@
-"""Neural-network policies under constraints: sMDPO, GDA, CBP, sMDPO-COCOB, PPO-Lagrangian and CPPO-PID
+"""Neural-network policies under constraints: sMDPO, GDA, CBP, sMDPO-COCOB, PPO-Lagrangian, CPPO-PID, CRPO and CPO
 (docs/neural.md, docs/algorithms.md).
 
 python recipes/safe_control.py                                  # sMDPO on CartPole with two costs, 5 seeds
 python recipes/safe_control.py algorithm=gda                    # natural gradient; algorithm=cbp: coin betting
 python recipes/safe_control.py env=gym env.id=Hopper-v4 env.cost=velocity seeds=[1]    # any gymnasium env
 python recipes/safe_control.py env._target_=my_module.make_env  # a maker of one's own (docs/neural.md)
-python recipes/safe_control.py algorithm=ppo_lag iterations=60
+python recipes/safe_control.py algorithm=ppo_lag iterations=60 logger=tensorboard
 python recipes/safe_control.py -m algorithm=smdpo,smdpo_cocob,ppo_lag,ppo_pid
+python recipes/safe_control.py -m +search=smdpo                 # Optuna's search (docs/neural.md §search)
 python recipes/safe_control.py checkpoint_every=10 hydra.run.dir=runs/a   # then resume=true to continue a kill
 
-Reads top to bottom: env → actor, critics and estimator → the algorithm's parts (registry) → trainer → the loop.
+Reads top to bottom: :func:`build` makes the env with its constraint transform, the actor and the critics, GAE and
+the episode estimator, the algorithm's parts (the primal loss in its epochs with its optimiser, the multiplier with
+its dual rule; a registry entry) and TorchRL's collector; :func:`train` is the loop — collect, estimate, the dual
+step, the Lagrangian advantage and the epochs of the primal loss, a row per seed; :func:`main` runs them in the
+run directory and scores the run.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import functools
 import json
 import logging
 import math
+import time
 from pathlib import Path
 
 import hydra
@@ -40,24 +46,17 @@ from torchrl_cmdp.io.loggers import MetricsLogger
 from torchrl_cmdp.modules.networks import make_actor, make_critic
 from torchrl_cmdp.modules.sampling import PerProblemSampler
 from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
-from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDualTrainer
+from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDual, make_collector
 from torchrl_cmdp.utils import TrainingDivergedError, check_count, check_number, check_seeds
 
 log = logging.getLogger(__name__)
 
 
-def main(cfg: DictConfig, run_dir: Path) -> float:
-    """Train, write ``metrics.csv`` and ``complete.json``; return the run's :func:`score` (what a search
-    maximises). With ``resume=true`` a finished run (its ``complete.json`` for these iterations) is not trained
-    again: its recorded score is returned (a search resumed through its run directories skips its finished trials).
-    """
+def build(cfg: DictConfig) -> tuple[OnPolicyPrimalDual, str]:
+    """The run's parts from the configuration, every value checked where it is read; returns them with the
+    algorithm's dual-step timing (``"next"``: before the primal step, OmniSafe's; ``"current"``: after)."""
     algo, env_cfg = cfg.algorithm, cfg.env
     seeds = check_seeds(cfg.seeds)
-    iterations = check_count(cfg.iterations, "iterations")
-    finished = _finished(run_dir, iterations) if cfg.resume else None
-    if finished is not None:
-        log.info("%s is complete for %d iterations: skipped (resume=false reruns it)", run_dir, iterations)
-        return finished
     device = torch.device(cfg.device)
     if device.type == "cuda" and not torch.cuda.is_available():
         raise ValueError(f"device={cfg.device} but CUDA is not available on this machine (use device=cpu).")
@@ -70,9 +69,7 @@ def main(cfg: DictConfig, run_dir: Path) -> float:
     workers = check_count(cfg.collector.workers, "collector.workers")
     if check_count(env_cfg.envs_per_seed, "env.envs_per_seed") % workers:
         raise ValueError(f"collector.workers ({workers}) must divide env.envs_per_seed ({env_cfg.envs_per_seed}).")
-    worker_env = functools.partial(  # one worker's share of the envs (collector.kind=multi|ray)
-        maker, problems=len(seeds), device="cpu", **{**settings, "envs_per_seed": env_cfg.envs_per_seed // workers}
-    )
+    steps_per_env = check_count(env_cfg.steps_per_env, "env.steps_per_env")
     batched = env.batch_dims == 2  # [seeds, envs] (ours); a user's maker may return [envs] for one seed
     if not batched:
         torch.manual_seed(seeds[0])  # plain networks draw their initial parameters from torch's generator
@@ -95,76 +92,115 @@ def main(cfg: DictConfig, run_dir: Path) -> float:
     estimator = GAEEpisodeEstimator(gae, cfg.gae.gamma, problems, len(constraints), cfg.cost_window).to(device)
 
     # the algorithm (a registry entry; its defaults are its preset): the Lagrangian advantage and epochs of its primal
-    # loss, the multipliers with its dual rule
+    # loss with its optimiser, the critics' loss and Adam, the multipliers with its dual rule
     hyperparameters = check_hyperparameters(algo.name, {k: v for k, v in algo.items() if k != "name"}, "neural")
     critic_loss = ConstrainedCriticLoss(critic, cost_critic, reduction="none")
+    critic_lr = check_number(cfg.critic.lr, "critic.lr", low=0.0, low_inclusive=False)
+    critic_optimizer = make_actor_optimizer("adam", critic_loss.parameters(), {"lr": critic_lr}, len(problems))
     parts = get_algorithm(algo.name).neural(
         actor,
         critic_loss,
-        make_actor_optimizer(
-            "adam",
-            critic_loss.parameters(),
-            {"lr": check_number(cfg.critic.lr, "critic.lr", low=0.0, low_inclusive=False)},
-            len(problems),
-        ),
+        critic_optimizer,
         constraints,
         problems,
-        env_cfg.envs_per_seed * env_cfg.steps_per_env,
+        env_cfg.envs_per_seed * steps_per_env,
         device,
         **hyperparameters,
     )
 
-    trainer = OnPolicyPrimalDualTrainer(
-        env,
+    # collection: TorchRL's collector of the per-seed sampler, one batch of envs × steps per iteration (envs reset);
+    # collector.kind=multi|ray runs the envs in worker processes, each with envs_per_seed / workers of them
+    worker_env = functools.partial(
+        maker, problems=len(seeds), device="cpu", **{**settings, "envs_per_seed": env_cfg.envs_per_seed // workers}
+    )
+    collector = make_collector(
+        cfg.collector.kind,
+        env if cfg.collector.kind == "single" else worker_env,
         policy,
-        estimator,
-        parts.multiplier,
-        parts.primal_update,
-        steps_per_env=env_cfg.steps_per_env,
-        seeds=seeds,
-        multiplier_timing=parts.multiplier_timing,
-        device=device,
-        collector=cfg.collector.kind,
-        env_maker=worker_env,
+        frames_per_batch=env.batch_size.numel() * steps_per_env,
         workers=workers,
+        env_dim=len(problems),
+        device=device,
         ray_address=cfg.collector.ray_address,
     )
+    run = OnPolicyPrimalDual(
+        env, collector, policy, estimator, parts.multiplier, parts.primal_update, seeds=seeds, reseed=True,
+        device=device,
+    )  # fmt: skip
+    return run, parts.multiplier_timing
 
-    # the loop: one row per seed and iteration in metrics.csv, a checkpoint every k iterations
-    metrics = MetricsCSV(
-        run_dir / "metrics.csv", {}, [{"algorithm": algo.name, "env": env_cfg.name, "seed": s} for s in seeds]
-    )
-    logger = MetricsLogger(cfg.logger, run_dir, f"{env_cfg.name}_{algo.name}", id_columns=("seed",))
+
+def train(
+    run: OnPolicyPrimalDual,
+    timing: str,
+    iterations: int,
+    metrics: MetricsCSV,
+    checkpoints: Checkpoints,
+    logger: MetricsLogger | None = None,
+    progress: bool = False,
+) -> None:
+    """The loop, every seed at once, from the checkpoint's iteration (docs/algorithms.md §protocol)."""
+    start = checkpoints.resume(run, metrics)
+    for t in tqdm(range(start, iterations), desc="safe_control", disable=not progress):
+        tic = time.perf_counter()
+        run.seed_iteration(t)  # every draw of iteration t from (seed, t): actions, minibatches, resets
+        data = run.collect()  # [seeds, envs, steps] of π_t
+        estimates = run.estimate(t, data)  # episode returns and costs, Ĉ, GAE advantages of reward and costs
+        cost_hat, lam_t = run.cost_estimate(estimates), run.multiplier.value.clone()
+        if timing == "next":
+            run.dual_step(cost_hat)  # λ_{t+1} from Ĉ, before the primal step (OmniSafe's order)
+        diagnostics = run.primal_step(t, data, estimates)  # A_L with λ, then the epochs of the primal loss
+        if timing == "current":
+            run.dual_step(cost_hat)
+        rows = metrics.append(t, run.metrics(estimates, lam_t, time.perf_counter() - tic, diagnostics), keep=run.alive)
+        if logger is not None:
+            logger.log(rows)
+        checkpoints.after(t + 1, run, metrics)
+        if not run.alive.any():
+            raise TrainingDivergedError(f"every seed diverged (a non-finite loss or parameter) by iteration {t}.")
+
+
+def main(cfg: DictConfig, run_dir: Path) -> float:
+    """Train, write ``metrics.csv`` and ``complete.json``; return the run's :func:`score` (what a search
+    maximises). With ``resume=true`` a finished run (its ``complete.json`` for these iterations) is not trained
+    again: its recorded score is returned (a search resumed through its run directories skips its finished trials).
+    """
+    iterations = check_count(cfg.iterations, "iterations")
+    finished = _finished(run_dir, iterations) if cfg.resume else None
+    if finished is not None:
+        log.info("%s is complete for %d iterations: skipped (resume=false reruns it)", run_dir, iterations)
+        return finished
+    run, timing = build(cfg)
+
+    # one row per seed and iteration in metrics.csv (and TorchRL's logger beside it), a checkpoint every k iterations
+    name, env_name = cfg.algorithm.name, cfg.env.name
+    columns = [{"algorithm": name, "env": env_name, "seed": s} for s in run.seeds]
+    metrics = MetricsCSV(run_dir / "metrics.csv", {}, columns)
+    logger = MetricsLogger(cfg.logger, run_dir, f"{env_name}_{name}", id_columns=("seed",))
     checkpoints = Checkpoints(run_dir / "checkpoint.pt", check_count(cfg.checkpoint_every, "checkpoint_every", 0))
     if not cfg.resume:
         checkpoints.path.unlink(missing_ok=True)
-    start = checkpoints.resume(trainer, metrics)
     try:
-        for iteration in tqdm(range(start, iterations), desc=f"{env_cfg.name} {algo.name}", disable=not cfg.progress):
-            row = trainer.step(iteration)
-            logger.log(metrics.append(iteration, row, keep=trainer.alive))  # a diverged seed's rows end
-            checkpoints.after(iteration + 1, trainer, metrics)
-            if not trainer.alive.any():
-                raise TrainingDivergedError(f"every seed diverged (a non-finite loss or parameter) by {iteration=}.")
+        train(run, timing, iterations, metrics, checkpoints, logger, progress=cfg.progress)
     except TrainingDivergedError as error:
         message = f"{error} The {len(metrics.rows)} rows so far are in {metrics.path}."
         raise TrainingDivergedError(message) from error
     finally:
-        trainer.shutdown()
+        run.shutdown()
     diverged = [
-        {"seed": seeds[p], "iteration": int(trainer.diverged_at.reshape(-1)[p])}
-        for p in (~trainer.alive).reshape(-1).nonzero().flatten().tolist()
+        {"seed": run.seeds[p], "iteration": int(run.diverged_at.reshape(-1)[p])}
+        for p in (~run.alive).reshape(-1).nonzero().flatten().tolist()
     ]
     for entry in diverged:
         log.warning("seed %s diverged at iteration %s: its rows end before it", entry["seed"], entry["iteration"])
-    value = score(metrics.rows, constraints, check_count(cfg.score_tail, "score_tail"))
+    value = score(metrics.rows, run.multiplier.constraints, check_count(cfg.score_tail, "score_tail"))
     record = {"iterations": iterations, "diverged": diverged, "score": value}
     atomic_write(run_dir / "complete.json", lambda f: json.dump(record, f))
     log.info("score %.3f (mean return of the last %d iterations minus 10 x the overshoot)", value, cfg.score_tail)
     if cfg.figure:
         from reproduction.figures import learning_curves
 
-        learning_curves(metrics.path, run_dir / "figure.png", budgets=list(env_cfg.budgets))
+        learning_curves(metrics.path, run_dir / "figure.png", budgets=list(cfg.env.budgets))
     return value
 
 

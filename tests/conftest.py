@@ -72,15 +72,26 @@ def random_cmdp(seed: int, n_states: int = 4, n_actions: int = 3, gamma: float =
     return loose.replace(constraints=ConstraintSet([Constraint(threshold, "utility", "c")]))
 
 
-def cartpole_table(trainer, iterations: int):
-    """The rows of ``iterations`` iterations of a CartPole trainer (the recipe's loop without its files)."""
-    from torchrl_cmdp.io.checkpoint import MetricsCSV
-    from torchrl_cmdp.trainers.cartpole import CARTPOLE_METRICS
+def cartpole_run(algorithm: str, seeds: list[int], trajectories: int = 50, hyperparameters: dict | None = None):
+    """The CartPole recipe's parts (``recipes/cartpole.py`` ``build``) for ``algorithm`` with Table 3's
+    hyperparameters (``hyperparameters`` overriding), ``seeds`` and ``trajectories``; the rest the recipe's YAML."""
+    from cartpole import build
 
-    rows = MetricsCSV(None, {}, [{"seed": s} for s in trainer.seeds])
-    for t in range(iterations):
-        rows.append(t, trainer.step(t).select(*CARTPOLE_METRICS), keep=trainer.alive)
-    trainer.shutdown()
+    cfg = compose_recipe("cartpole")
+    cfg.update(algorithm={"name": algorithm, **(hyperparameters or {})}, seeds=list(seeds), trajectories=trajectories)
+    return build(cfg)[0]
+
+
+def cartpole_table(run, iterations: int):
+    """The rows of ``iterations`` iterations of the CartPole recipe's loop (``recipes/cartpole.py`` ``train``) on
+    ``run``, without its files."""
+    from cartpole import train
+
+    from torchrl_cmdp.io.checkpoint import Checkpoints, MetricsCSV
+
+    rows = MetricsCSV(None, {}, [{"seed": s} for s in run.seeds])
+    train(run, iterations, rows, Checkpoints(None, 0))
+    run.shutdown()
     return rows.table()
 
 

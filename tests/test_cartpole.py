@@ -11,11 +11,10 @@ from tensordict import TensorDict
 from torchrl.envs import GymEnv, RewardSum, SerialEnv, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from tests.conftest import cartpole_table, compose_recipe, linear_policy
+from tests.conftest import cartpole_run, cartpole_table, compose_recipe, linear_policy
 from torchrl_cmdp.envs.cartpole import CartPoleCMDP, cartpole_dynamics
 from torchrl_cmdp.estimators.lstdq import LSTDQEstimator
 from torchrl_cmdp.modules import ReplayedPolicy, gather_features
-from torchrl_cmdp.trainers.cartpole import cartpole_trainer
 from torchrl_cmdp.transforms import PoleAngle, PositionBands, cartpole_constraints
 from torchrl_cmdp.transforms.tile_coding import TileCoder, TileCoding
 
@@ -113,9 +112,9 @@ def test_bad_constraint_input_is_rejected():
     with pytest.raises(ValueError, match="sense must be one of"):
         PoleAngle(80.0, sense="budget")
     with pytest.raises(ValueError, match="trajectories must be an integer >= 1"):
-        cartpole_trainer("gda", [1], trajectories=0)
+        cartpole_run("gda", [1], trajectories=0)
     with pytest.raises(ValueError, match="unknown algorithm 'ppo'"):
-        cartpole_trainer("ppo", [1])
+        cartpole_run("ppo", [1])
 
 
 def test_tile_coder_features():
@@ -263,14 +262,14 @@ def test_replayed_kt_policy_matches_the_tabular_kt_update():
 
 @pytest.mark.parametrize("algorithm", ["smdpo", "gda", "cbp"])
 def test_short_cartpole_runs(algorithm):
-    table = cartpole_table(cartpole_trainer(algorithm, [1, 2], trajectories=10), 6)
+    table = cartpole_table(cartpole_run(algorithm, [1, 2], trajectories=10), 6)
     assert len(table) == 12 and {"return", "cv_0", "cv_1", "lam_0", "lam_1", "episode_length"} <= set(table.names)
     assert (table["return"] > 0).all() and (table["return"] <= (1 - 0.99**200) / 0.01 + 1e-9).all()
     assert ((table["lam_0"] >= 0) & (table["lam_0"] <= 140)).all()
     first, last = table["iteration"] == 0, table["iteration"] == 5
     if algorithm == "smdpo":
         assert table["return"][last].mean() > table["return"][first].mean() + 10
-    again = cartpole_table(cartpole_trainer(algorithm, [1, 2], trajectories=10), 6)
+    again = cartpole_table(cartpole_run(algorithm, [1, 2], trajectories=10), 6)
     assert np.array_equal(again["return"], table["return"])
 
 
@@ -282,10 +281,10 @@ def test_smdpo_initial_policy_scale():
         seeded.weights[0], torch.randn(100, generator=torch.Generator().manual_seed(3), dtype=torch.float64)
     )
     assert torch.equal(LinearSoftmaxPolicy.normal([3], 100, std=0.5).weights, 0.5 * seeded.weights[:1])
-    uniform = cartpole_trainer("smdpo", [1], 5, {"init_std": 0.0})
+    uniform = cartpole_run("smdpo", [1], 5, {"init_std": 0.0})
     assert not linear_policy(uniform).weights.any()
     with pytest.raises(ValueError, match=r"init_std must be in \[0.0, inf\), got \[-1.0\]"):
-        cartpole_trainer("smdpo", [1], 5, {"init_std": -1.0})
+        cartpole_run("smdpo", [1], 5, {"init_std": -1.0})
 
 
 @pytest.mark.parametrize(
@@ -294,7 +293,7 @@ def test_smdpo_initial_policy_scale():
 def test_shortened_table_3_runs_reach_the_level(algorithm, overrides, iterations):
     # the end-to-end check (return >= 75 of 86.6, both CVs <= 0; full length in benchmarks/bench_cartpole.py)
     # shortened: GDA and CBP get there within 16 and 10 iterations; sMDPO's return does, its angle CV later
-    table = cartpole_table(cartpole_trainer(algorithm, [1, 2, 3, 4, 5], 50, overrides), iterations)
+    table = cartpole_table(cartpole_run(algorithm, [1, 2, 3, 4, 5], 50, overrides), iterations)
     end = table.where(table["iteration"] >= iterations - 3)
     assert end["return"].mean() >= 75
     if algorithm != "smdpo":

@@ -22,10 +22,9 @@ from cartpole import experiment as cartpole_experiment
 from gridworld import experiment as gridworld_experiment
 
 from reproduction.runs import ConfigError
-from tests.conftest import ROOT, cartpole_table, compose_recipe, linear_policy, run_recipe
+from tests.conftest import ROOT, cartpole_run, cartpole_table, compose_recipe, linear_policy, run_recipe
 from torchrl_cmdp.io import Table
 from torchrl_cmdp.io.store import IncompleteRunError, RunStore
-from torchrl_cmdp.trainers.cartpole import cartpole_trainer
 
 GW = ("iterations=5", "seeds=[1]", "figure=false", "progress=false")
 CP = ("iterations=2", "trajectories=2", "seeds=[1]", "figure=false", "threads=1", "progress=false")
@@ -75,11 +74,11 @@ def test_2_cartpole_divergence_is_isolated_per_seed(tmp_path):
 
 
 def test_2_cartpole_healthy_seed_unchanged_beside_a_diverging_one():
-    trainer = cartpole_trainer("smdpo", [1, 2], 3, {"init_std": 0.0})
+    trainer = cartpole_run("smdpo", [1, 2], 3, {"init_std": 0.0})
     with torch.no_grad():
         linear_policy(trainer).weights[1] = float("nan")
     mixed = cartpole_table(trainer, 3)
-    alone = cartpole_table(cartpole_trainer("smdpo", [1], 3, {"init_std": 0.0}), 3)
+    alone = cartpole_table(cartpole_run("smdpo", [1], 3, {"init_std": 0.0}), 3)
     assert trainer.diverged_at.tolist() == [-1, 0]
     assert len(mixed) == 3 and (mixed["seed"] == 1).all()
     np.testing.assert_array_equal(mixed["return"], alone["return"])
@@ -190,7 +189,7 @@ def test_7_a_killed_run_resumes_to_the_uninterrupted_numbers(tmp_path, script, o
 # ------------------------------------------------------------------------------ 8: a seed is a run of its own
 def test_8_a_cartpole_seed_gives_the_same_rows_in_any_batch_and_position():
     def rows(seeds, seed):
-        table = cartpole_table(cartpole_trainer("gda", seeds, 3), 4)
+        table = cartpole_table(cartpole_run("gda", seeds, 3), 4)
         part = table.where(table["seed"] == seed)
         return np.stack([part["return"], part["cv_0"], part["lam_1"]])
 
@@ -199,7 +198,7 @@ def test_8_a_cartpole_seed_gives_the_same_rows_in_any_batch_and_position():
         np.testing.assert_array_equal(rows([1, 2], seed), alone)
         np.testing.assert_array_equal(rows([2, 1], seed), alone)
     with pytest.raises(ValueError, match=r"seeds must be distinct, got \[1, 1\]"):
-        cartpole_trainer("gda", [1, 1], 3)
+        cartpole_run("gda", [1, 1], 3)
 
 
 # ------------------------------------------------------------------------------ 9: every message names its parameter

@@ -1,5 +1,6 @@
-"""The one on-policy trainer's protocol, by hand: what the dual step sees, which λ the primal update gets under each
-timing, how a flagged problem is isolated; and the registry's neural entries."""
+"""The on-policy protocol through the recipe's loop (``recipes/safe_control.py`` ``train``) on known estimates: what
+the dual step sees, which λ the primal update gets under each timing, how a flagged problem is isolated; and the
+registry's neural entries."""
 
 from dataclasses import dataclass
 
@@ -9,10 +10,11 @@ from tensordict import TensorDict
 
 from torchrl_cmdp.algorithms import algorithms_with, check_hyperparameters, get_algorithm
 from torchrl_cmdp.envs.safe import constraints_of, make_cartpole
+from torchrl_cmdp.io.checkpoint import Checkpoints, MetricsCSV
 from torchrl_cmdp.keys import KeyedModule
 from torchrl_cmdp.modules import LagrangeMultiplier, ProjectedGradientDescent
 from torchrl_cmdp.modules.networks import make_actor
-from torchrl_cmdp.trainers import OnPolicyPrimalDualTrainer
+from torchrl_cmdp.trainers import OnPolicyPrimalDual, make_collector
 
 COST = torch.tensor([[30.0, 2.0], [5.0, 40.0]], dtype=torch.float64)  # Ĉ of the two problems
 
@@ -56,12 +58,28 @@ def _trainer(timing: str, flag_at: int | None = None):
     constraints = constraints_of(env)
     multiplier = LagrangeMultiplier(constraints, ProjectedGradientDescent(0.5), 100.0, batch_shape=(2,), init=1.0)
     update = RecordingUpdate()
-    trainer = OnPolicyPrimalDualTrainer(
-        env, make_actor(4, env.action_spec, seeds=[1, 2], num_cells=[8]), FixedEstimates(flag_at), multiplier, update,
-        steps_per_env=5, seeds=[1, 2], multiplier_timing=timing,
-    )  # fmt: skip
+    actor = make_actor(4, env.action_spec, seeds=[1, 2], num_cells=[8])
+    collector = make_collector("single", env, actor, frames_per_batch=2 * 2 * 5)
+    trainer = OnPolicyPrimalDual(
+        env, collector, actor, FixedEstimates(flag_at), multiplier, update, seeds=[1, 2], reseed=True, device="cpu"
+    )
     d = constraints.thresholds(COST)
     return trainer, update, d
+
+
+def _iterate(trainer, timing: str, iterations: int) -> list[dict]:
+    """``iterations`` iterations of the recipe's loop; the rows (λ_t as ``lam_k``, the violation as ``cv_k``)."""
+    from safe_control import train
+
+    metrics = MetricsCSV(None, {}, [{"seed": s} for s in trainer.seeds])
+    train(trainer, timing, iterations, metrics, Checkpoints(None, 0))
+    return metrics.rows
+
+
+def _column(rows: list[dict], iteration: int, name: str) -> torch.Tensor:
+    """``[seeds, K]`` of the ``<name>_k`` columns at ``iteration``."""
+    at = [r for r in rows if r["iteration"] == iteration]
+    return torch.tensor([[r[f"{name}_{k}"] for k in range(2)] for r in at], dtype=torch.float64)
 
 
 @pytest.mark.parametrize("timing", ["current", "next"])
@@ -70,10 +88,10 @@ def test_the_primal_update_gets_the_lambda_of_its_timing(timing):
     lam0 = torch.ones(2, 2, dtype=torch.float64)
     lam1 = (lam0 + 0.5 * (COST - d)).clamp(0.0, 100.0)  # a cost: λ ← λ + α (Ĉ − d), projected on [0, 100]
     lam2 = (lam1 + 0.5 * (COST - d)).clamp(0.0, 100.0)
-    first, second = trainer.step(0), trainer.step(1)
+    rows = _iterate(trainer, timing, 2)
     trainer.shutdown()
-    assert torch.allclose(first["multiplier"], lam0) and torch.allclose(second["multiplier"], lam1)  # λ_t logged
-    assert torch.allclose(first["violation"], COST - d)
+    assert torch.allclose(_column(rows, 0, "lam"), lam0) and torch.allclose(_column(rows, 1, "lam"), lam1)  # λ_t
+    assert torch.allclose(_column(rows, 0, "cv"), COST - d)
     given = [lam for _, lam, _ in update.seen]
     expected = [lam0, lam1] if timing == "current" else [lam1, lam2]
     assert all(torch.allclose(g, e) for g, e in zip(given, expected, strict=True))
@@ -82,9 +100,9 @@ def test_the_primal_update_gets_the_lambda_of_its_timing(timing):
 
 def test_a_flagged_problem_is_isolated_and_the_other_goes_on():
     trainer, update, d = _trainer("current", flag_at=1)
-    for t in range(3):
-        trainer.step(t)
+    rows = _iterate(trainer, "current", 3)
     trainer.shutdown()
+    assert [r["seed"] for r in rows] == [1, 2, 1, 1]  # problem 1's rows end when it is flagged
     assert trainer.diverged_at.tolist() == [-1, 1] and trainer.alive.tolist() == [True, False]
     assert [dead.tolist() for _, _, dead in update.seen] == [[False, False], [False, True], [False, True]]
     # from iteration 1 on, problem 1's estimates are zero (harmless), problem 0's untouched
@@ -98,7 +116,7 @@ def test_a_flagged_problem_is_isolated_and_the_other_goes_on():
 
 def test_the_state_dict_resumes_the_iteration_count_and_the_isolation():
     trainer, _, _ = _trainer("next", flag_at=0)
-    trainer.step(0)
+    _iterate(trainer, "next", 1)
     state = trainer.state_dict()
     again, _, _ = _trainer("next")
     again.load_state_dict(state)
@@ -120,6 +138,7 @@ def test_the_registry_holds_every_algorithm_with_its_policy_kinds():
     assert preset["primal"]["loss"] == "ppo_clip" and preset["dual"]["rule"] == "pid"
     # a nested override merges into its section (the loss name and its other hyperparameters stay)
     hp = check_hyperparameters("smdpo", {"primal": {"eta": 0.5}, "epochs": 3}, setting="neural")
-    assert hp["primal"] == {"loss": "smdpo", "eta": 0.5, "kl_estimator": "ratio"} and hp["epochs"] == 3
+    assert hp["primal"] == {"loss": "smdpo", "eta": 0.5, "kl_estimator": "ratio", "clip_epsilon": None}
+    assert hp["epochs"] == 3
     with pytest.raises(ValueError, match=r"unknown hyperparameter\(s\) \['eta'\] for algorithm 'ppo_lag'"):
         check_hyperparameters("ppo_lag", {"eta": 1.0}, setting="neural")

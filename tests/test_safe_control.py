@@ -195,7 +195,7 @@ def collected_log_probs_match_the_local_actor(kind, ray_address=None):
     from torchrl_cmdp.modules import LagrangeMultiplier, LagrangianAdvantage, ProjectedGradientDescent
     from torchrl_cmdp.modules.networks import make_actor, make_critic
     from torchrl_cmdp.objectives import ConstrainedCriticLoss, SMDPOLoss
-    from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDualTrainer
+    from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDual, make_collector
     from torchrl_cmdp.updates.epochs import LossEpochs
 
     assert compose_recipe("safe_control", f"collector.kind={kind}")["collector"]["kind"] == kind
@@ -221,23 +221,19 @@ def collected_log_probs_match_the_local_actor(kind, ray_address=None):
         epochs=2,
         minibatch_size=50,
     )
-    trainer = OnPolicyPrimalDualTrainer(
-        env,
-        actor,
-        GAEEpisodeEstimator(gae, 0.99, (2,), 2),
-        multiplier,
-        primal,
-        steps_per_env=25,
-        seeds=seeds,
-        collector=kind,
-        env_maker=maker,
-        workers=2,
-        ray_address=ray_address,
+    collector = make_collector(
+        kind, maker, actor, frames_per_batch=2 * 4 * 25, workers=2, env_dim=1, ray_address=ray_address
     )
+    trainer = OnPolicyPrimalDual(
+        env, collector, actor, GAEEpisodeEstimator(gae, 0.99, (2,), 2), multiplier, primal, seeds=seeds,
+        reseed=True, device="cpu",
+    )  # fmt: skip
     try:
         first = [p.detach().clone() for p in actor.parameters()]
-        for iteration in range(2):
-            trainer.step(iteration)
+        for iteration in range(2):  # the stages of an iteration (the dual step aside)
+            trainer.seed_iteration(iteration)
+            data = trainer.collect()
+            trainer.primal_step(iteration, data, trainer.estimate(iteration, data))
         assert any(not torch.equal(a, p) for a, p in zip(first, actor.parameters(), strict=True))  # it learnt
         data = trainer.collect()  # [P, N, T]
         assert data.shape == (2, 4, 25)

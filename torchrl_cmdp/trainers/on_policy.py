@@ -1,32 +1,32 @@
-"""The sampled, on-policy primal-dual trainer: one loop for every policy kind (docs/algorithms.md §protocol).
+"""The sampled, on-policy primal-dual protocol stage by stage, for every problem (seed) of a batch at once
+(docs/algorithms.md §protocol). A recipe runs the stages in order each iteration (``recipes/safe_control.py``,
+``recipes/cartpole.py``):
 
-One iteration, for every problem (seed) of the batch at once:
-
-1. collect with ``π_t`` (a TorchRL collector; envs reset at each iteration);
-2. ``estimator(batch)``: the per-problem estimates — the dual step's ``cost_estimate`` ``Ĉ`` and what the primal
-   update reads (GAE advantages for a neural policy, LSTDQ weights for CartPole's linear ones; see
+1. :meth:`~OnPolicyPrimalDual.seed_iteration` — every random stream of iteration ``t`` from ``(seed_p, t)``;
+2. :meth:`~OnPolicyPrimalDual.collect` — a batch ``[*P, N, T]`` of ``π_t`` from a TorchRL collector (envs reset
+   at each iteration);
+3. :meth:`~OnPolicyPrimalDual.estimate` — the per-problem estimates: the dual step's ``cost_estimate`` ``Ĉ`` and
+   what the primal step reads (GAE advantages for a neural policy, LSTDQ weights for CartPole's linear ones; see
    :mod:`torchrl_cmdp.estimators.on_policy`);
-3. dual step ``λ ← rule(λ, Ĉ)``: with ``multiplier_timing="next"`` the primal step uses the new ``λ``
-   (OmniSafe's order), with ``"current"`` it uses ``λ_t`` (the reference code's);
-4. ``primal_update(td)`` (``batch``, ``estimates``, ``λ``, ``dead``): the Lagrangian advantage and the policy
-   step — epochs of a TorchRL loss (:class:`~torchrl_cmdp.updates.epochs.LossEpochs`) or a linear policy's step
-   (the registry's).
+4. :meth:`~OnPolicyPrimalDual.dual_step` — ``λ ← rule(λ, Ĉ)``: before the primal step for OmniSafe's order
+   (``multiplier_timing="next"``), after it for the reference code's (``"current"``);
+5. :meth:`~OnPolicyPrimalDual.primal_step` — the Lagrangian advantage and the policy step (epochs of a TorchRL loss,
+   :class:`~torchrl_cmdp.updates.epochs.LossEpochs`, or a linear policy's step) on the ``λ`` the multiplier holds.
 
 A problem the estimator flags as non-finite, or the primal step reports as ``diverged`` (a non-finite loss or
-parameter), is isolated (docs/conventions.md §divergence): :attr:`diverged_at` records the iteration, its estimates
-are zeroed and its λ kept so that it cannot disturb the rest, the primal step never steps it again, and the others
-go on.
+parameter), is isolated (docs/conventions.md §divergence): :attr:`~OnPolicyPrimalDual.diverged_at` records the
+iteration, its estimates are zeroed and its λ kept so that it cannot disturb the rest, the primal step never steps
+it again, and the others go on.
 Random streams: with ``reseed=True`` every draw of iteration ``t`` comes from per-problem generators seeded by
-``(seed_p, t)`` (:meth:`seed_iteration`); with ``False`` the parts own per-problem streams (CartPole's linear actor
-and env), saved in their state. Either way a seed's rows do not depend on the other seeds of the batch, and
-:meth:`state_dict` / :meth:`load_state_dict` resume a run exactly.
+``(seed_p, t)``; with ``False`` the parts own per-problem streams (CartPole's linear actor and env), saved in their
+state. Either way a seed's rows do not depend on the other seeds of the batch, and ``state_dict`` /
+``load_state_dict`` resume a run exactly.
 """
 
 from __future__ import annotations
 
 import importlib.util
 import math
-import time
 from collections.abc import Callable, Sequence
 from typing import Any, Literal
 
@@ -42,57 +42,44 @@ from torchrl_cmdp.transforms.normalization import RunningObservationNorm
 from torchrl_cmdp.updates.base import PrimalStep, SampledStepKeys
 from torchrl_cmdp.utils import TrainingDivergedError, check_count, unreachable_ray_address, zero_entries
 
-MultiplierTiming = Literal["current", "next"]
 CollectorKind = Literal["single", "multi", "ray"]
 
 
-class OnPolicyPrimalDualTrainer(nn.Module):
-    """Collect → estimate → dual step → primal update, on a batch ``P`` of problems.
+class OnPolicyPrimalDual(nn.Module):
+    """The parts of an on-policy primal-dual run and its per-problem bookkeeping; a recipe calls the stages.
 
     Args:
         env: the constrained env, batch ``[*P, N]`` (torch-native, one row of ``N`` envs per problem) or ``[N]``
             (``P = ()``, e.g. a gymnasium vector env).
+        collector: the TorchRL collector of ``actor`` on ``env`` (:func:`make_collector`), one batch per iteration.
         actor: the stochastic policy the collector runs.
         estimator: ``batch [*P, N, T] → estimates [*P]`` with its ``cost_estimate`` key (and optionally a
             ``finite`` one) and its ``metric_keys`` (:mod:`torchrl_cmdp.estimators.on_policy`).
         multiplier: ``λ[*P, K]`` and its dual rule.
         primal_update: a :class:`~torchrl_cmdp.updates.base.PrimalStep` reading
             :class:`~torchrl_cmdp.updates.base.SampledStepKeys`.
-        steps_per_env: ``T``, steps of each env per iteration.
         seeds: the problems' run numbers.
-        multiplier_timing: ``"next"`` (OmniSafe) or ``"current"`` (the reference code).
         reseed: seed the parts' per-problem streams from ``(seed_p, t)`` at every iteration (``False``: the parts'
             own per-problem streams run on, saved in their state).
         device: where the batch goes for the estimator and the primal update.
-        collector: ``"single"`` (TorchRL's ``Collector`` in this process, on ``env``), ``"multi"``
-            (``MultiSyncCollector``: ``workers`` processes) or ``"ray"`` (``RayCollector``: ``workers`` Ray actors,
-            on the cluster at ``ray_address`` or a local one); see :func:`make_collector`.
-        env_maker: for ``multi``/``ray``, a picklable factory of one worker's env (``N / workers`` envs per problem).
     """
 
     def __init__(
         self,
         env: EnvBase,
+        collector: BaseCollector,
         actor: TensorDictModuleBase,
         estimator: nn.Module,
         multiplier: LagrangeMultiplier,
         primal_update: PrimalStep,
         *,
-        steps_per_env: int,
         seeds: Sequence[int],
-        multiplier_timing: MultiplierTiming = "next",
-        reseed: bool = True,
-        device: torch.device | str = "cpu",
-        collector: CollectorKind = "single",
-        env_maker: Callable[[], EnvBase] | None = None,
-        workers: int = 1,
-        ray_address: str | None = None,
+        reseed: bool,
+        device: torch.device | str,
     ) -> None:
         super().__init__()
-        if multiplier_timing not in ("current", "next"):
-            raise ValueError(f"multiplier_timing must be 'current' or 'next', got {multiplier_timing!r}.")
-        self.env, self.actor, self.estimator, self.multiplier = env, actor, estimator, multiplier
-        self.primal_update = primal_update
+        self.env, self.collector, self.actor = env, collector, actor
+        self.estimator, self.multiplier, self.primal_update = estimator, multiplier, primal_update
         self.seeds = [int(s) for s in seeds]
         self.problem_shape = tuple(multiplier.value.shape[:-1])
         n_problem_dims = len(self.problem_shape)
@@ -101,25 +88,14 @@ class OnPolicyPrimalDualTrainer(nn.Module):
                 f"env batch {tuple(env.batch_size)} must start with the multiplier's problems {self.problem_shape}."
             )
         _check_action_spec(actor, env)
-        self.steps_per_env = check_count(steps_per_env, "steps_per_env")
-        self.multiplier_timing, self.reseed = multiplier_timing, bool(reseed)
+        self.reseed = bool(reseed)
         self.device = torch.device(device)
-        if collector != "single" and any(isinstance(t, RunningObservationNorm) for t in _transforms(env)):
+        self.collector_kind = collector_kind(collector)
+        if self.collector_kind != "single" and any(isinstance(t, RunningObservationNorm) for t in _transforms(env)):
             raise ValueError(
-                f"collector.kind={collector} needs env.normalize_observations=false: the statistics would live in "
-                "the worker processes."
+                f"collector.kind={self.collector_kind} needs env.normalize_observations=false: the statistics would "
+                "live in the worker processes."
             )
-        self.collector_kind = collector
-        self.collector = make_collector(
-            collector,
-            env if collector == "single" else env_maker,
-            actor,
-            frames_per_batch=env.batch_size.numel() * self.steps_per_env,
-            workers=workers,
-            env_dim=n_problem_dims,
-            device=self.device,
-            ray_address=ray_address,
-        )
         self.frames = 0
         #: per problem, the iteration at which it diverged (−1: healthy)
         self.diverged_at = torch.full(self.problem_shape, -1, dtype=torch.long)
@@ -129,13 +105,15 @@ class OnPolicyPrimalDualTrainer(nn.Module):
         """``[*P]``: the problems not isolated."""
         return self.diverged_at < 0
 
-    # ------------------------------------------------------------------------------------------------ streams
+    # ------------------------------------------------------------------------------------------------ the stages
     def seed_iteration(self, iteration: int) -> None:
-        """Seed every random stream of ``iteration`` problem by problem, from ``(seed_p, iteration)``: each part
-        with a ``seed_problems`` method (the actor's sampler, the primal update's minibatch order, the env's
-        resets) gets one seed per problem, so a seed's draws never depend on the other seeds of the batch
-        (docs/conventions.md §seeds). An env without ``seed_problems`` (a user's) is seeded through the collector
-        from ``(seeds, iteration)``."""
+        """Seed every random stream of ``iteration`` problem by problem, from ``(seed_p, iteration)`` (only with
+        ``reseed=True``): each part with a ``seed_problems`` method (the actor's sampler, the primal update's
+        minibatch order, the env's resets) gets one seed per problem, so a seed's draws never depend on the other
+        seeds of the batch (docs/conventions.md §seeds). An env without ``seed_problems`` (a user's) is seeded
+        through the collector from ``(seeds, iteration)``."""
+        if not self.reseed:
+            return
         per_problem = [hash((seed, int(iteration))) % (2**31 - 1) for seed in self.seeds]
         base = _base_env(self.env)
         for part in (self.actor, self.primal_update, base if self.collector_kind == "single" else None):
@@ -144,55 +122,36 @@ class OnPolicyPrimalDualTrainer(nn.Module):
         if self.collector_kind != "single" or not hasattr(base, "seed_problems"):
             self.collector.set_seed(hash((*self.seeds, int(iteration))) % (2**31 - 1))
 
-    # ------------------------------------------------------------------------------------------------ one step
-    def step(self, iteration: int) -> TensorDict:
-        """Run iteration ``iteration``; returns its metrics, a TensorDict of batch ``P`` (one entry per problem):
-        ``frames``, the estimator's ``metric_keys``, ``violation`` of ``Ĉ``, the ``multiplier`` ``λ_t`` in force
-        when ``π_t`` collected, ``seconds`` and the primal update's diagnostics."""
-        start = time.perf_counter()
-        if self.reseed:
-            self.seed_iteration(iteration)
-        data = self.collect()
-        self.frames += data.numel() // max(math.prod(self.problem_shape), 1)  # per problem
+    def collect(self) -> TensorDictBase:
+        """One batch of ``π_t``: ``[*P, N, T]`` on the run's device, whatever the collector kind; counts the frames
+        per problem and then updates the env's observation-normalisation statistics for the next batch (this one
+        keeps the statistics it was collected with)."""
+        data = self.collector.next()
+        if self.collector_kind == "ray":  # the workers' batches stacked first: [w, *P, N/w, T] → [*P, N, T]
+            n = len(self.problem_shape)
+            data = data.permute(*range(1, n + 1), 0, *range(n + 1, data.batch_dims)) if n else data
+            data = data.reshape(*self.problem_shape, -1, data.shape[-1])
+        self.frames += data.numel() // max(math.prod(self.problem_shape), 1)
         for transform in _transforms(self.env):
             if isinstance(transform, RunningObservationNorm):
-                transform.update_(data.get("observation"))  # for the next batch; this one keeps its statistics
-        estimates = self._isolate(iteration, self.estimator(data))
-        cost_hat = estimates.get(self.estimator.tensor_keys.cost_estimate)
-        lam_t = self.multiplier.value.clone()
-        if self.multiplier_timing == "next":
-            self._dual_step(cost_hat)
-        try:  # the multiplier module now holds the λ of the primal step (λ_t if "current")
-            diagnostics = dict(self.primal_update(self._step_input(data, estimates)))
-        except TrainingDivergedError as error:
-            raise TrainingDivergedError(f"at iteration {iteration}: {error}") from error
-        diverged = diagnostics.pop("diverged", None)
-        if diverged is not None and diverged.any():  # frozen by the update from now on
-            self.diverged_at = torch.where(diverged & self.alive, iteration, self.diverged_at)
-        if self.multiplier_timing == "current":
-            self._dual_step(cost_hat)
-        self.collector.update_policy_weights_()
-        return TensorDict(
-            frames=torch.full(self.problem_shape, self.frames, dtype=torch.long),
-            **{key: estimates.get(key) for key in self.estimator.metric_keys},
-            violation=self.multiplier.constraints.violation(cost_hat),
-            multiplier=lam_t,
-            seconds=torch.full(self.problem_shape, time.perf_counter() - start, dtype=torch.float64),
-            **diagnostics,
-            batch_size=self.problem_shape,
-        )
+                transform.update_(data.get("observation"))
+        return data.to(self.device)
 
-    def _step_input(self, data: TensorDictBase, estimates: TensorDictBase) -> TensorDict:
-        """The primal step's input (:class:`~torchrl_cmdp.updates.base.SampledStepKeys`), under its key names."""
-        keys = getattr(self.primal_update, "tensor_keys", SampledStepKeys())
-        td = TensorDict(batch_size=self.problem_shape)
-        td.set(keys.batch, data)
-        td.set(keys.estimates, estimates)
-        td.set(keys.lagrange_multiplier, self.multiplier.value)
-        td.set(keys.dead, ~self.alive)
-        return td
+    def estimate(self, iteration: int, data: TensorDictBase) -> TensorDictBase:
+        """The estimator on the batch; a problem it flags (``finite = False``) is recorded as diverged at
+        ``iteration``, and every diverged problem's estimates are zeroed."""
+        estimates = self.estimator(data)
+        finite = getattr(self.estimator.tensor_keys, "finite", None)
+        if finite is not None:
+            newly = ~estimates.get(finite) & self.alive
+            self.diverged_at = torch.where(newly, iteration, self.diverged_at)
+        return zero_entries(estimates, ~self.alive)
 
-    def _dual_step(self, cost_hat: torch.Tensor) -> None:
+    def cost_estimate(self, estimates: TensorDictBase) -> torch.Tensor:
+        """``Ĉ [*P, K]``: what the dual step reads."""
+        return estimates.get(self.estimator.tensor_keys.cost_estimate)
+
+    def dual_step(self, cost_hat: torch.Tensor) -> None:
         """``λ ← rule(λ, Ĉ)``; a diverged problem's ``λ`` stays as it was."""
         before = self.multiplier.value.clone()
         self.multiplier.step(cost_hat)
@@ -200,23 +159,41 @@ class OnPolicyPrimalDualTrainer(nn.Module):
         if dead.any():
             self.multiplier.value = torch.where(dead, before, self.multiplier.value)
 
-    def collect(self) -> TensorDictBase:
-        """One batch of ``π_t``: ``[*P, N, T]`` on the trainer's device, whatever the collector kind."""
-        data = self.collector.next()
-        if self.collector_kind == "ray":  # the workers' batches stacked first: [w, *P, N/w, T] → [*P, N, T]
-            n = len(self.problem_shape)
-            data = data.permute(*range(1, n + 1), 0, *range(n + 1, data.batch_dims)) if n else data
-            data = data.reshape(*self.problem_shape, -1, data.shape[-1])
-        return data.to(self.device)
+    def primal_step(self, iteration: int, data: TensorDictBase, estimates: TensorDictBase) -> dict[str, Any]:
+        """The primal step on the batch, its estimates and the ``λ`` the multiplier holds now; a problem it reports
+        as ``diverged`` is isolated from ``iteration`` on (the step freezes it). The collector gets the new weights.
+        Returns the step's diagnostics."""
+        keys = getattr(self.primal_update, "tensor_keys", SampledStepKeys())
+        td = TensorDict(batch_size=self.problem_shape)
+        td.set(keys.batch, data)
+        td.set(keys.estimates, estimates)
+        td.set(keys.lagrange_multiplier, self.multiplier.value)
+        td.set(keys.dead, ~self.alive)
+        try:
+            diagnostics = dict(self.primal_update(td))
+        except TrainingDivergedError as error:
+            raise TrainingDivergedError(f"at iteration {iteration}: {error}") from error
+        diverged = diagnostics.pop("diverged", None)
+        if diverged is not None and diverged.any():
+            self.diverged_at = torch.where(diverged & self.alive, iteration, self.diverged_at)
+        self.collector.update_policy_weights_()
+        return diagnostics
 
-    def _isolate(self, iteration: int, estimates: TensorDictBase) -> TensorDictBase:
-        """Record the problems the estimator flags (``finite = False``) as diverged at ``iteration``; zero the
-        estimates of every diverged problem."""
-        finite = getattr(self.estimator.tensor_keys, "finite", None)
-        if finite is not None:
-            newly = ~estimates.get(finite) & self.alive
-            self.diverged_at = torch.where(newly, iteration, self.diverged_at)
-        return zero_entries(estimates, ~self.alive)
+    def metrics(
+        self, estimates: TensorDictBase, multiplier: torch.Tensor, seconds: float, diagnostics: dict[str, Any]
+    ) -> TensorDict:
+        """One iteration's metrics, a TensorDict of batch ``P``: ``frames``, the estimator's ``metric_keys``,
+        ``violation`` of ``Ĉ``, the ``multiplier`` ``λ_t`` in force when ``π_t`` collected, ``seconds`` and the
+        primal step's diagnostics."""
+        return TensorDict(
+            frames=torch.full(self.problem_shape, self.frames, dtype=torch.long),
+            **{key: estimates.get(key) for key in self.estimator.metric_keys},
+            violation=self.multiplier.constraints.violation(self.cost_estimate(estimates)),
+            multiplier=multiplier,
+            seconds=torch.full(self.problem_shape, seconds, dtype=torch.float64),
+            **diagnostics,
+            batch_size=self.problem_shape,
+        )
 
     # ------------------------------------------------------------------------------------------------ state
     def state_dict(self, *args, **kwargs) -> dict:  # type: ignore[override]
@@ -350,6 +327,15 @@ def make_collector(
         updater._batches_since_weight_update = [0] * len(collector.remote_collectors)
         return collector
     raise ValueError(f"collector.kind must be 'single', 'multi' or 'ray', got {kind!r}.")
+
+
+def collector_kind(collector: BaseCollector) -> CollectorKind:
+    """``"single"``, ``"multi"`` or ``"ray"``: which of :func:`make_collector`'s kinds ``collector`` is."""
+    if isinstance(collector, MultiSyncCollector):
+        return "multi"
+    if type(collector).__name__ == "RayCollector":  # not imported unless used: Ray is an extra
+        return "ray"
+    return "single"
 
 
 def _check_action_spec(actor: TensorDictModuleBase, env: EnvBase) -> None:

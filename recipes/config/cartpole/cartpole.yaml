@@ -7,6 +7,7 @@ defaults:
 
 iterations: 150           # T
 trajectories: 50          # whole trajectories per seed and iteration (seed: 10, 20, 50)
+max_episode_steps: 200    # the horizon H
 seeds: [1, 2, 3, 4, 5]
 gamma: 0.99
 constraint_form: utility  # utility: the reference code's J_c >= b = [79, 80] | cost: indicator costs, J <= d = [7.6, 6.6]
