@@ -26,12 +26,13 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_safe_velocity import ADAM_LOCOMOTION, LOCOMOTION, RESULTS, ROOT, rows_of  # noqa: E402
 
-#: variant → overrides on top of the locomotion settings
+#: variant → overrides on top of the locomotion settings (the preset's clip_epsilon is 0.2, chosen by this table)
+UNBOUNDED = "algorithm.primal.clip_epsilon=null"
 VARIANTS = {
-    "unbounded": [],
+    "unbounded": [UNBOUNDED],
     "clip_0.2": ["algorithm.primal.clip_epsilon=0.2"],
-    "kl_stop_minibatch": ["algorithm.kl_check=minibatch"],
-    "rescale": ["algorithm.lagrangian.rescale=true"],
+    "kl_stop_minibatch": [UNBOUNDED, "algorithm.kl_check=minibatch"],
+    "rescale": [UNBOUNDED, "algorithm.lagrangian.rescale=true"],
 }
 
 

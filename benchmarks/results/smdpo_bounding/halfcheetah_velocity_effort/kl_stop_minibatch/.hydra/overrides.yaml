@@ -1,0 +1,12 @@
+- env=halfcheetah_velocity_effort
+- algorithm=smdpo
+- seeds=[1,2,3]
+- iterations=25
+- algorithm.minibatch_size=100
+- checkpoint_every=5
+- algorithm.actor_optimizer.lr=3e-4
+- algorithm.target_kl=0.02
+- algorithm.kl_check=minibatch
+- resume=true
+- figure=false
+- progress=false
