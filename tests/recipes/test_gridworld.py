@@ -7,6 +7,8 @@ from reproduction.runs import ConfigError
 from tests.conftest import compose_recipe, run_recipe
 from torchrl_cmdp.io import Table
 
+pytestmark = pytest.mark.slow  # end-to-end recipe runs (CI runs them: pytest -m 'not slow' skips them)
+
 
 def _run(*overrides, cwd):
     return run_recipe("gridworld", *overrides, cwd=cwd)

@@ -18,6 +18,8 @@ from torchrl_cmdp.modules import ReplayedPolicy, gather_features
 from torchrl_cmdp.transforms import PoleAngle, PositionBands, cartpole_constraints
 from torchrl_cmdp.transforms.tile_coding import TileCoder, TileCoding
 
+pytestmark = pytest.mark.slow  # end-to-end recipe runs (CI runs them: pytest -m 'not slow' skips them)
+
 
 def test_dynamics_and_termination_equal_gymnasium():
     env = gym.make("CartPole-v1").unwrapped
@@ -306,7 +308,7 @@ def test_cartpole_recipe_writes_metrics_and_figure(tmp_path):
 
     from torchrl_cmdp.io import Table
 
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     out = tmp_path / "run"
     proc = subprocess.run(
         [

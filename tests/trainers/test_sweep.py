@@ -1,12 +1,13 @@
 from pathlib import Path
 
+import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from tests.conftest import run_recipe
 from torchrl_cmdp.io import Table
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _gridworld(*overrides, cwd):
@@ -86,6 +87,7 @@ def test_sweep_configs_hold_the_seed_grids():
         assert cfg.estimator.name == "td" and len(cfg.seed_grids.smdpo.eta) == 5
 
 
+@pytest.mark.slow
 def test_report_at_small_scale(tmp_path):
     out = tmp_path / "out"
     proc = run_recipe(
@@ -121,6 +123,7 @@ def test_cartpole_sweep_configs_hold_the_seed_grids():
             assert n == size
 
 
+@pytest.mark.slow
 def test_a_cartpole_sweep_point_runs_through_the_sweep_config(tmp_path):
     sweep = tmp_path / "sweep"
     proc = run_recipe(

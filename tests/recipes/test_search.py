@@ -3,9 +3,12 @@ run again in the same directory skips its finished trials and ends with the same
 
 import json
 
+import pytest
 import yaml
 
 from tests.conftest import run_recipe
+
+pytestmark = pytest.mark.slow  # end-to-end recipe runs (CI runs them: pytest -m 'not slow' skips them)
 
 #: two trials of one CartPole iteration each (small envs)
 SEARCH = (

@@ -20,6 +20,7 @@ def _seed_rows(path, seed):
         ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "env,extra",
     [

@@ -36,6 +36,7 @@ def test_our_checkpoints_round_trip_and_a_payload_is_refused(tmp_path):
     assert not marker.exists()
 
 
+@pytest.mark.slow
 def test_resume_refuses_a_malicious_checkpoint_without_running_it(tmp_path):
     run = tmp_path / "run"
     run.mkdir()

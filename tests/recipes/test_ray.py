@@ -15,6 +15,8 @@ pytest.importorskip("hydra_plugins.hydra_ray_launcher")
 
 from reproduction.launchers import LOCAL_ONLY, local_ray_cluster  # noqa: E402
 
+pytestmark = pytest.mark.slow  # end-to-end recipe runs (CI runs them: pytest -m 'not slow' skips them)
+
 SWEEP = ("-m", "algorithm=smdpo,gda", "iterations=30", "seeds=[1,2]", "figure=false", "progress=false")
 
 

@@ -72,6 +72,7 @@ def _rows(path):
         return list(csv.DictReader(f))
 
 
+@pytest.mark.slow
 def test_a_user_maker_trains_from_the_command_line(tmp_path):
     out = tmp_path / "run"
     proc = run_recipe(
@@ -84,6 +85,7 @@ def test_a_user_maker_trains_from_the_command_line(tmp_path):
     assert [r["iteration"] for r in rows] == ["0", "1"] and rows[-1]["frames"] == "80"
 
 
+@pytest.mark.slow
 def test_a_module_colon_id_runs_with_its_info_cost(tmp_path):
     out = tmp_path / "run"
     proc = run_recipe(
@@ -114,6 +116,7 @@ def test_bad_gym_settings_name_their_parameter():
                  normalize_observations=False)  # fmt: skip
 
 
+@pytest.mark.slow
 def test_a_velocity_task_is_the_gym_maker_with_the_velocity_cost(tmp_path):
     common = ["seeds=[1]", "iterations=2", "env.envs_per_seed=1", "env.steps_per_env=50",
               "algorithm.minibatch_size=50", "algorithm.epochs=1", "figure=false"]  # fmt: skip

@@ -20,6 +20,7 @@ def test_ray_launcher_without_the_extra_names_it(monkeypatch):
     assert message == "hydra/launcher=ray needs the Ray extra (hydra-ray-launcher and ray): pip install -e '.[ray]'"
 
 
+@pytest.mark.slow
 def test_an_address_nobody_listens_on_is_refused_with_one_line(tmp_path):
     pytest.importorskip("ray")  # with the extra present, the check reaches the address
     proc = run_recipe(  # a check that hung would hit the subprocess timeout, an error (no wall-clock assertion)
@@ -44,6 +45,7 @@ def test_auto_address_needs_a_started_cluster(monkeypatch, tmp_path):
     assert "cannot reach the Ray cluster" in launchers.check_launcher(["-m", "hydra/launcher=ray_cluster"])
 
 
+@pytest.mark.slow
 def test_ray_collector_at_an_address_nobody_listens_on_is_refused(tmp_path):
     pytest.importorskip("ray")
     proc = run_recipe(

@@ -13,6 +13,8 @@ import torch
 
 from tests.conftest import ROOT, run_recipe
 
+pytestmark = pytest.mark.slow  # end-to-end recipe runs (CI runs them: pytest -m 'not slow' skips them)
+
 #: a small, fast configuration (2 seeds × 4 envs × 50 steps per iteration)
 SMALL = (
     "seeds=[1,2]",

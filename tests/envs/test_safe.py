@@ -75,6 +75,7 @@ def test_velocity_task_bad_input():
         make_velocity_task(problems=0, task="hopper", **hopper)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("env_name", ["hopper_velocity", "halfcheetah_velocity_effort"])
 def test_safe_control_recipe_runs_a_short_locomotion_job(tmp_path, env_name):
     out = tmp_path / "run"

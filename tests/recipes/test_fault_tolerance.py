@@ -26,6 +26,8 @@ from tests.conftest import ROOT, cartpole_run, cartpole_table, compose_recipe, l
 from torchrl_cmdp.io import Table
 from torchrl_cmdp.io.store import IncompleteRunError, RunStore
 
+pytestmark = pytest.mark.slow  # end-to-end recipe runs (CI runs them: pytest -m 'not slow' skips them)
+
 GW = ("iterations=5", "seeds=[1]", "figure=false", "progress=false")
 CP = ("iterations=2", "trajectories=2", "seeds=[1]", "figure=false", "threads=1", "progress=false")
 
