@@ -7,7 +7,7 @@
 The loop follows the reference source (`CBP_TDSampling.py`, `TD.py`): Q̂ reset every iteration and updated one
 SARSA step at a time, COCOB on −(Ĵ_c − b) with Reward kept at 0, KT with max(g̃, 0) where the bet is ≤ 0 and
 G_max = (1 + 2U)/(1 − 0.9). Prints OG / CV every 50 iterations (≈ 2 s per iteration at n = 3000).
-`tests/test_td.py` checks it against our trainer on the same stream.
+`tests/estimators/test_td.py` checks it against our trainer on the same stream.
 """
 
 from __future__ import annotations

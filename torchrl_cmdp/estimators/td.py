@@ -44,7 +44,7 @@ class TDEstimator(TabularEstimator):
     their TD errors instead of compounding them; the fixed point is unchanged and, while ``α·b/(|S||A|) ≪ 1``, so
     are the bias and the spread. The default ``b = 2|S||A|`` (200 on the gridworld: two updates per pair per
     block, ``α·b/(|S||A|) = 0.02``) moves the mean estimate by < 0.05 standard deviations and the spread by < 2%
-    against one-at-a-time updates (``tests/test_td.py``, same random stream for both).
+    against one-at-a-time updates (``tests/estimators/test_td.py``, same random stream for both).
 
     **Speed.** The updates run in the compiled loops of :mod:`~torchrl_cmdp.estimators.kernels`; with the
     :class:`GenerativeSampler` its draws are decoded inside the same pass (the transitions are never
