@@ -78,7 +78,7 @@ def build(cfg: Mapping[str, Any]) -> tuple[OnPolicyPrimalDual, dict[str, Any]]:
         parts.rule,
         max_multiplier,
         batch_shape=(len(seeds),),
-        init=check_number(cfg["initial_multiplier"], "initial_multiplier", low=0.0),
+        initial_multiplier=check_number(cfg["initial_multiplier"], "initial_multiplier", low=0.0),
     )
 
     # estimation and collection: the first episode of each row, its Monte-Carlo returns and LSTDQ's Q-weights;

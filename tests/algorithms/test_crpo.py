@@ -11,7 +11,7 @@ COSTS = ConstraintSet([Constraint(7.6, "cost"), Constraint(6.6, "cost")])
 
 
 def test_the_switch_selects_the_most_violated_constraint_beyond_the_tolerance():
-    multiplier = LagrangeMultiplier(COSTS, CRPOSwitch(tolerance=0.5), 1.0, batch_shape=(4,), init=0.0)
+    multiplier = LagrangeMultiplier(COSTS, CRPOSwitch(tolerance=0.5), 1.0, batch_shape=(4,), initial_multiplier=0.0)
     episode_costs = torch.tensor(
         [
             [7.0, 6.0],  # both within: follow the reward

@@ -11,7 +11,7 @@ TWO = ConstraintSet([Constraint(1.0, "utility", "a"), Constraint(2.0, "cost", "b
 
 
 def test_projected_gradient_descent_by_hand():
-    lam = LagrangeMultiplier(TWO, ProjectedGradientDescent(0.5), max_value=[10.0, 10.0], init=1.0)
+    lam = LagrangeMultiplier(TWO, ProjectedGradientDescent(0.5), max_multiplier=[10.0, 10.0], initial_multiplier=1.0)
     # utility a: slack = J − 1 = −2 → λ = 1 + 0.5·2 = 2; cost b: slack = 2 − J = −1 → λ = 1 + 0.5 = 1.5
     assert lam.step(torch.tensor([-1.0, 3.0])).tolist() == [2.0, 1.5]
     # satisfied constraints push λ down and the projection stops at 0
@@ -20,7 +20,9 @@ def test_projected_gradient_descent_by_hand():
 
 def test_projection_bounds_hold_batched_with_per_entry_step_sizes():
     lr = torch.tensor([1e-3, 1.0, 100.0])
-    lam = LagrangeMultiplier(UTILITY, ProjectedGradientDescent(lr), max_value=4.0, batch_shape=(3,))
+    lam = LagrangeMultiplier(
+        UTILITY, ProjectedGradientDescent(lr), max_multiplier=4.0, batch_shape=(3,), initial_multiplier=1.0
+    )
     # J_c = −100: slack −101.5, so λ = 1 + lr · 101.5, clipped at 4
     assert lam.step(torch.full((3, 1), -100.0))[:, 0].tolist() == pytest.approx([1.1015, 4.0, 4.0])
     for jc in (0.0, 100.0, -1e6, 1e6):
@@ -31,7 +33,9 @@ def test_projection_bounds_hold_batched_with_per_entry_step_sizes():
 
 def test_max_value_defaults_to_twice_the_dual_bound():
     model = gridworld_model(0.9)
-    lam = LagrangeMultiplier(model.constraints, ProjectedGradientDescent(0.01), 2.0 * dual_bound(model))
+    lam = LagrangeMultiplier(
+        model.constraints, ProjectedGradientDescent(0.01), 2.0 * dual_bound(model), initial_multiplier=1.0
+    )
     assert lam.max_value.item() == pytest.approx(2 * 9.4583, abs=1e-3)
 
 
@@ -51,7 +55,7 @@ def _cocob_by_hand(gs, alpha, textbook, w1=1.0, lam_max=100.0):
 @pytest.mark.parametrize("textbook", [False, True])
 def test_cocob_matches_hand_computed_steps(textbook):
     jc = [0.5, 1.0, 2.5, 1.4, 3.0, 0.0]  # slack = J − 1.5, input g = −slack
-    lam = LagrangeMultiplier(UTILITY, COCOB(5.0, faithful=not textbook), max_value=100.0)
+    lam = LagrangeMultiplier(UTILITY, COCOB(5.0, faithful=not textbook), max_multiplier=100.0, initial_multiplier=1.0)
     got = [lam.step(torch.tensor([j], dtype=torch.float64)).item() for j in jc]
     expected = _cocob_by_hand([1.5 - j for j in jc], 5.0, textbook)
     assert got == pytest.approx(expected, abs=1e-12)
@@ -60,12 +64,14 @@ def test_cocob_matches_hand_computed_steps(textbook):
 
 
 def test_cocob_with_zero_gradient_stays_at_w1():
-    lam = LagrangeMultiplier(UTILITY, COCOB(100.0), max_value=10.0)
+    lam = LagrangeMultiplier(UTILITY, COCOB(100.0), max_multiplier=10.0, initial_multiplier=1.0)
     assert lam.step(torch.tensor([1.5], dtype=torch.float64)).item() == 1.0
 
 
 def test_state_dict_is_complete_and_round_trips():
-    lam = LagrangeMultiplier(TWO, COCOB(torch.tensor([5.0, 50.0])), max_value=7.0, batch_shape=(2,))
+    lam = LagrangeMultiplier(
+        TWO, COCOB(torch.tensor([5.0, 50.0])), max_multiplier=7.0, batch_shape=(2,), initial_multiplier=1.0
+    )
     for j in ([[0.0, 3.0], [2.0, 1.0]], [[0.5, 2.5], [1.0, 4.0]]):
         lam.step(torch.tensor(j, dtype=torch.float64))
     sd = lam.state_dict()
@@ -79,7 +85,9 @@ def test_state_dict_is_complete_and_round_trips():
         "rule.reward",
         "rule.initial",
     } <= set(sd)
-    clone = LagrangeMultiplier(TWO, COCOB(torch.tensor([5.0, 50.0])), max_value=7.0, batch_shape=(2,))
+    clone = LagrangeMultiplier(
+        TWO, COCOB(torch.tensor([5.0, 50.0])), max_multiplier=7.0, batch_shape=(2,), initial_multiplier=1.0
+    )
     clone.load_state_dict(sd)
     nxt = torch.tensor([[1.0, 1.0], [0.0, 0.0]], dtype=torch.float64)
     assert torch.equal(clone.step(nxt), lam.step(nxt))
@@ -94,13 +102,13 @@ def test_invalid_step_sizes_are_rejected(bad):
 
 
 def test_invalid_bounds_are_rejected():
-    with pytest.raises(ValueError, match="max_value"):
-        LagrangeMultiplier(UTILITY, ProjectedGradientDescent(0.1), max_value=-1.0)
-    with pytest.raises(ValueError, match=r"init \(lambda_0.*must be in \[0.0, inf\)"):
-        LagrangeMultiplier(UTILITY, ProjectedGradientDescent(0.1), max_value=0.5, init=-1.0)
+    with pytest.raises(ValueError, match=r"max_multiplier \(lambda_max\) must be in"):
+        LagrangeMultiplier(UTILITY, ProjectedGradientDescent(0.1), max_multiplier=-1.0, initial_multiplier=1.0)
+    with pytest.raises(ValueError, match=r"initial_multiplier \(lambda_0\) must be in \[0.0, inf\)"):
+        LagrangeMultiplier(UTILITY, ProjectedGradientDescent(0.1), max_multiplier=0.5, initial_multiplier=-1.0)
 
 
 def test_initial_multiplier_above_the_bound_is_clipped_with_a_warning():
     with pytest.warns(UserWarning, match="exceeds lambda_max"):
-        lam = LagrangeMultiplier(UTILITY, ProjectedGradientDescent(0.1), max_value=0.5, init=1.0)
+        lam = LagrangeMultiplier(UTILITY, ProjectedGradientDescent(0.1), max_multiplier=0.5, initial_multiplier=1.0)
     assert torch.equal(lam.value, torch.full_like(lam.value, 0.5))

@@ -223,7 +223,9 @@ def test_lagrangian_advantage_by_hand_with_rescale_and_key_renames():
 
 
 def test_lagrangian_advantage_standardises_reward_and_centres_costs_per_problem():
-    mult = LagrangeMultiplier(COSTS, PIDLagrangian(), 100.0, batch_shape=(2,), init=0.5, dtype=torch.float32)
+    mult = LagrangeMultiplier(
+        COSTS, PIDLagrangian(), 100.0, batch_shape=(2,), initial_multiplier=0.5, dtype=torch.float32
+    )
     td = TensorDict(
         advantage=torch.randn(2, 50, 1) * 3 + 1, cost_advantage=torch.randn(2, 50, 2) + 4, batch_size=[2, 50]
     )
@@ -236,7 +238,7 @@ def test_lagrangian_advantage_standardises_reward_and_centres_costs_per_problem(
 # ------------------------------------------------------------------------------------------------ duals
 def test_pid_lagrangian_by_hand():
     rule = PIDLagrangian(k_p=0.1, k_i=0.01, k_d=0.01, d_delay=2, p_ema=0.95, d_ema=0.95)
-    lam = LagrangeMultiplier(COSTS, rule, 100.0, init=0.001, dtype=torch.float64)
+    lam = LagrangeMultiplier(COSTS, rule, 100.0, initial_multiplier=0.001, dtype=torch.float64)
     integral, P, D, history = 0.001, 0.0, 0.0, [0.0]
     for cost in (30.0, 40.0, 20.0, 26.0):
         delta = cost - 25.0
@@ -252,11 +254,11 @@ def test_pid_lagrangian_by_hand():
 
 def test_optimizer_rule_adam_steps_by_hand_and_resumes_from_its_state_dict():
     make = functools.partial(torch.optim.Adam, lr=0.035)
-    lam = LagrangeMultiplier(COSTS, OptimizerRule(make), math.inf, init=0.001, dtype=torch.float64)
+    lam = LagrangeMultiplier(COSTS, OptimizerRule(make), math.inf, initial_multiplier=0.001, dtype=torch.float64)
     # Adam's first step is lr · g / (|g| + eps) with g = slack = d − Ĉ
     assert lam.step(torch.tensor([30.0, 0.0])).tolist() == pytest.approx([0.001 + 0.035, 0.0])
     lam.step(torch.tensor([30.0, 0.0]))
-    copy = LagrangeMultiplier(COSTS, OptimizerRule(make), math.inf, init=0.001, dtype=torch.float64)
+    copy = LagrangeMultiplier(COSTS, OptimizerRule(make), math.inf, initial_multiplier=0.001, dtype=torch.float64)
     copy.load_state_dict(lam.state_dict())
     for cost in (35.0, 10.0, 28.0):
         assert copy.step(torch.tensor([cost, 12.0])).tolist() == lam.step(torch.tensor([cost, 12.0])).tolist()

@@ -97,9 +97,9 @@ def test_cocob_optimizer_on_lambda_is_the_cbp_dual_rule():
     constraints = ConstraintSet([Constraint(1.0, "cost"), Constraint(2.0, "cost")])
     slacks = torch.tensor([[[0.5, -1.0]], [[2.0, 0.25]], [[-0.75, 1.5]], [[0.1, -0.2]]], dtype=torch.float64)
     for faithful in (True, False):
-        rule = LagrangeMultiplier(constraints, COCOBRule(50.0, faithful=faithful), 10.0, (1,), init=1.0)
+        rule = LagrangeMultiplier(constraints, COCOBRule(50.0, faithful=faithful), 10.0, (1,), initial_multiplier=1.0)
         optimizer = functools.partial(COCOB, alpha=50.0, eps=0.0, faithful=faithful)
-        as_optimizer = LagrangeMultiplier(constraints, OptimizerRule(optimizer), 10.0, (1,), init=1.0)
+        as_optimizer = LagrangeMultiplier(constraints, OptimizerRule(optimizer), 10.0, (1,), initial_multiplier=1.0)
         for slack in slacks:
             values = constraints.as_cost().thresholds(slack) + slack  # J_c whose slack is `slack`
             assert torch.allclose(rule.step(values), as_optimizer.step(values), atol=1e-14, rtol=0)
@@ -280,7 +280,9 @@ def test_the_dual_loss_gradient_is_the_slack_and_sgd_on_it_is_projected_gradient
     assert out["loss_multiplier"].item() == pytest.approx(0.5 * -5 + 1.0 * -1 + 2.0 * 5 + 0.0)  # −λ(Ĉ − d) summed
     out["loss_multiplier"].backward()
     assert torch.equal(lam.grad, slack)
-    gradient_rule = LagrangeMultiplier(constraints, ProjectedGradientDescent(0.1), 100.0, (2,), init=1.0)
-    sgd_rule = LagrangeMultiplier(constraints, OptimizerRule(functools.partial(torch.optim.SGD, lr=0.1)), 100.0, (2,))
+    gradient_rule = LagrangeMultiplier(constraints, ProjectedGradientDescent(0.1), 100.0, (2,), initial_multiplier=1.0)
+    sgd_rule = LagrangeMultiplier(
+        constraints, OptimizerRule(functools.partial(torch.optim.SGD, lr=0.1)), 100.0, (2,), initial_multiplier=1.0
+    )
     for _ in range(3):
         assert torch.allclose(gradient_rule.step(values), sgd_rule.step(values), atol=1e-15, rtol=0)

@@ -207,7 +207,9 @@ def collected_log_probs_match_the_local_actor(kind, ray_address=None):
     actor = make_actor(4, env.action_spec, seeds=seeds, num_cells=[16])
     critic, cost_critic = make_critic(4, 1, "state_value", seeds=seeds), make_critic(4, 2, "cost_value", seeds=seeds)
     constraints = env.transform[0].constraints
-    multiplier = LagrangeMultiplier(constraints, ProjectedGradientDescent(0.05), 100.0, batch_shape=(2,), init=0.0)
+    multiplier = LagrangeMultiplier(
+        constraints, ProjectedGradientDescent(0.05), 100.0, batch_shape=(2,), initial_multiplier=0.0
+    )
     loss = SMDPOLoss(actor, eta=0.3, reduction="none")
     loss.set_keys(advantage="lagrangian_advantage")
     critic_loss = ConstrainedCriticLoss(critic, cost_critic, reduction="none")

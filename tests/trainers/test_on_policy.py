@@ -56,7 +56,9 @@ class RecordingUpdate:
 def _trainer(timing: str, flag_at: int | None = None):
     env = make_cartpole(problems=2, envs_per_seed=2)
     constraints = constraints_of(env)
-    multiplier = LagrangeMultiplier(constraints, ProjectedGradientDescent(0.5), 100.0, batch_shape=(2,), init=1.0)
+    multiplier = LagrangeMultiplier(
+        constraints, ProjectedGradientDescent(0.5), 100.0, batch_shape=(2,), initial_multiplier=1.0
+    )
     update = RecordingUpdate()
     actor = make_actor(4, env.action_spec, seeds=[1, 2], num_cells=[8])
     collector = make_collector("single", env, actor, frames_per_batch=2 * 2 * 5)

@@ -33,7 +33,9 @@ def tabular(
     env's, ``gradient_bound_gamma=None``: the env's); COCOB on λ (docs/reference.md §5.3)."""
     policy = TabularSoftmaxPolicy.from_probs(dirichlet_initial_policies(seeds, model.n_states, model.n_actions))
     rule = COCOB(alpha, faithful=faithful_cocob)
-    multiplier = LagrangeMultiplier(model.constraints, rule, max_multiplier, (len(seeds),), initial_multiplier)
+    multiplier = LagrangeMultiplier(
+        model.constraints, rule, max_multiplier, (len(seeds),), initial_multiplier=initial_multiplier
+    )
     gamma = (
         model.gamma if gradient_bound_gamma is None else check_discount(gradient_bound_gamma, "gradient_bound_gamma")
     )

@@ -36,7 +36,11 @@ def tabular(
     """Dirichlet ``π₀``; the NPG step on the softmax logits (docs/reference.md §5.2)."""
     policy = TabularSoftmaxPolicy.from_probs(dirichlet_initial_policies(seeds, model.n_states, model.n_actions))
     multiplier = LagrangeMultiplier(
-        model.constraints, ProjectedGradientDescent(lambda_lr), max_multiplier, (len(seeds),), initial_multiplier
+        model.constraints,
+        ProjectedGradientDescent(lambda_lr),
+        max_multiplier,
+        (len(seeds),),
+        initial_multiplier=initial_multiplier,
     )
     return TabularParts(policy, NPGPolicyUpdate(policy, policy_lr=policy_lr), multiplier)
 

@@ -235,7 +235,7 @@ def neural(
     max_grad_norm: float,
     target_kl: float | None,
     kl_check: str,
-    lambda_init: float,
+    initial_multiplier: float,
     max_multiplier: float,
     multiplier_timing: str,
     lagrangian: Mapping[str, Any],
@@ -244,7 +244,7 @@ def neural(
     standardisation and rescaling), stepped by ``actor_optimizer = {"name": name, **its hyperparameters}`` over
     ``epochs`` passes of minibatches (a ``natural_gradient`` step takes the whole batch once; the epochs then train
     the critics); ``dual = {"rule": name, **its hyperparameters}`` on ``λ ∈ [0, max_multiplier]`` from
-    ``lambda_init`` (docs/neural.md §presets, docs/algorithms.md)."""
+    ``initial_multiplier`` (docs/neural.md §presets, docs/algorithms.md)."""
     primal, dual, stepper = dict(primal), dict(dual), dict(actor_optimizer)
     problem_dims = len(problem_shape)
     optimizer = make_actor_optimizer(stepper.pop("name"), actor.parameters(), stepper, problem_dims)
@@ -252,7 +252,9 @@ def neural(
     loss = make_primal_loss(primal.pop("loss"), actor, primal, problem_dims, reduction)
     loss.set_keys(advantage="lagrangian_advantage")
     rule = make_dual_rule(dual.pop("rule"), dual)
-    multiplier = LagrangeMultiplier(constraints, rule, max_multiplier, problem_shape, init=lambda_init).to(device)
+    multiplier = LagrangeMultiplier(
+        constraints, rule, max_multiplier, problem_shape, initial_multiplier=initial_multiplier
+    ).to(device)
     update = LossEpochs(
         actor,
         loss,

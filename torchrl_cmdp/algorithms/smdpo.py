@@ -42,7 +42,11 @@ def tabular(
     policy = TabularSoftmaxPolicy.uniform((len(seeds),), model.n_states, model.n_actions)
     update = TabularSMDPOUpdate(policy, eta=eta, policy_lr=policy_lr, inner_steps=inner_steps)
     multiplier = LagrangeMultiplier(
-        model.constraints, ProjectedGradientDescent(lambda_lr), max_multiplier, (len(seeds),), initial_multiplier
+        model.constraints,
+        ProjectedGradientDescent(lambda_lr),
+        max_multiplier,
+        (len(seeds),),
+        initial_multiplier=initial_multiplier,
     )
     return TabularParts(policy, update, multiplier, state_weighting)
 

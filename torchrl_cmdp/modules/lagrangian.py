@@ -104,8 +104,10 @@ def _problem_mean(x: torch.Tensor, problem_dims: int, columns: bool = False) -> 
     lead = x.shape[:problem_dims]
     flat = x.movedim(-1, problem_dims).reshape(*lead, x.shape[-1], -1) if columns else x.reshape(*lead, -1)
     mean = flat.mean(-1)
-    return mean.reshape(*lead, *([1] * (x.ndim - problem_dims - 1)), x.shape[-1]) if columns else mean.reshape(
-        *lead, *([1] * (x.ndim - problem_dims))
+    return (
+        mean.reshape(*lead, *([1] * (x.ndim - problem_dims - 1)), x.shape[-1])
+        if columns
+        else mean.reshape(*lead, *([1] * (x.ndim - problem_dims)))
     )
 
 

@@ -237,10 +237,11 @@ class LagrangeMultiplier(nn.Module):
     Args:
         constraints: the declared constraints (``K = len(constraints)``).
         rule: the update rule (:class:`ProjectedGradientDescent` or :class:`COCOB`).
-        max_value: ``λ_max`` (float or ``[K]``, ``math.inf`` allowed); the paper uses ``2U``
-            (``2 * exact.lp.dual_bound(model)``).
+        max_multiplier: ``λ_max`` (float or ``[K]``, ``math.inf`` allowed); the paper uses ``2U``
+            (``2 * exact.lp.dual_bound(model)``); kept as the buffer ``max_value``.
         batch_shape: the batch of independent problems ``B``.
-        init: ``λ₀ ≥ 0`` (the reference code: 1); clipped to ``λ_max`` with a warning where it exceeds it.
+        initial_multiplier: ``λ₀ ≥ 0`` (the reference code: 1); clipped to ``λ_max`` with a warning where it exceeds
+            it.
 
     ``state_dict()`` holds ``λ``, ``λ_max`` and the rule's hyperparameters and state.
     """
@@ -249,19 +250,20 @@ class LagrangeMultiplier(nn.Module):
         self,
         constraints: ConstraintSet,
         rule: MultiplierUpdateRule,
-        max_value: float | torch.Tensor,
+        max_multiplier: float | torch.Tensor,
         batch_shape: tuple[int, ...] = (),
-        init: float = 1.0,
+        *,
+        initial_multiplier: float,
         dtype: torch.dtype = torch.float64,
     ) -> None:
         super().__init__()
         self.constraints = constraints
         K = len(constraints)
-        max_value = as_hyperparameter(max_value, "max_value (lambda_max)", dtype=dtype, high_inclusive=True)
+        max_value = as_hyperparameter(max_multiplier, "max_multiplier (lambda_max)", dtype=dtype, high_inclusive=True)
         if max_value.ndim > 1 or max_value.numel() not in (1, K):
-            raise ValueError(f"max_value must be a float or have {K} entries, got shape {tuple(max_value.shape)}.")
+            raise ValueError(f"max_multiplier must be a float or have {K} entries, got shape {tuple(max_value.shape)}.")
         max_value = max_value.expand(K).clone()
-        init = float(as_hyperparameter(init, "init (lambda_0, the recipes' initial_multiplier)", low_inclusive=True))
+        init = float(as_hyperparameter(initial_multiplier, "initial_multiplier (lambda_0)", low_inclusive=True))
         if (init > max_value).any():
             warnings.warn(
                 f"the initial multiplier lambda_0 = {init} exceeds lambda_max = {max_value.tolist()}: clipped to "

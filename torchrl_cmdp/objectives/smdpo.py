@@ -89,7 +89,6 @@ class SMDPOLoss(SampledPolicyLoss):
         surrogate = reduce_per_problem(per_sample, self.reduction, weight, self.eta.ndim)  # problems: eta's shape
         return TensorDict(loss_objective=-surrogate.sum(), surrogate=surrogate.detach(), kl_approx=kl, batch_size=[])
 
-
     def _per_sample(self, log_ratio: torch.Tensor, advantage: torch.Tensor, eta: torch.Tensor) -> torch.Tensor:
         """``f(ℓ) = A_L ℓ − k(ℓ)/η`` with ``k`` the chosen KL estimator."""
         ratio_term = log_ratio.exp() - 1.0 if self.kl_estimator == "ratio" else 0.0

@@ -104,9 +104,7 @@ class ProblemAdam(torch.optim.Optimizer):
         mask = torch.ones(problems, dtype=torch.bool, device=m.device) if active is None else active.reshape(problems)
         if not mask.any():
             return
-        grad = torch.cat(
-            [(p.grad if p.grad is not None else torch.zeros_like(p)).reshape(rows, -1) for p in params], 1
-        )
+        grad = torch.cat([(p.grad if p.grad is not None else torch.zeros_like(p)).reshape(rows, -1) for p in params], 1)
         # an inactive problem: zero gradient, decay factors of 1 and a step size of 0 leave its entries exactly as
         # they were (x + 0·y = x), so every operation runs in place on the whole batch
         on = mask.reshape(rows, 1)

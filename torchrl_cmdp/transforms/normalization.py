@@ -38,7 +38,7 @@ class RunningObservationNorm(ObservationNorm):
         statistics), into the running statistics (Chan et al.'s parallel update) and refresh ``loc``/``scale``."""
         P, D = self.problem_shape, self.mean.shape[-1]
         if P:  # [*P, N, T, D] with the statistics [*P, 1, D]: put them beside every sample
-            lead = normalized.shape[len(P) :-1]
+            lead = normalized.shape[len(P) : -1]
             loc, scale = (x.reshape(*P, *([1] * len(lead)), D) for x in (self.loc, self.scale))
         else:
             loc, scale = self.loc, self.scale

@@ -17,7 +17,7 @@ target_kl: null
 kl_check: epoch                    # epoch: the target_kl test after each epoch | minibatch: before each step
 dual:
   rule: none                # lambda stays 0: the constraints are in the step
-lambda_init: 0.0
+initial_multiplier: 0.0
 max_multiplier: 100.0
 multiplier_timing: next     # the step reads this batch's episode costs (the estimates)
 lagrangian:

@@ -19,7 +19,7 @@ kl_check: epoch
 dual:
   rule: crpo
   tolerance: 0.0            # in cost units (OmniSafe: 2.0 on a budget of 25; 0 keeps CartPole's small budgets)
-lambda_init: 0.0
+initial_multiplier: 0.0
 max_multiplier: 1.0         # the switch's weights are 0 or 1
 multiplier_timing: next     # the switch sees this batch's episode costs
 lagrangian:

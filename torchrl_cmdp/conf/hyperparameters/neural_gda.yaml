@@ -19,7 +19,7 @@ kl_check: epoch                    # epoch: the target_kl test after each epoch 
 dual:
   rule: gradient
   lr: 0.05
-lambda_init: 0.0
+initial_multiplier: 0.0
 max_multiplier: 100.0
 multiplier_timing: next     # OmniSafe's order: lambda first
 lagrangian:

@@ -19,7 +19,7 @@ dual:
   d_delay: 10
   p_ema: 0.95
   d_ema: 0.95
-lambda_init: 0.001         # I_0
+initial_multiplier: 0.001         # I_0
 max_multiplier: 100.0
 multiplier_timing: next
 lagrangian:

@@ -15,7 +15,7 @@ kl_check: epoch                    # epoch: the target_kl test after each epoch 
 dual:
   rule: gradient
   lr: 0.05
-lambda_init: 0.0
+initial_multiplier: 0.0
 max_multiplier: 100.0
 multiplier_timing: next     # next: the dual step comes first (OmniSafe) | current: lambda_t
 lagrangian:

@@ -16,7 +16,7 @@ dual:
   rule: cocob
   alpha: 50.0
   faithful: false          # textbook COCOB (w_t = lambda played)
-lambda_init: 0.0
+initial_multiplier: 0.0
 max_multiplier: 100.0
 multiplier_timing: next     # next: the dual step comes first (OmniSafe) | current: lambda_t
 lagrangian:
