@@ -34,6 +34,18 @@ def run_recipe(
     )
 
 
+def _cartpole_env_settings() -> dict:
+    """The safe-control recipe's CartPole settings (``recipes/config/safe_control/env/cartpole.yaml``, the one
+    source): budgets, horizon and observation normalisation, for ``make_cartpole(**CARTPOLE)``."""
+    import yaml
+
+    values = yaml.safe_load((ROOT / "recipes" / "config" / "safe_control" / "env" / "cartpole.yaml").read_text())
+    return {k: values[k] for k in ("budgets", "max_episode_steps", "normalize_observations")}
+
+
+CARTPOLE = _cartpole_env_settings()
+
+
 def compose_recipe(recipe: str, *overrides: str) -> dict:
     """``recipes/config/<recipe>/<recipe>.yaml`` composed with Hydra ``overrides``, as a resolved plain dict."""
     from hydra import compose, initialize_config_dir

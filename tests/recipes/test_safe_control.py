@@ -11,7 +11,7 @@ import time
 import pytest
 import torch
 
-from tests.conftest import ROOT, run_recipe
+from tests.conftest import CARTPOLE, ROOT, run_recipe
 
 pytestmark = pytest.mark.slow  # end-to-end recipe runs (CI runs them: pytest -m 'not slow' skips them)
 
@@ -148,7 +148,7 @@ def test_actor_for_another_action_space_is_rejected():
     from torchrl_cmdp.modules.networks import make_actor
     from torchrl_cmdp.trainers.on_policy import _check_action_spec
 
-    env = make_cartpole(problems=2, envs_per_seed=3)
+    env = make_cartpole(problems=2, envs_per_seed=3, **CARTPOLE)
     _check_action_spec(make_actor(4, env.action_spec, seeds=[1, 2]), env)
     with pytest.raises(ValueError, match="does not match the env's action_spec"):
         _check_action_spec(make_actor(4, Categorical(3, shape=(2, 3)), seeds=[1, 2]), env)
@@ -202,8 +202,8 @@ def collected_log_probs_match_the_local_actor(kind, ray_address=None):
 
     assert compose_recipe("safe_control", f"collector.kind={kind}")["collector"]["kind"] == kind
     seeds = [1, 2]
-    env = make_cartpole(problems=2, envs_per_seed=4)
-    maker = functools.partial(make_cartpole, problems=2, envs_per_seed=2)
+    env = make_cartpole(problems=2, envs_per_seed=4, **CARTPOLE)
+    maker = functools.partial(make_cartpole, problems=2, envs_per_seed=2, **CARTPOLE)
     actor = make_actor(4, env.action_spec, seeds=seeds, num_cells=[16])
     critic, cost_critic = make_critic(4, 1, "state_value", seeds=seeds), make_critic(4, 2, "cost_value", seeds=seeds)
     constraints = env.transform[0].constraints

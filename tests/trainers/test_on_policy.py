@@ -8,6 +8,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
+from tests.conftest import CARTPOLE
 from torchrl_cmdp.algorithms import algorithms_with, check_hyperparameters, get_algorithm
 from torchrl_cmdp.envs.safe import constraints_of, make_cartpole
 from torchrl_cmdp.io.checkpoint import Checkpoints, MetricsCSV
@@ -54,7 +55,7 @@ class RecordingUpdate:
 
 
 def _trainer(timing: str, flag_at: int | None = None):
-    env = make_cartpole(problems=2, envs_per_seed=2)
+    env = make_cartpole(problems=2, envs_per_seed=2, **CARTPOLE)
     constraints = constraints_of(env)
     multiplier = LagrangeMultiplier(
         constraints, ProjectedGradientDescent(0.5), 100.0, batch_shape=(2,), initial_multiplier=1.0

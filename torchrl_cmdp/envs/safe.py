@@ -40,9 +40,9 @@ def make_cartpole(
     *,
     problems: int | None,
     envs_per_seed: int,
-    budgets: Sequence[float] = (7.6, 6.6),
-    max_episode_steps: int = 200,
-    normalize_observations: bool = False,
+    budgets: Sequence[float],
+    max_episode_steps: int,
+    normalize_observations: bool,
     device: str | torch.device = "cpu",
 ) -> TransformedEnv:
     """``CartPoleCMDP`` of batch ``[problems, envs_per_seed]`` (or ``[envs_per_seed]``) with the paper's
