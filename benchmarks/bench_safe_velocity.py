@@ -166,7 +166,13 @@ def throughput(n_envs: int, steps: int = 2000) -> str:
     env = make_velocity_task(
         problems=None, task="halfcheetah", envs_per_seed=n_envs, budgets=[25.0], normalize_observations=True
     )
-    actor = make_actor(env.observation_spec["observation"].shape[-1], env.action_spec, distribution="normal")
+    actor = make_actor(  # the recipe's network (recipes/config/safe_control/safe_control.yaml)
+        env.observation_spec["observation"].shape[-1],
+        env.action_spec,
+        num_cells=[64, 64],
+        activation="tanh",
+        distribution="normal",
+    )
     collector = Collector(
         env,
         actor,

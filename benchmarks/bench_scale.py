@@ -81,7 +81,13 @@ def collectors(steps: int = 3) -> list[str]:
             normalize_observations=False,
         )
         env = maker()
-        actor = make_actor(env.observation_spec["observation"].shape[-1], env.action_spec, distribution="normal")
+        actor = make_actor(
+            env.observation_spec["observation"].shape[-1],
+            env.action_spec,
+            num_cells=[64, 64],
+            activation="tanh",
+            distribution="normal",
+        )
         collector = make_collector(
             kind, env if kind == "single" else maker, actor, frames_per_batch=16 * 1000, workers=workers
         )

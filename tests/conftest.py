@@ -46,6 +46,19 @@ def _cartpole_env_settings() -> dict:
 CARTPOLE = _cartpole_env_settings()
 
 
+def _network_settings() -> dict:
+    import yaml
+
+    values = yaml.safe_load((ROOT / "recipes" / "config" / "safe_control" / "safe_control.yaml").read_text())
+    return dict(values["network"])
+
+
+#: the safe-control recipe's networks (its YAML, the one source): ``make_actor(..., **NET)``, ``make_critic(...,
+#: **CRITIC)``
+NET = _network_settings()
+CRITIC = {k: v for k, v in NET.items() if k != "distribution"}
+
+
 def compose_recipe(recipe: str, *overrides: str) -> dict:
     """``recipes/config/<recipe>/<recipe>.yaml`` composed with Hydra ``overrides``, as a resolved plain dict."""
     from hydra import compose, initialize_config_dir

@@ -25,7 +25,7 @@ COSTS = ConstraintSet([Constraint(25.0, "cost", "velocity"), Constraint(10.0, "c
 
 def _discrete_batch(n=32, seed=0):
     torch.manual_seed(seed)
-    actor = make_actor(4, Categorical(3, shape=(n,)), num_cells=[8])
+    actor = make_actor(4, Categorical(3, shape=(n,)), num_cells=[8], activation="tanh", distribution="normal")
     td = TensorDict(observation=torch.randn(n, 4), batch_size=[n])
     with torch.no_grad():
         actor(td)
@@ -94,7 +94,9 @@ def test_smdpo_loss_on_continuous_actors_vanishes_at_pi_t_and_its_gradient_is_th
 ):
     torch.manual_seed(1)
     n = 64
-    actor = make_actor(3, Bounded(-1.0, 1.0, shape=(n, 2)), num_cells=[16], distribution=distribution)
+    actor = make_actor(
+        3, Bounded(-1.0, 1.0, shape=(n, 2)), num_cells=[16], activation="tanh", distribution=distribution
+    )
     td = TensorDict(observation=torch.randn(n, 3), batch_size=[n])
     with torch.no_grad():
         actor(td)
@@ -137,8 +139,8 @@ def test_ratio_kl_estimator_has_the_same_gradient_in_the_tabular_expectation_for
 def test_constrained_gae_equals_one_torchrl_gae_call_per_signal():
     torch.manual_seed(2)
     B, T, K = 3, 7, 2
-    critic = make_critic(4, 1, "state_value", num_cells=[8])
-    cost_critic = make_critic(4, K, "cost_value", num_cells=[8])
+    critic = make_critic(4, 1, "state_value", num_cells=[8], activation="tanh")
+    cost_critic = make_critic(4, K, "cost_value", num_cells=[8], activation="tanh")
     done = torch.rand(B, T, 1) < 0.2
     terminated = done & (torch.rand(B, T, 1) < 0.5)
     td = TensorDict(

@@ -50,7 +50,7 @@ def test_two_constraints_one_active_one_not():
 
 def _batch():
     torch.manual_seed(0)
-    actor = make_actor(2, Categorical(3), num_cells=[]).double()
+    actor = make_actor(2, Categorical(3), num_cells=[], activation="tanh", distribution="normal").double()
     g = torch.Generator().manual_seed(1)
     obs = torch.randn(256, 2, generator=g, dtype=torch.float64)
     with torch.no_grad():

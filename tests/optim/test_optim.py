@@ -127,7 +127,7 @@ def _categorical_actor(seeds=None):
             distribution_class=torch.distributions.Categorical,
             return_log_prob=True,
         )
-    return make_actor(2, Categorical(3), num_cells=[], seeds=seeds).double()
+    return make_actor(2, Categorical(3), num_cells=[], activation="tanh", distribution="normal", seeds=seeds).double()
 
 
 def _samples(actor, batch):

@@ -11,7 +11,7 @@ import time
 import pytest
 import torch
 
-from tests.conftest import CARTPOLE, ROOT, run_recipe
+from tests.conftest import CARTPOLE, CRITIC, NET, ROOT, run_recipe
 
 pytestmark = pytest.mark.slow  # end-to-end recipe runs (CI runs them: pytest -m 'not slow' skips them)
 
@@ -149,9 +149,9 @@ def test_actor_for_another_action_space_is_rejected():
     from torchrl_cmdp.trainers.on_policy import _check_action_spec
 
     env = make_cartpole(problems=2, envs_per_seed=3, **CARTPOLE)
-    _check_action_spec(make_actor(4, env.action_spec, seeds=[1, 2]), env)
+    _check_action_spec(make_actor(4, env.action_spec, seeds=[1, 2], **NET), env)
     with pytest.raises(ValueError, match="does not match the env's action_spec"):
-        _check_action_spec(make_actor(4, Categorical(3, shape=(2, 3)), seeds=[1, 2]), env)
+        _check_action_spec(make_actor(4, Categorical(3, shape=(2, 3)), seeds=[1, 2], **NET), env)
 
 
 def test_device_option_puts_the_networks_and_buffer_on_it(tmp_path):
@@ -204,8 +204,11 @@ def collected_log_probs_match_the_local_actor(kind, ray_address=None):
     seeds = [1, 2]
     env = make_cartpole(problems=2, envs_per_seed=4, **CARTPOLE)
     maker = functools.partial(make_cartpole, problems=2, envs_per_seed=2, **CARTPOLE)
-    actor = make_actor(4, env.action_spec, seeds=seeds, num_cells=[16])
-    critic, cost_critic = make_critic(4, 1, "state_value", seeds=seeds), make_critic(4, 2, "cost_value", seeds=seeds)
+    actor = make_actor(4, env.action_spec, seeds=seeds, **{**NET, "num_cells": [16]})
+    critic, cost_critic = (
+        make_critic(4, 1, "state_value", seeds=seeds, **CRITIC),
+        make_critic(4, 2, "cost_value", seeds=seeds, **CRITIC),
+    )
     constraints = env.transform[0].constraints
     multiplier = LagrangeMultiplier(
         constraints, ProjectedGradientDescent(0.05), 100.0, batch_shape=(2,), initial_multiplier=0.0

@@ -8,7 +8,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from tests.conftest import CARTPOLE
+from tests.conftest import CARTPOLE, NET
 from torchrl_cmdp.algorithms import algorithms_with, check_hyperparameters, get_algorithm
 from torchrl_cmdp.envs.safe import constraints_of, make_cartpole
 from torchrl_cmdp.io.checkpoint import Checkpoints, MetricsCSV
@@ -61,7 +61,7 @@ def _trainer(timing: str, flag_at: int | None = None):
         constraints, ProjectedGradientDescent(0.5), 100.0, batch_shape=(2,), initial_multiplier=1.0
     )
     update = RecordingUpdate()
-    actor = make_actor(4, env.action_spec, seeds=[1, 2], num_cells=[8])
+    actor = make_actor(4, env.action_spec, seeds=[1, 2], **{**NET, "num_cells": [8]})
     collector = make_collector("single", env, actor, frames_per_batch=2 * 2 * 5)
     trainer = OnPolicyPrimalDual(
         env, collector, actor, FixedEstimates(flag_at), multiplier, update, seeds=[1, 2], reseed=True, device="cpu"

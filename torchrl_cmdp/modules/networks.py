@@ -105,17 +105,17 @@ def make_actor(
     observation_dim: int,
     action_spec: TensorSpec,
     *,
-    num_cells: Sequence[int] = (64, 64),
-    activation: str = "tanh",
+    num_cells: Sequence[int],
+    activation: str,
+    distribution: str,
     seeds: Sequence[int] | None = None,
-    distribution: str = "normal",
     observation_key: str = "observation",
 ) -> ProbabilisticActor:
     """A stochastic MLP actor for ``action_spec`` that writes ``action`` and ``action_log_prob``.
 
     * ``Categorical`` spec → ``torch.distributions.Categorical`` (index actions);
       ``OneHot`` spec (``GymEnv``'s default) → TorchRL's ``OneHotCategorical``;
-    * ``Bounded`` continuous spec → ``distribution="normal"`` (default, as the recipe's: a Gaussian with a
+    * ``Bounded`` continuous spec → ``distribution="normal"`` (the recipe's default: a Gaussian with a
       state-independent learned σ, OmniSafe's; the env clips) or ``"tanh_normal"`` (TorchRL's ``TanhNormal`` on
       the bounds, the state-dependent scale of TorchRL's PPO recipe).
     """
@@ -173,8 +173,8 @@ def make_critic(
     n_outputs: int,
     out_key: str,
     *,
-    num_cells: Sequence[int] = (64, 64),
-    activation: str = "tanh",
+    num_cells: Sequence[int],
+    activation: str,
     seeds: Sequence[int] | None = None,
     stream: int = 1,
     observation_key: str = "observation",
