@@ -112,9 +112,13 @@ def main() -> None:
     torch.set_num_threads(1)
     model = gridworld_model(0.9)
     if args.ours:
+        estimator = EstimatorConfig(
+            name="td", n_samples=args.n_samples, step_size=0.01, chunk_size=50_000, sampler="generative"
+        )
         table = run_tabular_sweep(
             model, "cbp", seeds=[args.seed], iterations=args.iterations, hyperparameters={"alpha": 5.0},
-            estimator=EstimatorConfig(name="td", n_samples=args.n_samples), progress=False,
+            estimator=estimator, progress=False, multiplier_timing="current", max_multiplier=None,
+            initial_multiplier=1.0,
         ).table  # fmt: skip
         for i in range(0, args.iterations + 1, 50):
             print(f"ours, iteration {i}: OG {table['og'][i]:.4f}  CV {table['cv'][i]:.4f}", flush=True)

@@ -17,6 +17,7 @@ import time
 import torch
 
 from torchrl_cmdp.envs import gridworld_model
+from torchrl_cmdp.estimators import EstimatorConfig
 from torchrl_cmdp.trainers import run_tabular_sweep
 
 SEEDS = [1, 2, 3, 4, 5]
@@ -51,12 +52,34 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.run_threads)
     model = gridworld_model(0.9)
-    run_tabular_sweep(model, "gda", seeds=[1], iterations=5, progress=False)  # warm-up (LP, lazy imports)
+    run_tabular_sweep(
+        model,
+        "gda",
+        seeds=[1],
+        iterations=5,
+        progress=False,
+        estimator=EstimatorConfig("exact"),
+        multiplier_timing="current",
+        max_multiplier=None,
+        initial_multiplier=1.0,
+    )  # warm-up (LP, lazy imports)
     print(f"T = {args.iterations}, seeds = {SEEDS}")
 
     print(f"\n# one Table-1 run per algorithm (5 seeds batched; target < 1 s); torch threads: {args.run_threads}")
     for algorithm, per_seed in SEED_SECONDS_PER_RUN.items():
-        seconds, _ = timed(lambda a=algorithm: run_tabular_sweep(model, a, iterations=args.iterations, progress=False))
+        seconds, _ = timed(
+            lambda a=algorithm: run_tabular_sweep(
+                model,
+                a,
+                iterations=args.iterations,
+                progress=False,
+                seeds=[1, 2, 3, 4, 5],
+                estimator=EstimatorConfig("exact"),
+                multiplier_timing="current",
+                max_multiplier=None,
+                initial_multiplier=1.0,
+            )
+        )
         seed_total = per_seed * len(SEEDS)
         print(
             f"{algorithm:6s} ours {seconds:6.2f} s   seed {seed_total:6.1f} s   speed-up {seed_total / seconds:7.1f}x"
@@ -76,7 +99,17 @@ def main() -> None:
             n_configs *= len(values)
         seconds, result = timed(
             lambda a=algorithm, g=grid: run_tabular_sweep(
-                model, a, iterations=args.iterations, grid=g, log_every=10, progress=False
+                model,
+                a,
+                iterations=args.iterations,
+                grid=g,
+                log_every=10,
+                progress=False,
+                seeds=[1, 2, 3, 4, 5],
+                estimator=EstimatorConfig("exact"),
+                multiplier_timing="current",
+                max_multiplier=None,
+                initial_multiplier=1.0,
             )
         )
         total += seconds

@@ -81,11 +81,21 @@ def main() -> None:
     print("\n# profile")
     profile_td_call(model, args.n_samples, seeds, args.workers)
     print("\n# one model-free run per algorithm, 5 seeds batched (target < 60 s for T = 1500, issue #15)")
-    estimator = EstimatorConfig("td", n_samples=args.n_samples, workers=args.workers)
+    estimator = EstimatorConfig(
+        "td", n_samples=args.n_samples, workers=args.workers, step_size=0.01, chunk_size=50_000, sampler="generative"
+    )
     for algorithm in args.algorithms:
         start = time.perf_counter()
         run_tabular_sweep(
-            model, algorithm, seeds=seeds, iterations=args.iterations, estimator=estimator, progress=False
+            model,
+            algorithm,
+            seeds=seeds,
+            iterations=args.iterations,
+            estimator=estimator,
+            progress=False,
+            multiplier_timing="current",
+            max_multiplier=None,
+            initial_multiplier=1.0,
         )
         seconds = time.perf_counter() - start
         seed_seconds = seed_per_iteration * args.iterations * len(seeds)

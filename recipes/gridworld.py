@@ -54,7 +54,7 @@ def experiment(cfg: Mapping[str, Any], run_dir: str | Path) -> SweepResult | Non
         check_strictly_feasible(model)  # b must be strictly inside what the best policy reaches
         estimator = dict(cfg["estimator"])
         if estimator["name"] == "td":
-            estimator["n_samples"] = check_count(cfg["n_samples"], "n_samples")
+            estimator["n_samples"] = cfg["n_samples"]  # checked by EstimatorConfig
             estimator["workers"] = os.cpu_count() if cfg["workers"] is None else check_count(cfg["workers"], "workers")
         estimator = EstimatorConfig(**estimator)
         max_multiplier = cfg["max_multiplier"]  # None: 2U from the LP

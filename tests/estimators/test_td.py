@@ -196,9 +196,17 @@ def test_collector_transitions_go_through_the_same_updates():
 
 @pytest.mark.parametrize("algorithm", ["smdpo", "gda", "cbp"])
 def test_short_model_free_runs_improve_og_and_stay_near_feasible(algorithm):
-    estimator = EstimatorConfig("td", n_samples=100)
+    estimator = EstimatorConfig("td", n_samples=100, step_size=0.01, chunk_size=50_000, sampler="generative")
     result = run_tabular_sweep(
-        gridworld_model(0.9), algorithm, seeds=[1, 2], iterations=200, estimator=estimator, progress=False
+        gridworld_model(0.9),
+        algorithm,
+        seeds=[1, 2],
+        iterations=200,
+        estimator=estimator,
+        progress=False,
+        multiplier_timing="current",
+        max_multiplier=None,
+        initial_multiplier=1.0,
     )
     table = result.table
     assert {"j_r_hat", "j_c_hat", "n_samples"} <= set(table.names) and (table["estimator"] == "td").all()
@@ -209,13 +217,21 @@ def test_short_model_free_runs_improve_og_and_stay_near_feasible(algorithm):
         assert rows["og"].mean() < 0.6 * og0
         assert rows["cv"].mean() < 0.1
     again = run_tabular_sweep(
-        gridworld_model(0.9), algorithm, seeds=[1, 2], iterations=200, estimator=estimator, progress=False
+        gridworld_model(0.9),
+        algorithm,
+        seeds=[1, 2],
+        iterations=200,
+        estimator=estimator,
+        progress=False,
+        multiplier_timing="current",
+        max_multiplier=None,
+        initial_multiplier=1.0,
     )
     assert np.array_equal(again.table["og"], table["og"]) and np.array_equal(again.table["j_c_hat"], table["j_c_hat"])
 
 
 def test_model_free_defaults_are_table_2_and_batching_keeps_the_numbers():
-    estimator = EstimatorConfig("td", n_samples=30)
+    estimator = EstimatorConfig("td", n_samples=30, step_size=0.01, chunk_size=50_000, sampler="generative")
     batched = run_tabular_sweep(
         gridworld_model(0.9),
         "smdpo",
@@ -224,6 +240,9 @@ def test_model_free_defaults_are_table_2_and_batching_keeps_the_numbers():
         estimator=estimator,
         grid={"eta": [0.1, 1.0]},
         progress=False,
+        multiplier_timing="current",
+        max_multiplier=None,
+        initial_multiplier=1.0,
     )
     assert batched.configs[0] == {
         "policy_lr": 1.0,
@@ -240,6 +259,9 @@ def test_model_free_defaults_are_table_2_and_batching_keeps_the_numbers():
         estimator=estimator,
         hyperparameters={"eta": 1.0},
         progress=False,
+        multiplier_timing="current",
+        max_multiplier=None,
+        initial_multiplier=1.0,
     )
     rows = batched.table.where((batched.table["eta"] == 1.0) & (batched.table["seed"] == 2))
     np.testing.assert_allclose(rows["j_c_hat"].astype(float), single.table["j_c_hat"], atol=1e-12)
@@ -255,11 +277,13 @@ def test_model_free_defaults_are_table_2_and_batching_keeps_the_numbers():
         (dict(name="td", step_size=1.5), r"step_size \(TD alpha\) must be in \(0.0, 1.0\], got \[1.5\]"),
         (dict(name="td", sampler="mcmc"), "unknown sampler 'mcmc'"),
         (dict(name="td", block_size=0), "block_size must be an integer >= 1"),
+        (dict(name="td", n_samples=None), "estimator 'td' needs n_samples"),
     ],
 )
 def test_bad_estimator_input_is_rejected(kwargs, match):
+    td = dict(n_samples=100, step_size=0.01, chunk_size=50_000, sampler="generative")  # the recipe's td.yaml
     with pytest.raises(ValueError, match=match):
-        EstimatorConfig(**kwargs)
+        EstimatorConfig(**({**td, **kwargs} if kwargs["name"] == "td" else kwargs))
 
 
 def test_occupancy_weighting_needs_the_exact_estimator():
@@ -267,18 +291,26 @@ def test_occupancy_weighting_needs_the_exact_estimator():
         run_tabular_sweep(
             gridworld_model(0.9),
             "smdpo",
-            estimator=EstimatorConfig("td", n_samples=10),
+            estimator=EstimatorConfig("td", n_samples=10, step_size=0.01, chunk_size=50_000, sampler="generative"),
             hyperparameters={"state_weighting": "occupancy"},
             progress=False,
+            seeds=[1, 2, 3, 4, 5],
+            iterations=1500,
+            multiplier_timing="current",
+            max_multiplier=None,
+            initial_multiplier=1.0,
         )
 
 
 def test_model_free_cbp_is_the_reference_loop_on_the_same_stream():
     # issue #14: given a random stream, our TD → COCOB → KT path is the reference code's loop, number for number
     model = gridworld_model(0.9)
+    estimator = EstimatorConfig(
+        name="td", n_samples=5, block_size=1, step_size=0.01, chunk_size=50_000, sampler="generative"
+    )
     ours = run_tabular_sweep(
         model, "cbp", seeds=[1], iterations=30, hyperparameters={"alpha": 5.0}, progress=False,
-        estimator=EstimatorConfig(name="td", n_samples=5, block_size=1),
+        estimator=estimator, multiplier_timing="current", max_multiplier=None, initial_multiplier=1.0,
     ).table  # fmt: skip
     reference_og, _ = reference_cbp_model_free(model, 1, n=5, iterations=30)
     np.testing.assert_allclose(ours["og"], reference_og, atol=1e-12)

@@ -4,6 +4,7 @@ import torch
 
 from torchrl_cmdp.algorithms import dirichlet_initial_policies
 from torchrl_cmdp.envs import gridworld_model
+from torchrl_cmdp.estimators import EstimatorConfig
 from torchrl_cmdp.exact import InfeasibleConstraintError, dual_bound, solve_cmdp
 from torchrl_cmdp.trainers import TabularPrimalDualTrainer, run_tabular_sweep
 
@@ -85,7 +86,17 @@ def _seed_code(algorithm, run, T, model=MODEL):
 @pytest.mark.parametrize("algorithm", ["smdpo", "gda", "cbp"])
 def test_runs_follow_the_seed_codes_trajectories(algorithm):
     T = 60
-    result = run_tabular_sweep(MODEL, algorithm, seeds=[1, 2, 3], iterations=T, progress=False)
+    result = run_tabular_sweep(
+        MODEL,
+        algorithm,
+        seeds=[1, 2, 3],
+        iterations=T,
+        progress=False,
+        estimator=EstimatorConfig("exact"),
+        multiplier_timing="current",
+        max_multiplier=None,
+        initial_multiplier=1.0,
+    )
     table = result.table
     for run in (1, 2, 3):
         rows = table.where(table["seed"] == run)
@@ -96,7 +107,17 @@ def test_runs_follow_the_seed_codes_trajectories(algorithm):
 
 
 def test_hand_derived_values_of_the_first_iterations():
-    table = run_tabular_sweep(MODEL, "smdpo", seeds=[1], iterations=2, progress=False).table
+    table = run_tabular_sweep(
+        MODEL,
+        "smdpo",
+        seeds=[1],
+        iterations=2,
+        progress=False,
+        estimator=EstimatorConfig("exact"),
+        multiplier_timing="current",
+        max_multiplier=None,
+        initial_multiplier=1.0,
+    ).table
     # iteration 0: the uniform policy (θ₀ = 0)
     assert table["og"][0] == pytest.approx(1.3816, abs=5e-5)
     assert table["cv"][0] == pytest.approx(1.2915, abs=5e-5)
@@ -108,14 +129,34 @@ def test_hand_derived_values_of_the_first_iterations():
 def test_dirichlet_initial_policies_are_numpys():
     pi = dirichlet_initial_policies([1, 4], 25, 4)
     np.testing.assert_array_equal(pi[1].numpy(), np.random.RandomState(4).dirichlet(np.ones(4), size=25))
-    table = run_tabular_sweep(MODEL, "gda", seeds=[4], iterations=1, progress=False).table
+    table = run_tabular_sweep(
+        MODEL,
+        "gda",
+        seeds=[4],
+        iterations=1,
+        progress=False,
+        estimator=EstimatorConfig("exact"),
+        multiplier_timing="current",
+        max_multiplier=None,
+        initial_multiplier=1.0,
+    ).table
     (_, _, j_r), _ = _evaluate(MODEL, pi[1].numpy())
     assert table["j_r"][0] == pytest.approx(j_r, abs=1e-13)
 
 
 @pytest.mark.parametrize("algorithm", ["smdpo", "gda", "cbp"])
 def test_table1_defaults_converge_for_every_seed(algorithm):
-    table = run_tabular_sweep(MODEL, algorithm, iterations=1500, progress=False).table
+    table = run_tabular_sweep(
+        MODEL,
+        algorithm,
+        iterations=1500,
+        progress=False,
+        seeds=[1, 2, 3, 4, 5],
+        estimator=EstimatorConfig("exact"),
+        multiplier_timing="current",
+        max_multiplier=None,
+        initial_multiplier=1.0,
+    ).table
     assert len(table) == 5 * 1501
     last = table.where(table["iteration"] > 1400)
     for seed in range(1, 6):
@@ -127,11 +168,33 @@ def test_table1_defaults_converge_for_every_seed(algorithm):
 
 def test_batched_grid_gives_the_same_numbers_as_single_runs():
     grid = {"eta": [1.0, 10.0], "inner_steps": [1, 10], "lambda_lr": [0.01, 0.1]}
-    batched = run_tabular_sweep(MODEL, "smdpo", seeds=[1, 2], iterations=100, grid=grid, progress=False)
+    batched = run_tabular_sweep(
+        MODEL,
+        "smdpo",
+        seeds=[1, 2],
+        iterations=100,
+        grid=grid,
+        progress=False,
+        estimator=EstimatorConfig("exact"),
+        multiplier_timing="current",
+        max_multiplier=None,
+        initial_multiplier=1.0,
+    )
     assert len(batched.configs) == 8 and len(batched.table) == 8 * 2 * 101
     for i, config in enumerate(batched.configs):
         hp = {k: config[k] for k in grid}
-        single = run_tabular_sweep(MODEL, "smdpo", seeds=[1, 2], iterations=100, hyperparameters=hp, progress=False)
+        single = run_tabular_sweep(
+            MODEL,
+            "smdpo",
+            seeds=[1, 2],
+            iterations=100,
+            hyperparameters=hp,
+            progress=False,
+            estimator=EstimatorConfig("exact"),
+            multiplier_timing="current",
+            max_multiplier=None,
+            initial_multiplier=1.0,
+        )
         mask = np.ones(len(batched.table), dtype=bool)
         for k, v in hp.items():
             mask &= batched.table[k] == v
@@ -143,32 +206,92 @@ def test_batched_grid_gives_the_same_numbers_as_single_runs():
 
 def test_gda_and_cbp_grids_batch_their_step_sizes():
     for algorithm, grid in (("gda", {"policy_lr": [0.1, 1.0]}), ("cbp", {"alpha": [5.0, 100.0]})):
-        batched = run_tabular_sweep(MODEL, algorithm, seeds=[3], iterations=50, grid=grid, progress=False)
+        batched = run_tabular_sweep(
+            MODEL,
+            algorithm,
+            seeds=[3],
+            iterations=50,
+            grid=grid,
+            progress=False,
+            estimator=EstimatorConfig("exact"),
+            multiplier_timing="current",
+            max_multiplier=None,
+            initial_multiplier=1.0,
+        )
         ((key, values),) = grid.items()
         for v in values:
             single = run_tabular_sweep(
-                MODEL, algorithm, seeds=[3], iterations=50, hyperparameters={key: v}, progress=False
+                MODEL,
+                algorithm,
+                seeds=[3],
+                iterations=50,
+                hyperparameters={key: v},
+                progress=False,
+                estimator=EstimatorConfig("exact"),
+                multiplier_timing="current",
+                max_multiplier=None,
+                initial_multiplier=1.0,
             )
             rows = batched.table.where(batched.table[key] == v)
             np.testing.assert_allclose(rows["og"].astype(float), single.table["og"], atol=1e-12)
 
 
 def test_same_seed_same_numbers():
-    a = run_tabular_sweep(MODEL, "cbp", seeds=[2, 5], iterations=200, progress=False).table
-    b = run_tabular_sweep(MODEL, "cbp", seeds=[2, 5], iterations=200, progress=False).table
+    a = run_tabular_sweep(
+        MODEL,
+        "cbp",
+        seeds=[2, 5],
+        iterations=200,
+        progress=False,
+        estimator=EstimatorConfig("exact"),
+        multiplier_timing="current",
+        max_multiplier=None,
+        initial_multiplier=1.0,
+    ).table
+    b = run_tabular_sweep(
+        MODEL,
+        "cbp",
+        seeds=[2, 5],
+        iterations=200,
+        progress=False,
+        estimator=EstimatorConfig("exact"),
+        multiplier_timing="current",
+        max_multiplier=None,
+        initial_multiplier=1.0,
+    ).table
     for col in a.names:
         assert np.array_equal(a[col], b[col]), col
 
 
 def test_multiple_constraints_write_one_column_per_constraint():
     model = gridworld_model(0.9, extra_constraints=True)
-    table = run_tabular_sweep(model, "gda", seeds=[1], iterations=5, progress=False).table
+    table = run_tabular_sweep(
+        model,
+        "gda",
+        seeds=[1],
+        iterations=5,
+        progress=False,
+        estimator=EstimatorConfig("exact"),
+        multiplier_timing="current",
+        max_multiplier=None,
+        initial_multiplier=1.0,
+    ).table
     assert {"cv_0", "cv_1", "cv_2", "lam_0", "lam_1", "lam_2", "j_c_0"} <= set(table.names)
     assert "cv" not in table
 
 
 def test_occupancy_weighting_and_next_multiplier_options_run():
-    base = run_tabular_sweep(MODEL, "smdpo", seeds=[1], iterations=30, progress=False).table
+    base = run_tabular_sweep(
+        MODEL,
+        "smdpo",
+        seeds=[1],
+        iterations=30,
+        progress=False,
+        estimator=EstimatorConfig("exact"),
+        multiplier_timing="current",
+        max_multiplier=None,
+        initial_multiplier=1.0,
+    ).table
     occ = run_tabular_sweep(
         MODEL,
         "smdpo",
@@ -176,8 +299,22 @@ def test_occupancy_weighting_and_next_multiplier_options_run():
         iterations=30,
         progress=False,
         hyperparameters={"state_weighting": "occupancy"},
+        estimator=EstimatorConfig("exact"),
+        multiplier_timing="current",
+        max_multiplier=None,
+        initial_multiplier=1.0,
     ).table
-    nxt = run_tabular_sweep(MODEL, "smdpo", seeds=[1], iterations=30, progress=False, multiplier_timing="next").table
+    nxt = run_tabular_sweep(
+        MODEL,
+        "smdpo",
+        seeds=[1],
+        iterations=30,
+        progress=False,
+        multiplier_timing="next",
+        estimator=EstimatorConfig("exact"),
+        max_multiplier=None,
+        initial_multiplier=1.0,
+    ).table
     assert base["og"][0] == occ["og"][0] == nxt["og"][0]
     assert not np.allclose(base["og"][1:], occ["og"][1:])
     assert not np.allclose(base["og"][1:], nxt["og"][1:])  # π₁ already used λ₁
@@ -202,7 +339,15 @@ def test_occupancy_weighting_and_next_multiplier_options_run():
 def test_invalid_input_fails_before_any_work(monkeypatch, kwargs, match):
     calls = []
     monkeypatch.setattr(TabularPrimalDualTrainer, "train", lambda self, *a, **k: calls.append(1))
-    kwargs = {"algorithm": "smdpo", **kwargs}
+    settings = dict(
+        seeds=[1, 2, 3, 4, 5],
+        iterations=1500,
+        estimator=EstimatorConfig("exact"),
+        multiplier_timing="current",
+        max_multiplier=None,
+        initial_multiplier=1.0,
+    )
+    kwargs = {"algorithm": "smdpo", **settings, **kwargs}
     with pytest.raises(ValueError, match=match):
         run_tabular_sweep(MODEL, kwargs.pop("algorithm"), progress=False, **kwargs)
     assert calls == []
@@ -212,21 +357,62 @@ def test_a_bad_structural_value_in_a_later_group_fails_before_the_first_group_ru
     calls = []
     monkeypatch.setattr(TabularPrimalDualTrainer, "train", lambda self, *a, **k: calls.append(1))
     with pytest.raises(ValueError, match="inner_steps"):
-        run_tabular_sweep(MODEL, "smdpo", grid={"inner_steps": [10, 0]}, progress=False)
+        run_tabular_sweep(
+            MODEL,
+            "smdpo",
+            grid={"inner_steps": [10, 0]},
+            progress=False,
+            seeds=[1, 2, 3, 4, 5],
+            iterations=1500,
+            estimator=EstimatorConfig("exact"),
+            multiplier_timing="current",
+            max_multiplier=None,
+            initial_multiplier=1.0,
+        )
     assert calls == []
 
 
 def test_infeasible_threshold_fails_before_any_work():
     with pytest.raises(InfeasibleConstraintError, match="no policy satisfies"):
-        run_tabular_sweep(gridworld_model(0.9, threshold=2.6), "gda", progress=False)
+        run_tabular_sweep(
+            gridworld_model(0.9, threshold=2.6),
+            "gda",
+            progress=False,
+            seeds=[1, 2, 3, 4, 5],
+            iterations=1500,
+            estimator=EstimatorConfig("exact"),
+            multiplier_timing="current",
+            max_multiplier=None,
+            initial_multiplier=1.0,
+        )
 
 
 def test_a_diverging_configuration_never_costs_the_healthy_ones():
     # issue #11.1: policy_lr = 1e308 overflows GDA; the policy_lr = 0.1 entries must run to the end, unchanged
     mixed = run_tabular_sweep(
-        MODEL, "gda", seeds=[1, 2], iterations=30, progress=False, grid={"policy_lr": [0.1, 1e308]}
+        MODEL,
+        "gda",
+        seeds=[1, 2],
+        iterations=30,
+        progress=False,
+        grid={"policy_lr": [0.1, 1e308]},
+        estimator=EstimatorConfig("exact"),
+        multiplier_timing="current",
+        max_multiplier=None,
+        initial_multiplier=1.0,
     )
-    alone = run_tabular_sweep(MODEL, "gda", seeds=[1, 2], iterations=30, progress=False, grid={"policy_lr": [0.1]})
+    alone = run_tabular_sweep(
+        MODEL,
+        "gda",
+        seeds=[1, 2],
+        iterations=30,
+        progress=False,
+        grid={"policy_lr": [0.1]},
+        estimator=EstimatorConfig("exact"),
+        multiplier_timing="current",
+        max_multiplier=None,
+        initial_multiplier=1.0,
+    )
     lr = mixed.table["policy_lr"].astype(float)
     healthy = mixed.table.where(lr == 0.1)
     assert len(healthy) == len(alone.table) == 2 * 31

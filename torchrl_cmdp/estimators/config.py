@@ -24,6 +24,7 @@ class EstimatorConfig:
 
     Args:
         name: ``"exact"`` (the model's values) or ``"td"`` (TD(0)/SARSA from samples, :class:`TDEstimator`).
+        n_samples, step_size, chunk_size, sampler: required for ``"td"`` (the recipe's YAML holds their values).
         n_samples: TD updates per state-action pair on average, ``n`` (the reference code: 1000, 2000, 3000).
         step_size: the TD step ``α`` in (0, 1] (the reference code: 0.01).
         block_size: TD updates applied together per batch entry (``None``: ``2|S||A|``).
@@ -33,17 +34,22 @@ class EstimatorConfig:
         collector).
     """
 
-    name: str = "exact"
-    n_samples: int = 3000
-    step_size: float = 0.01
+    name: str
+    n_samples: int | None = None
+    step_size: float | None = None
     block_size: int | None = None
-    chunk_size: int = 50_000
-    sampler: str = "generative"
+    chunk_size: int | None = None
+    sampler: str | None = None
     workers: int | None = None
 
     def __post_init__(self) -> None:
         if self.name not in ESTIMATORS:
             raise ValueError(f"unknown estimator {self.name!r}; choose one of {list(ESTIMATORS)}.")
+        if self.is_exact:
+            return
+        missing = [n for n in ("n_samples", "step_size", "chunk_size", "sampler") if getattr(self, n) is None]
+        if missing:  # their values live in the recipe's YAML (recipes/config/gridworld/estimator/td.yaml)
+            raise ValueError(f"estimator 'td' needs {', '.join(missing)}.")
         if self.sampler not in SAMPLERS:
             raise ValueError(f"unknown sampler {self.sampler!r}; choose one of {list(SAMPLERS)}.")
         optional = tuple(n for n in ("block_size", "workers") if getattr(self, n) is not None)

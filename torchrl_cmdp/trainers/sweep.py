@@ -67,16 +67,16 @@ def run_tabular_sweep(
     model: TabularCMDP,
     algorithm: str,
     *,
-    seeds: Sequence[int] = (1, 2, 3, 4, 5),
-    iterations: int = 1500,
+    seeds: Sequence[int],
+    iterations: int,
+    estimator: EstimatorConfig,
+    multiplier_timing: str,
+    max_multiplier: float | torch.Tensor | None,
+    initial_multiplier: float,
     hyperparameters: Mapping[str, Any] | None = None,
     grid: Mapping[str, Sequence[Any]] | None = None,
-    estimator: EstimatorConfig | None = None,
-    multiplier_timing: str = "current",
-    max_multiplier: float | torch.Tensor | None = None,
     log_every: int = 1,
     progress: bool = True,
-    initial_multiplier: float = 1.0,
     checkpoint_path: str | Path | None = None,
     checkpoint_every: int = 0,
 ) -> SweepResult:
@@ -90,7 +90,7 @@ def run_tabular_sweep(
         hyperparameters: fixed overrides of the algorithm's defaults (the paper's Table 1 with the exact
             estimator, Table 2 with TD).
         grid: hyperparameter → list of values to sweep (the cartesian product is run).
-        estimator: how ``Q`` and ``J`` are obtained (default: exact).
+        estimator: how ``Q`` and ``J`` are obtained (``EstimatorConfig("exact")`` for model-based runs).
         multiplier_timing: ``"current"`` (λ_t, the reference code) or ``"next"`` (λ_{t+1}).
         max_multiplier: ``λ_max``; ``None`` uses ``2U`` (docs/reference.md §2).
         log_every: keep every ``log_every``-th iteration in the table (the last one always).
@@ -108,7 +108,6 @@ def run_tabular_sweep(
     iterations = check_count(iterations, "iterations")
     log_every = check_count(log_every, "log_every")
     checkpoint_every = check_count(checkpoint_every, "checkpoint_every", minimum=0)
-    estimator = EstimatorConfig() if estimator is None else estimator
     spec = get_algorithm(algorithm)
     setting = "model_based" if estimator.is_exact else "model_free"
     hp = check_hyperparameters(algorithm, dict(hyperparameters or {}), setting)
