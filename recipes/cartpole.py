@@ -29,6 +29,7 @@ from torchrl_cmdp.algorithms import check_hyperparameters, get_algorithm
 from torchrl_cmdp.envs.cartpole import CartPoleCMDP
 from torchrl_cmdp.estimators.on_policy import LSTDQTrajectoryEstimator
 from torchrl_cmdp.io.checkpoint import Checkpoints, MetricsCSV
+from torchrl_cmdp.io.loggers import MetricsLogger
 from torchrl_cmdp.io.store import RunStore
 from torchrl_cmdp.io.tables import Table
 from torchrl_cmdp.modules.linear import make_linear_actor
@@ -94,7 +95,12 @@ def build(cfg: Mapping[str, Any]) -> tuple[OnPolicyPrimalDual, dict[str, Any]]:
 
 
 def train(
-    run: OnPolicyPrimalDual, iterations: int, metrics: MetricsCSV, checkpoints: Checkpoints, progress: bool = False
+    run: OnPolicyPrimalDual,
+    iterations: int,
+    metrics: MetricsCSV,
+    checkpoints: Checkpoints,
+    logger: MetricsLogger | None = None,
+    progress: bool = False,
 ) -> None:
     """The loop, every seed at once, from the checkpoint's iteration (docs/reference.md §5): collect with ``π_t``,
     estimate, the primal step with ``λ_t`` and then the dual step (the reference code's order), a row per seed."""
@@ -107,7 +113,9 @@ def train(
         diagnostics = run.primal_step(t, data, estimates)  # sMDPO's m steps, NPG or KT on Q_L with λ_t
         run.dual_step(run.cost_estimate(estimates))  # λ_{t+1}
         row = run.metrics(estimates, lam_t, time.perf_counter() - tic, diagnostics)
-        metrics.append(t, row.select(*CARTPOLE_METRICS), keep=run.alive)  # a diverged seed's rows end
+        rows = metrics.append(t, row.select(*CARTPOLE_METRICS), keep=run.alive)  # a diverged seed's rows end
+        if logger is not None:
+            logger.log(rows)  # TorchRL's logger beside metrics.csv (logger=tensorboard|wandb|mlflow)
         checkpoints.after(t + 1, run, metrics)
 
 
@@ -122,6 +130,7 @@ def experiment(cfg: Mapping[str, Any], run_dir: str | Path) -> Table | None:
     try:  # every value is checked, naming its parameter, before anything runs
         run, hyperparameters = build(cfg)
         iterations = check_count(cfg["iterations"], "iterations")
+        logger = MetricsLogger(cfg["logger"], run_dir, f"cartpole_{cfg['algorithm']['name']}", id_columns=("seed",))
         checkpoints = Checkpoints(*start_run(cfg, store))
     except (ValueError, TypeError) as err:
         raise ConfigError(str(err)) from err
@@ -129,12 +138,13 @@ def experiment(cfg: Mapping[str, Any], run_dir: str | Path) -> Table | None:
     name = cfg["algorithm"]["name"]
     metrics = MetricsCSV(None, hyperparameters, [{"algorithm": name, "seed": s} for s in run.seeds])
     try:
-        train(run, iterations, metrics, checkpoints, progress=cfg["progress"])
+        train(run, iterations, metrics, checkpoints, logger, progress=cfg["progress"])
     except BaseException:
         write_partial(store, metrics.table())
         raise
     finally:
         run.shutdown()
+        logger.flush()
 
     table = metrics.table()
     diverged = [

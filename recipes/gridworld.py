@@ -26,6 +26,7 @@ from reproduction.runs import ConfigError, already_complete, finish_run, run_job
 from torchrl_cmdp.envs.gridworld import gridworld_model
 from torchrl_cmdp.estimators.config import EstimatorConfig
 from torchrl_cmdp.exact.lp import check_strictly_feasible
+from torchrl_cmdp.io.loggers import MetricsLogger
 from torchrl_cmdp.io.store import RunStore
 from torchrl_cmdp.trainers.sweep import SweepResult, run_tabular_sweep
 from torchrl_cmdp.utils import check_count, check_number, check_seeds
@@ -72,6 +73,8 @@ def experiment(cfg: Mapping[str, Any], run_dir: str | Path) -> SweepResult | Non
             log_every=check_count(cfg["log_every"], "log_every"),
             progress=bool(cfg["progress"]),
         )
+        id_columns = ("seed", *settings["grid"])  # a grid's configurations apart
+        logger = MetricsLogger(cfg["logger"], store.directory, f"gridworld_{name}", id_columns=id_columns)
         checkpoint, checkpoint_every = start_run(cfg, store)
         if checkpoint is not None and estimator.name == "td" and estimator.sampler != "generative":
             raise ValueError(
@@ -99,6 +102,10 @@ def experiment(cfg: Mapping[str, Any], run_dir: str | Path) -> SweepResult | Non
 
     entries = len(result.configs) * len(result.seeds)
     finish_run(store, cfg, result.table, result.state_dict(), result.diverged, entries, figure)
+    # TorchRL's logger beside metrics.csv (logger=tensorboard|wandb|mlflow): each (configuration, seed)'s rows
+    columns = {k: result.table[k].tolist() for k in result.table.names}
+    logger.log({k: v[i] for k, v in columns.items()} for i in range(len(result.table)))
+    logger.flush()
     return result
 
 

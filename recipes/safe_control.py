@@ -187,6 +187,7 @@ def main(cfg: DictConfig, run_dir: Path) -> float:
         raise TrainingDivergedError(message) from error
     finally:
         run.shutdown()
+        logger.flush()
     diverged = [
         {"seed": run.seeds[p], "iteration": int(run.diverged_at.reshape(-1)[p])}
         for p in (~run.alive).reshape(-1).nonzero().flatten().tolist()

@@ -33,3 +33,27 @@ def test_the_default_logger_writes_metrics_csv_only(tmp_path):
     assert (tmp_path / "metrics.csv").is_file() and not list(tmp_path.rglob("events.out.tfevents.*"))
     with pytest.raises(ValueError, match="logger must be one of"):
         MetricsLogger("neptune", tmp_path, "x", id_columns=("seed",))
+
+
+@pytest.mark.parametrize(
+    ("recipe", "overrides", "column"),
+    [
+        ("cartpole", ("iterations=2", "seeds=[1,2]", "trajectories=5"), "cv_1"),
+        ("gridworld", ("iterations=3", "seeds=[1,2]"), "og"),
+    ],
+)
+def test_the_paper_recipes_log_their_rows_through_tensorboard_too(tmp_path, recipe, overrides, column):
+    module = __import__(recipe)
+    module.experiment(
+        compose_recipe(recipe, *overrides, "logger=tensorboard", "figure=false", "progress=false"), tmp_path
+    )
+    with open(tmp_path / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    (events,) = [p.parent for p in tmp_path.rglob("events.out.tfevents.*")]
+    reader = EventAccumulator(str(events))
+    reader.Reload()
+    for seed in ("1", "2"):
+        logged = [(e.step, e.value) for e in reader.Scalars(f"seed{seed}/{column}")]
+        expected = [(int(r["iteration"]), float(r[column])) for r in rows if r["seed"] == seed]
+        assert [s for s, _ in logged] == [s for s, _ in expected] and len(logged) >= 2
+        assert [v for _, v in logged] == pytest.approx([v for _, v in expected], rel=1e-6, abs=1e-7)

@@ -49,3 +49,9 @@ class MetricsLogger:
                 if isinstance(value, float) and not math.isfinite(value):
                     continue
                 self.logger.log_scalar(f"{prefix}/{column}", float(value), step=step)
+
+    def flush(self) -> None:
+        """Write what the logger buffers (TensorBoard's writer keeps events in memory until flushed)."""
+        experiment = getattr(self.logger, "experiment", None)
+        if experiment is not None and hasattr(experiment, "flush"):
+            experiment.flush()

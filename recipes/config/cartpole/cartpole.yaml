@@ -21,6 +21,7 @@ threads: 1                # torch intra-op threads (docs/conventions.md §thread
 initial_multiplier: 1.0   # lambda_0 (the reference code: 1); clipped to max_multiplier with a warning
 checkpoint_every: 10     # save the whole state every k iterations; a re-launch with resume=true continues it (0: never)
 progress: true
+logger: csv               # csv (metrics.csv only) | tensorboard | wandb | mlflow: TorchRL's loggers beside it
 resume: true              # skip a complete run of this configuration; continue from checkpoint.pt after a kill
 figure: true              # also write figure.png (return, CV_1, CV_2)
 

@@ -24,6 +24,7 @@ workers: null             # estimator=td: threads the seeds are split among (nul
 initial_multiplier: 1.0   # lambda_0 (the reference code: 1); clipped to max_multiplier with a warning
 checkpoint_every: 100     # save the whole state every k iterations; a re-launch with resume=true continues it (0: never)
 progress: true
+logger: csv               # csv (metrics.csv only) | tensorboard | wandb | mlflow: TorchRL's loggers beside it
 resume: true              # skip a complete run of this configuration; continue from checkpoint.pt after a kill
 figure: true              # also write figure.png (OG, CV, running-average OG)
 
