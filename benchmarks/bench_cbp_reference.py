@@ -18,11 +18,14 @@ from collections.abc import Iterator
 import numpy as np
 import torch
 
+from reproduction.runs import gridworld_dual_settings
 from torchrl_cmdp.envs import gridworld_model
 from torchrl_cmdp.envs.tabular import TabularCMDP
 from torchrl_cmdp.estimators import EstimatorConfig, GenerativeSampler
 from torchrl_cmdp.exact import dual_bound, solve_cmdp
 from torchrl_cmdp.trainers import run_tabular_sweep
+
+DUAL = gridworld_dual_settings()  # the recipe's YAML: the reference code's timing, lambda_0 and lambda_max
 
 
 def _our_stream(model: TabularCMDP, seed: int):
@@ -117,8 +120,7 @@ def main() -> None:
         )
         table = run_tabular_sweep(
             model, "cbp", seeds=[args.seed], iterations=args.iterations, hyperparameters={"alpha": 5.0},
-            estimator=estimator, progress=False, multiplier_timing="current", max_multiplier=None,
-            initial_multiplier=1.0,
+            estimator=estimator, progress=False, **DUAL,
         ).table  # fmt: skip
         for i in range(0, args.iterations + 1, 50):
             print(f"ours, iteration {i}: OG {table['og'][i]:.4f}  CV {table['cv'][i]:.4f}", flush=True)

@@ -16,6 +16,7 @@ import time
 
 import torch
 
+from reproduction.runs import gridworld_dual_settings
 from torchrl_cmdp.envs import gridworld_model
 from torchrl_cmdp.estimators import EstimatorConfig
 from torchrl_cmdp.trainers import run_tabular_sweep
@@ -35,6 +36,9 @@ GRIDS = {
     "gda": {"policy_lr": [1e-4, 1e-3, 1e-2, 0.1, 1.0], "lambda_lr": [1e-4, 1e-3, 1e-2, 0.1, 1.0]},
     "cbp": {"alpha": [1.0, 2.0, 5.0, 8.0, 15.0, 50.0, 100.0, 300.0, 500.0]},
 }
+
+
+DUAL = gridworld_dual_settings()  # the recipe's YAML: the reference code's timing, lambda_0 and lambda_max
 
 
 def timed(fn):
@@ -59,9 +63,7 @@ def main() -> None:
         iterations=5,
         progress=False,
         estimator=EstimatorConfig("exact"),
-        multiplier_timing="current",
-        max_multiplier=None,
-        initial_multiplier=1.0,
+        **DUAL,
     )  # warm-up (LP, lazy imports)
     print(f"T = {args.iterations}, seeds = {SEEDS}")
 
@@ -75,9 +77,7 @@ def main() -> None:
                 progress=False,
                 seeds=[1, 2, 3, 4, 5],
                 estimator=EstimatorConfig("exact"),
-                multiplier_timing="current",
-                max_multiplier=None,
-                initial_multiplier=1.0,
+                **DUAL,
             )
         )
         seed_total = per_seed * len(SEEDS)
@@ -107,9 +107,7 @@ def main() -> None:
                 progress=False,
                 seeds=[1, 2, 3, 4, 5],
                 estimator=EstimatorConfig("exact"),
-                multiplier_timing="current",
-                max_multiplier=None,
-                initial_multiplier=1.0,
+                **DUAL,
             )
         )
         total += seconds

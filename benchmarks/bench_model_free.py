@@ -17,12 +17,16 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
+from reproduction.runs import gridworld_dual_settings
 from torchrl_cmdp.envs import GridWorldCMDP, gridworld_model
 from torchrl_cmdp.estimators import CollectorSampler, EstimatorConfig, GenerativeSampler, TDEstimator, kernels
 from torchrl_cmdp.modules import TabularSoftmaxPolicy
 from torchrl_cmdp.trainers import run_tabular_sweep
 
 SEED_SECONDS_PER_ITERATION_PER_1000 = 3.3
+
+
+DUAL = gridworld_dual_settings()  # the recipe's YAML: the reference code's timing, lambda_0 and lambda_max
 
 
 def throughput(sampler, probs, n: int, repeats: int = 3) -> float:
@@ -93,9 +97,7 @@ def main() -> None:
             iterations=args.iterations,
             estimator=estimator,
             progress=False,
-            multiplier_timing="current",
-            max_multiplier=None,
-            initial_multiplier=1.0,
+            **DUAL,
         )
         seconds = time.perf_counter() - start
         seed_seconds = seed_per_iteration * args.iterations * len(seeds)

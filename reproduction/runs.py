@@ -171,3 +171,13 @@ def recipe_defaults(path: str | Path) -> dict[str, Any]:
 
     values = OmegaConf.to_container(OmegaConf.load(path), resolve=False)
     return {k: v for k, v in values.items() if k not in ("defaults", "hydra")}
+
+
+def gridworld_dual_settings() -> dict[str, Any]:
+    """The gridworld recipe's dual settings from its YAML (the one source): ``multiplier_timing``,
+    ``max_multiplier``, ``initial_multiplier`` — what ``run_tabular_sweep(..., **gridworld_dual_settings())`` needs
+    beside the seeds, iterations and estimator (the benchmarks' and tests' sweeps)."""
+    values = recipe_defaults(
+        Path(__file__).resolve().parents[1] / "recipes" / "config" / "gridworld" / "gridworld.yaml"
+    )
+    return {k: values[k] for k in ("multiplier_timing", "max_multiplier", "initial_multiplier")}

@@ -6,6 +6,8 @@ from pathlib import Path
 import pytest
 import torch
 
+from reproduction.runs import gridworld_dual_settings
+
 ROOT = Path(__file__).resolve().parents[1]
 # the recipes' experiment functions are imported by the tests (and pickled by reference into report workers)
 if str(ROOT / "recipes") not in sys.path:
@@ -57,6 +59,10 @@ def _network_settings() -> dict:
 #: **CRITIC)``
 NET = _network_settings()
 CRITIC = {k: v for k, v in NET.items() if k != "distribution"}
+
+
+#: the gridworld recipe's dual settings (its YAML): ``run_tabular_sweep(..., **DUAL)``
+DUAL = gridworld_dual_settings()
 
 
 def compose_recipe(recipe: str, *overrides: str) -> dict:

@@ -5,7 +5,7 @@ from scipy import stats
 from tensordict import TensorDict
 
 from benchmarks.bench_cbp_reference import reference_cbp_model_free
-from tests.conftest import random_cmdp
+from tests.conftest import DUAL, random_cmdp
 from torchrl_cmdp.envs import GridWorldCMDP, gridworld_model
 from torchrl_cmdp.estimators import CollectorSampler, EstimatorConfig, GenerativeSampler, TDEstimator
 from torchrl_cmdp.exact import evaluate_policies
@@ -204,9 +204,7 @@ def test_short_model_free_runs_improve_og_and_stay_near_feasible(algorithm):
         iterations=200,
         estimator=estimator,
         progress=False,
-        multiplier_timing="current",
-        max_multiplier=None,
-        initial_multiplier=1.0,
+        **DUAL,
     )
     table = result.table
     assert {"j_r_hat", "j_c_hat", "n_samples"} <= set(table.names) and (table["estimator"] == "td").all()
@@ -223,9 +221,7 @@ def test_short_model_free_runs_improve_og_and_stay_near_feasible(algorithm):
         iterations=200,
         estimator=estimator,
         progress=False,
-        multiplier_timing="current",
-        max_multiplier=None,
-        initial_multiplier=1.0,
+        **DUAL,
     )
     assert np.array_equal(again.table["og"], table["og"]) and np.array_equal(again.table["j_c_hat"], table["j_c_hat"])
 
@@ -240,9 +236,7 @@ def test_model_free_defaults_are_table_2_and_batching_keeps_the_numbers():
         estimator=estimator,
         grid={"eta": [0.1, 1.0]},
         progress=False,
-        multiplier_timing="current",
-        max_multiplier=None,
-        initial_multiplier=1.0,
+        **DUAL,
     )
     assert batched.configs[0] == {
         "policy_lr": 1.0,
@@ -259,9 +253,7 @@ def test_model_free_defaults_are_table_2_and_batching_keeps_the_numbers():
         estimator=estimator,
         hyperparameters={"eta": 1.0},
         progress=False,
-        multiplier_timing="current",
-        max_multiplier=None,
-        initial_multiplier=1.0,
+        **DUAL,
     )
     rows = batched.table.where((batched.table["eta"] == 1.0) & (batched.table["seed"] == 2))
     np.testing.assert_allclose(rows["j_c_hat"].astype(float), single.table["j_c_hat"], atol=1e-12)
@@ -296,9 +288,7 @@ def test_occupancy_weighting_needs_the_exact_estimator():
             progress=False,
             seeds=[1, 2, 3, 4, 5],
             iterations=1500,
-            multiplier_timing="current",
-            max_multiplier=None,
-            initial_multiplier=1.0,
+            **DUAL,
         )
 
 
@@ -310,7 +300,7 @@ def test_model_free_cbp_is_the_reference_loop_on_the_same_stream():
     )
     ours = run_tabular_sweep(
         model, "cbp", seeds=[1], iterations=30, hyperparameters={"alpha": 5.0}, progress=False,
-        estimator=estimator, multiplier_timing="current", max_multiplier=None, initial_multiplier=1.0,
+        estimator=estimator, **DUAL,
     ).table  # fmt: skip
     reference_og, _ = reference_cbp_model_free(model, 1, n=5, iterations=30)
     np.testing.assert_allclose(ours["og"], reference_og, atol=1e-12)

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 import torch
 
+from tests.conftest import DUAL
 from torchrl_cmdp.algorithms import dirichlet_initial_policies
 from torchrl_cmdp.envs import gridworld_model
 from torchrl_cmdp.estimators import EstimatorConfig
@@ -93,9 +94,7 @@ def test_runs_follow_the_seed_codes_trajectories(algorithm):
         iterations=T,
         progress=False,
         estimator=EstimatorConfig("exact"),
-        multiplier_timing="current",
-        max_multiplier=None,
-        initial_multiplier=1.0,
+        **DUAL,
     )
     table = result.table
     for run in (1, 2, 3):
@@ -114,9 +113,7 @@ def test_hand_derived_values_of_the_first_iterations():
         iterations=2,
         progress=False,
         estimator=EstimatorConfig("exact"),
-        multiplier_timing="current",
-        max_multiplier=None,
-        initial_multiplier=1.0,
+        **DUAL,
     ).table
     # iteration 0: the uniform policy (θ₀ = 0)
     assert table["og"][0] == pytest.approx(1.3816, abs=5e-5)
@@ -136,9 +133,7 @@ def test_dirichlet_initial_policies_are_numpys():
         iterations=1,
         progress=False,
         estimator=EstimatorConfig("exact"),
-        multiplier_timing="current",
-        max_multiplier=None,
-        initial_multiplier=1.0,
+        **DUAL,
     ).table
     (_, _, j_r), _ = _evaluate(MODEL, pi[1].numpy())
     assert table["j_r"][0] == pytest.approx(j_r, abs=1e-13)
@@ -153,9 +148,7 @@ def test_table1_defaults_converge_for_every_seed(algorithm):
         progress=False,
         seeds=[1, 2, 3, 4, 5],
         estimator=EstimatorConfig("exact"),
-        multiplier_timing="current",
-        max_multiplier=None,
-        initial_multiplier=1.0,
+        **DUAL,
     ).table
     assert len(table) == 5 * 1501
     last = table.where(table["iteration"] > 1400)
@@ -176,9 +169,7 @@ def test_batched_grid_gives_the_same_numbers_as_single_runs():
         grid=grid,
         progress=False,
         estimator=EstimatorConfig("exact"),
-        multiplier_timing="current",
-        max_multiplier=None,
-        initial_multiplier=1.0,
+        **DUAL,
     )
     assert len(batched.configs) == 8 and len(batched.table) == 8 * 2 * 101
     for i, config in enumerate(batched.configs):
@@ -191,9 +182,7 @@ def test_batched_grid_gives_the_same_numbers_as_single_runs():
             hyperparameters=hp,
             progress=False,
             estimator=EstimatorConfig("exact"),
-            multiplier_timing="current",
-            max_multiplier=None,
-            initial_multiplier=1.0,
+            **DUAL,
         )
         mask = np.ones(len(batched.table), dtype=bool)
         for k, v in hp.items():
@@ -214,9 +203,7 @@ def test_gda_and_cbp_grids_batch_their_step_sizes():
             grid=grid,
             progress=False,
             estimator=EstimatorConfig("exact"),
-            multiplier_timing="current",
-            max_multiplier=None,
-            initial_multiplier=1.0,
+            **DUAL,
         )
         ((key, values),) = grid.items()
         for v in values:
@@ -228,9 +215,7 @@ def test_gda_and_cbp_grids_batch_their_step_sizes():
                 hyperparameters={key: v},
                 progress=False,
                 estimator=EstimatorConfig("exact"),
-                multiplier_timing="current",
-                max_multiplier=None,
-                initial_multiplier=1.0,
+                **DUAL,
             )
             rows = batched.table.where(batched.table[key] == v)
             np.testing.assert_allclose(rows["og"].astype(float), single.table["og"], atol=1e-12)
@@ -244,9 +229,7 @@ def test_same_seed_same_numbers():
         iterations=200,
         progress=False,
         estimator=EstimatorConfig("exact"),
-        multiplier_timing="current",
-        max_multiplier=None,
-        initial_multiplier=1.0,
+        **DUAL,
     ).table
     b = run_tabular_sweep(
         MODEL,
@@ -255,9 +238,7 @@ def test_same_seed_same_numbers():
         iterations=200,
         progress=False,
         estimator=EstimatorConfig("exact"),
-        multiplier_timing="current",
-        max_multiplier=None,
-        initial_multiplier=1.0,
+        **DUAL,
     ).table
     for col in a.names:
         assert np.array_equal(a[col], b[col]), col
@@ -272,9 +253,7 @@ def test_multiple_constraints_write_one_column_per_constraint():
         iterations=5,
         progress=False,
         estimator=EstimatorConfig("exact"),
-        multiplier_timing="current",
-        max_multiplier=None,
-        initial_multiplier=1.0,
+        **DUAL,
     ).table
     assert {"cv_0", "cv_1", "cv_2", "lam_0", "lam_1", "lam_2", "j_c_0"} <= set(table.names)
     assert "cv" not in table
@@ -288,9 +267,7 @@ def test_occupancy_weighting_and_next_multiplier_options_run():
         iterations=30,
         progress=False,
         estimator=EstimatorConfig("exact"),
-        multiplier_timing="current",
-        max_multiplier=None,
-        initial_multiplier=1.0,
+        **DUAL,
     ).table
     occ = run_tabular_sweep(
         MODEL,
@@ -300,9 +277,7 @@ def test_occupancy_weighting_and_next_multiplier_options_run():
         progress=False,
         hyperparameters={"state_weighting": "occupancy"},
         estimator=EstimatorConfig("exact"),
-        multiplier_timing="current",
-        max_multiplier=None,
-        initial_multiplier=1.0,
+        **DUAL,
     ).table
     nxt = run_tabular_sweep(
         MODEL,
@@ -343,9 +318,7 @@ def test_invalid_input_fails_before_any_work(monkeypatch, kwargs, match):
         seeds=[1, 2, 3, 4, 5],
         iterations=1500,
         estimator=EstimatorConfig("exact"),
-        multiplier_timing="current",
-        max_multiplier=None,
-        initial_multiplier=1.0,
+        **DUAL,
     )
     kwargs = {"algorithm": "smdpo", **settings, **kwargs}
     with pytest.raises(ValueError, match=match):
@@ -365,9 +338,7 @@ def test_a_bad_structural_value_in_a_later_group_fails_before_the_first_group_ru
             seeds=[1, 2, 3, 4, 5],
             iterations=1500,
             estimator=EstimatorConfig("exact"),
-            multiplier_timing="current",
-            max_multiplier=None,
-            initial_multiplier=1.0,
+            **DUAL,
         )
     assert calls == []
 
@@ -381,9 +352,7 @@ def test_infeasible_threshold_fails_before_any_work():
             seeds=[1, 2, 3, 4, 5],
             iterations=1500,
             estimator=EstimatorConfig("exact"),
-            multiplier_timing="current",
-            max_multiplier=None,
-            initial_multiplier=1.0,
+            **DUAL,
         )
 
 
@@ -397,9 +366,7 @@ def test_a_diverging_configuration_never_costs_the_healthy_ones():
         progress=False,
         grid={"policy_lr": [0.1, 1e308]},
         estimator=EstimatorConfig("exact"),
-        multiplier_timing="current",
-        max_multiplier=None,
-        initial_multiplier=1.0,
+        **DUAL,
     )
     alone = run_tabular_sweep(
         MODEL,
@@ -409,9 +376,7 @@ def test_a_diverging_configuration_never_costs_the_healthy_ones():
         progress=False,
         grid={"policy_lr": [0.1]},
         estimator=EstimatorConfig("exact"),
-        multiplier_timing="current",
-        max_multiplier=None,
-        initial_multiplier=1.0,
+        **DUAL,
     )
     lr = mixed.table["policy_lr"].astype(float)
     healthy = mixed.table.where(lr == 0.1)
