@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from reproduction.runs import gridworld_dual_settings
+from torchrl_cmdp.estimators import EstimatorConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 # the recipes' experiment functions are imported by the tests (and pickled by reference into report workers)
@@ -61,8 +62,10 @@ NET = _network_settings()
 CRITIC = {k: v for k, v in NET.items() if k != "distribution"}
 
 
-#: the gridworld recipe's dual settings (its YAML): ``run_tabular_sweep(..., **DUAL)``
+#: the gridworld recipe's dual settings (its YAML): ``run_tabular_sweep(..., **DUAL)``; with the exact estimator
+#: (model-based): ``**EXACT``
 DUAL = gridworld_dual_settings()
+EXACT = {"estimator": EstimatorConfig("exact"), **DUAL}
 
 
 def compose_recipe(recipe: str, *overrides: str) -> dict:

@@ -198,13 +198,7 @@ def test_collector_transitions_go_through_the_same_updates():
 def test_short_model_free_runs_improve_og_and_stay_near_feasible(algorithm):
     estimator = EstimatorConfig("td", n_samples=100, step_size=0.01, chunk_size=50_000, sampler="generative")
     result = run_tabular_sweep(
-        gridworld_model(0.9),
-        algorithm,
-        seeds=[1, 2],
-        iterations=200,
-        estimator=estimator,
-        progress=False,
-        **DUAL,
+        gridworld_model(0.9), algorithm, seeds=[1, 2], iterations=200, estimator=estimator, progress=False, **DUAL
     )
     table = result.table
     assert {"j_r_hat", "j_c_hat", "n_samples"} <= set(table.names) and (table["estimator"] == "td").all()
@@ -215,13 +209,7 @@ def test_short_model_free_runs_improve_og_and_stay_near_feasible(algorithm):
         assert rows["og"].mean() < 0.6 * og0
         assert rows["cv"].mean() < 0.1
     again = run_tabular_sweep(
-        gridworld_model(0.9),
-        algorithm,
-        seeds=[1, 2],
-        iterations=200,
-        estimator=estimator,
-        progress=False,
-        **DUAL,
+        gridworld_model(0.9), algorithm, seeds=[1, 2], iterations=200, estimator=estimator, progress=False, **DUAL
     )
     assert np.array_equal(again.table["og"], table["og"]) and np.array_equal(again.table["j_c_hat"], table["j_c_hat"])
 
@@ -300,7 +288,7 @@ def test_model_free_cbp_is_the_reference_loop_on_the_same_stream():
     )
     ours = run_tabular_sweep(
         model, "cbp", seeds=[1], iterations=30, hyperparameters={"alpha": 5.0}, progress=False,
-        estimator=estimator, **DUAL,
+        estimator=estimator, **DUAL
     ).table  # fmt: skip
     reference_og, _ = reference_cbp_model_free(model, 1, n=5, iterations=30)
     np.testing.assert_allclose(ours["og"], reference_og, atol=1e-12)

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from tests.conftest import DUAL
+from tests.conftest import EXACT
 from torchrl_cmdp.algorithms import dirichlet_initial_policies
 from torchrl_cmdp.envs import gridworld_model
 from torchrl_cmdp.estimators import EstimatorConfig
@@ -87,15 +87,7 @@ def _seed_code(algorithm, run, T, model=MODEL):
 @pytest.mark.parametrize("algorithm", ["smdpo", "gda", "cbp"])
 def test_runs_follow_the_seed_codes_trajectories(algorithm):
     T = 60
-    result = run_tabular_sweep(
-        MODEL,
-        algorithm,
-        seeds=[1, 2, 3],
-        iterations=T,
-        progress=False,
-        estimator=EstimatorConfig("exact"),
-        **DUAL,
-    )
+    result = run_tabular_sweep(MODEL, algorithm, seeds=[1, 2, 3], iterations=T, progress=False, **EXACT)
     table = result.table
     for run in (1, 2, 3):
         rows = table.where(table["seed"] == run)
@@ -106,15 +98,7 @@ def test_runs_follow_the_seed_codes_trajectories(algorithm):
 
 
 def test_hand_derived_values_of_the_first_iterations():
-    table = run_tabular_sweep(
-        MODEL,
-        "smdpo",
-        seeds=[1],
-        iterations=2,
-        progress=False,
-        estimator=EstimatorConfig("exact"),
-        **DUAL,
-    ).table
+    table = run_tabular_sweep(MODEL, "smdpo", seeds=[1], iterations=2, progress=False, **EXACT).table
     # iteration 0: the uniform policy (θ₀ = 0)
     assert table["og"][0] == pytest.approx(1.3816, abs=5e-5)
     assert table["cv"][0] == pytest.approx(1.2915, abs=5e-5)
@@ -126,30 +110,14 @@ def test_hand_derived_values_of_the_first_iterations():
 def test_dirichlet_initial_policies_are_numpys():
     pi = dirichlet_initial_policies([1, 4], 25, 4)
     np.testing.assert_array_equal(pi[1].numpy(), np.random.RandomState(4).dirichlet(np.ones(4), size=25))
-    table = run_tabular_sweep(
-        MODEL,
-        "gda",
-        seeds=[4],
-        iterations=1,
-        progress=False,
-        estimator=EstimatorConfig("exact"),
-        **DUAL,
-    ).table
+    table = run_tabular_sweep(MODEL, "gda", seeds=[4], iterations=1, progress=False, **EXACT).table
     (_, _, j_r), _ = _evaluate(MODEL, pi[1].numpy())
     assert table["j_r"][0] == pytest.approx(j_r, abs=1e-13)
 
 
 @pytest.mark.parametrize("algorithm", ["smdpo", "gda", "cbp"])
 def test_table1_defaults_converge_for_every_seed(algorithm):
-    table = run_tabular_sweep(
-        MODEL,
-        algorithm,
-        iterations=1500,
-        progress=False,
-        seeds=[1, 2, 3, 4, 5],
-        estimator=EstimatorConfig("exact"),
-        **DUAL,
-    ).table
+    table = run_tabular_sweep(MODEL, algorithm, iterations=1500, progress=False, seeds=[1, 2, 3, 4, 5], **EXACT).table
     assert len(table) == 5 * 1501
     last = table.where(table["iteration"] > 1400)
     for seed in range(1, 6):
@@ -161,28 +129,12 @@ def test_table1_defaults_converge_for_every_seed(algorithm):
 
 def test_batched_grid_gives_the_same_numbers_as_single_runs():
     grid = {"eta": [1.0, 10.0], "inner_steps": [1, 10], "lambda_lr": [0.01, 0.1]}
-    batched = run_tabular_sweep(
-        MODEL,
-        "smdpo",
-        seeds=[1, 2],
-        iterations=100,
-        grid=grid,
-        progress=False,
-        estimator=EstimatorConfig("exact"),
-        **DUAL,
-    )
+    batched = run_tabular_sweep(MODEL, "smdpo", seeds=[1, 2], iterations=100, grid=grid, progress=False, **EXACT)
     assert len(batched.configs) == 8 and len(batched.table) == 8 * 2 * 101
     for i, config in enumerate(batched.configs):
         hp = {k: config[k] for k in grid}
         single = run_tabular_sweep(
-            MODEL,
-            "smdpo",
-            seeds=[1, 2],
-            iterations=100,
-            hyperparameters=hp,
-            progress=False,
-            estimator=EstimatorConfig("exact"),
-            **DUAL,
+            MODEL, "smdpo", seeds=[1, 2], iterations=100, hyperparameters=hp, progress=False, **EXACT
         )
         mask = np.ones(len(batched.table), dtype=bool)
         for k, v in hp.items():
@@ -195,80 +147,32 @@ def test_batched_grid_gives_the_same_numbers_as_single_runs():
 
 def test_gda_and_cbp_grids_batch_their_step_sizes():
     for algorithm, grid in (("gda", {"policy_lr": [0.1, 1.0]}), ("cbp", {"alpha": [5.0, 100.0]})):
-        batched = run_tabular_sweep(
-            MODEL,
-            algorithm,
-            seeds=[3],
-            iterations=50,
-            grid=grid,
-            progress=False,
-            estimator=EstimatorConfig("exact"),
-            **DUAL,
-        )
+        batched = run_tabular_sweep(MODEL, algorithm, seeds=[3], iterations=50, grid=grid, progress=False, **EXACT)
         ((key, values),) = grid.items()
         for v in values:
             single = run_tabular_sweep(
-                MODEL,
-                algorithm,
-                seeds=[3],
-                iterations=50,
-                hyperparameters={key: v},
-                progress=False,
-                estimator=EstimatorConfig("exact"),
-                **DUAL,
+                MODEL, algorithm, seeds=[3], iterations=50, hyperparameters={key: v}, progress=False, **EXACT
             )
             rows = batched.table.where(batched.table[key] == v)
             np.testing.assert_allclose(rows["og"].astype(float), single.table["og"], atol=1e-12)
 
 
 def test_same_seed_same_numbers():
-    a = run_tabular_sweep(
-        MODEL,
-        "cbp",
-        seeds=[2, 5],
-        iterations=200,
-        progress=False,
-        estimator=EstimatorConfig("exact"),
-        **DUAL,
-    ).table
-    b = run_tabular_sweep(
-        MODEL,
-        "cbp",
-        seeds=[2, 5],
-        iterations=200,
-        progress=False,
-        estimator=EstimatorConfig("exact"),
-        **DUAL,
-    ).table
+    a = run_tabular_sweep(MODEL, "cbp", seeds=[2, 5], iterations=200, progress=False, **EXACT).table
+    b = run_tabular_sweep(MODEL, "cbp", seeds=[2, 5], iterations=200, progress=False, **EXACT).table
     for col in a.names:
         assert np.array_equal(a[col], b[col]), col
 
 
 def test_multiple_constraints_write_one_column_per_constraint():
     model = gridworld_model(0.9, extra_constraints=True)
-    table = run_tabular_sweep(
-        model,
-        "gda",
-        seeds=[1],
-        iterations=5,
-        progress=False,
-        estimator=EstimatorConfig("exact"),
-        **DUAL,
-    ).table
+    table = run_tabular_sweep(model, "gda", seeds=[1], iterations=5, progress=False, **EXACT).table
     assert {"cv_0", "cv_1", "cv_2", "lam_0", "lam_1", "lam_2", "j_c_0"} <= set(table.names)
     assert "cv" not in table
 
 
 def test_occupancy_weighting_and_next_multiplier_options_run():
-    base = run_tabular_sweep(
-        MODEL,
-        "smdpo",
-        seeds=[1],
-        iterations=30,
-        progress=False,
-        estimator=EstimatorConfig("exact"),
-        **DUAL,
-    ).table
+    base = run_tabular_sweep(MODEL, "smdpo", seeds=[1], iterations=30, progress=False, **EXACT).table
     occ = run_tabular_sweep(
         MODEL,
         "smdpo",
@@ -276,8 +180,7 @@ def test_occupancy_weighting_and_next_multiplier_options_run():
         iterations=30,
         progress=False,
         hyperparameters={"state_weighting": "occupancy"},
-        estimator=EstimatorConfig("exact"),
-        **DUAL,
+        **EXACT,
     ).table
     nxt = run_tabular_sweep(
         MODEL,
@@ -314,12 +217,7 @@ def test_occupancy_weighting_and_next_multiplier_options_run():
 def test_invalid_input_fails_before_any_work(monkeypatch, kwargs, match):
     calls = []
     monkeypatch.setattr(TabularPrimalDualTrainer, "train", lambda self, *a, **k: calls.append(1))
-    settings = dict(
-        seeds=[1, 2, 3, 4, 5],
-        iterations=1500,
-        estimator=EstimatorConfig("exact"),
-        **DUAL,
-    )
+    settings = dict(seeds=[1, 2, 3, 4, 5], iterations=1500, **EXACT)
     kwargs = {"algorithm": "smdpo", **settings, **kwargs}
     with pytest.raises(ValueError, match=match):
         run_tabular_sweep(MODEL, kwargs.pop("algorithm"), progress=False, **kwargs)
@@ -337,8 +235,7 @@ def test_a_bad_structural_value_in_a_later_group_fails_before_the_first_group_ru
             progress=False,
             seeds=[1, 2, 3, 4, 5],
             iterations=1500,
-            estimator=EstimatorConfig("exact"),
-            **DUAL,
+            **EXACT,
         )
     assert calls == []
 
@@ -346,37 +243,17 @@ def test_a_bad_structural_value_in_a_later_group_fails_before_the_first_group_ru
 def test_infeasible_threshold_fails_before_any_work():
     with pytest.raises(InfeasibleConstraintError, match="no policy satisfies"):
         run_tabular_sweep(
-            gridworld_model(0.9, threshold=2.6),
-            "gda",
-            progress=False,
-            seeds=[1, 2, 3, 4, 5],
-            iterations=1500,
-            estimator=EstimatorConfig("exact"),
-            **DUAL,
+            gridworld_model(0.9, threshold=2.6), "gda", progress=False, seeds=[1, 2, 3, 4, 5], iterations=1500, **EXACT
         )
 
 
 def test_a_diverging_configuration_never_costs_the_healthy_ones():
     # issue #11.1: policy_lr = 1e308 overflows GDA; the policy_lr = 0.1 entries must run to the end, unchanged
     mixed = run_tabular_sweep(
-        MODEL,
-        "gda",
-        seeds=[1, 2],
-        iterations=30,
-        progress=False,
-        grid={"policy_lr": [0.1, 1e308]},
-        estimator=EstimatorConfig("exact"),
-        **DUAL,
+        MODEL, "gda", seeds=[1, 2], iterations=30, progress=False, grid={"policy_lr": [0.1, 1e308]}, **EXACT
     )
     alone = run_tabular_sweep(
-        MODEL,
-        "gda",
-        seeds=[1, 2],
-        iterations=30,
-        progress=False,
-        grid={"policy_lr": [0.1]},
-        estimator=EstimatorConfig("exact"),
-        **DUAL,
+        MODEL, "gda", seeds=[1, 2], iterations=30, progress=False, grid={"policy_lr": [0.1]}, **EXACT
     )
     lr = mixed.table["policy_lr"].astype(float)
     healthy = mixed.table.where(lr == 0.1)
