@@ -14,20 +14,6 @@ SHORT = ("iterations=2", "seeds=[1,2]", "env.envs_per_seed=4", "env.steps_per_en
          "algorithm.epochs=2", "figure=false", "progress=false")  # fmt: skip
 
 
-def test_tensorboard_event_files_hold_the_metrics_rows(tmp_path):
-    experiment(compose_recipe("safe_control", *SHORT, "logger=tensorboard"), tmp_path)
-    with open(tmp_path / "metrics.csv") as f:
-        rows = list(csv.DictReader(f))
-    (events,) = [p.parent for p in tmp_path.rglob("events.out.tfevents.*")]
-    reader = EventAccumulator(str(events))
-    reader.Reload()
-    for seed in ("1", "2"):
-        logged = [(e.step, e.value) for e in reader.Scalars(f"seed{seed}/episode_cost_1")]
-        expected = [(int(r["iteration"]), float(r["episode_cost_1"])) for r in rows if r["seed"] == seed]
-        assert [s for s, _ in logged] == [s for s, _ in expected] == [0, 1]
-        assert [v for _, v in logged] == pytest.approx([v for _, v in expected], rel=1e-6)  # float32 events
-
-
 def test_the_default_logger_writes_metrics_csv_only(tmp_path):
     experiment(compose_recipe("safe_control", *SHORT), tmp_path)
     assert (tmp_path / "metrics.csv").is_file() and not list(tmp_path.rglob("events.out.tfevents.*"))
@@ -38,11 +24,12 @@ def test_the_default_logger_writes_metrics_csv_only(tmp_path):
 @pytest.mark.parametrize(
     ("recipe", "overrides", "column"),
     [
+        ("safe_control", SHORT, "episode_cost_1"),
         ("cartpole", ("iterations=2", "seeds=[1,2]", "trajectories=5"), "cv_1"),
         ("gridworld", ("iterations=3", "seeds=[1,2]"), "og"),
     ],
 )
-def test_the_paper_recipes_log_their_rows_through_tensorboard_too(tmp_path, recipe, overrides, column):
+def test_tensorboard_event_files_hold_the_metrics_rows(tmp_path, recipe, overrides, column):
     module = __import__(recipe)
     module.experiment(
         compose_recipe(recipe, *overrides, "logger=tensorboard", "figure=false", "progress=false"), tmp_path
