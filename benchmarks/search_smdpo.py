@@ -29,6 +29,11 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 RUNS = RESULTS / "smdpo_search" / "runs"
 SEARCH = ROOT / "recipes" / "config" / "safe_control" / "search" / "smdpo.yaml"
+#: the preset as the locomotion benchmark runs it (bench_safe_velocity.py's settings), one seed, the trials' budget:
+#: python recipes/safe_control.py env=halfcheetah_velocity algorithm=smdpo seeds=[1] iterations=37
+#:   algorithm.minibatch_size=100 algorithm.actor_optimizer.lr=3e-4 algorithm.target_kl=0.02 checkpoint_every=5
+#:   resume=true hydra.run.dir=benchmarks/results/smdpo_search/baseline
+BASELINE = RESULTS / "smdpo_search" / "baseline"
 
 
 def search(extra: list[str]) -> None:
@@ -38,9 +43,10 @@ def search(extra: list[str]) -> None:
         raise SystemExit(f"the search failed:\n{proc.stderr[-3000:]}")
 
 
-def trials() -> list[dict]:
+def trials(directories: list[Path] | None = None) -> list[dict]:
+    """The finished trials (default: every ``trial_*`` of the search), best score first."""
     found = []
-    for trial in sorted(RUNS.glob("trial_*")):
+    for trial in sorted(RUNS.glob("trial_*")) if directories is None else directories:
         complete, metrics = trial / "complete.json", trial / "metrics.csv"
         if not complete.is_file():
             continue
@@ -69,13 +75,14 @@ def trials() -> list[dict]:
 
 def report() -> None:
     found = trials()
+    baseline = trials([BASELINE])  # the committed preset with the locomotion settings, the same budget
     space = yaml.safe_load(SEARCH.read_text())
     sweeper = space["hydra"]["sweeper"]
-    fields = list(dict.fromkeys(k for t in found for k in t))
+    fields = list(dict.fromkeys(k for t in [*baseline, *found] for k in t))
     with open(RESULTS / "smdpo_search.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=fields)
         writer.writeheader()
-        writer.writerows(found)
+        writer.writerows([{**t, "trial": "baseline"} for t in baseline] + found)
     steps = space["iterations"] * 8 * 1000
     lines = [
         f"`python benchmarks/search_smdpo.py` — Optuna TPE (seed {sweeper['sampler']['seed']}, "
@@ -89,18 +96,23 @@ def report() -> None:
         *(f"- `{name}`: `{value}`" for name, value in sweeper["params"].items()),
         "",
     ]
+    if baseline:
+        lines += [f"Baseline (the committed preset as the benchmark runs it, the same seed and budget): score "
+                  f"{baseline[0]['score']:.1f}, kl median {baseline[0]['kl_median']:.4f}, max "
+                  f"{baseline[0]['kl_max']:.4f}.", ""]  # fmt: skip
     if found:
         shown = [k for k in fields if k not in ("trial", "seconds")]
         lines += [
             "| " + " | ".join(shown) + " |",
             "|" + "---|" * len(shown),
-            *(
-                "| " + " | ".join(f"{t[k]:.4g}" if isinstance(t[k], float) else str(t[k]) for k in shown) + " |"
-                for t in found
-            ),
+            *("| " + " | ".join(_cell(t.get(k, "")) for k in shown) + " |" for t in found),
         ]
     (RESULTS / "smdpo_search.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
+
+
+def _cell(value: object) -> str:
+    return f"{value:.4g}" if isinstance(value, float) else str(value)
 
 
 def main() -> None:
