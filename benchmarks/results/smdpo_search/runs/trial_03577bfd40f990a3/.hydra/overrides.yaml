@@ -1,0 +1,9 @@
+- algorithm.primal.eta=2.451809881858086
+- algorithm.primal.kl_estimator=ratio
+- algorithm.primal.clip_epsilon=0.2905556521720231
+- algorithm.actor_optimizer.lr=0.0010195872102964115
+- algorithm.epochs=20
+- algorithm.minibatch_size=250
+- algorithm.target_kl=0.05
+- algorithm.lagrangian.rescale=True
+- +search=smdpo

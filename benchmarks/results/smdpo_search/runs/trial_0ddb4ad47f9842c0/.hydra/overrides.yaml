@@ -1,0 +1,9 @@
+- algorithm.primal.eta=0.1717186046588846
+- algorithm.primal.kl_estimator=log_ratio
+- algorithm.primal.clip_epsilon=0.12763659026972277
+- algorithm.actor_optimizer.lr=0.00019515333830126354
+- algorithm.epochs=10
+- algorithm.minibatch_size=1000
+- algorithm.target_kl=0.05
+- algorithm.lagrangian.rescale=False
+- +search=smdpo

@@ -1,0 +1,9 @@
+- algorithm.primal.eta=2.941640106070019
+- algorithm.primal.kl_estimator=ratio
+- algorithm.primal.clip_epsilon=0.2909646595906087
+- algorithm.actor_optimizer.lr=0.0016383154033695843
+- algorithm.epochs=20
+- algorithm.minibatch_size=250
+- algorithm.target_kl=0.05
+- algorithm.lagrangian.rescale=True
+- +search=smdpo

@@ -1,0 +1,9 @@
+- algorithm.primal.eta=0.24591256383397345
+- algorithm.primal.kl_estimator=ratio
+- algorithm.primal.clip_epsilon=0.21368678977372968
+- algorithm.actor_optimizer.lr=0.00010659941309425501
+- algorithm.epochs=5
+- algorithm.minibatch_size=100
+- algorithm.target_kl=0.05
+- algorithm.lagrangian.rescale=False
+- +search=smdpo

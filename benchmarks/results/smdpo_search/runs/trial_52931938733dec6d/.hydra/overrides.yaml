@@ -1,0 +1,9 @@
+- algorithm.primal.eta=2.7455155894402417
+- algorithm.primal.kl_estimator=log_ratio
+- algorithm.primal.clip_epsilon=0.2902972998294537
+- algorithm.actor_optimizer.lr=0.000866123733067651
+- algorithm.epochs=20
+- algorithm.minibatch_size=250
+- algorithm.target_kl=0.02
+- algorithm.lagrangian.rescale=True
+- +search=smdpo

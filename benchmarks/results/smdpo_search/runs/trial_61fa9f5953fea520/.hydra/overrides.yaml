@@ -1,0 +1,9 @@
+- algorithm.primal.eta=0.13449326615130802
+- algorithm.primal.kl_estimator=log_ratio
+- algorithm.primal.clip_epsilon=0.2556313501899701
+- algorithm.actor_optimizer.lr=0.0019280284410033446
+- algorithm.epochs=5
+- algorithm.minibatch_size=100
+- algorithm.target_kl=0.05
+- algorithm.lagrangian.rescale=True
+- +search=smdpo

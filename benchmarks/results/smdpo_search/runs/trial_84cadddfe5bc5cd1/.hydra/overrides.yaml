@@ -1,0 +1,9 @@
+- algorithm.primal.eta=1.2033368493331142
+- algorithm.primal.kl_estimator=ratio
+- algorithm.primal.clip_epsilon=0.24807184704209634
+- algorithm.actor_optimizer.lr=0.0008773330000524495
+- algorithm.epochs=20
+- algorithm.minibatch_size=1000
+- algorithm.target_kl=0.05
+- algorithm.lagrangian.rescale=True
+- +search=smdpo

@@ -1,0 +1,9 @@
+- algorithm.primal.eta=0.6466422717414559
+- algorithm.primal.kl_estimator=ratio
+- algorithm.primal.clip_epsilon=0.20897663659937937
+- algorithm.actor_optimizer.lr=0.00042246380742484593
+- algorithm.epochs=20
+- algorithm.minibatch_size=100
+- algorithm.target_kl=0.05
+- algorithm.lagrangian.rescale=True
+- +search=smdpo

@@ -1,0 +1,9 @@
+- algorithm.primal.eta=0.11425760617527574
+- algorithm.primal.kl_estimator=ratio
+- algorithm.primal.clip_epsilon=0.159228039504429
+- algorithm.actor_optimizer.lr=0.00014975289856365874
+- algorithm.epochs=10
+- algorithm.minibatch_size=100
+- algorithm.target_kl=0.02
+- algorithm.lagrangian.rescale=False
+- +search=smdpo

@@ -1,0 +1,9 @@
+- algorithm.primal.eta=0.9786185674688932
+- algorithm.primal.kl_estimator=ratio
+- algorithm.primal.clip_epsilon=0.16308567018483677
+- algorithm.actor_optimizer.lr=0.000344544173707813
+- algorithm.epochs=20
+- algorithm.minibatch_size=250
+- algorithm.target_kl=0.02
+- algorithm.lagrangian.rescale=True
+- +search=smdpo
