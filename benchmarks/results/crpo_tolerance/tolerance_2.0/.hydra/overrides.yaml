@@ -1,0 +1,4 @@
+- algorithm=crpo
+- algorithm.dual.tolerance=2.0
+- progress=false
+- figure=false
