@@ -29,7 +29,8 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 RUNS = RESULTS / "smdpo_search" / "runs"
 SEARCH = ROOT / "recipes" / "config" / "safe_control" / "search" / "smdpo.yaml"
-#: the preset as the locomotion benchmark runs it (bench_safe_velocity.py's settings), one seed, the trials' budget:
+#: the preset before the search (eta 0.3, clip 0.2) with the locomotion benchmark's settings, one seed, the trials'
+#: budget (run at commit 7a82f28, before the preset took the search's values):
 #: python recipes/safe_control.py env=halfcheetah_velocity algorithm=smdpo seeds=[1] iterations=37
 #:   algorithm.minibatch_size=100 algorithm.actor_optimizer.lr=3e-4 algorithm.target_kl=0.02 checkpoint_every=5
 #:   resume=true hydra.run.dir=benchmarks/results/smdpo_search/baseline
@@ -78,7 +79,7 @@ def report() -> None:
     baseline = trials([BASELINE])  # the committed preset with the locomotion settings, the same budget
     space = yaml.safe_load(SEARCH.read_text())
     sweeper = space["hydra"]["sweeper"]
-    fields = list(dict.fromkeys(k for t in [*baseline, *found] for k in t))
+    fields = list(dict.fromkeys(k for t in [*found, *baseline] for k in t))
     with open(RESULTS / "smdpo_search.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=fields)
         writer.writeheader()
@@ -97,7 +98,8 @@ def report() -> None:
         "",
     ]
     if baseline:
-        lines += [f"Baseline (the committed preset as the benchmark runs it, the same seed and budget): score "
+        lines += [f"Baseline (the preset before the search, η 0.3 and clip 0.2, as the benchmark ran it; the same "
+                  f"seed and budget): score "
                   f"{baseline[0]['score']:.1f}, kl median {baseline[0]['kl_median']:.4f}, max "
                   f"{baseline[0]['kl_max']:.4f}.", ""]  # fmt: skip
     if found:

@@ -1,0 +1,11 @@
+- env=halfcheetah_velocity
+- algorithm=smdpo
+- seeds=[1]
+- iterations=37
+- algorithm.minibatch_size=100
+- algorithm.actor_optimizer.lr=3e-4
+- algorithm.target_kl=0.02
+- checkpoint_every=5
+- resume=true
+- figure=false
+- progress=false

@@ -1,0 +1,16 @@
+- progress=false
+- figure=false
+- env=halfcheetah_velocity
+- algorithm=smdpo
+- seeds=[1,2,3]
+- iterations=125
+- checkpoint_every=5
+- resume=true
+- algorithm.primal.eta=2.45
+- algorithm.primal.kl_estimator=ratio
+- algorithm.primal.clip_epsilon=0.29
+- algorithm.actor_optimizer.lr=1e-3
+- algorithm.epochs=20
+- algorithm.minibatch_size=250
+- algorithm.target_kl=0.05
+- algorithm.lagrangian.rescale=true
