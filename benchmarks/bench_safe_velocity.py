@@ -12,7 +12,8 @@ checkpoint every 5 iterations and ``resume=true``: a killed or unfinished benchm
 sitting too), continues every unfinished run from its last checkpoint and skips the finished ones. The report
 reads a cell's ``seeds`` run where it exists, else its ``seed<s>`` runs (one process per seed, made by the code
 before the seeds were batched: the same algorithm and settings, other random streams). The locomotion settings below are
-passed to every run (minibatches of 100, 10 epochs; to the Adam presets OmniSafe's lr 3e-4 and target KL 0.02).
+passed to every run but a tuned preset's (minibatches of 100, 10 epochs; to the Adam presets OmniSafe's lr 3e-4 and
+target KL 0.02); sMDPO runs its preset, tuned on HalfCheetah velocity by ``benchmarks/search_smdpo.py``.
 
 Writes ``benchmarks/results/safe_velocity.csv`` (a row per task, algorithm, seed and evaluation point),
 ``safe_velocity_<task>.png`` (episode return and cost vs env steps, budget dashed, mean ± 95 % CI over seeds)
@@ -39,6 +40,9 @@ STEPS_PER_ITERATION = ENVS * 1000  # one 1000-step episode per env and iteration
 LOCOMOTION = ["algorithm.minibatch_size=100", "checkpoint_every=5"]
 #: and, for the presets whose policy step is Adam (gda steps by natural gradient, cbp by coin betting: no lr)
 ADAM_LOCOMOTION = ["algorithm.actor_optimizer.lr=3e-4", "algorithm.target_kl=0.02"]
+#: presets whose own minibatch size, learning rate and target KL were tuned on these tasks (smdpo: by the search,
+#: benchmarks/results/smdpo_search.md): they run with them, not with the locomotion settings above
+TUNED = ("smdpo",)
 PRESETS = ("ppo_lag", "smdpo", "ppo_pid", "gda", "cbp", "crpo", "cpo")
 PLAN = [
     ("halfcheetah_velocity", PRESETS),
@@ -79,6 +83,13 @@ def _steps_by_adam(preset: str) -> bool:
     return get_algorithm(preset).defaults("neural")["actor_optimizer"]["name"] == "adam"
 
 
+def locomotion_settings(preset: str) -> list[str]:
+    """The overrides every cell of ``preset`` runs with (a tuned preset keeps its own; checkpoints for all)."""
+    if preset in TUNED:
+        return ["checkpoint_every=5"]
+    return [*LOCOMOTION, *(ADAM_LOCOMOTION if _steps_by_adam(preset) else [])]
+
+
 def command(task: str, preset: str, seeds: list[int], iterations: int, out: Path) -> list[str]:
     return [
         sys.executable,
@@ -87,8 +98,7 @@ def command(task: str, preset: str, seeds: list[int], iterations: int, out: Path
         f"algorithm={preset}",
         f"seeds=[{','.join(str(s) for s in seeds)}]",
         f"iterations={iterations}",
-        *LOCOMOTION,
-        *(ADAM_LOCOMOTION if _steps_by_adam(preset) else []),
+        *locomotion_settings(preset),
         "resume=true",
         "figure=false",
         "progress=false",

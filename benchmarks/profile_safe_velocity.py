@@ -3,11 +3,11 @@
 python benchmarks/profile_safe_velocity.py                          # HalfCheetah velocity, ppo_lag, seeds 1-3
 python benchmarks/profile_safe_velocity.py --preset smdpo --iterations 4
 
-Builds the run exactly as ``recipes/safe_control.py`` does (its ``build``, the locomotion benchmark's settings:
-minibatches of 100, lr 3e-4, target KL 0.02) and times each stage of its loop — seeding, collection (TorchRL's
-collector: the simulator, the constraint transform, observation normalisation, the actor), estimation (episode
-statistics and GAE over reward and costs), the dual step and the primal step (the Lagrangian advantage and the epochs
-of the loss and the critics) — over ``--iterations`` iterations after one warm-up. One thread. Writes
+Builds the run exactly as ``recipes/safe_control.py`` does (its ``build``, with the locomotion benchmark's settings
+for the preset, ``bench_safe_velocity.locomotion_settings``) and times each stage of its loop — seeding, collection
+(TorchRL's collector: the simulator, the constraint transform, observation normalisation, the actor), estimation
+(episode statistics and GAE over reward and costs), the dual step and the primal step (the Lagrangian advantage
+and the epochs of the loss and the critics) — over ``--iterations`` iterations after one warm-up. One thread. Writes
 ``benchmarks/results/profile_safe_velocity.md``.
 """
 
@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes"))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_safe_velocity import ADAM_LOCOMOTION, LOCOMOTION, STEPS_PER_ITERATION, _steps_by_adam  # noqa: E402
+from bench_safe_velocity import STEPS_PER_ITERATION, locomotion_settings  # noqa: E402
 
 STAGES = ("seed", "collect", "estimate", "dual", "primal")
 
@@ -33,8 +33,8 @@ def profile(task: str, preset: str, seeds: list[int], iterations: int) -> dict[s
     from hydra import compose, initialize_config_dir
     from safe_control import build
 
-    overrides = [f"env={task}", f"algorithm={preset}", f"seeds=[{','.join(map(str, seeds))}]", *LOCOMOTION]
-    overrides += ADAM_LOCOMOTION if _steps_by_adam(preset) else []
+    overrides = [f"env={task}", f"algorithm={preset}", f"seeds=[{','.join(map(str, seeds))}]"]
+    overrides += locomotion_settings(preset)
     with initialize_config_dir(str(ROOT / "recipes" / "config" / "safe_control"), version_base=None):
         cfg = compose("safe_control", overrides=overrides)
     run, timing = build(cfg)

@@ -1,16 +1,18 @@
 # sMDPO: the KL-regularised FMA-PG surrogate, m epochs of Adam over minibatches; projected-gradient dual.
+# eta, the clip, the epochs, the target KL and the rescale are the search's best trial on HalfCheetah velocity
+# (benchmarks/results/smdpo_search.md; docs/neural.md §search); the minibatch 200 divides CartPole's 3200 samples too
 primal:
   loss: smdpo
-  eta: 0.3                  # functional step size; 1/eta weighs the KL term (large eta collapses policies)
+  eta: 2.45                 # functional step size; 1/eta weighs the KL term (a strong KL term holds the policy's spread)
   kl_estimator: ratio       # ratio: (r - 1) - log r (SPMA) | log_ratio: the paper's (A + 1/eta) log r
-  clip_epsilon: 0.2         # PPO's pessimistic bound on r in [1 - eps, 1 + eps] (docs/algorithms.md §sMDPO) | null: unbounded
+  clip_epsilon: 0.29        # PPO's pessimistic bound on r in [1 - eps, 1 + eps] (docs/algorithms.md §sMDPO) | null: unbounded
 actor_optimizer:
   name: adam
   lr: 1.0e-3
-epochs: 10
+epochs: 20
 minibatch_size: 200
 max_grad_norm: 0.5
-target_kl: null
+target_kl: 0.05
 kl_check: epoch                    # epoch: the target_kl test after each epoch | minibatch: before each step
 dual:
   rule: gradient
@@ -20,5 +22,5 @@ max_multiplier: 100.0
 multiplier_timing: next     # next: the dual step comes first (OmniSafe) | current: lambda_t
 lagrangian:
   standardize: true         # standardise A_r, centre A_c per batch
-  rescale: false            # divide A_L by 1 + sum(lambda)
+  rescale: true             # divide A_L by 1 + sum(lambda)
   switch: false             # CRPO's reward-or-cost switch (docs/algorithms.md §CRPO)

@@ -1,0 +1,3 @@
+- progress=false
+- figure=false
+- algorithm=smdpo
