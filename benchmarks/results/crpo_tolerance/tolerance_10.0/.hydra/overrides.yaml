@@ -1,0 +1,4 @@
+- progress=false
+- figure=false
+- algorithm=crpo
+- algorithm.dual.tolerance=10.0
