@@ -81,6 +81,6 @@ def test_neural_run_with_the_ray_collector_matches_the_single_collector_in_distr
 
 
 def test_ray_collector_workers_act_with_the_trainers_current_weights(ray_head):
-    from tests.test_safe_control import collected_log_probs_match_the_local_actor
+    from tests.recipes.test_safe_control import collected_log_probs_match_the_local_actor
 
     collected_log_probs_match_the_local_actor("ray", ray_address=ray_head)
