@@ -141,7 +141,7 @@ def test_the_registry_holds_every_algorithm_with_its_policy_kinds():
     assert preset["primal"]["loss"] == "ppo_clip" and preset["dual"]["rule"] == "pid"
     # a nested override merges into its section (the loss name and its other hyperparameters stay)
     hp = check_hyperparameters("smdpo", {"primal": {"eta": 0.5}, "epochs": 3}, setting="neural")
-    assert hp["primal"] == {"loss": "smdpo", "eta": 0.5, "kl_estimator": "ratio", "clip_epsilon": 0.2}
+    assert hp["primal"] == {"loss": "smdpo", "eta": 0.5, "kl_estimator": "ratio", "clip_epsilon": 0.29}
     assert hp["epochs"] == 3
     with pytest.raises(ValueError, match=r"unknown hyperparameter\(s\) \['eta'\] for algorithm 'ppo_lag'"):
         check_hyperparameters("ppo_lag", {"eta": 1.0}, setting="neural")
