@@ -20,6 +20,7 @@ from tqdm.auto import tqdm
 
 from reproduction.claims import PAPER_ALGORITHMS, claims_table, final_rows, paper_claims, results_table
 from reproduction.figures import cartpole_figure, gridworld_figure, hyperparameter_columns
+from reproduction.runs import recipe_defaults
 from reproduction.selection import (
     CARTPOLE_RULE,
     GRIDWORLD_RULE,
@@ -90,6 +91,14 @@ def _gridworld_cfg(
     })  # fmt: skip
 
 
+def _estimator(name: str) -> dict[str, Any]:
+    """The gridworld recipe's ``estimator=<name>`` group (``recipes/config/gridworld/estimator/<name>.yaml``, the one
+    source of its settings)."""
+    return recipe_defaults(
+        Path(__file__).resolve().parents[1] / "recipes" / "config" / "gridworld" / "estimator" / f"{name}.yaml"
+    )
+
+
 def plan_runs(scale: Mapping[str, Any], root: str | Path, recipes: Mapping[str, Recipe]) -> dict[str, list[PlannedRun]]:
     """Every run of the report at ``scale``, by part: ``model_based``, ``ablation``, ``model_free``, ``cartpole``;
     ``recipes``: the ``gridworld`` and ``cartpole`` recipes."""
@@ -101,7 +110,7 @@ def plan_runs(scale: Mapping[str, Any], root: str | Path, recipes: Mapping[str, 
         for gamma in mb["gammas"]:
             cfg = _gridworld_cfg(
                 gridworld, algorithm, gamma, scale, iterations=mb["iterations"], log_every=mb["log_every"],
-                grid=dict(mb["grids"][algorithm]), estimator={"name": "exact"},
+                grid=dict(mb["grids"][algorithm]), estimator=_estimator("exact"),
             )  # fmt: skip
             run = PlannedRun(
                 gridworld.experiment, root / "gridworld_model_based" / f"{algorithm}_gamma{gamma}", cfg, 0.0
@@ -110,7 +119,7 @@ def plan_runs(scale: Mapping[str, Any], root: str | Path, recipes: Mapping[str, 
         for n in mf["n_samples"]:
             cfg = _gridworld_cfg(
                 gridworld, algorithm, 0.9, scale, iterations=mf["iterations"], log_every=mf["log_every"],
-                grid=dict(mf["grids"][algorithm]), n_samples=n, estimator={"name": "td", "sampler": "generative"},
+                grid=dict(mf["grids"][algorithm]), n_samples=n, estimator=_estimator("td"),
             )  # fmt: skip
             cost = 2.7e-6 * n * mf["iterations"] * seeds * _grid_size(mf["grids"][algorithm])  # ≈ seconds
             plan["model_free"].append(
@@ -129,7 +138,7 @@ def plan_runs(scale: Mapping[str, Any], root: str | Path, recipes: Mapping[str, 
             plan["cartpole"].append(PlannedRun(cartpole.experiment, root / "cartpole" / f"{algorithm}_{i}", cfg, cost))
     cfg = _gridworld_cfg(
         gridworld, "smdpo", 0.9, scale, iterations=mb["iterations"], log_every=mb["log_every"], grid=ABLATION_GRID,
-        estimator={"name": "exact"},
+        estimator=_estimator("exact"),
     )  # fmt: skip
     plan["ablation"].append(
         PlannedRun(gridworld.experiment, root / "gridworld_model_based" / "smdpo_ablation", cfg, 0.0)
