@@ -166,6 +166,7 @@ def main(cfg: DictConfig, run_dir: Path) -> float:
     again: its recorded score is returned (a search resumed through its run directories skips its finished trials).
     """
     iterations = check_count(cfg.iterations, "iterations")
+    score_tail = check_count(cfg.score_tail, "score_tail")  # before any work, not after the run
     finished = _finished(run_dir, iterations) if cfg.resume else None
     if finished is not None:
         log.info("%s is complete for %d iterations: skipped (resume=false reruns it)", run_dir, iterations)
@@ -194,10 +195,10 @@ def main(cfg: DictConfig, run_dir: Path) -> float:
     ]
     for entry in diverged:
         log.warning("seed %s diverged at iteration %s: its rows end before it", entry["seed"], entry["iteration"])
-    value = score(metrics.rows, run.multiplier.constraints, check_count(cfg.score_tail, "score_tail"))
+    value = score(metrics.rows, run.multiplier.constraints, score_tail)
     record = {"iterations": iterations, "diverged": diverged, "score": value}
     atomic_write(run_dir / "complete.json", lambda f: json.dump(record, f))
-    log.info("score %.3f (mean return of the last %d iterations minus 10 x the overshoot)", value, cfg.score_tail)
+    log.info("score %.3f (mean return of the last %d iterations minus 10 x the overshoot)", value, score_tail)
     if cfg.figure:
         from reproduction.figures import learning_curves
 
