@@ -25,7 +25,7 @@ from tqdm.auto import tqdm
 
 from reproduction.launchers import exit_if_launcher_unavailable
 from reproduction.runs import ConfigError, already_complete, finish_run, run_job, start_run, write_partial
-from torchrl_cmdp.algorithms import check_hyperparameters, get_algorithm
+from torchrl_cmdp.algorithms import check_hyperparameters, flatten_sections, get_algorithm
 from torchrl_cmdp.envs.cartpole import CartPoleCMDP
 from torchrl_cmdp.estimators.on_policy import LSTDQTrajectoryEstimator
 from torchrl_cmdp.io.checkpoint import Checkpoints, MetricsCSV
@@ -91,7 +91,7 @@ def build(cfg: Mapping[str, Any]) -> tuple[OnPolicyPrimalDual, dict[str, Any]]:
     run = OnPolicyPrimalDual(
         env, collector, actor, estimator, multiplier, parts.primal_step, seeds=seeds, reseed=False, device="cpu"
     )
-    return run, {**hyperparameters, "trajectories": trajectories}
+    return run, {**flatten_sections(hyperparameters), "trajectories": trajectories}
 
 
 def train(

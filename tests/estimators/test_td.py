@@ -227,8 +227,8 @@ def test_model_free_defaults_are_table_2_and_batching_keeps_the_numbers():
         **DUAL,
     )
     assert batched.configs[0] == {
-        "policy_lr": 1.0,
-        "lambda_lr": 0.1,
+        "actor_optimizer.lr": 1.0,
+        "dual.lr": 0.1,
         "eta": 0.1,
         "inner_steps": 100,
         "state_weighting": "initial",
@@ -287,7 +287,7 @@ def test_model_free_cbp_is_the_reference_loop_on_the_same_stream():
         name="td", n_samples=5, block_size=1, step_size=0.01, chunk_size=50_000, sampler="generative"
     )
     ours = run_tabular_sweep(
-        model, "cbp", seeds=[1], iterations=30, hyperparameters={"alpha": 5.0}, progress=False,
+        model, "cbp", seeds=[1], iterations=30, hyperparameters={"dual": {"alpha": 5.0}}, progress=False,
         estimator=estimator, **DUAL
     ).table  # fmt: skip
     reference_og, _ = reference_cbp_model_free(model, 1, n=5, iterations=30)

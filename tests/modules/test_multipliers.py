@@ -95,9 +95,9 @@ def test_state_dict_is_complete_and_round_trips():
 
 @pytest.mark.parametrize("bad", [-0.1, 0.0, float("nan")])
 def test_invalid_step_sizes_are_rejected(bad):
-    with pytest.raises(ValueError, match=r"multiplier lr \(alpha_lambda\) must be in \(0.0, inf\)"):
+    with pytest.raises(ValueError, match=r"dual.lr \(alpha_lambda\) must be in \(0.0, inf\)"):
         ProjectedGradientDescent(bad)
-    with pytest.raises(ValueError, match="COCOB alpha must be in"):
+    with pytest.raises(ValueError, match=r"dual.alpha \(COCOB\) must be in"):
         COCOB(torch.tensor([1.0, bad]))
 
 

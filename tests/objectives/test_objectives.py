@@ -52,7 +52,7 @@ def test_smdpo_many_inner_steps_reach_the_closed_form():
     assert (1 + eta * adv > 0).all()  # interior case: π ∝ π_t (1 + η A) exactly
     policy = TabularSoftmaxPolicy(logits)
     td = _td(probs, adv, adv, torch.ones(B, S, dtype=torch.float64))
-    TabularSMDPOUpdate(policy, eta=eta, policy_lr=1.0, inner_steps=3000)(td)
+    TabularSMDPOUpdate(policy, eta=eta, lr=1.0, inner_steps=3000)(td)
     target = probs * (1 + eta * adv).clamp_min(0)
     target = target / target.sum(-1, keepdim=True)
     assert torch.allclose(policy.probs(), target, atol=1e-9)
@@ -67,7 +67,7 @@ def test_smdpo_where_one_plus_eta_a_is_negative_the_surrogate_pushes_that_action
     assert (1 + 3.0 * adv)[0, 0, 2] < 0
     policy = TabularSoftmaxPolicy.from_probs(probs)
     td = TensorDict(probs=probs, advantage=adv, state_weight=torch.ones(1, 1, dtype=torch.float64), batch_size=[1])
-    TabularSMDPOUpdate(policy, eta=3.0, policy_lr=1.0, inner_steps=1000)(td)
+    TabularSMDPOUpdate(policy, eta=3.0, lr=1.0, inner_steps=1000)(td)
     assert policy.probs()[0, 0, 2] < 1e-100
 
 
@@ -157,12 +157,12 @@ def test_kt_falls_back_to_the_initial_policy_when_all_bets_are_negative():
 
 def test_updates_reject_bad_hyperparameters_and_keys():
     policy = TabularSoftmaxPolicy.uniform((2,), S, A)
-    with pytest.raises(ValueError, match=r"policy_lr \(alpha_pi\) must be in"):
+    with pytest.raises(ValueError, match=r"actor_optimizer.lr \(alpha_pi\) must be in"):
         NPGPolicyUpdate(policy, -1.0)
     with pytest.raises(ValueError, match="eta must be in"):
-        TabularSMDPOUpdate(policy, eta=0.0, policy_lr=1.0, inner_steps=1)
+        TabularSMDPOUpdate(policy, eta=0.0, lr=1.0, inner_steps=1)
     with pytest.raises(ValueError, match="inner_steps"):
-        TabularSMDPOUpdate(policy, eta=1.0, policy_lr=1.0, inner_steps=0)
+        TabularSMDPOUpdate(policy, eta=1.0, lr=1.0, inner_steps=0)
     update = NPGPolicyUpdate(policy, 0.1)
     update.set_keys(q_value="lagrangian_q")
     assert update.in_keys == ["lagrangian_q"]

@@ -329,7 +329,8 @@ def test_cartpole_recipe_writes_metrics_and_figure(tmp_path):
     assert proc.returncode == 0, proc.stderr
     table = Table.read_csv(out / "metrics.csv")
     assert table.names[:3] == ["algorithm", "seed", "iteration"] and len(table) == 6
-    assert {"return", "cv_0", "cv_1", "lam_0", "lam_1", "episode_length", "alpha", "trajectories"} <= set(table.names)
+    columns = {"return", "cv_0", "cv_1", "lam_0", "lam_1", "episode_length", "dual.alpha", "trajectories"}
+    assert columns <= set(table.names)
     assert (out / "figure.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and (out / "policy.pt").is_file()
     bad = subprocess.run(
         [sys.executable, str(root / "recipes" / "cartpole.py"), "trajectories=0", f"hydra.run.dir={tmp_path / 'bad'}"],
@@ -368,9 +369,9 @@ def test_cartpole_config_defaults_are_table_3(algorithm):
     from torchrl_cmdp.algorithms import check_hyperparameters
 
     table_3 = {  # the paper's Table 3 (docs/reference.md §6)
-        "smdpo": {"policy_lr": 1.0, "lambda_lr": 10.0, "inner_steps": 10, "eta": 1.0, "init_std": 1.0},
-        "gda": {"policy_lr": 0.001, "lambda_lr": 0.1, "entropy": 5e-3},
-        "cbp": {"alpha": 50.0, "entropy": 5e-3, "faithful_cocob": True},
+        "smdpo": {"actor_optimizer": {"lr": 1.0}, "dual": {"lr": 10.0}, "inner_steps": 10, "eta": 1.0, "init_std": 1.0},
+        "gda": {"actor_optimizer": {"lr": 0.001}, "dual": {"lr": 0.1}, "entropy": 5e-3},
+        "cbp": {"dual": {"alpha": 50.0, "faithful": True}, "entropy": 5e-3},
     }[algorithm]
     cfg = compose_recipe("cartpole", f"algorithm={algorithm}")
     assert (

@@ -36,24 +36,24 @@ CP = ("iterations=2", "trajectories=2", "seeds=[1]", "figure=false", "threads=1"
 def test_1_a_diverging_grid_entry_leaves_the_healthy_entries_complete(tmp_path):
     out = tmp_path / "run"
     proc = run_recipe(
-        "gridworld", *GW, "iterations=30", "seeds=[1,2]", "algorithm=gda", "grid={policy_lr:[0.1,1e308]}",
+        "gridworld", *GW, "iterations=30", "seeds=[1,2]", "algorithm=gda", "grid={actor_optimizer.lr:[0.1,1e308]}",
         f"hydra.run.dir={out}", cwd=tmp_path,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     table = Table.read_csv(out / "metrics.csv")
-    healthy = table.where(table["policy_lr"] == 0.1)
+    healthy = table.where(table["actor_optimizer.lr"] == 0.1)
     assert len(healthy) == 2 * 31 and healthy["iteration"].max() == 30
     marker = json.loads((out / "complete.json").read_text())
-    assert {(d["seed"], d["config"]["policy_lr"]) for d in marker["diverged"]} == {(1, 1e308), (2, 1e308)}
+    assert {(d["seed"], d["config"]["actor_optimizer.lr"]) for d in marker["diverged"]} == {(1, 1e308), (2, 1e308)}
     assert "diverged (rows end before it)" in proc.stdout + proc.stderr
 
 
 @pytest.mark.parametrize(
     "overrides",
     [
-        ("estimator=td", "n_samples=5", "algorithm.policy_lr=1e300", "algorithm.eta=1e-30"),
+        ("estimator=td", "n_samples=5", "algorithm.actor_optimizer.lr=1e300", "algorithm.eta=1e-30"),
         ("estimator=td", "n_samples=5", "estimator.sampler=collector", "checkpoint_every=0",
-         "algorithm.policy_lr=1e300", "algorithm.eta=1e-30"),
+         "algorithm.actor_optimizer.lr=1e300", "algorithm.eta=1e-30"),
     ],
 )  # fmt: skip
 def test_2_a_nan_policy_is_caught_before_sampling_and_the_iterations_are_kept(tmp_path, overrides):
@@ -67,7 +67,7 @@ def test_2_a_nan_policy_is_caught_before_sampling_and_the_iterations_are_kept(tm
 
 def test_2_cartpole_divergence_is_isolated_per_seed(tmp_path):
     proc = run_recipe(
-        "cartpole", *CP, "iterations=3", "algorithm=gda", "algorithm.policy_lr=1e308",
+        "cartpole", *CP, "iterations=3", "algorithm=gda", "algorithm.actor_optimizer.lr=1e308",
         f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path,
     )  # fmt: skip
     assert proc.returncode != 0 and "every run diverged" in proc.stderr and "Traceback" not in proc.stderr

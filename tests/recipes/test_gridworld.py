@@ -24,9 +24,9 @@ def test_hydra_app_writes_a_tidy_run_directory(tmp_path):
     assert proc.returncode == 0, proc.stderr
     table = Table.read_csv(out / "metrics.csv")
     assert table.names[:5] == ["algorithm", "estimator", "gamma", "seed", "iteration"]
-    assert {"og", "cv", "lam", "j_r", "j_c", "alpha"} <= set(table.names)
+    assert {"og", "cv", "lam", "j_r", "j_c", "dual.alpha", "dual.faithful"} <= set(table.names)
     assert len(table) == 2 * 21 and set(table["seed"]) == {1, 2} and table["iteration"].max() == 20
-    assert (table["algorithm"] == "cbp").all() and (table["alpha"] == 100.0).all()
+    assert (table["algorithm"] == "cbp").all() and (table["dual.alpha"] == 100.0).all()
     assert (out / ".hydra" / "config.yaml").is_file() and (out / "policy.pt").is_file()
     assert (out / "figure.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "cbp: 100%" in proc.stderr  # tqdm progress
@@ -36,7 +36,7 @@ def test_hydra_app_writes_a_tidy_run_directory(tmp_path):
     "override,message",
     [
         ("algorithm=ppo", "Could not find 'algorithm/ppo'"),
-        ("algorithm.policy_lr=-1", r"policy_lr (alpha_pi) must be in (0.0, inf), got [-1.0]"),
+        ("algorithm.actor_optimizer.lr=-1", r"actor_optimizer.lr (alpha_pi) must be in (0.0, inf), got [-1.0]"),
         ("env.gamma=1.5", "env.gamma must be a number in (0.0, 1.0), got 1.5"),
         ("env.threshold=3.0", "no strictly feasible policy"),
     ],
@@ -124,17 +124,23 @@ def test_figure_command_turns_metrics_into_a_png(tmp_path, capsys):
 
 TABLES_1_2 = {  # the paper's Tables 1 (model-based) and 2 (model-free, n = 3000); docs/reference.md §6
     ("smdpo", "exact"): {
-        "policy_lr": 1.0,
-        "lambda_lr": 0.01,
+        "actor_optimizer": {"lr": 1.0},
+        "dual": {"lr": 0.01},
         "eta": 10.0,
         "inner_steps": 10,
         "state_weighting": "initial",
     },
-    ("smdpo", "td"): {"policy_lr": 1.0, "lambda_lr": 0.1, "eta": 0.1, "inner_steps": 100, "state_weighting": "initial"},
-    ("gda", "exact"): {"policy_lr": 0.1, "lambda_lr": 0.01},
-    ("gda", "td"): {"policy_lr": 0.1, "lambda_lr": 0.1},
-    ("cbp", "exact"): {"alpha": 100.0, "faithful_cocob": True, "gradient_bound_gamma": 0.9},
-    ("cbp", "td"): {"alpha": 5.0, "faithful_cocob": True, "gradient_bound_gamma": 0.9},
+    ("smdpo", "td"): {
+        "actor_optimizer": {"lr": 1.0},
+        "dual": {"lr": 0.1},
+        "eta": 0.1,
+        "inner_steps": 100,
+        "state_weighting": "initial",
+    },
+    ("gda", "exact"): {"actor_optimizer": {"lr": 0.1}, "dual": {"lr": 0.01}},
+    ("gda", "td"): {"actor_optimizer": {"lr": 0.1}, "dual": {"lr": 0.1}},
+    ("cbp", "exact"): {"dual": {"alpha": 100.0, "faithful": True}, "gradient_bound_gamma": 0.9},
+    ("cbp", "td"): {"dual": {"alpha": 5.0, "faithful": True}, "gradient_bound_gamma": 0.9},
 }
 
 

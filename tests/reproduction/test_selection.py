@@ -61,15 +61,15 @@ def test_cartpole_rule_and_markdown():
         "algorithm": np.asarray(["gda"] * 4, dtype=object),
         "seed": [1, 2, 1, 2],
         "iteration": [149] * 4,
-        "policy_lr": [0.001, 0.001, 0.01, 0.01],
+        "actor_optimizer.lr": [0.001, 0.001, 0.01, 0.01],
         "return": [86.0, 85.0, 86.6, 86.6],
         "cv_0": [-1.0, -2.0, -7.0, -7.0],
         "cv_1": [-1.0, -1.0, -1.0, -1.0],
     }
     (s,) = select(Table(cols), CARTPOLE_RULE)
-    assert s.config == {"policy_lr": "0.001"} and s.metrics["return"][0] == pytest.approx(85.5)
+    assert s.config == {"actor_optimizer.lr": "0.001"} and s.metrics["return"][0] == pytest.approx(85.5)
     text = markdown_table([s], CARTPOLE_RULE)
-    assert "largest `return`" in text and "policy_lr=0.001" in text and "85.5 ±" in text
+    assert "largest `return`" in text and "actor_optimizer.lr=0.001" in text and "85.5 ±" in text
 
 
 def test_rule_validation_and_missing_columns():

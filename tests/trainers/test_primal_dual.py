@@ -3,11 +3,12 @@ import pytest
 import torch
 
 from tests.conftest import EXACT
-from torchrl_cmdp.algorithms import dirichlet_initial_policies
+from torchrl_cmdp.algorithms import dirichlet_initial_policies, get_algorithm
 from torchrl_cmdp.envs import gridworld_model
 from torchrl_cmdp.estimators import EstimatorConfig
 from torchrl_cmdp.exact import InfeasibleConstraintError, dual_bound, solve_cmdp
 from torchrl_cmdp.trainers import TabularPrimalDualTrainer, run_tabular_sweep
+from torchrl_cmdp.trainers.sweep import expand_grid
 
 MODEL = gridworld_model(0.9)
 
@@ -128,7 +129,7 @@ def test_table1_defaults_converge_for_every_seed(algorithm):
 
 
 def test_batched_grid_gives_the_same_numbers_as_single_runs():
-    grid = {"eta": [1.0, 10.0], "inner_steps": [1, 10], "lambda_lr": [0.01, 0.1]}
+    grid = {"eta": [1.0, 10.0], "inner_steps": [1, 10], "dual.lr": [0.01, 0.1]}
     batched = run_tabular_sweep(MODEL, "smdpo", seeds=[1, 2], iterations=100, grid=grid, progress=False, **EXACT)
     assert len(batched.configs) == 8 and len(batched.table) == 8 * 2 * 101
     for i, config in enumerate(batched.configs):
@@ -146,7 +147,12 @@ def test_batched_grid_gives_the_same_numbers_as_single_runs():
 
 
 def test_gda_and_cbp_grids_batch_their_step_sizes():
-    for algorithm, grid in (("gda", {"policy_lr": [0.1, 1.0]}), ("cbp", {"alpha": [5.0, 100.0]})):
+    # a nested section's axis by its dotted name or nested: one axis, one name in the table
+    defaults = get_algorithm("cbp").defaults()
+    dotted = expand_grid(defaults, {"dual.alpha": [5.0, 100.0]})
+    assert expand_grid(defaults, {"dual": {"alpha": [5.0, 100.0]}}) == dotted
+    assert [c["dual.alpha"] for c in dotted] == [5.0, 100.0] and dotted[0]["dual.faithful"] is True
+    for algorithm, grid in (("gda", {"actor_optimizer.lr": [0.1, 1.0]}), ("cbp", {"dual.alpha": [5.0, 100.0]})):
         batched = run_tabular_sweep(MODEL, algorithm, seeds=[3], iterations=50, grid=grid, progress=False, **EXACT)
         ((key, values),) = grid.items()
         for v in values:
@@ -204,11 +210,12 @@ def test_occupancy_weighting_and_next_multiplier_options_run():
         (dict(algorithm="ppo"), r"unknown algorithm 'ppo'; choose one of \['cbp', 'cpo', 'crpo', 'gda', 'ppo_lag',"),
         (dict(algorithm="ppo_lag"), r"algorithm 'ppo_lag' has no tabular form; the tabular ones: smdpo, gda, cbp"),
         (
-            dict(hyperparameters={"policy_lr": -1.0}),
-            r"policy_lr \(alpha_pi\) must be in \(0.0, inf\), got \[-1.0\]",
+            dict(hyperparameters={"actor_optimizer": {"lr": -1.0}}),
+            r"actor_optimizer.lr \(alpha_pi\) must be in \(0.0, inf\), got \[-1.0\]",
         ),
         (dict(hyperparameters={"polcy_lr": 1.0}), r"unknown hyperparameter\(s\) \['polcy_lr'\]"),
-        (dict(grid={"lambda_lr": [0.1, -0.5]}), r"multiplier lr \(alpha_lambda\) must be in"),
+        (dict(grid={"dual.lr": [0.1, -0.5]}), r"dual.lr \(alpha_lambda\) must be in"),
+        (dict(grid={"dual.lrr": [0.1]}), r"unknown grid axis \['dual.lrr'\]; accepted: \['actor_optimizer.lr', 'dual"),
         (dict(grid={"eta": []}), "grid.eta must be a non-empty list"),
         (dict(iterations=0), "iterations must be an integer >= 1"),
         (dict(seeds=[]), "seeds must be a non-empty list"),
@@ -248,19 +255,20 @@ def test_infeasible_threshold_fails_before_any_work():
 
 
 def test_a_diverging_configuration_never_costs_the_healthy_ones():
-    # issue #11.1: policy_lr = 1e308 overflows GDA; the policy_lr = 0.1 entries must run to the end, unchanged
+    # issue #11.1: actor_optimizer.lr = 1e308 overflows GDA; the lr = 0.1 entries must run to the end, unchanged
     mixed = run_tabular_sweep(
-        MODEL, "gda", seeds=[1, 2], iterations=30, progress=False, grid={"policy_lr": [0.1, 1e308]}, **EXACT
+        MODEL, "gda", seeds=[1, 2], iterations=30, progress=False, grid={"actor_optimizer.lr": [0.1, 1e308]}, **EXACT
     )
     alone = run_tabular_sweep(
-        MODEL, "gda", seeds=[1, 2], iterations=30, progress=False, grid={"policy_lr": [0.1]}, **EXACT
+        MODEL, "gda", seeds=[1, 2], iterations=30, progress=False, grid={"actor_optimizer.lr": [0.1]}, **EXACT
     )
-    lr = mixed.table["policy_lr"].astype(float)
+    lr = mixed.table["actor_optimizer.lr"].astype(float)
     healthy = mixed.table.where(lr == 0.1)
     assert len(healthy) == len(alone.table) == 2 * 31
     for name in ("og", "cv", "lam", "iteration", "seed"):
         np.testing.assert_array_equal(healthy[name], alone.table[name])
-    assert [(d["config"], d["seed"]) for d in mixed.diverged] == [({"policy_lr": 1e308}, 1), ({"policy_lr": 1e308}, 2)]
+    huge = {"actor_optimizer.lr": 1e308}
+    assert [(d["config"], d["seed"]) for d in mixed.diverged] == [(huge, 1), (huge, 2)]
     bad = mixed.table.where(lr == 1e308)
     for d in mixed.diverged:  # its rows end before the iteration it diverged at, and every kept value is finite
         rows = bad.where(bad["seed"] == d["seed"])

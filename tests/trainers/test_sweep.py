@@ -129,7 +129,7 @@ def test_a_cartpole_sweep_point_runs_through_the_sweep_config(tmp_path):
     proc = run_recipe(
         "cartpole",
         "+sweep=cbp",
-        "algorithm.alpha=50.0",
+        "algorithm.dual.alpha=50.0",
         "iterations=2",
         "trajectories=2",
         "seeds=[1]",
@@ -139,4 +139,4 @@ def test_a_cartpole_sweep_point_runs_through_the_sweep_config(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     (run,) = [p for p in sweep.iterdir() if p.is_dir()]
-    assert "algorithm.alpha=50.0" in run.name and len(Table.read_csv(run / "metrics.csv")) == 2
+    assert "algorithm.dual.alpha=50.0" in run.name and len(Table.read_csv(run / "metrics.csv")) == 2

@@ -10,7 +10,15 @@ from typing import Any
 import torch
 
 from torchrl_cmdp.algorithms import cbp, gda, neural, smdpo
-from torchrl_cmdp.algorithms.base import Algorithm, AppendToHistory, LinearParts, NoFormError, TabularParts
+from torchrl_cmdp.algorithms.base import (
+    Algorithm,
+    AppendToHistory,
+    LinearParts,
+    NoFormError,
+    TabularParts,
+    flatten_sections,
+    nest_sections,
+)
 from torchrl_cmdp.algorithms.gda import dirichlet_initial_policies
 from torchrl_cmdp.algorithms.smdpo import LinearSMDPOStep
 from torchrl_cmdp.envs.tabular import TabularCMDP
@@ -97,5 +105,7 @@ __all__ = [
     "build_tabular_algorithm",
     "check_hyperparameters",
     "dirichlet_initial_policies",
+    "flatten_sections",
     "get_algorithm",
+    "nest_sections",
 ]

@@ -8,7 +8,7 @@ asks the algorithm only for the parts: the policy, the primal update and the mul
 from __future__ import annotations
 
 import inspect
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -71,6 +71,37 @@ class AppendToHistory(Keyed):
         # a dead problem's weights are zero: it stays put
         self.policy.append_(estimates[self.tensor_keys.weights], multiplier)
         return {}
+
+
+def section(values: Mapping[str, Any], name: str, *keys: str) -> tuple[Any, ...]:
+    """The entries ``keys`` of the configuration section ``name`` (e.g. ``dual: {lr: 0.01}``), in order; a missing
+    or unknown entry is an error naming the section and what it takes."""
+    if not isinstance(values, Mapping) or set(values) != set(keys):
+        got = sorted(values) if isinstance(values, Mapping) else values
+        raise ValueError(f"{name} takes exactly {sorted(keys)} here, got {got!r}.")
+    return tuple(values[k] for k in keys)
+
+
+def flatten_sections(config: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"dual": {"lr": 0.1}, "eta": 1}`` → ``{"dual.lr": 0.1, "eta": 1}``: a configuration's leaves by their
+    dotted names (the names of a sweep's grid axes and of its metrics columns)."""
+    flat: dict[str, Any] = {}
+    for key, value in config.items():
+        name = f"{prefix}{key}"
+        flat.update(flatten_sections(value, name + ".") if isinstance(value, Mapping) else {name: value})
+    return flat
+
+
+def nest_sections(flat: Mapping[str, Any]) -> dict[str, Any]:
+    """The inverse of :func:`flatten_sections`."""
+    nested: dict[str, Any] = {}
+    for name, value in flat.items():
+        *path, leaf = name.split(".")
+        node = nested
+        for part in path:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return nested
 
 
 class NoFormError(ValueError):

@@ -3,11 +3,12 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import torch
 
-from torchrl_cmdp.algorithms.base import Algorithm, AppendToHistory, LinearParts, TabularParts
+from torchrl_cmdp.algorithms.base import Algorithm, AppendToHistory, LinearParts, TabularParts, section
 from torchrl_cmdp.algorithms.gda import dirichlet_initial_policies
 from torchrl_cmdp.algorithms.neural import neural
 from torchrl_cmdp.constraints import ConstraintSet
@@ -25,12 +26,13 @@ def tabular(
     max_multiplier,
     initial_multiplier: float,
     *,
-    alpha,
-    faithful_cocob: bool,
+    dual: Mapping[str, Any],
     gradient_bound_gamma: float | None,
 ) -> TabularParts:
     """Dirichlet ``π₀`` (GDA's); KT with ``G_max`` from ``λ_max`` and γ (the reference code: 0.9 whatever the
-    env's, ``gradient_bound_gamma=None``: the env's); COCOB on λ (docs/reference.md §5.3)."""
+    env's, ``gradient_bound_gamma=None``: the env's); COCOB on λ with ``dual.alpha``, ``dual.faithful``
+    (docs/reference.md §5.3)."""
+    alpha, faithful_cocob = section(dual, "dual", "alpha", "faithful")
     policy = TabularSoftmaxPolicy.from_probs(dirichlet_initial_policies(seeds, model.n_states, model.n_actions))
     rule = COCOB(alpha, faithful=faithful_cocob)
     multiplier = LagrangeMultiplier(
@@ -49,11 +51,12 @@ def linear(
     gamma: float,
     max_multiplier: float,
     *,
-    alpha,
-    faithful_cocob: bool,
+    dual: Mapping[str, Any],
     entropy: float,
 ) -> LinearParts:
-    """KT betting on linear features with entropy ``τ`` as a replayed history, COCOB on λ (docs/reference.md §5.3)."""
+    """KT betting on linear features with entropy ``τ`` as a replayed history, COCOB on λ with ``dual.alpha``,
+    ``dual.faithful`` (docs/reference.md §5.3)."""
+    alpha, faithful_cocob = section(dual, "dual", "alpha", "faithful")
     bound = cbp_gradient_bound(torch.full((len(constraints),), float(max_multiplier)), gamma, entropy)
     policy = ReplayedPolicy(
         len(seeds), coder.n_features, coder.n_actions, constraints, "kt", gradient_bound=bound, entropy=entropy
@@ -62,5 +65,5 @@ def linear(
 
 
 ALGORITHM = Algorithm(
-    "cbp", tabular, linear, neural, batchable=("alpha",), structural=("faithful_cocob", "gradient_bound_gamma")
+    "cbp", tabular, linear, neural, batchable=("dual.alpha",), structural=("dual.faithful", "gradient_bound_gamma")
 )

@@ -3,12 +3,13 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import torch
 
-from torchrl_cmdp.algorithms.base import Algorithm, AppendToHistory, LinearParts, TabularParts
+from torchrl_cmdp.algorithms.base import Algorithm, AppendToHistory, LinearParts, TabularParts, section
 from torchrl_cmdp.algorithms.neural import neural
 from torchrl_cmdp.constraints import ConstraintSet
 from torchrl_cmdp.envs.tabular import TabularCMDP
@@ -31,9 +32,17 @@ def dirichlet_initial_policies(seeds: Sequence[int], n_states: int, n_actions: i
 
 
 def tabular(
-    model: TabularCMDP, seeds: Sequence[int], max_multiplier, initial_multiplier: float, *, policy_lr, lambda_lr
+    model: TabularCMDP,
+    seeds: Sequence[int],
+    max_multiplier,
+    initial_multiplier: float,
+    *,
+    actor_optimizer: Mapping[str, Any],
+    dual: Mapping[str, Any],
 ) -> TabularParts:
-    """Dirichlet ``π₀``; the NPG step on the softmax logits (docs/reference.md §5.2)."""
+    """Dirichlet ``π₀``; the NPG step of size ``actor_optimizer.lr`` (α_π) on the softmax logits, projected gradient
+    descent on λ of step ``dual.lr`` (α_λ) (docs/reference.md §5.2)."""
+    (policy_lr,), (lambda_lr,) = section(actor_optimizer, "actor_optimizer", "lr"), section(dual, "dual", "lr")
     policy = TabularSoftmaxPolicy.from_probs(dirichlet_initial_policies(seeds, model.n_states, model.n_actions))
     multiplier = LagrangeMultiplier(
         model.constraints,
@@ -42,7 +51,7 @@ def tabular(
         (len(seeds),),
         initial_multiplier=initial_multiplier,
     )
-    return TabularParts(policy, NPGPolicyUpdate(policy, policy_lr=policy_lr), multiplier)
+    return TabularParts(policy, NPGPolicyUpdate(policy, lr=policy_lr), multiplier)
 
 
 def linear(
@@ -52,15 +61,17 @@ def linear(
     gamma: float,
     max_multiplier: float,
     *,
-    policy_lr,
-    lambda_lr,
+    actor_optimizer: Mapping[str, Any],
+    dual: Mapping[str, Any],
     entropy: float,
 ) -> LinearParts:
-    """The NPG recursion on linear features with entropy ``τ``, as a replayed history (docs/reference.md §5.2)."""
+    """The NPG recursion (step ``actor_optimizer.lr``) on linear features with entropy ``τ``, as a replayed history;
+    projected GD on λ of step ``dual.lr`` (docs/reference.md §5.2)."""
+    (policy_lr,), (lambda_lr,) = section(actor_optimizer, "actor_optimizer", "lr"), section(dual, "dual", "lr")
     policy = ReplayedPolicy(
         len(seeds), coder.n_features, coder.n_actions, constraints, "npg", lr=policy_lr, entropy=entropy
     )
     return LinearParts(policy, AppendToHistory(policy), ProjectedGradientDescent(lambda_lr))
 
 
-ALGORITHM = Algorithm("gda", tabular, linear, neural, batchable=("policy_lr", "lambda_lr"))
+ALGORITHM = Algorithm("gda", tabular, linear, neural, batchable=("actor_optimizer.lr", "dual.lr"))

@@ -4,14 +4,15 @@ preset)."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
 
-from torchrl_cmdp.algorithms.base import Algorithm, LinearParts, TabularParts
+from torchrl_cmdp.algorithms.base import Algorithm, LinearParts, TabularParts, section
 from torchrl_cmdp.algorithms.neural import neural
 from torchrl_cmdp.constraints import ConstraintSet
 from torchrl_cmdp.envs.tabular import TabularCMDP
@@ -32,15 +33,17 @@ def tabular(
     max_multiplier,
     initial_multiplier: float,
     *,
-    policy_lr,
-    lambda_lr,
+    actor_optimizer: Mapping[str, Any],
+    dual: Mapping[str, Any],
     eta,
     inner_steps: int,
     state_weighting: str,
 ) -> TabularParts:
-    """Uniform ``π₀``; the closed-form surrogate gradient, ``m`` steps (docs/reference.md §5.1)."""
+    """Uniform ``π₀``; the closed-form surrogate gradient, ``m`` steps of size ``actor_optimizer.lr`` (α_π);
+    projected gradient descent on λ of step ``dual.lr`` (α_λ) (docs/reference.md §5.1)."""
+    (policy_lr,), (lambda_lr,) = section(actor_optimizer, "actor_optimizer", "lr"), section(dual, "dual", "lr")
     policy = TabularSoftmaxPolicy.uniform((len(seeds),), model.n_states, model.n_actions)
-    update = TabularSMDPOUpdate(policy, eta=eta, policy_lr=policy_lr, inner_steps=inner_steps)
+    update = TabularSMDPOUpdate(policy, eta=eta, lr=policy_lr, inner_steps=inner_steps)
     multiplier = LagrangeMultiplier(
         model.constraints,
         ProjectedGradientDescent(lambda_lr),
@@ -62,12 +65,12 @@ class LinearSMDPOStep(Keyed):
         weights: NestedKey = "weights"
         samples: NestedKey = "samples"
 
-    def __init__(self, policy: LinearSoftmaxPolicy, constraints: ConstraintSet, eta, policy_lr, inner_steps: int):
+    def __init__(self, policy: LinearSoftmaxPolicy, constraints: ConstraintSet, eta, lr, inner_steps: int):
         super().__init__()
         self.policy = policy
         self.lagrangian = LagrangianAdvantage(constraints)
         loss = SMDPOLoss(make_feature_actor(policy), eta=eta, reduction="sum")
-        self.update = SMDPOPolicyUpdate(loss, policy_lr, inner_steps)
+        self.update = SMDPOPolicyUpdate(loss, lr, inner_steps)
 
     def __call__(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
         _, estimates, multiplier, dead = sampled_step_inputs(self, tensordict)
@@ -104,18 +107,20 @@ def linear(
     gamma: float,
     max_multiplier: float,
     *,
-    policy_lr,
-    lambda_lr,
+    actor_optimizer: Mapping[str, Any],
+    dual: Mapping[str, Any],
     eta,
     inner_steps: int,
     init_std: float,
 ) -> LinearParts:
-    """``θ₀ ~ N(0, init_std²)`` per seed (the reference code: 1), :class:`LinearSMDPOStep`, projected GD on λ."""
+    """``θ₀ ~ N(0, init_std²)`` per seed (the reference code: 1), :class:`LinearSMDPOStep` of step
+    ``actor_optimizer.lr``, projected GD on λ of step ``dual.lr``."""
+    (policy_lr,), (lambda_lr,) = section(actor_optimizer, "actor_optimizer", "lr"), section(dual, "dual", "lr")
     policy = LinearSoftmaxPolicy.normal(seeds, coder.n_features, init_std)
     step = LinearSMDPOStep(policy, constraints, eta, policy_lr, inner_steps)
     return LinearParts(policy, step, ProjectedGradientDescent(lambda_lr))
 
 
 ALGORITHM = Algorithm(
-    "smdpo", tabular, linear, neural, ("policy_lr", "lambda_lr", "eta"), ("inner_steps", "state_weighting")
+    "smdpo", tabular, linear, neural, ("actor_optimizer.lr", "dual.lr", "eta"), ("inner_steps", "state_weighting")
 )

@@ -110,7 +110,7 @@ class ReplayedPolicy(nn.Module):
             raise ValueError(f"rule must be 'npg' or 'kt', got {rule!r}.")
         self.rule, self.n_actions, self.constraints = rule, n_actions, constraints
         self.entropy = float(as_hyperparameter(entropy, "entropy (tau)", low=0.0, low_inclusive=True))
-        self.register_buffer("lr", as_hyperparameter(lr, "policy_lr (alpha_pi)").expand(batch).clone())
+        self.register_buffer("lr", as_hyperparameter(lr, "actor_optimizer.lr (alpha_pi)").expand(batch).clone())
         self.gradient_bound = float(as_hyperparameter(gradient_bound, "gradient_bound (G_max)"))
         self.register_buffer("mixed_weights", torch.zeros(batch, n_features, 0, dtype=torch.float64))
         self._uniform = torch.full((n_actions,), 1.0 / n_actions, dtype=torch.float64)  # π_0, broadcast per row

@@ -43,7 +43,7 @@ class ProjectedGradientDescent(MultiplierUpdateRule):
 
     def __init__(self, lr: float | torch.Tensor) -> None:
         super().__init__()
-        self.register_buffer("lr", as_hyperparameter(lr, "multiplier lr (alpha_lambda)"))
+        self.register_buffer("lr", as_hyperparameter(lr, "dual.lr (alpha_lambda)"))
 
     def forward(self, multipliers: torch.Tensor, slack: torch.Tensor) -> torch.Tensor:
         return multipliers - expand_right(self.lr.to(slack), slack.ndim) * slack
@@ -66,7 +66,7 @@ class COCOB(MultiplierUpdateRule):
 
     def __init__(self, alpha: float | torch.Tensor, faithful: bool = True) -> None:
         super().__init__()
-        self.register_buffer("alpha", as_hyperparameter(alpha, "COCOB alpha"))
+        self.register_buffer("alpha", as_hyperparameter(alpha, "dual.alpha (COCOB)"))
         self.faithful = faithful
         for name in ("max_grad", "sum_abs_grad", "sum_grad", "reward", "initial"):
             self.register_buffer(name, torch.zeros(0))

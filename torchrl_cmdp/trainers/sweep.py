@@ -21,7 +21,9 @@ from tensordict import TensorDict
 from torchrl_cmdp.algorithms import (
     build_tabular_algorithm,
     check_hyperparameters,
+    flatten_sections,
     get_algorithm,
+    nest_sections,
 )
 from torchrl_cmdp.envs.tabular import TabularCMDP
 from torchrl_cmdp.estimators.config import EstimatorConfig
@@ -53,9 +55,13 @@ class SweepResult:
         }
 
 
-def expand_grid(hyperparameters: Mapping[str, Any], grid: Mapping[str, Sequence[Any]] | None) -> list[dict]:
-    """All configurations: the fixed ``hyperparameters`` with every combination of ``grid`` values."""
-    grid = dict(grid or {})
+def expand_grid(hyperparameters: Mapping[str, Any], grid: Mapping[str, Any] | None) -> list[dict]:
+    """All configurations: the fixed ``hyperparameters`` with every combination of ``grid`` values, both by dotted
+    names (``{"dual.lr": [0.1, 1]}`` and ``{"dual": {"lr": [0.1, 1]}}`` are one axis)."""
+    hyperparameters, grid = flatten_sections(hyperparameters), flatten_sections(grid or {})
+    unknown = set(grid) - set(hyperparameters)
+    if unknown:
+        raise ValueError(f"unknown grid axis {sorted(unknown)}; accepted: {sorted(hyperparameters)}.")
     for key, values in grid.items():
         if isinstance(values, (str, bytes)) or not isinstance(values, Sequence) or len(values) == 0:
             raise ValueError(f"grid.{key} must be a non-empty list of values, got {values!r}.")
@@ -88,8 +94,9 @@ def run_tabular_sweep(
         seeds: run numbers (they fix the initial policies; docs/reference.md §5).
         iterations: ``T``; the log holds ``π_0 … π_T``.
         hyperparameters: fixed overrides of the algorithm's defaults (the paper's Table 1 with the exact
-            estimator, Table 2 with TD).
-        grid: hyperparameter → list of values to sweep (the cartesian product is run).
+            estimator, Table 2 with TD), nested (``{"dual": {"lr": 0.1}}``) or by dotted name (``{"dual.lr": 0.1}``).
+        grid: hyperparameter → list of values to sweep (the cartesian product is run); a nested section's entry
+            by its dotted name (``"dual.lr"``) or nested (``{"dual": {"lr": [...]}}``).
         estimator: how ``Q`` and ``J`` are obtained (``EstimatorConfig("exact")`` for model-based runs).
         multiplier_timing: ``"current"`` (λ_t, the reference code) or ``"next"`` (λ_{t+1}).
         max_multiplier: ``λ_max``; ``None`` uses ``2U`` (docs/reference.md §2).
@@ -110,8 +117,7 @@ def run_tabular_sweep(
     checkpoint_every = check_count(checkpoint_every, "checkpoint_every", minimum=0)
     spec = get_algorithm(algorithm)
     setting = "model_based" if estimator.is_exact else "model_free"
-    hp = check_hyperparameters(algorithm, dict(hyperparameters or {}), setting)
-    check_hyperparameters(algorithm, dict.fromkeys(grid or {}), setting)
+    hp = check_hyperparameters(algorithm, nest_sections(flatten_sections(hyperparameters or {})), setting)
     configs = expand_grid(hp, grid)
     solution = solve_cmdp(model)
     lam_max = 2.0 * dual_bound(model) if max_multiplier is None else max_multiplier
@@ -131,7 +137,7 @@ def run_tabular_sweep(
         }
         structural = {k: group_configs[0][k] for k in spec.structural}
         parts = build_tabular_algorithm(
-            algorithm, model, batch_seeds, lam_max, initial_multiplier, **batched, **structural
+            algorithm, model, batch_seeds, lam_max, initial_multiplier, **nest_sections({**batched, **structural})
         )
         trainer = TabularPrimalDualTrainer(
             model,
@@ -187,7 +193,7 @@ def run_tabular_sweep(
             config = group_configs[entry // n_seeds]
             diverged.append(
                 {
-                    "config": {k: config[k] for k in (grid or {})} or config,
+                    "config": {k: config[k] for k in flatten_sections(grid or {})} or config,
                     "seed": seeds[entry % n_seeds],
                     "iteration": int(diverged_at[entry]),
                 }

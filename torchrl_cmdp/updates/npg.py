@@ -24,17 +24,17 @@ class NPGPolicyUpdate(PolicyUpdate):
 
     Args:
         policy: the tabular policy to update in place.
-        policy_lr: ``α_π > 0``, a float or ``[*B]``.
+        lr: ``α_π > 0``, a float or ``[*B]``.
     """
 
     @dataclass
     class _AcceptedKeys:
         q_value: NestedKey = "q_value"
 
-    def __init__(self, policy: TabularSoftmaxPolicy, policy_lr: float | torch.Tensor) -> None:
+    def __init__(self, policy: TabularSoftmaxPolicy, lr: float | torch.Tensor) -> None:
         super().__init__()
         self.policy = policy
-        self.register_buffer("policy_lr", as_hyperparameter(policy_lr, "policy_lr (alpha_pi)"))
+        self.register_buffer("lr", as_hyperparameter(lr, "actor_optimizer.lr (alpha_pi)"))
         self.loss = LinearSurrogateLoss(policy.logits)
         self.optimizer = torch.optim.SGD([policy.logits], lr=1.0)  # stateless: α_π is in the slope, per problem
 
@@ -42,7 +42,7 @@ class NPGPolicyUpdate(PolicyUpdate):
         """One SGD step of size 1 on the linear surrogate ``−Σ α_π Q_L · θ`` (``α_π`` per problem in the slope, so
         the step is ``θ ← θ + α_π Q_L``), then the logits renormalised (docs/algorithms.md §GDA)."""
         q = tensordict.get(self.tensor_keys.q_value).detach()
-        slope = TensorDict(slope=expand_right(self.policy_lr.to(q), q.ndim) * q)
+        slope = TensorDict(slope=expand_right(self.lr.to(q), q.ndim) * q)
         self.optimizer.zero_grad(set_to_none=True)
         with torch.enable_grad():
             self.loss(slope)["loss_objective"].backward()

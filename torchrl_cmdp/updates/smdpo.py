@@ -23,7 +23,7 @@ class SMDPOPolicyUpdate(PolicyUpdate):
 
     Args:
         loss: the surrogate.
-        policy_lr: ``α_π > 0`` (float or ``[*B]``).
+        lr: ``α_π > 0`` (float or ``[*B]``).
         inner_steps: ``m ≥ 1``.
 
     Its input keys are those of ``loss``.
@@ -33,10 +33,10 @@ class SMDPOPolicyUpdate(PolicyUpdate):
     class _AcceptedKeys:
         pass
 
-    def __init__(self, loss: SMDPOLoss, policy_lr: float | torch.Tensor, inner_steps: int) -> None:
+    def __init__(self, loss: SMDPOLoss, lr: float | torch.Tensor, inner_steps: int) -> None:
         super().__init__()
         self.loss = loss
-        self.register_buffer("policy_lr", as_hyperparameter(policy_lr, "policy_lr (alpha_pi)"))
+        self.register_buffer("lr", as_hyperparameter(lr, "actor_optimizer.lr (alpha_pi)"))
         self.inner_steps = _check_inner_steps(inner_steps)
 
     def forward(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
@@ -46,7 +46,7 @@ class SMDPOPolicyUpdate(PolicyUpdate):
             grads = torch.autograd.grad(loss, params)
             with torch.no_grad():
                 for p, g in zip(params, grads, strict=True):
-                    p.sub_(expand_right(self.policy_lr.to(p), p.ndim) * g)
+                    p.sub_(expand_right(self.lr.to(p), p.ndim) * g)
         return {}
 
 
@@ -65,7 +65,7 @@ class TabularSMDPOUpdate(PolicyUpdate):
     Args:
         policy: the tabular policy (logits ``θ[*B, S, A]``), updated in place.
         eta: ``η > 0`` (float or ``[*B]``).
-        policy_lr: ``α_π > 0`` (float or ``[*B]``).
+        lr: ``α_π > 0`` (float or ``[*B]``).
         inner_steps: ``m ≥ 1``.
     """
 
@@ -79,13 +79,13 @@ class TabularSMDPOUpdate(PolicyUpdate):
         self,
         policy: TabularSoftmaxPolicy,
         eta: float | torch.Tensor,
-        policy_lr: float | torch.Tensor,
+        lr: float | torch.Tensor,
         inner_steps: int,
     ) -> None:
         super().__init__()
         self.policy = policy
         self.register_buffer("eta", as_hyperparameter(eta, "eta"))
-        self.register_buffer("policy_lr", as_hyperparameter(policy_lr, "policy_lr (alpha_pi)"))
+        self.register_buffer("lr", as_hyperparameter(lr, "actor_optimizer.lr (alpha_pi)"))
         self.inner_steps = _check_inner_steps(inner_steps)
 
     @torch.no_grad()
@@ -93,7 +93,7 @@ class TabularSMDPOUpdate(PolicyUpdate):
         probs = tensordict.get(self.tensor_keys.probs)
         advantage = tensordict.get(self.tensor_keys.advantage)
         weight = tensordict.get(self.tensor_keys.state_weight).unsqueeze(-1)
-        lr = expand_right(self.policy_lr.to(probs), probs.ndim)
+        lr = expand_right(self.lr.to(probs), probs.ndim)
         inv_eta = 1.0 / expand_right(self.eta.to(probs), probs.ndim)
         # ω ← ω + α w [π_t (A + 1/η) − π_ω/η]: the first term is fixed during the inner loop.
         constant = lr * weight * probs * (advantage + inv_eta)

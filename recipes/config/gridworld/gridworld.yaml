@@ -1,7 +1,7 @@
 # Gridworld CMDP, model-based (paper's Table 1 / Figure 1) or model-free (Table 2 / Figure 2); docs/reference.md §2, §3, §5, §6.
 # python recipes/gridworld.py algorithm=gda env.gamma=0.8 iterations=500 seeds=[1,2]
 # python recipes/gridworld.py estimator=td n_samples=3000        # Table-2 defaults for the chosen algorithm
-# A batched sweep inside one process: python recipes/gridworld.py grid='{eta:[0.1,1,10],policy_lr:[0.1,1]}'
+# A batched sweep inside one process: python recipes/gridworld.py grid='{eta:[0.1,1,10],actor_optimizer.lr:[0.1,1]}'
 defaults:
   - algorithm: smdpo
   - estimator: exact

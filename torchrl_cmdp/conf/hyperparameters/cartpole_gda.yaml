@@ -1,4 +1,6 @@
 # GDA on CartPole, policy replayed from past LSTDQ weights and multipliers: the paper's Table 3; docs/reference.md §5.2
-policy_lr: 0.001   # alpha_pi
-lambda_lr: 0.1     # alpha_lambda
+actor_optimizer:
+  lr: 0.001        # alpha_pi
+dual:
+  lr: 0.1          # alpha_lambda
 entropy: 0.005     # tau

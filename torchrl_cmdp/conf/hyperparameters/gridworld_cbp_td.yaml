@@ -1,4 +1,5 @@
 # CBP, model-free gridworld: the paper's Table 2 (n = 3000); docs/reference.md §5.3, §6
-alpha: 5.0
-faithful_cocob: true
+dual:
+  alpha: 5.0
+  faithful: true
 gradient_bound_gamma: 0.9

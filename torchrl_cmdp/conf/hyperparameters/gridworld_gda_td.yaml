@@ -1,3 +1,5 @@
 # GDA, model-free gridworld: the paper's Table 2 (n = 3000); docs/reference.md §5.2, §6
-policy_lr: 0.1
-lambda_lr: 0.1
+actor_optimizer:
+  lr: 0.1
+dual:
+  lr: 0.1

@@ -9,7 +9,7 @@ hydra:
   mode: MULTIRUN
   sweeper:
     params:
-      algorithm.alpha: 0.1,0.5,5.0,50.0,250.0,500.0,750.0,1000.0
+      algorithm.dual.alpha: 0.1,0.5,5.0,50.0,250.0,500.0,750.0,1000.0
   sweep:
     dir: sweeps/cartpole/cbp
     subdir: ${hydra.job.override_dirname}

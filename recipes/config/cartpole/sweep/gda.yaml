@@ -9,8 +9,8 @@ hydra:
   mode: MULTIRUN
   sweeper:
     params:
-      algorithm.lambda_lr: 0.0001,0.001,0.01,0.1
-      algorithm.policy_lr: 0.0001,0.001,0.01,0.1
+      algorithm.dual.lr: 0.0001,0.001,0.01,0.1
+      algorithm.actor_optimizer.lr: 0.0001,0.001,0.01,0.1
   sweep:
     dir: sweeps/cartpole/gda
     subdir: ${hydra.job.override_dirname}

@@ -10,8 +10,8 @@ hydra:
   sweeper:
     params:
       algorithm.eta: 0.1,1.0,10.0,100.0,1000.0
-      algorithm.lambda_lr: 0.0001,0.001,0.01,0.1,1.0
-      algorithm.policy_lr: 0.0001,0.001,0.01,0.1,1.0
+      algorithm.dual.lr: 0.0001,0.001,0.01,0.1,1.0
+      algorithm.actor_optimizer.lr: 0.0001,0.001,0.01,0.1,1.0
       algorithm.inner_steps: 1,10,100
       trajectories: 10,20,50
   sweep:

@@ -9,9 +9,9 @@ model_based:
   log_every: 5
   sample_every: 50
   grids:
-    smdpo: {eta: [1.0, 10.0], lambda_lr: [0.01, 0.1], inner_steps: [10]}
-    gda: {policy_lr: [0.1, 1.0], lambda_lr: [0.01, 0.1]}
-    cbp: {alpha: [5.0, 100.0]}
+    smdpo: {eta: [1.0, 10.0], dual.lr: [0.01, 0.1], inner_steps: [10]}
+    gda: {actor_optimizer.lr: [0.1, 1.0], dual.lr: [0.01, 0.1]}
+    cbp: {dual.alpha: [5.0, 100.0]}
 model_free:
   n_samples: [20, 50]
   iterations: 60
@@ -19,8 +19,8 @@ model_free:
   sample_every: 10
   grids:
     smdpo: {eta: [0.1, 1.0], inner_steps: [10]}
-    gda: {lambda_lr: [0.01, 0.1]}
-    cbp: {alpha: [5.0, 100.0]}
+    gda: {dual.lr: [0.01, 0.1]}
+    cbp: {dual.alpha: [5.0, 100.0]}
 cartpole:
   iterations: 4
   trajectories: 4
