@@ -131,7 +131,7 @@ def experiment(cfg: Mapping[str, Any], run_dir: str | Path) -> Table | None:
         run, hyperparameters = build(cfg)
         iterations = check_count(cfg["iterations"], "iterations")
         logger = MetricsLogger(cfg["logger"], run_dir, f"cartpole_{cfg['algorithm']['name']}", id_columns=("seed",))
-        checkpoints = Checkpoints(*start_run(cfg, store))
+        checkpoints = start_run(cfg, store)
     except (ValueError, TypeError) as err:
         raise ConfigError(str(err)) from err
 

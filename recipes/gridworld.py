@@ -75,8 +75,8 @@ def experiment(cfg: Mapping[str, Any], run_dir: str | Path) -> SweepResult | Non
         )
         id_columns = ("seed", *settings["grid"])  # a grid's configurations apart
         logger = MetricsLogger(cfg["logger"], store.directory, f"gridworld_{name}", id_columns=id_columns)
-        checkpoint, checkpoint_every = start_run(cfg, store)
-        if checkpoint is not None and estimator.name == "td" and estimator.sampler != "generative":
+        checkpoints = start_run(cfg, store)
+        if checkpoints.enabled and estimator.name == "td" and estimator.sampler != "generative":
             raise ValueError(
                 "checkpoint_every needs estimator.sampler=generative (the collector's environment state is not saved); "
                 "use checkpoint_every=0."
@@ -86,9 +86,7 @@ def experiment(cfg: Mapping[str, Any], run_dir: str | Path) -> SweepResult | Non
 
     # the sweep: estimate → dual step → Lagrangian Q → primal step, every configuration × seed batched
     try:
-        result = run_tabular_sweep(
-            model, name, **settings, checkpoint_path=checkpoint, checkpoint_every=checkpoint_every
-        )
+        result = run_tabular_sweep(model, name, **settings, checkpoints=checkpoints)
     except BaseException as err:
         write_partial(store, getattr(err, "partial_table", None))
         if isinstance(err, ValueError) and not hasattr(err, "partial_table"):  # validation before any iteration

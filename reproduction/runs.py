@@ -14,6 +14,7 @@ from typing import Any
 import torch
 
 from reproduction.launchers import JOB_ERROR, exit_with_sweep, record_job_failure
+from torchrl_cmdp.io.checkpoint import Checkpoints
 from torchrl_cmdp.io.store import RunDirectoryConflict, RunStore
 from torchrl_cmdp.io.tables import Table
 from torchrl_cmdp.utils import TrainingDivergedError, check_count
@@ -115,9 +116,9 @@ def already_complete(cfg: Mapping[str, Any], store: RunStore) -> bool:
     return False
 
 
-def start_run(cfg: Mapping[str, Any], store: RunStore) -> tuple[Path | None, int]:
-    """Claim the run directory; return the checkpoint to resume from/write to (``None``: no checkpoints) and the
-    checkpoint period."""
+def start_run(cfg: Mapping[str, Any], store: RunStore) -> Checkpoints:
+    """Claim the run directory; return its checkpoints (``checkpoint.pt`` every ``checkpoint_every`` iterations, to
+    resume from with ``resume=true``; a fresh start deletes it)."""
     store.claim(cfg)
     every = check_count(cfg["checkpoint_every"], "checkpoint_every", minimum=0)
     path = store.directory / "checkpoint.pt"
@@ -125,7 +126,7 @@ def start_run(cfg: Mapping[str, Any], store: RunStore) -> tuple[Path | None, int
         path.unlink(missing_ok=True)
     elif path.is_file():
         log.info("resuming from %s", path)
-    return (path if every else None), every
+    return Checkpoints(path if every else None, every)
 
 
 def finish_run(

@@ -7,7 +7,7 @@ import torch
 
 from reproduction.runs import busy_cores_warning
 from tests.conftest import run_recipe
-from torchrl_cmdp.io.checkpoint import UntrustedCheckpointError, load_checkpoint, save_checkpoint
+from torchrl_cmdp.io.checkpoint import Checkpoints, UntrustedCheckpointError, load_checkpoint, save_checkpoint
 
 
 class _Payload:
@@ -34,6 +34,18 @@ def test_our_checkpoints_round_trip_and_a_payload_is_refused(tmp_path):
     with pytest.raises(UntrustedCheckpointError, match="bad.pt is not a torchrl_cmdp checkpoint"):
         load_checkpoint(tmp_path / "bad.pt")
     assert not marker.exists()
+
+
+def test_checkpoints_are_due_on_their_period_and_refuse_another_runs_file(tmp_path):
+    every3 = Checkpoints(tmp_path / "checkpoint.pt", 3)
+    assert [i for i in range(1, 10) if every3.due(i)] == [3, 6, 9] and every3.load("sweep a") is None
+    assert not Checkpoints(tmp_path / "checkpoint.pt", 0).due(3) and not Checkpoints(None, 3).due(3)
+    every3.save({"done": {0: torch.ones(2)}, "current": None}, identity="sweep a")
+    assert torch.equal(every3.load("sweep a")["done"][0], torch.ones(2))
+    with pytest.raises(ValueError, match="checkpoint.pt belongs to another run"):
+        every3.load("sweep b")
+    with pytest.raises(ValueError, match="belongs to another run"):  # an on-policy run has no identity
+        every3.load()
 
 
 @pytest.mark.slow

@@ -1,4 +1,4 @@
-"""Per-iteration metrics rows and checkpoints of the on-policy trainer (docs/neural.md §resume).
+"""Per-iteration metrics rows, and the checkpoints of every trainer (docs/conventions.md §resume).
 
 ``metrics.csv`` gets one row per (problem, iteration), appended and flushed as each iteration ends, so a run
 that fails keeps every finished iteration. A checkpoint (``checkpoint.pt``, written atomically) holds the
@@ -158,8 +158,13 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
 
 
 class Checkpoints:
-    """A run's ``checkpoint.pt``: every ``every`` iterations the trainer's ``state_dict``, the rows so far and the
-    next iteration, written atomically; :meth:`resume` continues from it (docs/conventions.md §resume).
+    """A run's ``checkpoint.pt``, the one checkpoint mechanism of every trainer: when to save (every ``every``
+    iterations), where, atomically, and whose it is (docs/conventions.md §resume).
+
+    The on-policy trainers (CartPole, the neural recipe) save the trainer's ``state_dict``, the rows so far and the
+    next iteration (:meth:`after`, :meth:`resume`); the batched tabular sweep saves its finished groups and the
+    running group's snapshot (:meth:`save`, :meth:`load`) under an ``identity`` that a checkpoint of another sweep
+    does not match.
 
     Args:
         path: the file (``None``: no checkpoints).
@@ -170,17 +175,40 @@ class Checkpoints:
         self.path = None if path is None else Path(path)
         self.every = int(every)
 
+    @property
+    def enabled(self) -> bool:
+        return self.path is not None and self.every > 0
+
+    def due(self, iterations_done: int) -> bool:
+        """Whether a checkpoint is due after ``iterations_done`` iterations."""
+        return self.enabled and iterations_done % self.every == 0
+
+    def load(self, identity: str | None = None) -> dict[str, Any] | None:
+        """The saved state (``None``: no file); one saved under another ``identity`` is an error."""
+        if self.path is None or not self.path.is_file():
+            return None
+        state = load_checkpoint(self.path)
+        if state.get("identity") != identity:
+            raise ValueError(
+                f"the checkpoint {self.path} belongs to another run; delete it or use another run directory."
+            )
+        return state
+
+    def save(self, state: Mapping[str, Any], identity: str | None = None) -> None:
+        """Write ``state`` (tensors, TensorDicts and plain containers) atomically under ``identity``."""
+        if self.path is not None:
+            save_checkpoint(self.path, {**state, "identity": identity})
+
     def resume(self, trainer: Any, metrics: MetricsCSV) -> int:
         """Load the checkpoint into ``trainer`` and ``metrics`` if there is one; the iteration to start at."""
-        if self.path is None or not self.path.is_file():
+        state = self.load()
+        if state is None:
             return 0
-        state = load_checkpoint(self.path)
         trainer.load_state_dict(state["trainer"])
         metrics.restore(state["rows"])
         return int(state["iteration"])
 
     def after(self, iterations_done: int, trainer: Any, metrics: MetricsCSV) -> None:
-        """Save if ``iterations_done`` is a multiple of the period."""
-        if self.path is not None and self.every and iterations_done % self.every == 0:
-            state = {"trainer": trainer.state_dict(), "rows": metrics.rows, "iteration": iterations_done}
-            save_checkpoint(self.path, state)
+        """Save if a checkpoint is due after ``iterations_done`` iterations."""
+        if self.due(iterations_done):
+            self.save({"trainer": trainer.state_dict(), "rows": metrics.rows, "iteration": iterations_done})

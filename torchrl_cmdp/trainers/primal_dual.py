@@ -11,6 +11,7 @@ from tqdm.auto import tqdm
 
 from torchrl_cmdp.envs.tabular import TabularCMDP
 from torchrl_cmdp.estimators.exact import ExactEstimator, TabularEstimator
+from torchrl_cmdp.io.checkpoint import Checkpoints
 from torchrl_cmdp.keys import KeyedModule
 from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
 from torchrl_cmdp.modules.multipliers import LagrangeMultiplier
@@ -99,7 +100,7 @@ class TabularPrimalDualTrainer(KeyedModule):
         *,
         resume: dict[str, Any] | None = None,
         checkpoint: Callable[[dict[str, Any]], None] | None = None,
-        checkpoint_every: int = 0,
+        checkpoints: Checkpoints | None = None,
     ) -> TensorDict:
         """Run ``iterations`` updates; returns the log, a TensorDict of batch ``[iterations + 1, *B]``.
 
@@ -112,8 +113,9 @@ class TabularPrimalDualTrainer(KeyedModule):
             iterations: ``T``.
             description: the progress bar's label.
             resume: a state from :meth:`snapshot` (passed to ``checkpoint``) to continue from.
-            checkpoint: called with :meth:`snapshot` every ``checkpoint_every`` iterations.
-            checkpoint_every: the checkpoint period (0: never).
+            checkpoint: called with :meth:`snapshot` whenever ``checkpoints`` says one is due (the caller saves it
+                in its layout: the sweep keeps its finished groups beside it).
+            checkpoints: the period (:meth:`Checkpoints.due`); ``None``: never.
         """
         iterations = check_count(iterations, "iterations", minimum=0)
         constraints = self.model.constraints
@@ -166,7 +168,7 @@ class TabularPrimalDualTrainer(KeyedModule):
                 self.policy_update(
                     TensorDict({getattr(keys, k, k): v for k, v in inputs.items()}, batch_size=probs.shape[:-2])
                 )
-                if checkpoint is not None and checkpoint_every and (t + 1) % checkpoint_every == 0:
+                if checkpoint is not None and checkpoints is not None and checkpoints.due(t + 1):
                     checkpoint(self.snapshot(t + 1))
         return _stack(records)
 

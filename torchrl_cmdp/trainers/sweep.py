@@ -11,7 +11,6 @@ from __future__ import annotations
 import itertools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -28,7 +27,7 @@ from torchrl_cmdp.algorithms import (
 from torchrl_cmdp.envs.tabular import TabularCMDP
 from torchrl_cmdp.estimators.config import EstimatorConfig
 from torchrl_cmdp.exact.lp import dual_bound, solve_cmdp
-from torchrl_cmdp.io.checkpoint import load_checkpoint, save_checkpoint
+from torchrl_cmdp.io.checkpoint import Checkpoints
 from torchrl_cmdp.io.tables import Table
 from torchrl_cmdp.trainers.primal_dual import TabularPrimalDualTrainer
 from torchrl_cmdp.utils import check_count, check_seeds
@@ -83,8 +82,7 @@ def run_tabular_sweep(
     grid: Mapping[str, Sequence[Any]] | None = None,
     log_every: int = 1,
     progress: bool = True,
-    checkpoint_path: str | Path | None = None,
-    checkpoint_every: int = 0,
+    checkpoints: Checkpoints | None = None,
 ) -> SweepResult:
     """Run ``algorithm`` on ``model`` for every configuration of ``grid`` and every seed, batched.
 
@@ -102,10 +100,9 @@ def run_tabular_sweep(
         max_multiplier: ``λ_max``; ``None`` uses ``2U`` (docs/reference.md §2).
         log_every: keep every ``log_every``-th iteration in the table (the last one always).
         initial_multiplier: ``λ₀`` (the reference code: 1).
-        checkpoint_path: where the whole state is saved every ``checkpoint_every`` iterations (and after each
-            structural group); a run started with the checkpoint present continues from it and gives the same
-            numbers as one uninterrupted run (docs/conventions.md §resume).
-        checkpoint_every: the checkpoint period in iterations (0: no checkpoints).
+        checkpoints: where and how often the whole state is saved (and after each structural group); a run
+            started with its checkpoint present continues from it and gives the same numbers as one uninterrupted
+            run (docs/conventions.md §resume). ``None``: no checkpoints.
 
     Every configuration is validated (and the LP solved) before any iteration runs. A diverging
     (configuration, seed) entry ends its rows at its last finite iteration and is listed in ``diverged``; the
@@ -114,7 +111,6 @@ def run_tabular_sweep(
     seeds = check_seeds(seeds)
     iterations = check_count(iterations, "iterations")
     log_every = check_count(log_every, "log_every")
-    checkpoint_every = check_count(checkpoint_every, "checkpoint_every", minimum=0)
     spec = get_algorithm(algorithm)
     setting = "model_based" if estimator.is_exact else "model_free"
     hp = check_hyperparameters(algorithm, nest_sections(flatten_sections(hyperparameters or {})), setting)
@@ -157,7 +153,9 @@ def run_tabular_sweep(
     final_lam = torch.zeros(n_cfg, n_seeds, model.n_constraints, dtype=torch.float64)
     tables: list[Table] = []
     diverged: list[dict[str, Any]] = []
-    saved = _load_sweep_checkpoint(checkpoint_path, (algorithm, configs, seeds, iterations))
+    checkpoints = checkpoints or Checkpoints(None, 0)
+    identity = repr((algorithm, configs, seeds, iterations))
+    saved = checkpoints.load(identity) or {"done": {}, "current": None}
     for g, (members, trainer) in enumerate(trainers):
         desc = f"{algorithm} [{g + 1}/{len(trainers)}]" if len(trainers) > 1 else algorithm
         group_configs = [configs[i] for i in members]
@@ -168,7 +166,7 @@ def run_tabular_sweep(
 
             def save(state: dict[str, Any], g: int = g) -> None:
                 saved["current"] = {"group": g, "state": state}
-                save_checkpoint(checkpoint_path, saved)
+                checkpoints.save(saved, identity)
 
             resume = saved["current"]["state"] if saved["current"] and saved["current"]["group"] == g else None
             try:
@@ -176,17 +174,17 @@ def run_tabular_sweep(
                     iterations,
                     description=desc,
                     resume=resume,
-                    checkpoint=save if checkpoint_path is not None else None,
-                    checkpoint_every=checkpoint_every,
+                    checkpoint=save,
+                    checkpoints=checkpoints,
                 )
             except BaseException as err:  # keep what was computed: the caller writes it as partial metrics
                 partial = _tidy(trainer.log_so_far(), algorithm, model, group_configs, seeds, 1, estimator, None)
                 err.partial_table = Table.concat([*tables, partial])  # type: ignore[attr-defined]
                 raise
-            if checkpoint_path is not None:
+            if checkpoints.enabled:
                 saved["done"][g] = {"modules": trainer.state_dict(), "log": log}
                 saved["current"] = None
-                save_checkpoint(checkpoint_path, saved)
+                checkpoints.save(saved, identity)
         diverged_at = trainer.diverged_at
         tables.append(_tidy(log, algorithm, model, group_configs, seeds, log_every, estimator, diverged_at))
         for entry in torch.nonzero(diverged_at >= 0).flatten().tolist():
@@ -202,18 +200,6 @@ def run_tabular_sweep(
         final_probs[idx] = trainer.policy.probs().reshape(len(members), n_seeds, model.n_states, model.n_actions)
         final_lam[idx] = trainer.multiplier.value.reshape(len(members), n_seeds, -1)
     return SweepResult(Table.concat(tables), configs, seeds, final_probs, final_lam, diverged)
-
-
-def _load_sweep_checkpoint(path: str | Path | None, identity: tuple) -> dict[str, Any]:
-    """The sweep's checkpoint (finished groups' logs and states, the running group's snapshot), if it is this
-    sweep's; otherwise a fresh one."""
-    fresh = {"identity": repr(identity), "done": {}, "current": None}
-    if path is None or not Path(path).is_file():
-        return fresh
-    saved = load_checkpoint(path)
-    if saved.get("identity") != fresh["identity"]:
-        raise ValueError(f"the checkpoint {path} belongs to another run; delete it or use another run directory.")
-    return saved
 
 
 def _tidy(
