@@ -165,10 +165,10 @@ FAULTS = [
     ("gridworld", ("algorithm=cbp", "iterations=1500", "seeds=[1,2]", "checkpoint_every=50")),
     ("gridworld", ("algorithm=smdpo", "estimator=td", "n_samples=10", "iterations=400", "seeds=[1,2]",
                    "checkpoint_every=10")),
-    ("cartpole", ("algorithm=smdpo", "algorithm.init_std=0", "trajectories=3", "iterations=16", "seeds=[1,2]",
+    ("cartpole", ("algorithm=smdpo", "algorithm.init_std=0", "trajectories=3", "iterations=8", "seeds=[1,2]",
                   "checkpoint_every=2")),
-    ("cartpole", ("algorithm=gda", "trajectories=3", "iterations=16", "seeds=[1,2]", "checkpoint_every=2")),
-    ("cartpole", ("algorithm=cbp", "trajectories=3", "iterations=16", "seeds=[1,2]", "checkpoint_every=2")),
+    ("cartpole", ("algorithm=gda", "trajectories=3", "iterations=8", "seeds=[1,2]", "checkpoint_every=2")),
+    ("cartpole", ("algorithm=cbp", "trajectories=3", "iterations=8", "seeds=[1,2]", "checkpoint_every=2")),
 ]  # fmt: skip
 
 

@@ -5,17 +5,20 @@ Skipped only when the ``ray`` extra (``pip install -e ".[ray]"``) is not install
 
 import csv
 import os
+import subprocess
+import sys
 
 import pytest
 
-from tests.conftest import run_recipe
+from tests.conftest import ROOT, run_recipe
 
 pytest.importorskip("ray")
 pytest.importorskip("hydra_plugins.hydra_ray_launcher")
 
 from reproduction.launchers import LOCAL_ONLY, local_ray_cluster  # noqa: E402
 
-pytestmark = pytest.mark.slow  # end-to-end recipe runs (CI runs them: pytest -m 'not slow' skips them)
+# end-to-end recipe runs (CI runs them: pytest -m 'not slow' skips them), on one worker: they share the Ray head
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("ray")]
 
 SWEEP = ("-m", "algorithm=smdpo,gda", "iterations=30", "seeds=[1,2]", "figure=false", "progress=false")
 
@@ -80,7 +83,19 @@ def test_neural_run_with_the_ray_collector_matches_the_single_collector_in_distr
         assert abs(mean_a - mean_b) <= tolerance * mean_a, (key, mean_a, mean_b)
 
 
-def test_ray_collector_workers_act_with_the_trainers_current_weights(ray_head):
-    from tests.recipes.test_safe_control import collected_log_probs_match_the_local_actor
-
-    collected_log_probs_match_the_local_actor("ray", ray_address=ray_head)
+def test_ray_collector_workers_act_with_the_trainers_current_weights(tmp_path, ray_head):
+    """In a process of its own, as a user's script would be: a driver inside pytest's process once waited forever
+    in Ray's GCS connect (seen here beside a benchmark job); a subprocess with a timeout fails instead of hanging."""
+    check = (
+        "from tests.recipes.test_safe_control import collected_log_probs_match_the_local_actor as check; "
+        f"check('ray', ray_address={ray_head!r}); print('weights checked')"
+    )
+    env = {
+        **os.environ,
+        "OMP_NUM_THREADS": "1",
+        "PYTHONPATH": os.pathsep.join(filter(None, (str(ROOT), os.environ.get("PYTHONPATH")))),
+    }
+    proc = subprocess.run(
+        [sys.executable, "-c", check], cwd=tmp_path, capture_output=True, text=True, env=env, timeout=600
+    )
+    assert proc.returncode == 0 and "weights checked" in proc.stdout, proc.stderr

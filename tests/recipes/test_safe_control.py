@@ -164,22 +164,23 @@ def test_device_option_puts_the_networks_and_buffer_on_it(tmp_path):
         assert bad.returncode != 0 and "device" in bad.stderr.lower()
 
 
-@pytest.mark.parametrize("preset", ["smdpo", "ppo_lag"])
-def test_shortened_defaults_reach_the_level_within_budgets(tmp_path, preset):
-    """The recipe's defaults with 2 seeds and 30 iterations: discounted return ≥ 80 (max 86.6), costs in budget."""
+@pytest.mark.parametrize("preset,iterations", [("smdpo", 20), ("ppo_lag", 30)])
+def test_shortened_defaults_reach_the_level_within_budgets(tmp_path, preset, iterations):
+    """The recipe's defaults with 2 seeds, shortened: discounted return ≥ 80 (max 86.6), costs in budget, over the last
+    three iterations (the tuned sMDPO is at 86.6 from iteration 16 on: benchmarks/results/cartpole_runs/smdpo_tuned)."""
     out = tmp_path / "run"
     proc = run_recipe(
         "safe_control",
         f"algorithm={preset}",
         "seeds=[1,2]",
-        "iterations=30",
+        f"iterations={iterations}",
         "figure=false",
         "progress=false",
         f"hydra.run.dir={out}",
         cwd=tmp_path,
     )
     assert proc.returncode == 0, proc.stderr
-    tail = [r for r in _rows(out / "metrics.csv") if int(r["iteration"]) >= 27]
+    tail = [r for r in _rows(out / "metrics.csv") if int(r["iteration"]) >= iterations - 3]
     mean = {k: sum(float(r[k]) for r in tail) / len(tail) for k in ("return", "episode_cost_0", "episode_cost_1")}
     assert mean["return"] >= 80.0, mean
     assert mean["episode_cost_0"] <= 7.6 and mean["episode_cost_1"] <= 6.6, mean
