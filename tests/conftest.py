@@ -18,6 +18,23 @@ if str(ROOT / "recipes") not in sys.path:
 # it replaces 127.0.0.1 by the machine's network address (reproduction.launchers.LOCAL_ONLY).
 os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 
+#: the longest tests (by --durations), handed out first so that pytest-xdist's workers finish together
+LONGEST_FIRST = (
+    "tests/recipes/test_ray.py",
+    "test_shortened_defaults_reach_the_level",
+    "test_7_a_killed_run_resumes",
+    "test_joblib_multirun_resumes",
+    "test_report_at_small_scale",
+    "test_a_seeds_rows_are_the_same_alone_and_in_any_batch",
+)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    def rank(item: pytest.Item) -> int:
+        return next((i for i, part in enumerate(LONGEST_FIRST) if part in item.nodeid), len(LONGEST_FIRST))
+
+    items.sort(key=rank)  # stable: the rest keep their order
+
 
 def run_recipe(
     script: str, *overrides: str, cwd, timeout: int = 600, importable: bool = False

@@ -34,7 +34,9 @@ def _tables(sweep_dir):
     return {p.parent.name: p.read_text() for p in sorted(sweep_dir.glob("*/metrics.csv"))}
 
 
-def test_gridworld_sweep_on_ray_equals_joblib_and_the_store_skips_and_redoes(tmp_path, ray_head):
+def test_gridworld_sweep_on_ray_equals_joblib(tmp_path, ray_head):
+    """The same jobs on Ray as with joblib (the run store's skip-and-redo does not depend on the launcher:
+    tests/trainers/test_sweep.py checks it with joblib)."""
     on_ray = ("hydra/launcher=ray_cluster", f"hydra.launcher.ray.init.address={ray_head}")
     ray_dir, joblib_dir = tmp_path / "ray", tmp_path / "joblib"
     proc = run_recipe("gridworld", *SWEEP, *on_ray, f"hydra.sweep.dir={ray_dir}", cwd=tmp_path)
@@ -43,15 +45,7 @@ def test_gridworld_sweep_on_ray_equals_joblib_and_the_store_skips_and_redoes(tmp
     assert proc.returncode == 0, proc.stderr
     ray_tables = _tables(ray_dir)
     assert len(ray_tables) == 2 and ray_tables == _tables(joblib_dir)  # model-based runs: the same numbers
-    # a re-run skips the complete jobs; a job whose marker is gone (a killed job) is redone
-    jobs = sorted(p.parent for p in ray_dir.glob("*/complete.json"))
-    stamps = {j.name: (j / "metrics.csv").stat().st_mtime_ns for j in jobs}
-    (jobs[0] / "complete.json").unlink()
-    proc = run_recipe("gridworld", *SWEEP, *on_ray, f"hydra.sweep.dir={ray_dir}", cwd=tmp_path)
-    assert proc.returncode == 0, proc.stderr
-    assert (jobs[0] / "metrics.csv").stat().st_mtime_ns != stamps[jobs[0].name]
-    assert (jobs[1] / "metrics.csv").stat().st_mtime_ns == stamps[jobs[1].name]
-    assert (jobs[0] / "complete.json").is_file() and _tables(ray_dir) == ray_tables
+    assert len(list(ray_dir.glob("*/complete.json"))) == 2
 
 
 def _rows(path):

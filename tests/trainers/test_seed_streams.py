@@ -7,7 +7,7 @@ import json
 import pytest
 import torch
 
-from tests.conftest import compose_recipe, run_recipe
+from tests.conftest import compose_recipe
 from torchrl_cmdp.optim import ProblemAdam
 
 SHORT = ("figure=false", "progress=false", "env.envs_per_seed=4", "env.steps_per_env=50", "algorithm.minibatch_size=50")
@@ -31,25 +31,22 @@ def _seed_rows(path, seed):
 def test_a_seeds_rows_are_the_same_alone_and_in_any_batch(tmp_path, env, extra):
     rows = {}
     for name, seeds in (("alone", "[1]"), ("first", "[1,2]"), ("second", "[2,1]")):
-        out = tmp_path / name
-        proc = run_recipe(
-            "safe_control", f"env={env}", f"seeds={seeds}", *SHORT, *extra, f"hydra.run.dir={out}", cwd=tmp_path
-        )
-        assert proc.returncode == 0, proc.stderr
-        rows[name] = _seed_rows(out / "metrics.csv", 1)
+        _run_in_process(tmp_path / name, seeds, overrides=(f"env={env}", *extra))
+        rows[name] = _seed_rows(tmp_path / name / "metrics.csv", 1)
     assert len(rows["alone"]) == int(extra[0].split("=")[1])
     assert rows["first"] == rows["alone"]
     assert rows["second"] == rows["alone"]
 
 
-def _run_in_process(run_dir, seeds, inject=None):
-    """safe_control's main on CartPole; ``inject = (iteration, problem)``: NaN in that problem's primal loss there."""
+def _run_in_process(run_dir, seeds, inject=None, overrides=("iterations=5",)):
+    """safe_control's main (CartPole unless ``overrides`` say otherwise) in this process; ``inject = (iteration,
+    problem)``: NaN in that problem's primal loss there."""
     from omegaconf import OmegaConf
     from safe_control import main
 
     from torchrl_cmdp.updates import epochs
 
-    cfg = OmegaConf.create(compose_recipe("safe_control", f"seeds={seeds}", "iterations=5", *SHORT))
+    cfg = OmegaConf.create(compose_recipe("safe_control", f"seeds={seeds}", *SHORT, *overrides))
     original = epochs.LossEpochs.forward
     calls = {"n": 0}
 

@@ -20,32 +20,32 @@ def test_joblib_multirun_resumes_and_redoes_incomplete_runs(tmp_path):
         "-m",
         "hydra/launcher=joblib",
         "hydra.launcher.n_jobs=2",
-        "algorithm=gda,cbp",
+        "algorithm=smdpo,gda,cbp",
         "iterations=5",
         "seeds=[1,2]",
         "progress=false",
+        "figure=false",
         f"hydra.sweep.dir={sweep}",
     ]
     first = _gridworld(*args, cwd=tmp_path)
     assert first.returncode == 0, first.stderr
-    runs = {p.name: p for p in sweep.iterdir() if p.is_dir()}
-    assert set(runs) == {"algorithm=cbp,iterations=5,seeds=[1,2]", "algorithm=gda,iterations=5,seeds=[1,2]"}
+    runs = {p.name.split(",")[0].split("=")[1]: p for p in sweep.iterdir() if p.is_dir()}
+    names = {f"algorithm={a},iterations=5,seeds=[1,2]" for a in ("smdpo", "gda", "cbp")}
+    assert {p.name for p in runs.values()} == names
     for run in runs.values():
         assert (run / "complete.json").is_file() and len(Table.read_csv(run / "metrics.csv")) == 2 * 6
-    gda, cbp = runs["algorithm=gda,iterations=5,seeds=[1,2]"], runs["algorithm=cbp,iterations=5,seeds=[1,2]"]
-    stamp = (cbp / "metrics.csv").stat().st_mtime_ns
+    stamps = {name: (run / "metrics.csv").stat().st_mtime_ns for name, run in runs.items()}
     # an interrupted gda run: its metrics were cut short and it never wrote its marker
-    lines = (gda / "metrics.csv").read_text().splitlines(keepends=True)
-    (gda / "metrics.csv").write_text("".join(lines[:4]))
+    lines = (runs["gda"] / "metrics.csv").read_text().splitlines(keepends=True)
+    (runs["gda"] / "metrics.csv").write_text("".join(lines[:4]))
+    (runs["cbp"] / "complete.json").unlink()  # killed between the metrics and the marker
     second = _gridworld(*args, cwd=tmp_path)
     assert second.returncode == 0, second.stderr
     assert "complete for this configuration: skipped" in second.stdout + second.stderr
-    assert (cbp / "metrics.csv").stat().st_mtime_ns == stamp  # finished run left alone
-    assert len(Table.read_csv(gda / "metrics.csv")) == 2 * 6  # truncated file detected and redone
-    (cbp / "complete.json").unlink()  # killed between the metrics and the marker: redone
-    third = _gridworld(*args, cwd=tmp_path)
-    assert third.returncode == 0 and (cbp / "complete.json").is_file()
-    assert (cbp / "metrics.csv").stat().st_mtime_ns != stamp
+    assert (runs["smdpo"] / "metrics.csv").stat().st_mtime_ns == stamps["smdpo"]  # finished run left alone
+    assert len(Table.read_csv(runs["gda"] / "metrics.csv")) == 2 * 6  # truncated file detected and redone
+    assert (runs["cbp"] / "complete.json").is_file()  # a run without its marker is redone
+    assert (runs["cbp"] / "metrics.csv").stat().st_mtime_ns != stamps["cbp"]
 
 
 def test_submitit_local_launcher_runs_a_job(tmp_path):
