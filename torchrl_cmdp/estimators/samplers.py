@@ -23,7 +23,6 @@ from tensordict import TensorDict
 from torchrl.collectors import Collector
 
 from torchrl_cmdp.envs.tabular import TabularCMDP, TabularCMDPEnv
-from torchrl_cmdp.estimators import kernels
 from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy, make_tabular_actor
 
 
@@ -52,6 +51,8 @@ class InverseCDFTable:
 
     def sample(self, rows: torch.Tensor, uniform: torch.Tensor) -> torch.Tensor:
         """Column indices drawn from ``rows`` (any shape) given matching ``uniform`` draws in [0, 1)."""
+        from torchrl_cmdp.estimators import kernels  # compiled by numba: imported where it runs (~0.6 s)
+
         flat = kernels.draw_columns(self.arrays, rows.reshape(-1).numpy(), uniform.reshape(-1).numpy())
         return torch.from_numpy(flat).reshape(rows.shape)
 
@@ -112,6 +113,8 @@ class GenerativeSampler:
         """``n`` transitions per batch entry under the policies ``probs[B, S, A]``; TensorDict ``[B, n]``."""
         S, A = self.model.n_states, self.model.n_actions
         policy = self.policy_table(probs)
+        from torchrl_cmdp.estimators import kernels
+
         pair, nxt = kernels.decode_generative(self.draw(n).numpy(), S, A, self.transitions.arrays, policy.arrays)
         pair, nxt = torch.from_numpy(pair), torch.from_numpy(nxt)
         signals = self.signals[pair]

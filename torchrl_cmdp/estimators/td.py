@@ -12,7 +12,6 @@ from tensordict import TensorDict
 from tensordict.utils import NestedKey
 
 from torchrl_cmdp.envs.tabular import TabularCMDP
-from torchrl_cmdp.estimators import kernels
 from torchrl_cmdp.estimators.exact import TabularEstimator
 from torchrl_cmdp.estimators.samplers import GenerativeSampler
 from torchrl_cmdp.exact.evaluation import values_by_signal
@@ -125,6 +124,8 @@ class TDEstimator(TabularEstimator):
         The entries are independent (own stream, own rows of ``Q̂``), so they are split among ``workers``
         threads; each entry's updates stay sequential, so the numbers do not depend on the thread count.
         """
+        from torchrl_cmdp.estimators import kernels  # compiled by numba: imported where it runs (~0.6 s)
+
         S, A = self.model.n_states, self.model.n_actions
         sampler = self.sampler
         tables = (sampler.signals.numpy(), S, A, sampler.transitions.arrays, sampler.policy_table(probs).arrays)
@@ -150,6 +151,8 @@ class TDEstimator(TabularEstimator):
 
     def _sampled_updates(self, q: np.ndarray, probs: torch.Tensor) -> None:
         """TD over the transitions any :class:`TransitionSampler` returns, a chunk at a time."""
+        from torchrl_cmdp.estimators import kernels
+
         keys, A, alpha = self.tensor_keys, self.model.n_actions, self.step_size
         for n in self._chunks():
             chunk = self.sampler.sample(probs, n)

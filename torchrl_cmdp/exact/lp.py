@@ -8,10 +8,10 @@ and ``π(a|s) = μ(s, a) / Σ_a μ(s, a)``. Solved with scipy's HiGHS.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
-from scipy.optimize import linprog
 
 from torchrl_cmdp.envs.tabular import TabularCMDP
 
@@ -49,7 +49,7 @@ def _signals(model: TabularCMDP) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _solve(c_obj, A_ub, b_ub, A_eq, b_eq, what: str) -> np.ndarray:
-    res = linprog(
+    res = _linprog(
         c_obj,
         A_ub=A_ub,
         b_ub=b_ub,
@@ -101,7 +101,7 @@ def joint_slater_slack(model: TabularCMDP) -> float:
     A_eq_t = np.hstack([A_eq, np.zeros((A_eq.shape[0], 1))])
     objective = np.zeros(n + 1)
     objective[-1] = -1.0
-    res = linprog(
+    res = _linprog(
         objective,
         A_ub=A_ub,
         b_ub=b_ub,
@@ -171,3 +171,10 @@ def solve_cmdp(model: TabularCMDP) -> CMDPSolution:
         policy=_policy_from_occupancy(mu, model.n_states, model.n_actions),
         occupancy=occupancy,
     )
+
+
+def _linprog(*args: Any, **kwargs: Any) -> Any:
+    """scipy's ``linprog``, imported when an LP is solved (scipy.optimize costs every process ~0.6 s at import)."""
+    from scipy.optimize import linprog
+
+    return linprog(*args, **kwargs)

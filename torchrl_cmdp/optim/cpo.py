@@ -19,7 +19,6 @@ from collections.abc import Callable
 
 import numpy as np
 import torch
-from scipy.optimize import minimize
 
 from torchrl_cmdp.optim.natural_gradient import NaturalGradient
 from torchrl_cmdp.utils import expand_right
@@ -38,6 +37,8 @@ def cpo_dual(q: float, r: np.ndarray, S: np.ndarray, c: np.ndarray, delta: float
         c: the violations ``Ĉ_k − d_k`` (``[K]``; ≤ 0 where satisfied).
         delta: the trust region's radius ``δ``.
     """
+    from scipy.optimize import minimize  # here: scipy.optimize costs every process ~0.7 s at import
+
     r, S, c = np.asarray(r, float), np.asarray(S, float), np.asarray(c, float)
     K = len(c)
     bounds = [(0.0, None)] * K
