@@ -164,7 +164,7 @@ def test_device_option_puts_the_networks_and_buffer_on_it(tmp_path):
         assert bad.returncode != 0 and "device" in bad.stderr.lower()
 
 
-@pytest.mark.parametrize("preset,iterations", [("smdpo", 20), ("ppo_lag", 26)])
+@pytest.mark.parametrize("preset,iterations", [("smdpo", 16), ("ppo_lag", 26)])
 def test_shortened_defaults_reach_the_level_within_budgets(tmp_path, preset, iterations):
     """The recipe's defaults on seed 1, shortened: discounted return ≥ 80 (max 86.6), costs in budget, over the last
     three iterations (seed 1 is at 86.6 from iteration 15 on with the tuned sMDPO,
