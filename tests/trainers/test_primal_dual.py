@@ -214,6 +214,7 @@ def test_occupancy_weighting_and_next_multiplier_options_run():
             r"actor_optimizer.lr \(alpha_pi\) must be in \(0.0, inf\), got \[-1.0\]",
         ),
         (dict(hyperparameters={"polcy_lr": 1.0}), r"unknown hyperparameter\(s\) \['polcy_lr'\]"),
+        (dict(hyperparameters={"dual.momentum": 0.9}), r"dual takes exactly \['lr'\] here, got \['lr', 'momentum'\]"),
         (dict(grid={"dual.lr": [0.1, -0.5]}), r"dual.lr \(alpha_lambda\) must be in"),
         (dict(grid={"dual.lrr": [0.1]}), r"unknown grid axis \['dual.lrr'\]; accepted: \['actor_optimizer.lr', 'dual"),
         (dict(grid={"eta": []}), "grid.eta must be a non-empty list"),

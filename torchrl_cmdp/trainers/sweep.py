@@ -131,9 +131,10 @@ def run_tabular_sweep(
             k: torch.tensor([float(c[k]) for c in group_configs for _ in seeds], dtype=torch.float64)
             for k in spec.batchable
         }
-        structural = {k: group_configs[0][k] for k in spec.structural}
+        # every entry reaches the builder (one it does not take is an error there): the group's shared values, the
+        # batchable ones as [B] tensors
         parts = build_tabular_algorithm(
-            algorithm, model, batch_seeds, lam_max, initial_multiplier, **nest_sections({**batched, **structural})
+            algorithm, model, batch_seeds, lam_max, initial_multiplier, **nest_sections({**group_configs[0], **batched})
         )
         trainer = TabularPrimalDualTrainer(
             model,
