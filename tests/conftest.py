@@ -41,17 +41,19 @@ def run_recipe(
 ) -> subprocess.CompletedProcess:
     """Run ``recipes/<script>.py`` with Hydra overrides in a fresh process (one torch thread); ``importable``: the
     repository's root on its ``PYTHONPATH`` (for ``tests.<module>`` targets)."""
+    return _run([str(ROOT / "recipes" / f"{script}.py"), *overrides], cwd, timeout, importable)
+
+
+def run_python(code: str, *, cwd, timeout: int = 600) -> subprocess.CompletedProcess:
+    """Run ``python -c code`` in a fresh process (one torch thread, the repository's root importable)."""
+    return _run(["-c", code], cwd, timeout, importable=True)
+
+
+def _run(args: list[str], cwd, timeout: int, importable: bool) -> subprocess.CompletedProcess:
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     if importable:
         env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)
-    return subprocess.run(
-        [sys.executable, str(ROOT / "recipes" / f"{script}.py"), *overrides],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=timeout,
-    )
+    return subprocess.run([sys.executable, *args], cwd=cwd, capture_output=True, text=True, env=env, timeout=timeout)
 
 
 def _cartpole_env_settings() -> dict:

@@ -5,12 +5,10 @@ Skipped only when the ``ray`` extra (``pip install -e ".[ray]"``) is not install
 
 import csv
 import os
-import subprocess
-import sys
 
 import pytest
 
-from tests.conftest import ROOT, run_recipe
+from tests.conftest import run_python, run_recipe
 
 pytest.importorskip("ray")
 pytest.importorskip("hydra_plugins.hydra_ray_launcher")
@@ -84,12 +82,5 @@ def test_ray_collector_workers_act_with_the_trainers_current_weights(tmp_path, r
         "from tests.recipes.test_safe_control import collected_log_probs_match_the_local_actor as check; "
         f"check('ray', ray_address={ray_head!r}); print('weights checked')"
     )
-    env = {
-        **os.environ,
-        "OMP_NUM_THREADS": "1",
-        "PYTHONPATH": os.pathsep.join(filter(None, (str(ROOT), os.environ.get("PYTHONPATH")))),
-    }
-    proc = subprocess.run(
-        [sys.executable, "-c", check], cwd=tmp_path, capture_output=True, text=True, env=env, timeout=600
-    )
+    proc = run_python(check, cwd=tmp_path)
     assert proc.returncode == 0 and "weights checked" in proc.stdout, proc.stderr

@@ -82,6 +82,13 @@ def section(values: Mapping[str, Any], name: str, *keys: str) -> tuple[Any, ...]
     return tuple(values[k] for k in keys)
 
 
+def step_sizes(actor_optimizer: Mapping[str, Any], dual: Mapping[str, Any]) -> tuple[Any, Any]:
+    """``(α_π, α_λ)`` from the sections ``actor_optimizer: {lr}`` and ``dual: {lr}`` of a step-size algorithm
+    (sMDPO, GDA; tabular and linear)."""
+    (policy_lr,), (lambda_lr,) = section(actor_optimizer, "actor_optimizer", "lr"), section(dual, "dual", "lr")
+    return policy_lr, lambda_lr
+
+
 def flatten_sections(config: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     """``{"dual": {"lr": 0.1}, "eta": 1}`` → ``{"dual.lr": 0.1, "eta": 1}``: a configuration's leaves by their
     dotted names (the names of a sweep's grid axes and of its metrics columns)."""

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from torchrl_cmdp.algorithms.base import Algorithm, AppendToHistory, LinearParts, TabularParts, section
+from torchrl_cmdp.algorithms.base import Algorithm, AppendToHistory, LinearParts, TabularParts, step_sizes
 from torchrl_cmdp.algorithms.neural import neural
 from torchrl_cmdp.constraints import ConstraintSet
 from torchrl_cmdp.envs.tabular import TabularCMDP
@@ -42,7 +42,7 @@ def tabular(
 ) -> TabularParts:
     """Dirichlet ``π₀``; the NPG step of size ``actor_optimizer.lr`` (α_π) on the softmax logits, projected gradient
     descent on λ of step ``dual.lr`` (α_λ) (docs/reference.md §5.2)."""
-    (policy_lr,), (lambda_lr,) = section(actor_optimizer, "actor_optimizer", "lr"), section(dual, "dual", "lr")
+    policy_lr, lambda_lr = step_sizes(actor_optimizer, dual)
     policy = TabularSoftmaxPolicy.from_probs(dirichlet_initial_policies(seeds, model.n_states, model.n_actions))
     multiplier = LagrangeMultiplier(
         model.constraints,
@@ -67,7 +67,7 @@ def linear(
 ) -> LinearParts:
     """The NPG recursion (step ``actor_optimizer.lr``) on linear features with entropy ``τ``, as a replayed history;
     projected GD on λ of step ``dual.lr`` (docs/reference.md §5.2)."""
-    (policy_lr,), (lambda_lr,) = section(actor_optimizer, "actor_optimizer", "lr"), section(dual, "dual", "lr")
+    policy_lr, lambda_lr = step_sizes(actor_optimizer, dual)
     policy = ReplayedPolicy(
         len(seeds), coder.n_features, coder.n_actions, constraints, "npg", lr=policy_lr, entropy=entropy
     )

@@ -12,7 +12,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
 
-from torchrl_cmdp.algorithms.base import Algorithm, LinearParts, TabularParts, section
+from torchrl_cmdp.algorithms.base import Algorithm, LinearParts, TabularParts, step_sizes
 from torchrl_cmdp.algorithms.neural import neural
 from torchrl_cmdp.constraints import ConstraintSet
 from torchrl_cmdp.envs.tabular import TabularCMDP
@@ -41,7 +41,7 @@ def tabular(
 ) -> TabularParts:
     """Uniform ``π₀``; the closed-form surrogate gradient, ``m`` steps of size ``actor_optimizer.lr`` (α_π);
     projected gradient descent on λ of step ``dual.lr`` (α_λ) (docs/reference.md §5.1)."""
-    (policy_lr,), (lambda_lr,) = section(actor_optimizer, "actor_optimizer", "lr"), section(dual, "dual", "lr")
+    policy_lr, lambda_lr = step_sizes(actor_optimizer, dual)
     policy = TabularSoftmaxPolicy.uniform((len(seeds),), model.n_states, model.n_actions)
     update = TabularSMDPOUpdate(policy, eta=eta, lr=policy_lr, inner_steps=inner_steps)
     multiplier = LagrangeMultiplier(
@@ -115,7 +115,7 @@ def linear(
 ) -> LinearParts:
     """``θ₀ ~ N(0, init_std²)`` per seed (the reference code: 1), :class:`LinearSMDPOStep` of step
     ``actor_optimizer.lr``, projected GD on λ of step ``dual.lr``."""
-    (policy_lr,), (lambda_lr,) = section(actor_optimizer, "actor_optimizer", "lr"), section(dual, "dual", "lr")
+    policy_lr, lambda_lr = step_sizes(actor_optimizer, dual)
     policy = LinearSoftmaxPolicy.normal(seeds, coder.n_features, init_std)
     step = LinearSMDPOStep(policy, constraints, eta, policy_lr, inner_steps)
     return LinearParts(policy, step, ProjectedGradientDescent(lambda_lr))
