@@ -22,10 +22,12 @@ os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 LONGEST_FIRST = (
     "tests/recipes/test_ray.py",
     "test_shortened_defaults_reach_the_level",
-    "test_7_a_killed_run_resumes",
-    "test_joblib_multirun_resumes",
     "test_report_at_small_scale",
-    "test_a_seeds_rows_are_the_same_alone_and_in_any_batch",
+    "test_search_records_the_best_trial",
+    "test_joblib_multirun_resumes",
+    "test_shortened_table_3_runs_reach_the_level",
+    "test_8_a_cartpole_seed_gives_the_same_rows",
+    "test_7_a_killed_run_resumes",
 )
 
 
@@ -40,19 +42,21 @@ def run_recipe(
     script: str, *overrides: str, cwd, timeout: int = 600, importable: bool = False
 ) -> subprocess.CompletedProcess:
     """Run ``recipes/<script>.py`` with Hydra overrides in a fresh process (one torch thread); ``importable``: the
-    repository's root on its ``PYTHONPATH`` (for ``tests.<module>`` targets)."""
+    repository's root and its recipes on its ``PYTHONPATH`` (for ``tests.<module>`` targets)."""
     return _run([str(ROOT / "recipes" / f"{script}.py"), *overrides], cwd, timeout, importable)
 
 
 def run_python(code: str, *, cwd, timeout: int = 600) -> subprocess.CompletedProcess:
-    """Run ``python -c code`` in a fresh process (one torch thread, the repository's root importable)."""
+    """Run ``python -c code`` in a fresh process (one torch thread, the repository's root and its recipes
+    importable, as in this one)."""
     return _run(["-c", code], cwd, timeout, importable=True)
 
 
 def _run(args: list[str], cwd, timeout: int, importable: bool) -> subprocess.CompletedProcess:
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     if importable:
-        env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)
+        paths = (str(ROOT), str(ROOT / "recipes"), os.environ.get("PYTHONPATH"))
+        env["PYTHONPATH"] = os.pathsep.join(p for p in paths if p)
     return subprocess.run([sys.executable, *args], cwd=cwd, capture_output=True, text=True, env=env, timeout=timeout)
 
 

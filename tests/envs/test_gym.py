@@ -6,6 +6,7 @@ import csv
 import gymnasium as gym
 import pytest
 import torch
+from safe_control import experiment as safe_control_experiment
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import GymWrapper, TransformedEnv
 from torchrl.envs.libs.gym import default_info_dict_reader
@@ -13,7 +14,7 @@ from torchrl.envs.libs.safety_gymnasium import SafetyGymnasiumWrapper
 from torchrl.envs.utils import check_env_specs
 
 from tests.byo_env import CostlyWalk, SixTupleEnv
-from tests.conftest import run_recipe
+from tests.conftest import compose_recipe, run_recipe
 from torchrl_cmdp.envs.gym import make_gym_cmdp
 from torchrl_cmdp.transforms import ConstraintTransform, InfoCost
 
@@ -123,7 +124,6 @@ def test_a_velocity_task_is_the_gym_maker_with_the_velocity_cost(tmp_path):
     rows = {}
     for name, env in (("task", ["env=halfcheetah_velocity"]), ("gym", ["env=gym", "env.id=HalfCheetah-v4"])):
         out = tmp_path / name
-        proc = run_recipe("safe_control", *env, "env.cost=velocity", *common, f"hydra.run.dir={out}", cwd=tmp_path)
-        assert proc.returncode == 0, proc.stderr
+        safe_control_experiment(compose_recipe("safe_control", *env, "env.cost=velocity", *common), out)
         rows[name] = [{k: v for k, v in r.items() if k not in ("env", "seconds")} for r in _rows(out / "metrics.csv")]
     assert rows["task"] == rows["gym"] and len(rows["gym"]) == 2

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from tests.conftest import run_recipe
+from tests.conftest import compose_recipe
 from torchrl_cmdp.envs.gym import VELOCITY_THRESHOLDS
 from torchrl_cmdp.envs.safe import VELOCITY_TASKS, make_velocity_task
 
@@ -78,21 +78,12 @@ def test_velocity_task_bad_input():
 @pytest.mark.slow
 @pytest.mark.parametrize("env_name", ["hopper_velocity", "halfcheetah_velocity_effort"])
 def test_safe_control_recipe_runs_a_short_locomotion_job(tmp_path, env_name):
+    from safe_control import experiment
+
     out = tmp_path / "run"
-    proc = run_recipe(
-        "safe_control",
-        f"env={env_name}",
-        "algorithm=ppo_lag",
-        "seeds=[3]",
-        "iterations=2",
-        "env.envs_per_seed=2",
-        "env.steps_per_env=100",
-        "algorithm.minibatch_size=100",
-        "algorithm.epochs=2",
-        "figure=false",
-        f"hydra.run.dir={out}",
-        cwd=tmp_path,
-    )
-    assert proc.returncode == 0, proc.stderr
+    overrides = (f"env={env_name}", "algorithm=ppo_lag", "seeds=[3]", "iterations=2", "env.envs_per_seed=2",
+                 "env.steps_per_env=100", "algorithm.minibatch_size=100", "algorithm.epochs=2",
+                 "figure=false")  # fmt: skip
+    experiment(compose_recipe("safe_control", *overrides), out)
     header = (out / "metrics.csv").read_text().splitlines()[0].split(",")
     assert "episode_cost_0" in header and ("episode_cost_1" in header) == env_name.endswith("effort")

@@ -271,8 +271,7 @@ def test_short_cartpole_runs(algorithm):
     first, last = table["iteration"] == 0, table["iteration"] == 5
     if algorithm == "smdpo":
         assert table["return"][last].mean() > table["return"][first].mean() + 10
-    again = cartpole_table(cartpole_run(algorithm, [1, 2], trajectories=10), 6)
-    assert np.array_equal(again["return"], table["return"])
+    # same seed, same numbers: test_fault_tolerance (straight vs killed and resumed runs; a seed in any batch)
 
 
 def test_smdpo_initial_policy_scale():

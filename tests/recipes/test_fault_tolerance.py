@@ -162,27 +162,28 @@ def _kill_midway(script: str, overrides: tuple[str, ...], out, cwd) -> None:
 
 
 FAULTS = [
-    ("gridworld", ("algorithm=cbp", "iterations=1500", "seeds=[1,2]", "checkpoint_every=50")),
-    ("gridworld", ("algorithm=smdpo", "estimator=td", "n_samples=10", "iterations=400", "seeds=[1,2]",
+    ("gridworld", ("algorithm=cbp", "iterations=600", "seeds=[1,2]", "checkpoint_every=20")),
+    ("gridworld", ("algorithm=smdpo", "estimator=td", "n_samples=10", "iterations=200", "seeds=[1,2]",
                    "checkpoint_every=10")),
-    ("cartpole", ("algorithm=smdpo", "algorithm.init_std=0", "trajectories=3", "iterations=8", "seeds=[1,2]",
-                  "checkpoint_every=2")),
-    ("cartpole", ("algorithm=gda", "trajectories=3", "iterations=8", "seeds=[1,2]", "checkpoint_every=2")),
-    ("cartpole", ("algorithm=cbp", "trajectories=3", "iterations=8", "seeds=[1,2]", "checkpoint_every=2")),
+    ("cartpole", ("algorithm=smdpo", "algorithm.init_std=0", "trajectories=3", "iterations=4", "seeds=[1,2]",
+                  "checkpoint_every=1")),
+    ("cartpole", ("algorithm=gda", "trajectories=3", "iterations=4", "seeds=[1,2]", "checkpoint_every=1")),
+    ("cartpole", ("algorithm=cbp", "trajectories=3", "iterations=4", "seeds=[1,2]", "checkpoint_every=1")),
 ]  # fmt: skip
 
 
 @pytest.mark.parametrize(
     ("script", "overrides"), FAULTS, ids=["gw-exact-cbp", "gw-td-smdpo", "cp-smdpo", "cp-gda", "cp-cbp"]
 )
-def test_7_a_killed_run_resumes_to_the_uninterrupted_numbers(tmp_path, script, overrides):
+def test_7_a_killed_run_resumes_to_the_uninterrupted_numbers(tmp_path, caplog, script, overrides):
+    """Killed in a process of its own; resumed (``resume=true`` is the default) and run straight in this one."""
     overrides = (*overrides, "figure=false", "progress=false", "threads=1")
     killed = tmp_path / "killed"
     _kill_midway(script, overrides, killed, tmp_path)
-    proc = run_recipe(script, *overrides, f"hydra.run.dir={killed}", cwd=tmp_path)  # resume=true is the default
-    assert proc.returncode == 0, proc.stderr
-    assert "resuming from" in proc.stdout + proc.stderr
     experiment = gridworld_experiment if script == "gridworld" else cartpole_experiment
+    with caplog.at_level("INFO", logger="reproduction.runs"):
+        experiment(compose_recipe(script, *overrides), killed)
+    assert f"resuming from {killed / 'checkpoint.pt'}" in caplog.text
     experiment(compose_recipe(script, *overrides, "checkpoint_every=0"), tmp_path / "straight")
     assert (killed / "metrics.csv").read_bytes() == (tmp_path / "straight" / "metrics.csv").read_bytes()
     assert not (killed / "checkpoint.pt").exists()

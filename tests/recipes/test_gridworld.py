@@ -1,6 +1,9 @@
+import re
+
 import numpy as np
 import pytest
 from gridworld import experiment as gridworld_experiment
+from hydra.errors import HydraException
 
 from reproduction.figures import main as figure_main
 from reproduction.runs import ConfigError
@@ -41,12 +44,18 @@ def test_hydra_app_writes_a_tidy_run_directory(tmp_path):
         ("env.threshold=3.0", "no strictly feasible policy"),
     ],
 )
-def test_hydra_app_rejects_bad_overrides_with_a_clear_message(tmp_path, override, message):
-    proc = _run(override, "iterations=5", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
-    assert proc.returncode != 0
-    assert message in proc.stderr
-    assert "Traceback" not in proc.stderr
+def test_bad_overrides_are_refused_with_a_clear_message_before_any_work(tmp_path, override, message):
+    with pytest.raises((ConfigError, HydraException), match=re.escape(message)):
+        gridworld_experiment(_cfg(override, "iterations=5"), tmp_path / "run")
     assert not (tmp_path / "run" / "metrics.csv").exists()
+
+
+def test_the_app_prints_a_bad_override_as_one_line_without_a_traceback(tmp_path):
+    for override, message in (("env.gamma=1.5", "env.gamma must be a number in (0.0, 1.0), got 1.5"),
+                              ("algorithm=ppo", "Could not find 'algorithm/ppo'")):  # fmt: skip
+        proc = _run(override, "iterations=5", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
+        assert proc.returncode != 0 and message in proc.stderr and "Traceback" not in proc.stderr
+        assert not (tmp_path / "run" / "metrics.csv").exists()
 
 
 def test_gamma_override_picks_its_threshold_and_grid_option_batches(tmp_path):
@@ -173,8 +182,8 @@ def test_model_free_run_through_hydra(tmp_path):
     ],
 )
 def test_bad_model_free_overrides(tmp_path, override, message):
-    proc = _run("estimator=td", override, "iterations=2", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
-    assert proc.returncode != 0 and message in proc.stderr and "Traceback" not in proc.stderr
+    with pytest.raises((ConfigError, HydraException), match=re.escape(message)):
+        gridworld_experiment(_cfg("estimator=td", override, "iterations=2"), tmp_path / "run")
 
 
 def test_figure_two_is_faceted_by_n_samples(tmp_path):

@@ -8,7 +8,7 @@ import os
 
 import pytest
 
-from tests.conftest import run_python, run_recipe
+from tests.conftest import compose_recipe, run_python, run_recipe
 
 pytest.importorskip("ray")
 pytest.importorskip("hydra_plugins.hydra_ray_launcher")
@@ -32,18 +32,23 @@ def _tables(sweep_dir):
     return {p.parent.name: p.read_text() for p in sorted(sweep_dir.glob("*/metrics.csv"))}
 
 
-def test_gridworld_sweep_on_ray_equals_joblib(tmp_path, ray_head):
-    """The same jobs on Ray as with joblib (the run store's skip-and-redo does not depend on the launcher:
-    tests/trainers/test_sweep.py checks it with joblib)."""
+def test_gridworld_sweep_on_ray_equals_the_runs_in_process(tmp_path, ray_head):
+    """The jobs of a Ray sweep give the numbers of the same runs without a launcher (model-based: deterministic);
+    the run store's skip-and-redo does not depend on the launcher (tests/trainers/test_sweep.py checks it with
+    joblib)."""
+    from gridworld import experiment
+
     on_ray = ("hydra/launcher=ray_cluster", f"hydra.launcher.ray.init.address={ray_head}")
-    ray_dir, joblib_dir = tmp_path / "ray", tmp_path / "joblib"
+    ray_dir = tmp_path / "ray"
     proc = run_recipe("gridworld", *SWEEP, *on_ray, f"hydra.sweep.dir={ray_dir}", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
-    proc = run_recipe("gridworld", *SWEEP, "hydra/launcher=joblib", f"hydra.sweep.dir={joblib_dir}", cwd=tmp_path)
-    assert proc.returncode == 0, proc.stderr
     ray_tables = _tables(ray_dir)
-    assert len(ray_tables) == 2 and ray_tables == _tables(joblib_dir)  # model-based runs: the same numbers
-    assert len(list(ray_dir.glob("*/complete.json"))) == 2
+    assert len(ray_tables) == 2 and len(list(ray_dir.glob("*/complete.json"))) == 2
+    for algorithm in ("smdpo", "gda"):
+        run = tmp_path / "local" / algorithm
+        experiment(compose_recipe("gridworld", f"algorithm={algorithm}", *SWEEP[2:]), run)
+        (job,) = (name for name in ray_tables if name.startswith(f"algorithm={algorithm},"))
+        assert ray_tables[job] == (run / "metrics.csv").read_text()
 
 
 def _rows(path):
@@ -53,9 +58,10 @@ def _rows(path):
 
 def test_neural_run_with_the_ray_collector_matches_the_single_collector_in_distribution(tmp_path, ray_head):
     """Worker processes sample actions with their own generators (not bit-reproducible): compare statistics."""
+    from safe_control import experiment
+
     common = ("seeds=[1,2]", "iterations=1", "figure=false", "progress=false")
-    single = run_recipe("safe_control", *common, f"hydra.run.dir={tmp_path}/single", cwd=tmp_path)
-    assert single.returncode == 0, single.stderr
+    experiment(compose_recipe("safe_control", *common), tmp_path / "single")  # the single collector, in process
     remote = run_recipe(
         "safe_control",
         *common,

@@ -3,6 +3,7 @@
 import csv
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -10,8 +11,11 @@ import time
 
 import pytest
 import torch
+from hydra.errors import HydraException
+from safe_control import experiment as safe_control_experiment
 
-from tests.conftest import CARTPOLE, CRITIC, NET, ROOT, run_recipe
+from reproduction.runs import ConfigError
+from tests.conftest import CARTPOLE, CRITIC, NET, ROOT, compose_recipe, run_recipe
 
 pytestmark = pytest.mark.slow  # end-to-end recipe runs (CI runs them: pytest -m 'not slow' skips them)
 
@@ -39,10 +43,7 @@ def _without_time(rows):
 @pytest.mark.parametrize("preset", ["smdpo", "smdpo_cocob", "ppo_lag", "ppo_pid"])
 def test_every_preset_runs_and_writes_tidy_metrics(tmp_path, preset):
     out = tmp_path / "run"
-    proc = run_recipe(
-        "safe_control", f"algorithm={preset}", "iterations=3", *SMALL, f"hydra.run.dir={out}", cwd=tmp_path
-    )
-    assert proc.returncode == 0, proc.stderr
+    safe_control_experiment(compose_recipe("safe_control", f"algorithm={preset}", "iterations=3", *SMALL), out)
     rows = _rows(out / "metrics.csv")
     assert len(rows) == 2 * 3 and {r["seed"] for r in rows} == {"1", "2"}
     expected = {
@@ -75,10 +76,11 @@ def test_every_preset_runs_and_writes_tidy_metrics(tmp_path, preset):
 
 
 def test_a_killed_run_resumes_to_the_same_metrics(tmp_path):
-    """2k iterations straight vs k + SIGKILL (at a random later iteration) + resume: identical metrics."""
+    """2k iterations straight vs k + SIGKILL (at a seeded later iteration) + resume: identical metrics. Killed in a
+    process of its own; run straight and resumed (``resume=true``) in this one."""
     args = ("iterations=8", "checkpoint_every=4", "algorithm=smdpo_cocob", *SMALL)
     straight = tmp_path / "straight"
-    assert run_recipe("safe_control", *args, f"hydra.run.dir={straight}", cwd=tmp_path).returncode == 0
+    safe_control_experiment(compose_recipe("safe_control", *args), straight)
     killed = tmp_path / "killed"
     cmd = [sys.executable, str(ROOT / "recipes" / "safe_control.py"), *args, f"hydra.run.dir={killed}"]
     proc = subprocess.Popen(
@@ -97,9 +99,11 @@ def test_a_killed_run_resumes_to_the_same_metrics(tmp_path):
     assert proc.poll() is None, "the run ended before it could be killed"
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    assert len(_rows(killed / "metrics.csv")) < 2 * 8
-    resumed = run_recipe("safe_control", *args, "resume=true", f"hydra.run.dir={killed}", cwd=tmp_path)
-    assert resumed.returncode == 0, resumed.stderr
+    before = _rows(killed / "metrics.csv")
+    assert len(before) < 2 * 8
+    safe_control_experiment(compose_recipe("safe_control", *args, "resume=true"), killed)
+    after = _rows(killed / "metrics.csv")
+    assert after[: 2 * 4] == before[: 2 * 4]  # the checkpoint's iterations kept, their times included: not re-run
     assert _without_time(_rows(killed / "metrics.csv")) == _without_time(_rows(straight / "metrics.csv"))
 
 
@@ -115,13 +119,19 @@ def test_a_killed_run_resumes_to_the_same_metrics(tmp_path):
         ("iterations=abc", "iterations must be an integer >= 1, got 'abc'"),
     ],
 )
-def test_bad_input_gets_one_line_naming_the_parameter(tmp_path, override, message):
+def test_bad_input_is_refused_naming_the_parameter_before_any_work(tmp_path, override, message):
+    with pytest.raises((ConfigError, HydraException), match=re.escape(message)):
+        cfg = compose_recipe("safe_control", *SMALL, "iterations=1", *override.split())
+        safe_control_experiment(cfg, tmp_path / "r")
+    assert not (tmp_path / "r" / "metrics.csv").exists()
+
+
+def test_the_app_prints_bad_input_as_one_line_without_a_traceback(tmp_path):
     proc = run_recipe(
-        "safe_control", *SMALL, "iterations=1", *override.split(), f"hydra.run.dir={tmp_path}/r", cwd=tmp_path
+        "safe_control", *SMALL, "iterations=1", "algorithm.dual.rule=bar", f"hydra.run.dir={tmp_path}/r", cwd=tmp_path
     )
-    assert proc.returncode != 0
-    assert message in proc.stderr, proc.stderr
-    assert "Traceback" not in proc.stderr
+    assert proc.returncode != 0 and "unknown dual rule 'bar'" in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr and not (tmp_path / "r" / "metrics.csv").exists()
 
 
 def test_a_diverging_run_stops_with_its_iterations_written(tmp_path):
@@ -158,10 +168,8 @@ def test_device_option_puts_the_networks_and_buffer_on_it(tmp_path):
     proc = run_recipe("safe_control", *SMALL, "iterations=1", "device=cpu", f"hydra.run.dir={tmp_path}/r", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     if not torch.cuda.is_available():
-        bad = run_recipe(
-            "safe_control", *SMALL, "iterations=1", "device=cuda", f"hydra.run.dir={tmp_path}/c", cwd=tmp_path
-        )
-        assert bad.returncode != 0 and "device" in bad.stderr.lower()
+        with pytest.raises(ConfigError, match="device"):
+            safe_control_experiment(compose_recipe("safe_control", *SMALL, "iterations=1", "device=cuda"), tmp_path)
 
 
 @pytest.mark.parametrize("preset,iterations", [("smdpo", 16), ("ppo_lag", 26)])
@@ -170,17 +178,8 @@ def test_shortened_defaults_reach_the_level_within_budgets(tmp_path, preset, ite
     three iterations (seed 1 is at 86.6 from iteration 15 on with the tuned sMDPO,
     benchmarks/results/cartpole_runs/smdpo_tuned, and from 24 on with PPO-Lag)."""
     out = tmp_path / "run"
-    proc = run_recipe(
-        "safe_control",
-        f"algorithm={preset}",
-        "seeds=[1]",
-        f"iterations={iterations}",
-        "figure=false",
-        "progress=false",
-        f"hydra.run.dir={out}",
-        cwd=tmp_path,
-    )
-    assert proc.returncode == 0, proc.stderr
+    overrides = (f"algorithm={preset}", "seeds=[1]", f"iterations={iterations}", "figure=false", "progress=false")
+    safe_control_experiment(compose_recipe("safe_control", *overrides), out)
     tail = [r for r in _rows(out / "metrics.csv") if int(r["iteration"]) >= iterations - 3]
     mean = {k: sum(float(r[k]) for r in tail) / len(tail) for k in ("return", "episode_cost_0", "episode_cost_1")}
     assert mean["return"] >= 80.0, mean

@@ -39,7 +39,7 @@ def test_joblib_multirun_resumes_and_redoes_incomplete_runs(tmp_path):
     lines = (runs["gda"] / "metrics.csv").read_text().splitlines(keepends=True)
     (runs["gda"] / "metrics.csv").write_text("".join(lines[:4]))
     (runs["cbp"] / "complete.json").unlink()  # killed between the metrics and the marker
-    second = _gridworld(*args, cwd=tmp_path)
+    second = _gridworld(*args[:2], "hydra.launcher.n_jobs=1", *args[3:], cwd=tmp_path)  # in process: the same jobs
     assert second.returncode == 0, second.stderr
     assert "complete for this configuration: skipped" in second.stdout + second.stderr
     assert (runs["smdpo"] / "metrics.csv").stat().st_mtime_ns == stamps["smdpo"]  # finished run left alone
@@ -90,9 +90,9 @@ def test_sweep_configs_hold_the_seed_grids():
 @pytest.mark.slow
 def test_report_at_small_scale(tmp_path):
     out = tmp_path / "out"
-    proc = run_recipe(
-        "report", "scale=small", f"root={tmp_path / 'runs'}", f"hydra.run.dir={out}", cwd=tmp_path, timeout=900
-    )
+    # one process: the suite's workers fill the cores (jobs=2 runs in tests/reproduction/test_claims.py)
+    args = ("scale=small", "jobs=1", "threads=1", f"root={tmp_path / 'runs'}", f"hydra.run.dir={out}")
+    proc = run_recipe("report", *args, cwd=tmp_path, timeout=900)
     assert proc.returncode == 0, proc.stderr
     report = (out / "report.md").read_text()
     for title in ("Model-based gridworld (Table 1)", "Model-free gridworld (Table 2)", "CartPole with two constraints"):
