@@ -191,15 +191,16 @@ def test_7_a_killed_run_resumes_to_the_uninterrupted_numbers(tmp_path, caplog, s
 
 # ------------------------------------------------------------------------------ 8: a seed is a run of its own
 def test_8_a_cartpole_seed_gives_the_same_rows_in_any_batch_and_position():
+    tables = {seeds: cartpole_table(cartpole_run("gda", list(seeds), 3), 4) for seeds in ((1,), (2,), (1, 2), (2, 1))}
+
     def rows(seeds, seed):
-        table = cartpole_table(cartpole_run("gda", seeds, 3), 4)
-        part = table.where(table["seed"] == seed)
+        part = tables[seeds].where(tables[seeds]["seed"] == seed)
         return np.stack([part["return"], part["cv_0"], part["lam_1"]])
 
     for seed in (1, 2):
-        alone = rows([seed], seed)
-        np.testing.assert_array_equal(rows([1, 2], seed), alone)
-        np.testing.assert_array_equal(rows([2, 1], seed), alone)
+        alone = rows((seed,), seed)
+        np.testing.assert_array_equal(rows((1, 2), seed), alone)
+        np.testing.assert_array_equal(rows((2, 1), seed), alone)
     with pytest.raises(ValueError, match=r"seeds must be distinct, got \[1, 1\]"):
         cartpole_run("gda", [1, 1], 3)
 

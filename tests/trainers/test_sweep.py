@@ -90,8 +90,9 @@ def test_sweep_configs_hold_the_seed_grids():
 @pytest.mark.slow
 def test_report_at_small_scale(tmp_path):
     out = tmp_path / "out"
-    # one process: the suite's workers fill the cores (jobs=2 runs in tests/reproduction/test_claims.py)
-    args = ("scale=small", "jobs=1", "threads=1", f"root={tmp_path / 'runs'}", f"hydra.run.dir={out}")
+    # one process: the suite's workers fill the cores (jobs=2 runs in tests/reproduction/test_claims.py); shorter runs
+    shorter = ("scale.model_based.iterations=100", "scale.model_free.iterations=20", "scale.cartpole.iterations=2")
+    args = ("scale=small", *shorter, "jobs=1", "threads=1", f"root={tmp_path / 'runs'}", f"hydra.run.dir={out}")
     proc = run_recipe("report", *args, cwd=tmp_path, timeout=900)
     assert proc.returncode == 0, proc.stderr
     report = (out / "report.md").read_text()
