@@ -294,3 +294,27 @@ def test_gradient_clipping_is_per_seed():
     clip_grad_norm_per_problem([w], 1.0, problem_dims=1)
     assert w.grad[0].norm().item() == pytest.approx(1.0, rel=1e-5)
     assert w.grad[1].tolist() == pytest.approx([0.3, 0.4, 0.0])
+
+
+def test_tensor_output_module_writes_what_tensordict_module_writes_without_from_any(monkeypatch):
+    """docs/neural.md §speed."""
+    from tensordict.nn import TensorDictModule
+
+    from torchrl_cmdp.modules import StateIndependentScale, TensorOutputModule
+
+    torch.manual_seed(0)
+    net = torch.nn.Sequential(torch.nn.Linear(4, 2), StateIndependentScale(2))
+    td = TensorDict(observation=torch.randn(5, 4), batch_size=[5])
+    for inplace in (True, False, "empty"):
+        keys = {"in_keys": ["observation"], "out_keys": ["loc", "scale"], "inplace": inplace}
+        expected = TensorDictModule(net, **keys)(td.clone())
+        with monkeypatch.context() as patched:  # a call of from_any would fail the module
+            patched.setattr(TensorDict, "from_any", classmethod(lambda *a, **k: pytest.fail("from_any called")))
+            written = TensorOutputModule(net, **keys)(td.clone())
+        assert type(written) is type(expected) and set(written.keys()) == set(expected.keys())
+        assert written.batch_size == expected.batch_size and (written == expected).all()
+    # the actor and critics the recipes build use it, with the same numbers as before
+    actor, _ = _discrete_batch()
+    assert isinstance(actor.module[0], TensorOutputModule)
+    critic = make_critic(4, 2, "cost_value", num_cells=[8], activation="tanh")
+    assert isinstance(critic, TensorOutputModule) and critic(td.clone())["cost_value"].shape == (5, 2)

@@ -20,6 +20,7 @@ from torchrl_cmdp.modules.multipliers import (
 )
 from torchrl_cmdp.modules.networks import ProblemLinear, StateIndependentScale, make_actor, make_critic, make_mlp
 from torchrl_cmdp.modules.policies import TabularSoftmaxPolicy, kt_policy, make_tabular_actor, tabular_softmax
+from torchrl_cmdp.modules.tensor_output import TensorOutputModule
 
 __all__ = [
     "COCOB",
@@ -36,6 +37,7 @@ __all__ = [
     "ReplayedPolicy",
     "StateIndependentScale",
     "TabularSoftmaxPolicy",
+    "TensorOutputModule",
     "gather_features",
     "kt_policy",
     "make_actor",

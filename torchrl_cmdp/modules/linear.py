@@ -12,7 +12,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import torch
-from tensordict.nn import TensorDictModule, TensorDictSequential
+from tensordict.nn import TensorDictSequential
 from torch import nn
 from torchrl.modules import ProbabilisticActor
 
@@ -20,6 +20,7 @@ from torchrl_cmdp.constraints import ConstraintSet
 from torchrl_cmdp.modules.memo import FeatureRowMemo
 from torchrl_cmdp.modules.policies import kt_policy
 from torchrl_cmdp.modules.sampling import PerProblemCategorical
+from torchrl_cmdp.modules.tensor_output import TensorOutputModule
 from torchrl_cmdp.optim.coin_betting import kt_bet
 from torchrl_cmdp.transforms.tile_coding import TileCoder
 from torchrl_cmdp.utils import as_hyperparameter, expand_right
@@ -259,11 +260,11 @@ def make_linear_actor(
     """``observation → tile_indices → logits → action``: a TorchRL ``ProbabilisticActor`` (Categorical) or, with
     ``seeds``, the same with one random stream per problem (:class:`~.sampling.PerProblemCategorical`)."""
     module = TensorDictSequential(
-        TensorDictModule(coder, in_keys=[observation_key], out_keys=["tile_indices"]),
-        TensorDictModule(policy, in_keys=["tile_indices"], out_keys=["logits"]),
+        TensorOutputModule(coder, in_keys=[observation_key], out_keys=["tile_indices"]),
+        TensorOutputModule(policy, in_keys=["tile_indices"], out_keys=["logits"]),
     )
     if seeds is not None:
-        sampler = TensorDictModule(PerProblemCategorical(seeds), in_keys=["logits"], out_keys=["action"])
+        sampler = TensorOutputModule(PerProblemCategorical(seeds), in_keys=["logits"], out_keys=["action"])
         return TensorDictSequential(module, sampler)
     return ProbabilisticActor(
         module,
@@ -277,7 +278,7 @@ def make_linear_actor(
 def make_feature_actor(policy: LinearSoftmaxPolicy) -> ProbabilisticActor:
     """``π`` over precomputed ``tile_indices`` (sMDPO's surrogate reuses one batch of samples, docs/reference.md
     §5.1): ``tile_indices → logits → Categorical``."""
-    module = TensorDictModule(policy, in_keys=["tile_indices"], out_keys=["logits"])
+    module = TensorOutputModule(policy, in_keys=["tile_indices"], out_keys=["logits"])
     return ProbabilisticActor(module, in_keys=["logits"], distribution_class=torch.distributions.Categorical)
 
 

@@ -13,11 +13,12 @@ import math
 from collections.abc import Sequence
 
 import torch
-from tensordict.nn import NormalParamExtractor, TensorDictModule
+from tensordict.nn import NormalParamExtractor
 from torch import nn
 from torchrl.data import Bounded, Categorical, OneHot, TensorSpec
-from torchrl.modules import OneHotCategorical, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.modules import OneHotCategorical, ProbabilisticActor, TanhNormal
 
+from torchrl_cmdp.modules.tensor_output import TensorOutputModule
 from torchrl_cmdp.utils import check_count
 
 _ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}
@@ -123,7 +124,7 @@ def make_actor(
     if isinstance(action_spec, (Categorical, OneHot)):
         n = action_spec.space.n
         net = make_mlp(observation_dim, n, num_cells, activation, seeds)
-        module = TensorDictModule(net, in_keys=[observation_key], out_keys=["logits"])
+        module = TensorOutputModule(net, in_keys=[observation_key], out_keys=["logits"])
         dist_class = OneHotCategorical if isinstance(action_spec, OneHot) else torch.distributions.Categorical
         return ProbabilisticActor(
             module, in_keys=["logits"], spec=action_spec, distribution_class=dist_class, return_log_prob=True
@@ -146,7 +147,7 @@ def make_actor(
         dist_class, dist_kwargs = _IndependentNormal, {}
     else:
         raise ValueError(f"distribution must be 'tanh_normal' or 'normal', got {distribution!r}.")
-    module = TensorDictModule(net, in_keys=[observation_key], out_keys=["loc", "scale"])
+    module = TensorOutputModule(net, in_keys=[observation_key], out_keys=["loc", "scale"])
     return ProbabilisticActor(
         module,
         in_keys=["loc", "scale"],
@@ -178,7 +179,7 @@ def make_critic(
     seeds: Sequence[int] | None = None,
     stream: int = 1,
     observation_key: str = "observation",
-) -> ValueOperator:
+) -> TensorOutputModule:
     """A value network writing ``out_key[..., n_outputs]`` (1 for the reward critic, ``K`` for the cost critic)."""
     net = make_mlp(observation_dim, n_outputs, num_cells, activation, seeds, stream)
-    return ValueOperator(net, in_keys=[observation_key], out_keys=[out_key])
+    return TensorOutputModule(net, in_keys=[observation_key], out_keys=[out_key])

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import torch
-from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.modules import ProbabilisticActor
+
+from torchrl_cmdp.modules.tensor_output import TensorOutputModule
 
 
 def tabular_softmax(logits: torch.Tensor) -> torch.Tensor:
@@ -93,7 +94,7 @@ def make_tabular_actor(
     It reads ``observation``, writes ``logits``, samples ``action`` (an index, as the tabular envs expect)
     and, with ``return_log_prob``, ``action_log_prob``.
     """
-    module = TensorDictModule(policy, in_keys=[observation_key], out_keys=["logits"])
+    module = TensorOutputModule(policy, in_keys=[observation_key], out_keys=["logits"])
     return ProbabilisticActor(
         module,
         in_keys=["logits"],

@@ -1,0 +1,82 @@
+"""The per-call cost of writing a network's outputs into a TensorDict: tensordict's ``TensorDictModule`` vs
+``torchrl_cmdp.modules.networks.TensorOutputModule`` (docs/neural.md §speed).
+
+    python benchmarks/bench_module_calls.py              # the locomotion actor's and critic's networks, 3 seeds
+    python benchmarks/bench_module_calls.py --rounds 9
+
+Runs in the safe-control recipe's import environment (its ``sys.path``, where ``TensorDict.from_any``'s search for
+pandas walks every entry), one thread. The two modules wrap the same stacked network and are timed in alternating
+rounds, so that a machine whose speed drifts (another job, a busy host) slows both alike; the medians over the
+rounds are printed with their ratio. Writes ``benchmarks/results/module_calls.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "recipes"))
+
+
+def per_call_ms(module, tensordict, calls: int) -> float:
+    start = time.perf_counter()
+    for _ in range(calls):
+        module(tensordict)
+    return (time.perf_counter() - start) / calls * 1e3
+
+
+def main(rounds: int, calls: int) -> str:
+    import safe_control  # noqa: F401  (the recipe's imports and sys.path, as in a run)
+    import torch
+    from tensordict import TensorDict
+    from tensordict.nn import TensorDictModule
+
+    from torchrl_cmdp.modules.networks import StateIndependentScale, TensorOutputModule, make_mlp
+
+    torch.set_num_threads(1)
+    seeds = [1, 2, 3]
+    cases = {  # HalfCheetah: 17 observations, 6 actions, the recipe's [64, 64] tanh networks
+        "actor (loc, scale), a collector step of 3 × 8 envs": (
+            torch.nn.Sequential(make_mlp(17, 6, (64, 64), "tanh", seeds), StateIndependentScale(6, len(seeds))),
+            ["loc", "scale"],
+            [3, 8],
+        ),
+        "critic (state_value), a minibatch of 3 × 100": (
+            make_mlp(17, 1, (64, 64), "tanh", seeds),
+            ["state_value"],
+            [3, 100],
+        ),
+    }
+    lines = [
+        f"`python benchmarks/bench_module_calls.py --rounds {rounds}` — median ms per call over {rounds} alternating "
+        f"rounds of {calls} calls, one thread, in the safe-control recipe's process environment.",
+        "",
+        "| network | TensorDictModule | TensorOutputModule | saved per call | ratio |",
+        "|---|---|---|---|---|",
+    ]
+    for name, (net, out_keys, batch) in cases.items():
+        td = TensorDict(observation=torch.randn(*batch, 17), batch_size=batch)
+        plain = TensorDictModule(net, in_keys=["observation"], out_keys=out_keys)
+        direct = TensorOutputModule(net, in_keys=["observation"], out_keys=out_keys)
+        with torch.no_grad():
+            times = {"plain": [], "direct": []}
+            for _ in range(rounds):
+                times["plain"].append(per_call_ms(plain, td, calls))
+                times["direct"].append(per_call_ms(direct, td, calls))
+        a, b = statistics.median(times["plain"]), statistics.median(times["direct"])
+        lines.append(f"| {name} | {a:.3f} | {b:.3f} | {a - b:.3f} | {a / b:.2f}× |")
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rounds", type=int, default=7)
+    parser.add_argument("--calls", type=int, default=300)
+    args = parser.parse_args()
+    text = main(args.rounds, args.calls)
+    print(text)
+    (ROOT / "benchmarks" / "results" / "module_calls.md").write_text(text)
