@@ -25,6 +25,7 @@ from reproduction.runs import ConfigError
 from tests.conftest import ROOT, cartpole_run, cartpole_table, compose_recipe, linear_policy, run_recipe
 from torchrl_cmdp.io import Table
 from torchrl_cmdp.io.store import IncompleteRunError, RunStore
+from torchrl_cmdp.utils import TrainingDivergedError
 
 pytestmark = pytest.mark.slow  # end-to-end recipe runs (CI runs them: pytest -m 'not slow' skips them)
 
@@ -33,19 +34,17 @@ CP = ("iterations=2", "trajectories=2", "seeds=[1]", "figure=false", "threads=1"
 
 
 # ------------------------------------------------------------------------------ 1–2: divergence is per entry
-def test_1_a_diverging_grid_entry_leaves_the_healthy_entries_complete(tmp_path):
+def test_1_a_diverging_grid_entry_leaves_the_healthy_entries_complete(tmp_path, caplog):
     out = tmp_path / "run"
-    proc = run_recipe(
-        "gridworld", *GW, "iterations=30", "seeds=[1,2]", "algorithm=gda", "grid={actor_optimizer.lr:[0.1,1e308]}",
-        f"hydra.run.dir={out}", cwd=tmp_path,
-    )  # fmt: skip
-    assert proc.returncode == 0, proc.stderr
+    overrides = ("iterations=30", "seeds=[1,2]", "algorithm=gda", "grid={actor_optimizer.lr:[0.1,1e308]}")
+    with caplog.at_level("WARNING", logger="reproduction.runs"):
+        gridworld_experiment(compose_recipe("gridworld", *GW, *overrides), out)
     table = Table.read_csv(out / "metrics.csv")
     healthy = table.where(table["actor_optimizer.lr"] == 0.1)
     assert len(healthy) == 2 * 31 and healthy["iteration"].max() == 30
     marker = json.loads((out / "complete.json").read_text())
     assert {(d["seed"], d["config"]["actor_optimizer.lr"]) for d in marker["diverged"]} == {(1, 1e308), (2, 1e308)}
-    assert "diverged (rows end before it)" in proc.stdout + proc.stderr
+    assert "diverged (rows end before it)" in caplog.text
 
 
 @pytest.mark.parametrize(
@@ -57,10 +56,10 @@ def test_1_a_diverging_grid_entry_leaves_the_healthy_entries_complete(tmp_path):
     ],
 )  # fmt: skip
 def test_2_a_nan_policy_is_caught_before_sampling_and_the_iterations_are_kept(tmp_path, overrides):
+    """In process (the command line's one-line form of the error: test_2_cartpole_divergence_is_isolated_per_seed)."""
     out = tmp_path / "run"
-    proc = run_recipe("gridworld", *GW, "seeds=[1,2]", *overrides, f"hydra.run.dir={out}", cwd=tmp_path)
-    assert proc.returncode != 0 and "every run diverged" in proc.stderr
-    assert "Traceback" not in proc.stderr and "IndexError" not in proc.stderr
+    with pytest.raises(TrainingDivergedError, match="every run diverged"):
+        gridworld_experiment(compose_recipe("gridworld", *GW, "seeds=[1,2]", *overrides), out)
     table = Table.read_csv(out / "metrics.csv")
     assert len(table) > 0 and np.isfinite(table["og"]).all()
 
