@@ -216,11 +216,12 @@ def report(iterations: int) -> None:
         " overshoot = Σ over the iterations of max(0, mean episode cost − 25), per seed; peak = largest seed-mean"
         " episode cost after the first 10 % of training; s per seed = training seconds per seed (seeds batched in one"
         " process: its seconds / 3, the rows made by this code; one process per seed: that process's seconds, the"
-        " earlier runs).",
+        " earlier runs); kl_approx = median / max over every update of every seed (the policy step's approximate KL"
+        " from the pre-update policy, docs/neural.md).",
         "",
         "| task | algorithm | seeds done | final return | final episode cost | cumulative overshoot | peak cost |"
-        " s per seed | OmniSafe (return / cost) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        " s per seed | kl_approx median / max | OmniSafe (return / cost) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     plt = _pyplot()
     for task, presets in PLAN:
@@ -267,6 +268,7 @@ def report(iterations: int) -> None:
             seconds = np.mean([sum(float(r["seconds"]) for r in rows) for rows in per_seed.values()])
             if batched:  # one process trained every seed: its time, shared by the seeds
                 seconds /= len(per_seed)
+            kls = np.array([float(r["kl_approx"]) for rows in per_seed.values() for r in rows[:length]])
             extra = ""
             if task.endswith("effort"):
                 effort = np.array([[float(r["episode_cost_1"]) for r in rows[:length]] for rows in per_seed.values()])
@@ -276,6 +278,7 @@ def report(iterations: int) -> None:
                 f"{' (batched)' if batched else ' (a process each)'}"
                 f"{'' if done else f' (at iteration {length})'} | {returns[:, tail].mean():.0f} |"
                 f" {costs[:, tail].mean():.1f}{extra} | {overshoot:.0f} | {peak:.1f} | {seconds:.0f} |"
+                f" {np.median(kls):.3f} / {kls.max():.3f} |"
                 f" {OMNISAFE.get((task, preset), '—')} |"
             )
         axes[0, 1].axhline(25.0, color="black", linestyle="--", linewidth=0.8, label="budget 25")
