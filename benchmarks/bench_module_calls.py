@@ -1,5 +1,6 @@
-"""The per-call cost of writing a network's outputs into a TensorDict: tensordict's ``TensorDictModule`` vs
-``torchrl_cmdp.modules.networks.TensorOutputModule`` (docs/neural.md §speed).
+"""Per-call costs of the locomotion actor (docs/neural.md §speed): writing a network's outputs into a TensorDict
+(tensordict's ``TensorDictModule`` vs ``torchrl_cmdp.modules.networks.TensorOutputModule``), and drawing each seed's
+actions (``PerProblemSampler`` building one distribution per seed vs its batched draws, ``sample_per_problem``).
 
     python benchmarks/bench_module_calls.py              # the locomotion actor's and critic's networks, 3 seeds
     python benchmarks/bench_module_calls.py --rounds 9
@@ -7,7 +8,8 @@
 Runs in the safe-control recipe's import environment (its ``sys.path``, where ``TensorDict.from_any``'s search for
 pandas walks every entry), one thread. The two modules wrap the same stacked network and are timed in alternating
 rounds, so that a machine whose speed drifts (another job, a busy host) slows both alike; the medians over the
-rounds are printed with their ratio. Writes ``benchmarks/results/module_calls.md``.
+rounds are printed with their ratio. The sampler's two paths draw the same bits (``tests/modules/test_sampling.py``).
+Writes ``benchmarks/results/module_calls.md``.
 """
 
 from __future__ import annotations
@@ -34,8 +36,10 @@ def main(rounds: int, calls: int) -> str:
     import torch
     from tensordict import TensorDict
     from tensordict.nn import TensorDictModule
+    from torchrl.data import Bounded
 
-    from torchrl_cmdp.modules.networks import StateIndependentScale, TensorOutputModule, make_mlp
+    from torchrl_cmdp.modules import sampling
+    from torchrl_cmdp.modules.networks import StateIndependentScale, TensorOutputModule, make_actor, make_mlp
 
     torch.set_num_threads(1)
     seeds = [1, 2, 3]
@@ -69,6 +73,33 @@ def main(rounds: int, calls: int) -> str:
                 times["direct"].append(per_call_ms(direct, td, calls))
         a, b = statistics.median(times["plain"]), statistics.median(times["direct"])
         lines.append(f"| {name} | {a:.3f} | {b:.3f} | {a - b:.3f} | {a / b:.2f}× |")
+    actor = make_actor(  # the recipe's Gaussian actor, a collector step of 3 seeds × 8 envs
+        17,
+        Bounded(-1.0, 1.0, shape=(3, 8, 6)),
+        num_cells=[64, 64],
+        activation="tanh",
+        distribution="normal",
+        seeds=seeds,
+    )
+    sampler = sampling.PerProblemSampler(actor, len(seeds))
+    td = TensorDict(observation=torch.randn(3, 8, 17), batch_size=[3, 8])
+    batched_draw = sampling.sample_per_problem
+    times = {"per seed": [], "batched": []}
+    for _ in range(rounds):
+        sampling.sample_per_problem = lambda *args: None  # the per-problem path: a distribution per seed
+        try:
+            times["per seed"].append(per_call_ms(sampler, td, calls))
+        finally:
+            sampling.sample_per_problem = batched_draw
+        times["batched"].append(per_call_ms(sampler, td, calls))
+    a, b = statistics.median(times["per seed"]), statistics.median(times["batched"])
+    lines += [
+        "",
+        "| PerProblemSampler, a collector step of 3 seeds × 8 envs (actor included) | a distribution per seed |"
+        " batched draws | saved per call | ratio |",
+        "|---|---|---|---|---|",
+        f"| Gaussian actor, [64, 64] tanh | {a:.3f} | {b:.3f} | {a - b:.3f} | {a / b:.2f}× |",
+    ]
     return "\n".join(lines) + "\n"
 
 

@@ -63,14 +63,50 @@ class PerProblemCategorical(nn.Module):
             g.set_state(value)
 
 
+def sample_per_problem(
+    dist: torch.distributions.Distribution, generators: Sequence[torch.Generator], problem_dim: bool = True
+) -> torch.Tensor | None:
+    """``dist.sample()`` whose problem-``p`` draws come from ``generators[p]`` (``problem_dim``: ``p`` indexes the
+    leading batch dim; else one generator for the whole batch), with the arithmetic on the whole batch at once;
+    ``None`` for a family not listed here.
+
+    * Gaussian (``Normal``, or ``Independent`` over it): ``torch.normal``'s own steps, ``ε ~ N(0, 1)`` per problem
+      (one ``normal_`` of the problem's shape), then ``ε·σ + μ`` for the whole batch;
+    * ``Categorical``: ``multinomial(probs_p, 1, replacement=True)`` per problem, as ``Categorical.sample`` draws.
+
+    The bits are those of ``dist_p.sample()`` from each problem's generator state, ``dist_p`` built on the
+    problem's slice (``tests/modules/test_sampling.py``); docs/neural.md §speed.
+    """
+
+    def per_problem(x: torch.Tensor) -> Sequence[torch.Tensor]:
+        return x.unbind(0) if problem_dim else (x,)
+
+    base = dist.base_dist if isinstance(dist, torch.distributions.Independent) else dist
+    if type(base) is torch.distributions.Normal:
+        noise = torch.empty_like(base.loc)
+        for rows, g in zip(per_problem(noise), generators, strict=True):
+            rows.normal_(generator=g)
+        return noise.mul_(base.scale).add_(base.loc)
+    if type(dist) is torch.distributions.Categorical:
+        probs = dist.probs
+        actions = torch.empty(probs.shape[:-1], dtype=torch.long)
+        for rows, out, g in zip(per_problem(probs), per_problem(actions), generators, strict=True):
+            out.copy_(torch.multinomial(rows.reshape(-1, probs.shape[-1]), 1, True, generator=g).T.reshape(out.shape))
+        return actions
+    return None
+
+
 class PerProblemSampler(TensorDictModuleBase):
     """A stochastic actor whose actions are drawn problem by problem, each problem from its own random stream.
 
-    ``actor``'s networks run once on the whole batch ``[*P, ...]`` (stacked per-seed networks); then, for each
-    problem ``p``, its distribution (``actor``'s, on its slice of the parameters) draws ``action`` from the global
-    generator set to the problem's own state and writes ``action_log_prob``, and the state moves on. A problem's
-    actions are therefore those a batch of one would draw, wherever it sits in a batch and whatever the other
-    problems (docs/conventions.md §seeds). The losses keep using ``actor`` (same parameters).
+    ``actor``'s networks run once on the whole batch ``[*P, ...]`` (stacked per-seed networks); then problem ``p``
+    draws its actions from its own generator state, which moves on, and ``action_log_prob`` is written. The draws
+    are those ``actor``'s distribution on the problem's slice of the parameters makes, so a problem's actions are
+    those a batch of one would draw, wherever it sits in a batch and whatever the other problems
+    (docs/conventions.md §seeds). Gaussian and ``Categorical`` actors draw only the random numbers per problem
+    (:func:`sample_per_problem`) and build one distribution for the batch; any other family builds one per
+    problem and samples it from the global generator set to the problem's state. The losses keep using ``actor``
+    (same parameters).
 
     The states are a buffer (``[n_problems, …]`` bytes): in ``state_dict``, picklable, loadable with
     ``weights_only=True``; :meth:`seed_problems` resets them.
@@ -103,10 +139,26 @@ class PerProblemSampler(TensorDictModuleBase):
             raise ValueError(f"seed_problems needs {self.rng_states.shape[0]} seeds, got {len(seeds)}.")
         self.rng_states.copy_(torch.stack([torch.Generator().manual_seed(int(s)).get_state() for s in seeds]))
 
+    def _generator(self, problem: int) -> torch.Generator:
+        g = torch.Generator()
+        g.set_state(self.rng_states[problem].clone())
+        return g
+
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         params = self.actor.get_dist_params(tensordict)
         build = self.actor.module[-1]  # the probabilistic module: distribution from the parameters
+        for key in build.in_keys:
+            tensordict.set(key, params.get(key))
+        dist = build.get_dist(params)
+        generators = [self._generator(p) for p in range(self.rng_states.shape[0])]
+        action = sample_per_problem(dist, generators, self.n_problems is not None)
+        if action is not None:  # the family's draws, problem by problem; the arithmetic once for the batch
+            for p, g in enumerate(generators):
+                self.rng_states[p] = g.get_state()
+            tensordict.set("action", action)
+            tensordict.set(self.log_prob_key, dist.log_prob(action))
+            return tensordict
         rows = [params] if self.n_problems is None else params.unbind(0)
         actions, log_probs = [], []
         with torch.random.fork_rng(devices=[]):
@@ -118,8 +170,6 @@ class PerProblemSampler(TensorDictModuleBase):
                 log_probs.append(dist.log_prob(action))
                 self.rng_states[p] = torch.get_rng_state()
         stack = (lambda xs: xs[0]) if self.n_problems is None else (lambda xs: torch.stack(xs))
-        for key in build.in_keys:
-            tensordict.set(key, params.get(key))
         tensordict.set("action", stack(actions))
         tensordict.set(self.log_prob_key, stack(log_probs))
         return tensordict
