@@ -94,7 +94,7 @@ def build(cfg: DictConfig) -> tuple[OnPolicyPrimalDual, str]:
     # the algorithm (a registry entry; its defaults are its preset): the Lagrangian advantage and epochs of its primal
     # loss with its optimiser, the critics' loss and Adam, the multipliers with its dual rule
     hyperparameters = check_hyperparameters(algo.name, {k: v for k, v in algo.items() if k != "name"}, "neural")
-    critic_loss = ConstrainedCriticLoss(critic, cost_critic, reduction="none")
+    critic_loss = ConstrainedCriticLoss(critic, cost_critic, reduction="none", functional=False)
     critic_lr = check_number(cfg.critic.lr, "critic.lr", low=0.0, low_inclusive=False)
     critic_optimizer = make_actor_optimizer("adam", critic_loss.parameters(), {"lr": critic_lr}, len(problems))
     parts = get_algorithm(algo.name).neural(

@@ -168,3 +168,68 @@ def test_updates_reject_bad_hyperparameters_and_keys():
     assert update.in_keys == ["lagrangian_q"]
     with pytest.raises(ValueError, match="not an accepted tensordict key"):
         update.set_keys(foo="bar")
+
+
+def _neural_case(seed=0):
+    """A stacked 2-seed Gaussian actor and critics, and a batch of their samples."""
+    from torchrl.data import Bounded
+
+    from torchrl_cmdp.modules.networks import make_actor, make_critic
+
+    seeds = [1, 2]
+    net = {"num_cells": [8], "activation": "tanh", "seeds": seeds}
+    actor = make_actor(5, Bounded(-1.0, 1.0, shape=(2, 7, 3)), distribution="normal", **net)
+    critic, cost_critic = make_critic(5, 1, "state_value", **net), make_critic(5, 2, "cost_value", stream=2, **net)
+    g = torch.Generator().manual_seed(seed)
+    td = TensorDict(observation=torch.randn(2, 7, 5, generator=g), batch_size=[2, 7])
+    with torch.no_grad():
+        td = actor(td)
+    td["action"] = td["action"] + 0.1 * torch.randn(2, 7, 3, generator=g)
+    td["advantage"] = torch.randn(2, 7, 1, generator=g)
+    td["value_target"] = torch.randn(2, 7, 1, generator=g)
+    td["cost_value_target"] = torch.randn(2, 7, 2, generator=g)
+    return actor, critic, cost_critic, td
+
+
+@pytest.mark.parametrize("name", ["smdpo", "policy_gradient", "critics"])
+def test_a_loss_called_as_it_is_gives_the_functional_forms_numbers_and_gradients(name):
+    from torchrl_cmdp.objectives import ConstrainedCriticLoss, LagrangianPGLoss
+
+    actor, critic, cost_critic, td = _neural_case()
+    build = {
+        "smdpo": lambda f: SMDPOLoss(actor, eta=0.5, kl_estimator="ratio", reduction="none", functional=f),
+        "policy_gradient": lambda f: LagrangianPGLoss(actor, problem_dims=1, reduction="mean", functional=f),
+        "critics": lambda f: ConstrainedCriticLoss(critic, cost_critic, reduction="none", functional=f),
+    }[name]
+    results = []
+    for functional in (True, False):
+        loss = build(functional)
+        assert loss.functional is functional
+        out = loss(td.clone())
+        params = list(loss.parameters())
+        total = sum(v.sum() for k, v in out.items() if k.startswith("loss_"))
+        results.append((out, [id(p) for p in params], torch.autograd.grad(total, params)))
+    (held, held_ids, held_grads), (plain, plain_ids, plain_grads) = results
+    assert held_ids == plain_ids  # the same parameters, in the same order (an optimiser's state dict carries over)
+    for key in held.keys():
+        assert torch.equal(held[key], plain[key])
+    assert all(torch.equal(a, b) for a, b in zip(held_grads, plain_grads, strict=True))
+
+
+def test_a_critic_loss_state_dict_loads_into_the_other_form():
+    from torchrl_cmdp.objectives import ConstrainedCriticLoss
+
+    _, critic, cost_critic, td = _neural_case()
+    _, other_critic, other_cost_critic, _ = _neural_case()
+    with torch.no_grad():
+        for p in (*other_critic.parameters(), *other_cost_critic.parameters()):
+            p.add_(1.0)
+    for source, target in ((True, False), (False, True)):
+        loaded = ConstrainedCriticLoss(other_critic, other_cost_critic, functional=target)
+        loaded.load_state_dict(ConstrainedCriticLoss(critic, cost_critic, functional=source).state_dict())
+        assert torch.equal(
+            loaded(td.clone())["loss_critic"], ConstrainedCriticLoss(critic, cost_critic)(td)["loss_critic"]
+        )
+        with torch.no_grad():
+            for p in (*other_critic.parameters(), *other_cost_critic.parameters()):
+                p.add_(1.0)

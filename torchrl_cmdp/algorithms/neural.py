@@ -58,6 +58,7 @@ def _smdpo(
         kl_estimator=kl_estimator,
         clip_epsilon=clip_epsilon,
         reduction=reduction,  # type: ignore[arg-type]
+        functional=False,
     )
 
 
@@ -78,16 +79,23 @@ def _clip_ppo(
         critic_coeff=None,
         normalize_advantage=False,  # LagrangianAdvantage standardises (or not) before mixing
         reduction=reduction,
+        functional=False,
     )
 
 
 def _policy_gradient(actor: ProbabilisticTensorDictSequential, problem_dims: int, reduction: str) -> LossModule:
-    return LagrangianPGLoss(actor, problem_dims=problem_dims, reduction=reduction)  # type: ignore[arg-type]
+    return LagrangianPGLoss(
+        actor,
+        problem_dims=problem_dims,
+        reduction=reduction,
+        functional=False,  # type: ignore[arg-type]
+    )
 
 
 #: name → builder ``(actor, problem_dims, reduction, **hyperparameters) -> LossModule`` reading ``advantage``
 #: (renamed to the Lagrangian's); ``reduction`` is ``"none"`` for epochs of minibatches (per-sample outputs, reduced
-#: per problem by :class:`~torchrl_cmdp.updates.LossEpochs`), ``"mean"`` for a trust-region step.
+#: per problem by :class:`~torchrl_cmdp.updates.LossEpochs`), ``"mean"`` for a trust-region step. The losses call the
+#: actor as it is (``functional=False``: the same parameters and numbers, less work per call; docs/neural.md §speed).
 PRIMAL_LOSSES: dict[str, Callable[..., LossModule]] = {
     "smdpo": _smdpo,
     "ppo_clip": _clip_ppo,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 
 import torch
@@ -20,8 +21,9 @@ def total_loss(losses: TensorDictBase) -> torch.Tensor:
 class SampledPolicyLoss(LossModule):
     """Base of the losses on samples ``(s_i, a_i)`` of the current policy ``π_t`` (``SMDPOLoss``,
     ``LagrangianPGLoss``): the keys (``_AcceptedKeys``: ``action``, ``action_log_prob``, ``advantage``,
-    ``sample_weight``), the actor in functional form, ``log π_θ(a_i|s_i) − log π_t(a_i|s_i)`` and TorchRL's
-    reduction of each independent problem's samples (``_reduce``: ``Σ w x / Σ w`` for ``"mean"``)."""
+    ``sample_weight``), the actor (in functional form or as it is, :meth:`_set_actor`), ``log π_θ(a_i|s_i) −
+    log π_t(a_i|s_i)`` and TorchRL's reduction of each independent problem's samples (``_reduce``: ``Σ w x / Σ w``
+    for ``"mean"``)."""
 
     @dataclass
     class _AcceptedKeys:
@@ -45,6 +47,27 @@ class SampledPolicyLoss(LossModule):
     def out_keys(self) -> list[NestedKey]:
         return ["loss_objective", "surrogate", "kl_approx"]
 
+    def _set_actor(self, actor_network: ProbabilisticTensorDictSequential, functional: bool) -> None:
+        """TorchRL's ``functional`` option (as ``ClipPPOLoss``'s): ``True`` keeps the parameters apart
+        (``actor_network_params``, put into the network for each call); ``False`` calls the network as it is, with
+        the same parameters and the same numbers, without that per-call swap (docs/neural.md §speed)."""
+        self._functional = functional
+        if functional:
+            self.convert_to_functional(actor_network, "actor_network")
+        else:
+            self.actor_network = actor_network
+            self.actor_network_params = None
+            self.target_actor_network_params = None
+
+    @property
+    def functional(self) -> bool:  # LossModule's: whether the networks are held in functional form
+        return self._functional
+
+    def actor_parameters(self) -> list[torch.Tensor]:
+        """The policy's trainable parameters ``θ`` (the functional copy's, or the network's own)."""
+        params = self.actor_network_params.values(True, True) if self.functional else self.actor_network.parameters()
+        return [p for p in params if p.requires_grad]
+
     def _get(self, tensordict: TensorDictBase, name: str) -> torch.Tensor:
         key = getattr(self.tensor_keys, name)
         value = tensordict.get(key, None)
@@ -54,7 +77,7 @@ class SampledPolicyLoss(LossModule):
 
     def distribution(self, tensordict: TensorDictBase) -> torch.distributions.Distribution:
         """``π_θ(·|s)`` at the samples' states, with the loss's (the actor's) parameters."""
-        with self.actor_network_params.to_module(self.actor_network):
+        with self.actor_network_params.to_module(self.actor_network) if self.functional else contextlib.nullcontext():
             return self.actor_network.get_dist(tensordict)
 
     def log_ratio(self, tensordict: TensorDictBase) -> torch.Tensor:

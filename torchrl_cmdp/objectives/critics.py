@@ -14,7 +14,10 @@ class ConstrainedCriticLoss(LossModule):
     """``loss_critic = mean_i (V(s_i) − V̂_i)²`` and ``loss_cost_critic = Σ_k mean_i (V_{c,k}(s_i) − V̂_{c,k,i})²``
     against the targets :class:`~torchrl_cmdp.estimators.ConstrainedGAE` wrote (``value_target``,
     ``cost_value_target``). Each cost head weighs as much as the reward head. ``reduction="none"``: both per sample
-    (``(V − V̂)²`` and ``Σ_k (V_{c,k} − V̂_{c,k})²``).
+    (``(V − V̂)²`` and ``Σ_k (V_{c,k} − V̂_{c,k})²``). ``functional``: TorchRL's option (``ClipPPOLoss``'s):
+    ``True`` holds the critics' parameters apart and puts them in for each call, ``False`` calls the critics as
+    they are (the same parameters and numbers, less per-call work; docs/neural.md §speed). A state dict from either
+    form loads into the other.
     """
 
     @dataclass
@@ -33,13 +36,47 @@ class ConstrainedCriticLoss(LossModule):
     target_critic_network_params: TensorDictParams
     target_cost_critic_network_params: TensorDictParams
 
-    def __init__(self, critic: TensorDictModule, cost_critic: TensorDictModule, *, reduction: str = "mean") -> None:
+    def __init__(
+        self,
+        critic: TensorDictModule,
+        cost_critic: TensorDictModule,
+        *,
+        reduction: str = "mean",
+        functional: bool = True,
+    ) -> None:
         super().__init__()
         if reduction not in ("mean", "none"):
             raise ValueError(f"reduction must be 'mean' or 'none', got {reduction!r}.")
         self.reduction = reduction
-        self.convert_to_functional(critic, "critic_network")
-        self.convert_to_functional(cost_critic, "cost_critic_network")
+        self._functional = functional
+        for network, name in ((critic, "critic_network"), (cost_critic, "cost_critic_network")):
+            if functional:
+                self.convert_to_functional(network, name)
+            else:
+                setattr(self, name, network)
+                setattr(self, f"{name}_params", None)
+                setattr(self, f"target_{name}_params", None)
+        self._register_load_state_dict_pre_hook(self._keys_of_this_form)
+
+    @property
+    def functional(self) -> bool:  # LossModule's: whether the networks are held in functional form
+        return self._functional
+
+    def _keys_of_this_form(self, state_dict: dict, prefix: str, *args) -> None:
+        """``critic_network_params.<p>`` (functional) ↔ ``critic_network.<p>`` (as it is), and the same for the cost
+        critic: a checkpoint of one form resumes in the other."""
+        for name in ("critic_network", "cost_critic_network"):
+            held, plain = f"{prefix}{name}_params.", f"{prefix}{name}."
+            old, new = (plain, held) if self.functional else (held, plain)
+            for key in [k for k in state_dict if k.startswith(old)]:
+                state_dict[new + key[len(old) :]] = state_dict.pop(key)
+
+    def _call(self, name: str, tensordict: TensorDictBase) -> TensorDictBase:
+        network = getattr(self, name)
+        if not self.functional:
+            return network(tensordict)
+        with getattr(self, f"{name}_params").to_module(network):
+            return network(tensordict)
 
     @property
     def in_keys(self) -> list[NestedKey]:
@@ -52,10 +89,8 @@ class ConstrainedCriticLoss(LossModule):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         td = tensordict.select(*self.critic_network.in_keys, *self.cost_critic_network.in_keys, strict=False)
-        with self.critic_network_params.to_module(self.critic_network):
-            value = self.critic_network(td).get(self.tensor_keys.value)
-        with self.cost_critic_network_params.to_module(self.cost_critic_network):
-            cost_value = self.cost_critic_network(td).get(self.tensor_keys.cost_value)
+        value = self._call("critic_network", td).get(self.tensor_keys.value)
+        cost_value = self._call("cost_critic_network", td).get(self.tensor_keys.cost_value)
         target = tensordict.get(self.tensor_keys.value_target).to(value)
         cost_target = tensordict.get(self.tensor_keys.cost_value_target).to(cost_value)
         loss = (value - target).pow(2)[..., 0]

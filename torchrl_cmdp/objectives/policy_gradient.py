@@ -32,16 +32,22 @@ class LagrangianPGLoss(SampledPolicyLoss):
     Outputs: ``loss_objective`` (scalar), ``surrogate`` (``[*P]``, differentiable: the per-problem objective a
     trust-region step line-searches) and ``kl_approx`` (the mean of ``(r − 1) − log r``, detached); with
     ``reduction="none"`` each of them per sample (``w r A_L`` and its negative), as
-    :class:`~torchrl_cmdp.updates.LossEpochs` reads them.
+    :class:`~torchrl_cmdp.updates.LossEpochs` reads them. ``functional``: TorchRL's option (``ClipPPOLoss``'s):
+    ``True`` (default) holds the actor's parameters apart, ``False`` calls the actor as it is (the same numbers).
     """
 
     def __init__(
-        self, actor_network: ProbabilisticTensorDictSequential, *, reduction: Reduction = "mean", problem_dims: int = 0
+        self,
+        actor_network: ProbabilisticTensorDictSequential,
+        *,
+        reduction: Reduction = "mean",
+        problem_dims: int = 0,
+        functional: bool = True,
     ) -> None:
         super().__init__()
         if reduction not in ("mean", "sum", "none"):
             raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}.")
-        self.convert_to_functional(actor_network, "actor_network")
+        self._set_actor(actor_network, functional)
         self.reduction = reduction
         self.problem_dims = check_count(problem_dims, "problem_dims", minimum=0)
 

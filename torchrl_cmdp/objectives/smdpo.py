@@ -45,6 +45,8 @@ class SMDPOLoss(SampledPolicyLoss):
             ``"none"`` (the per-sample terms ``−w_i x_i``).
         kl_estimator: ``"log_ratio"`` (default, the paper) or ``"ratio"``.
         clip_epsilon: ``ε ∈ (0, 1)``: the trust region above; ``None`` (default) the unclipped surrogate.
+        functional: TorchRL's option (``ClipPPOLoss``'s): ``True`` (default) holds the actor's parameters apart,
+            ``False`` calls the actor as it is (the same numbers, less per-call work).
 
     The advantage may be ``[...]`` or TorchRL's ``[..., 1]`` (what ``GAE`` writes): both give the same loss.
     """
@@ -57,13 +59,14 @@ class SMDPOLoss(SampledPolicyLoss):
         reduction: Reduction = "mean",
         kl_estimator: KLEstimator = "log_ratio",
         clip_epsilon: float | None = None,
+        functional: bool = True,
     ) -> None:
         super().__init__()
         if reduction not in ("mean", "sum", "none"):
             raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}.")
         if kl_estimator not in ("log_ratio", "ratio"):
             raise ValueError(f"kl_estimator must be 'log_ratio' or 'ratio', got {kl_estimator!r}.")
-        self.convert_to_functional(actor_network, "actor_network")
+        self._set_actor(actor_network, functional)
         self.register_buffer("eta", as_hyperparameter(eta, "eta"))
         if clip_epsilon is not None and not 0.0 < clip_epsilon < 1.0:
             raise ValueError(f"clip_epsilon must be in (0, 1) or None, got {clip_epsilon}.")

@@ -40,7 +40,7 @@ class SMDPOPolicyUpdate(PolicyUpdate):
         self.inner_steps = _check_inner_steps(inner_steps)
 
     def forward(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
-        params = [p for p in self.loss.actor_network_params.values(True, True) if p.requires_grad]
+        params = self.loss.actor_parameters()
         for _ in range(self.inner_steps):
             loss = self.loss(tensordict)["loss_objective"]
             grads = torch.autograd.grad(loss, params)
