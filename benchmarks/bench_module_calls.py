@@ -1,6 +1,8 @@
 """Per-call costs of the locomotion actor (docs/neural.md §speed): writing a network's outputs into a TensorDict
-(tensordict's ``TensorDictModule`` vs ``torchrl_cmdp.modules.networks.TensorOutputModule``), and drawing each seed's
-actions (``PerProblemSampler`` building one distribution per seed vs its batched draws, ``sample_per_problem``).
+(tensordict's ``TensorDictModule`` vs ``torchrl_cmdp.modules.networks.TensorOutputModule``), drawing each seed's
+actions (``PerProblemSampler`` building one distribution per seed vs its batched draws, ``sample_per_problem``), and
+a minibatch's loss with its backward pass, the networks in TorchRL's functional form vs called as they are
+(``functional=True`` / ``False``: the same numbers).
 
     python benchmarks/bench_module_calls.py              # the locomotion actor's and critic's networks, 3 seeds
     python benchmarks/bench_module_calls.py --rounds 9
@@ -39,7 +41,15 @@ def main(rounds: int, calls: int) -> str:
     from torchrl.data import Bounded
 
     from torchrl_cmdp.modules import sampling
-    from torchrl_cmdp.modules.networks import StateIndependentScale, TensorOutputModule, make_actor, make_mlp
+    from torchrl_cmdp.modules.networks import (
+        StateIndependentScale,
+        TensorOutputModule,
+        make_actor,
+        make_critic,
+        make_mlp,
+    )
+    from torchrl_cmdp.objectives import ConstrainedCriticLoss
+    from torchrl_cmdp.objectives.ppo import PerSampleClipPPOLoss
 
     torch.set_num_threads(1)
     seeds = [1, 2, 3]
@@ -99,7 +109,47 @@ def main(rounds: int, calls: int) -> str:
         " batched draws | saved per call | ratio |",
         "|---|---|---|---|---|",
         f"| Gaussian actor, [64, 64] tanh | {a:.3f} | {b:.3f} | {a - b:.3f} | {a / b:.2f}× |",
+        "",
+        "| a minibatch of 3 seeds × 100, loss + backward | functional | as it is | saved per call | ratio |",
+        "|---|---|---|---|---|",
     ]
+    critic = make_critic(17, 1, "state_value", num_cells=[64, 64], activation="tanh", seeds=seeds)
+    cost_critic = make_critic(17, 1, "cost_value", num_cells=[64, 64], activation="tanh", seeds=seeds, stream=2)
+    minibatch = TensorDict(observation=torch.randn(3, 100, 17), batch_size=[3, 100])
+    with torch.no_grad():
+        minibatch = sampler(minibatch)
+    minibatch.update(
+        {
+            "advantage": torch.randn(3, 100, 1),
+            "value_target": torch.randn(3, 100, 1),
+            "cost_value_target": torch.randn(3, 100, 1),
+        }
+    )
+    losses = {
+        "PPO-clip actor loss (`PerSampleClipPPOLoss`)": lambda functional: PerSampleClipPPOLoss(
+            actor, None, critic_coeff=None, entropy_bonus=False, reduction="none", functional=functional
+        ),
+        "critics' loss (`ConstrainedCriticLoss`)": lambda functional: ConstrainedCriticLoss(
+            critic, cost_critic, reduction="none", functional=functional
+        ),
+    }
+    for name, build in losses.items():
+        forms = {"functional": build(True), "as it is": build(False)}
+        times = {form: [] for form in forms}
+
+        def step(loss):
+            def call(td):
+                out = loss(td)
+                sum(v.sum() for k, v in out.items() if k.startswith("loss_")).backward()
+                loss.zero_grad(set_to_none=True)
+
+            return call
+
+        for _ in range(rounds):
+            for form, loss in forms.items():
+                times[form].append(per_call_ms(step(loss), minibatch, calls))
+        a, b = statistics.median(times["functional"]), statistics.median(times["as it is"])
+        lines.append(f"| {name} | {a:.3f} | {b:.3f} | {a - b:.3f} | {a / b:.2f}× |")
     return "\n".join(lines) + "\n"
 
 
