@@ -2,7 +2,8 @@
 (tensordict's ``TensorDictModule`` vs ``torchrl_cmdp.modules.networks.TensorOutputModule``), drawing each seed's
 actions (``PerProblemSampler`` building one distribution per seed vs its batched draws, ``sample_per_problem``), and
 a minibatch's loss with its backward pass, the networks in TorchRL's functional form vs called as they are
-(``functional=True`` / ``False``: the same numbers).
+(``functional=True`` / ``False``: the same numbers), and an epoch's minibatches (``LossEpochs._minibatches``: a
+gather per minibatch vs one gather per epoch and its slices: the same samples).
 
     python benchmarks/bench_module_calls.py              # the locomotion actor's and critic's networks, 3 seeds
     python benchmarks/bench_module_calls.py --rounds 9
@@ -21,6 +22,7 @@ import statistics
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes"))
@@ -50,6 +52,7 @@ def main(rounds: int, calls: int) -> str:
     )
     from torchrl_cmdp.objectives import ConstrainedCriticLoss
     from torchrl_cmdp.objectives.ppo import PerSampleClipPPOLoss
+    from torchrl_cmdp.updates.epochs import LossEpochs
 
     torch.set_num_threads(1)
     seeds = [1, 2, 3]
@@ -150,6 +153,31 @@ def main(rounds: int, calls: int) -> str:
                 times[form].append(per_call_ms(step(loss), minibatch, calls))
         a, b = statistics.median(times["functional"]), statistics.median(times["as it is"])
         lines.append(f"| {name} | {a:.3f} | {b:.3f} | {a - b:.3f} | {a / b:.2f}× |")
+    lines += [
+        "",
+        "| an epoch of 80 minibatches of 3 seeds × 100 (the PPO-Lag keys) | a gather per minibatch |"
+        " one gather per epoch | saved per epoch | ratio |",
+        "|---|---|---|---|---|",
+    ]
+    batch = minibatch.expand(80, 3, 100).clone().permute(1, 0, 2).reshape(3, 8000)  # [seeds, samples]
+    batch = batch.select("observation", "action", "action_log_prob", "advantage", "value_target", "cost_value_target")
+    epochs = SimpleNamespace(minibatch_size=100, generators=[torch.Generator().manual_seed(s) for s in seeds])
+    rows, order = torch.arange(3).unsqueeze(-1), torch.stack([torch.randperm(8000) for _ in seeds])
+
+    def per_minibatch(samples):
+        for start in range(0, 8000, 100):
+            samples[rows, order[:, start : start + 100]].reshape(3, -1)
+
+    def per_epoch(samples):
+        for _ in LossEpochs._minibatches(epochs, samples, torch.Size([3])):
+            pass
+
+    times = {"per minibatch": [], "per epoch": []}
+    for _ in range(rounds):
+        times["per minibatch"].append(per_call_ms(per_minibatch, batch, max(1, calls // 30)))
+        times["per epoch"].append(per_call_ms(per_epoch, batch, max(1, calls // 30)))
+    a, b = statistics.median(times["per minibatch"]), statistics.median(times["per epoch"])
+    lines.append(f"| PPO-Lag's minibatch keys | {a:.2f} | {b:.2f} | {a - b:.2f} | {a / b:.2f}× |")
     return "\n".join(lines) + "\n"
 
 

@@ -193,7 +193,8 @@ class LossEpochs(KeyedModule):
         return out
 
     def _minibatches(self, flat: TensorDictBase, problems: torch.Size):
-        """``[*P, mb]`` minibatches of ``flat [*P, M]``: one permutation of ``M`` per problem, from its generator."""
+        """``[*P, mb]`` minibatches of ``flat [*P, M]``: one permutation of ``M`` per problem, from its generator. The
+        samples are gathered in that order once per epoch and the minibatches are its consecutive slices."""
         n_problems = max(math.prod(problems), 1)
         if len(self.generators) != n_problems:
             raise ValueError(
@@ -203,9 +204,9 @@ class LossEpochs(KeyedModule):
         M = flat.shape[-1]
         order = torch.stack([torch.randperm(M, generator=g) for g in self.generators])  # [n_problems, M]
         rows = torch.arange(n_problems).unsqueeze(-1)
-        samples = flat.reshape(n_problems, M)
+        shuffled = flat.reshape(n_problems, M)[rows, order]
         for start in range(0, M, self.minibatch_size):
-            yield samples[rows, order[:, start : start + self.minibatch_size]].reshape(*problems, -1)
+            yield shuffled[:, start : start + self.minibatch_size].reshape(*problems, -1)
 
     def _per_problem(self, losses: TensorDictBase, problems: torch.Size) -> dict[str, torch.Tensor]:
         """Each ``loss_*`` and ``kl_approx`` entry (per sample, led by the problems) as its mean per problem."""
