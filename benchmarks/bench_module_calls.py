@@ -3,7 +3,8 @@
 actions (``PerProblemSampler`` building one distribution per seed vs its batched draws, ``sample_per_problem``), and
 a minibatch's loss with its backward pass, the networks in TorchRL's functional form vs called as they are
 (``functional=True`` / ``False``: the same numbers), and an epoch's minibatches (``LossEpochs._minibatches``: a
-gather per minibatch vs one gather per epoch and its slices: the same samples).
+gather per minibatch vs one gather per epoch and its slices: the same samples), and a step of ``ProblemAdam`` (a step
+count per seed, masked steps) against ``torch.optim.Adam`` on the actor's parameters.
 
     python benchmarks/bench_module_calls.py              # the locomotion actor's and critic's networks, 3 seeds
     python benchmarks/bench_module_calls.py --rounds 9
@@ -52,6 +53,7 @@ def main(rounds: int, calls: int) -> str:
     )
     from torchrl_cmdp.objectives import ConstrainedCriticLoss
     from torchrl_cmdp.objectives.ppo import PerSampleClipPPOLoss
+    from torchrl_cmdp.optim import ProblemAdam
     from torchrl_cmdp.updates.epochs import LossEpochs
 
     torch.set_num_threads(1)
@@ -178,6 +180,21 @@ def main(rounds: int, calls: int) -> str:
         times["per epoch"].append(per_call_ms(per_epoch, batch, max(1, calls // 30)))
     a, b = statistics.median(times["per minibatch"]), statistics.median(times["per epoch"])
     lines.append(f"| PPO-Lag's minibatch keys | {a:.2f} | {b:.2f} | {a - b:.2f} | {a / b:.2f}× |")
+    params = list(actor.parameters())
+    for param in params:
+        param.grad = torch.randn_like(param) * 1e-3
+    optimizers = {"torch.optim.Adam": torch.optim.Adam(params, lr=1e-9), "ProblemAdam": ProblemAdam(params, 1e-9)}
+    times = {name: [] for name in optimizers}
+    for _ in range(rounds):
+        for name, optimizer in optimizers.items():
+            times[name].append(per_call_ms(lambda opt: opt.step(), optimizer, calls))
+    a, b = statistics.median(times["torch.optim.Adam"]), statistics.median(times["ProblemAdam"])
+    lines += [
+        "",
+        "| a step on the actor's parameters (3 seeds) | torch.optim.Adam | ProblemAdam | difference | ratio |",
+        "|---|---|---|---|---|",
+        f"| ms per step | {a:.3f} | {b:.3f} | {b - a:+.3f} | {b / a:.2f}× |",
+    ]
     return "\n".join(lines) + "\n"
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
+from dataclasses import dataclass
 
 import torch
 
@@ -60,47 +61,46 @@ class ProblemAdam(torch.optim.Optimizer):
             self._step_group(index, group, active)
         return loss
 
-    def _flat_state(self, index: int, params: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def _flat_state(self, index: int, params: list[torch.Tensor]) -> _FlatGroup:
         """The group's moments as flat ``[P, D]`` buffers whose column blocks are the parameters' ``exp_avg`` and
-        ``exp_avg_sq`` (views), and its ``[*P]`` step counts; created at the first step, rebuilt after a load."""
+        ``exp_avg_sq`` (views), its ``[*P]`` step counts, and a gradient and an update buffer laid out alike;
+        created at the first step, rebuilt after a load (which replaces the state's tensors)."""
+        flat = self.__dict__.setdefault("_flat", {}).get(index)  # not in the state: a state dict holds the views
+        if flat is not None and all(
+            self.state[p].get("exp_avg") is view for p, view in zip(params, flat.exp_avg_views, strict=True)
+        ):
+            return flat
         n = self.problem_dims
         problems = params[0].shape[:n]
-        first = self.state[params[0]]
-        flat = self.__dict__.setdefault("_flat", {}).get(index)  # not in the state: a state dict holds the views
-        if flat is not None and all(self.state[p].get("exp_avg") is not None for p in params):
-            m, v = flat
-            offsets = zip(params, self._offsets(params), strict=True)
-            if all(self.state[p]["exp_avg"].data_ptr() == m[:, o].data_ptr() for p, o in offsets):
-                return m, v, first["step"]
         rows = math.prod(problems)
+        first = self.state[params[0]]
         blocks = [(self.state[p].get("exp_avg"), self.state[p].get("exp_avg_sq"), p) for p in params]
         m = torch.cat([(a if a is not None else torch.zeros_like(p)).reshape(rows, -1) for a, _, p in blocks], 1)
         v = torch.cat([(b if b is not None else torch.zeros_like(p)).reshape(rows, -1) for _, b, p in blocks], 1)
         step = first.get("step", torch.zeros(problems, dtype=torch.float64, device=params[0].device)).clone()
-        for p, o in zip(params, self._offsets(params), strict=True):
-            width = p[(0,) * n].numel() if n else p.numel()
-            self.state[p]["exp_avg"] = m[:, o : o + width].view(p.shape)
-            self.state[p]["exp_avg_sq"] = v[:, o : o + width].view(p.shape)
-            self.state[p]["step"] = step
-        self._flat[index] = (m, v)
-        return m, v, step
-
-    def _offsets(self, params: list[torch.Tensor]) -> list[int]:
-        n, out, total = self.problem_dims, [], 0
+        offsets, total = [], 0
         for p in params:
-            out.append(total)
-            total += p[(0,) * n].numel() if n else p.numel()
-        return out
+            width = p[(0,) * n].numel() if n else p.numel()
+            offsets.append((total, width))
+            total += width
+        update = torch.empty_like(m)
+
+        def views(buffer: torch.Tensor) -> list[torch.Tensor]:
+            return [buffer[:, o : o + w].view(p.shape) for p, (o, w) in zip(params, offsets, strict=True)]
+
+        flat = _FlatGroup(m, v, rows, problems, views(m), views(update), update)
+        for p, m_view, v_view in zip(params, flat.exp_avg_views, views(v), strict=True):
+            self.state[p]["exp_avg"], self.state[p]["exp_avg_sq"], self.state[p]["step"] = m_view, v_view, step
+        self._flat[index] = flat
+        return flat
 
     def _step_group(self, index: int, group: dict, active: torch.Tensor | None) -> None:
         params = list(group["params"])
         if not params:
             return
-        n = self.problem_dims
-        problems = params[0].shape[:n]
-        rows = math.prod(problems)
         lr, (beta1, beta2), eps = group["lr"], group["betas"], group["eps"]
-        m, v, step = self._flat_state(index, params)
+        flat = self._flat_state(index, params)
+        m, v, rows, problems = flat.exp_avg, flat.exp_avg_sq, flat.rows, flat.problems
         mask = torch.ones(problems, dtype=torch.bool, device=m.device) if active is None else active.reshape(problems)
         if not mask.any():
             return
@@ -109,7 +109,8 @@ class ProblemAdam(torch.optim.Optimizer):
         # they were (x + 0·y = x), so every operation runs in place on the whole batch
         on = mask.reshape(rows, 1)
         grad = torch.where(on, grad, 0.0)
-        step = step + mask.to(step)  # a new tensor: a loaded state dict may share the old one
+        previous = self.state[params[0]]["step"]
+        step = previous + mask.to(previous)  # a new tensor: a loaded state dict may share the old one
         for p in params:
             self.state[p]["step"] = step
         counts = step.reshape(rows, 1)
@@ -118,7 +119,19 @@ class ProblemAdam(torch.optim.Optimizer):
         stepped = counts > 0  # a problem never stepped has no bias correction (and a step size of 0)
         step_size = torch.where(on & stepped, lr / (1 - beta1**counts), 0.0).to(m.dtype)
         bias2_sqrt = torch.where(stepped, (1 - beta2**counts).sqrt(), 1.0).to(v.dtype)
-        update = (m * step_size) / (v.sqrt() / bias2_sqrt).add_(eps)
-        for p, o in zip(params, self._offsets(params), strict=True):
-            width = p[(0,) * n].numel() if n else p.numel()
-            p.sub_(update[:, o : o + width].view(p.shape))
+        torch.div(m * step_size, (v.sqrt() / bias2_sqrt).add_(eps), out=flat.update)
+        for p, update in zip(params, flat.update_views, strict=True):
+            p.sub_(update)
+
+
+@dataclass
+class _FlatGroup:
+    """A parameter group's flat ``[rows, D]`` layout (column blocks in parameter order) and views into it."""
+
+    exp_avg: torch.Tensor
+    exp_avg_sq: torch.Tensor
+    rows: int
+    problems: torch.Size
+    exp_avg_views: list[torch.Tensor]
+    update_views: list[torch.Tensor]
+    update: torch.Tensor
