@@ -87,8 +87,8 @@ def _policy_gradient(actor: ProbabilisticTensorDictSequential, problem_dims: int
     return LagrangianPGLoss(
         actor,
         problem_dims=problem_dims,
-        reduction=reduction,
-        functional=False,  # type: ignore[arg-type]
+        reduction=reduction,  # type: ignore[arg-type]
+        functional=False,
     )
 
 

@@ -63,11 +63,13 @@ class ProblemAdam(torch.optim.Optimizer):
 
     def _flat_state(self, index: int, params: list[torch.Tensor]) -> _FlatGroup:
         """The group's moments as flat ``[P, D]`` buffers whose column blocks are the parameters' ``exp_avg`` and
-        ``exp_avg_sq`` (views), its ``[*P]`` step counts, and a gradient and an update buffer laid out alike;
+        ``exp_avg_sq`` (views), its ``[*P]`` step counts, and an update buffer laid out alike with its views;
         created at the first step, rebuilt after a load (which replaces the state's tensors)."""
         flat = self.__dict__.setdefault("_flat", {}).get(index)  # not in the state: a state dict holds the views
-        if flat is not None and all(
-            self.state[p].get("exp_avg") is view for p, view in zip(params, flat.exp_avg_views, strict=True)
+        if (
+            flat is not None
+            and len(flat.exp_avg_views) == len(params)
+            and all(self.state[p].get("exp_avg") is view for p, view in zip(params, flat.exp_avg_views, strict=False))
         ):
             return flat
         n = self.problem_dims
