@@ -1,18 +1,22 @@
-"""Per-call costs of the locomotion actor (docs/neural.md §speed): writing a network's outputs into a TensorDict
-(tensordict's ``TensorDictModule`` vs ``torchrl_cmdp.modules.networks.TensorOutputModule``), drawing each seed's
-actions (``PerProblemSampler`` building one distribution per seed vs its batched draws, ``sample_per_problem``), and
-a minibatch's loss with its backward pass, the networks in TorchRL's functional form vs called as they are
-(``functional=True`` / ``False``: the same numbers), and an epoch's minibatches (``LossEpochs._minibatches``: a
-gather per minibatch vs one gather per epoch and its slices: the same samples), and a step of ``ProblemAdam`` (a step
-count per seed, masked steps) against ``torch.optim.Adam`` on the actor's parameters.
+"""Per-call costs of the locomotion trainer, each against what it replaced (docs/neural.md §speed):
 
-    python benchmarks/bench_module_calls.py              # the locomotion actor's and critic's networks, 3 seeds
+* writing a network's outputs into a TensorDict: tensordict's ``TensorDictModule`` vs ``TensorOutputModule``;
+* drawing each seed's actions: ``PerProblemSampler`` with a distribution per seed vs its batched draws
+  (``sample_per_problem``);
+* a minibatch's loss and backward pass, the networks in TorchRL's functional form vs called as they are
+  (``functional=True`` / ``False``);
+* an epoch's minibatches: a gather per minibatch vs one gather per epoch and its slices
+  (``LossEpochs._minibatches``);
+* a step of ``ProblemAdam`` (a step count per seed, masked steps) against ``torch.optim.Adam``.
+
+    python benchmarks/bench_module_calls.py              # HalfCheetah's networks, 3 seeds
     python benchmarks/bench_module_calls.py --rounds 9
 
 Runs in the safe-control recipe's import environment (its ``sys.path``, where ``TensorDict.from_any``'s search for
-pandas walks every entry), one thread. The two modules wrap the same stacked network and are timed in alternating
-rounds, so that a machine whose speed drifts (another job, a busy host) slows both alike; the medians over the
-rounds are printed with their ratio. The sampler's two paths draw the same bits (``tests/modules/test_sampling.py``).
+pandas walks every entry), one thread. The two sides of each row run on the same networks and data, timed in
+alternating rounds, so that a machine whose speed drifts (another job, a busy host) slows both alike; the medians
+over the rounds are printed with their ratio. The two sides compute the same numbers (the sampler's draws:
+``tests/modules/test_sampling.py``; the losses: ``tests/objectives/test_objectives.py``).
 Writes ``benchmarks/results/module_calls.md``.
 """
 
