@@ -75,7 +75,8 @@ def sample_per_problem(
     * ``Categorical``: ``multinomial(probs_p, 1, replacement=True)`` per problem, as ``Categorical.sample`` draws.
 
     The bits are those of ``dist_p.sample()`` from each problem's generator state, ``dist_p`` built on the
-    problem's slice (``tests/modules/test_sampling.py``); docs/neural.md §speed.
+    problem's slice (``tests/modules/test_sampling.py``); docs/neural.md §speed. The generators are CPU ones: on
+    another device the random numbers are drawn on the CPU and moved, so a seed draws the same on any device.
     """
 
     def per_problem(x: torch.Tensor) -> Sequence[torch.Tensor]:
@@ -83,16 +84,16 @@ def sample_per_problem(
 
     base = dist.base_dist if isinstance(dist, torch.distributions.Independent) else dist
     if type(base) is torch.distributions.Normal:
-        noise = torch.empty_like(base.loc)
+        noise = torch.empty(base.loc.shape, dtype=base.loc.dtype)  # drawn on the CPU generators, then moved
         for rows, g in zip(per_problem(noise), generators, strict=True):
             rows.normal_(generator=g)
-        return noise.mul_(base.scale).add_(base.loc)
+        return noise.to(base.loc.device).mul_(base.scale).add_(base.loc)
     if type(dist) is torch.distributions.Categorical:
-        probs = dist.probs
+        probs = dist.probs.cpu()
         actions = torch.empty(probs.shape[:-1], dtype=torch.long)
         for rows, out, g in zip(per_problem(probs), per_problem(actions), generators, strict=True):
             out.copy_(torch.multinomial(rows.reshape(-1, probs.shape[-1]), 1, True, generator=g).T.reshape(out.shape))
-        return actions
+        return actions.to(dist.probs.device)
     return None
 
 
