@@ -9,6 +9,7 @@ import torch
 from tensordict import TensorDictBase, TensorDictParams
 from tensordict.nn import ProbabilisticTensorDictSequential
 from tensordict.utils import NestedKey
+from torch import nn
 from torchrl.objectives import LossModule
 from torchrl.objectives.utils import _reduce
 
@@ -16,6 +17,28 @@ from torchrl.objectives.utils import _reduce
 def total_loss(losses: TensorDictBase) -> torch.Tensor:
     """The sum of a loss TensorDict's ``loss_*`` entries (TorchRL's convention for what to back-propagate)."""
     return sum(value for key, value in losses.items() if isinstance(key, str) and key.startswith("loss_"))
+
+
+def hold_networks(loss: LossModule, functional: bool, **networks: nn.Module) -> None:
+    """TorchRL's ``functional`` option (as ``ClipPPOLoss``'s) for each ``name=network``: ``True`` keeps the
+    parameters apart (``<name>_params``, put into the network for each call, :func:`parameters_in`); ``False``
+    calls the network as it is, with the same parameters and numbers, without that per-call swap (docs/neural.md
+    §speed). Sets ``loss._functional``, which the losses' ``functional`` property reads."""
+    loss._functional = functional
+    for name, network in networks.items():
+        if functional:
+            loss.convert_to_functional(network, name)
+        else:
+            setattr(loss, name, network)
+            setattr(loss, f"{name}_params", None)
+            setattr(loss, f"target_{name}_params", None)
+
+
+def parameters_in(loss: LossModule, name: str) -> contextlib.AbstractContextManager:
+    """Where the network ``name`` runs with the loss's parameters: ``to_module`` in functional form, else nothing."""
+    return (
+        getattr(loss, f"{name}_params").to_module(getattr(loss, name)) if loss.functional else contextlib.nullcontext()
+    )
 
 
 class SampledPolicyLoss(LossModule):
@@ -48,16 +71,7 @@ class SampledPolicyLoss(LossModule):
         return ["loss_objective", "surrogate", "kl_approx"]
 
     def _set_actor(self, actor_network: ProbabilisticTensorDictSequential, functional: bool) -> None:
-        """TorchRL's ``functional`` option (as ``ClipPPOLoss``'s): ``True`` keeps the parameters apart
-        (``actor_network_params``, put into the network for each call); ``False`` calls the network as it is, with
-        the same parameters and the same numbers, without that per-call swap (docs/neural.md §speed)."""
-        self._functional = functional
-        if functional:
-            self.convert_to_functional(actor_network, "actor_network")
-        else:
-            self.actor_network = actor_network
-            self.actor_network_params = None
-            self.target_actor_network_params = None
+        hold_networks(self, functional, actor_network=actor_network)
 
     @property
     def functional(self) -> bool:  # LossModule's: whether the networks are held in functional form
@@ -77,7 +91,7 @@ class SampledPolicyLoss(LossModule):
 
     def distribution(self, tensordict: TensorDictBase) -> torch.distributions.Distribution:
         """``π_θ(·|s)`` at the samples' states, with the loss's (the actor's) parameters."""
-        with self.actor_network_params.to_module(self.actor_network) if self.functional else contextlib.nullcontext():
+        with parameters_in(self, "actor_network"):
             return self.actor_network.get_dist(tensordict)
 
     def log_ratio(self, tensordict: TensorDictBase) -> torch.Tensor:

@@ -9,6 +9,8 @@ from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule
 
+from torchrl_cmdp.objectives.common import hold_networks, parameters_in
+
 
 class ConstrainedCriticLoss(LossModule):
     """``loss_critic = mean_i (V(s_i) − V̂_i)²`` and ``loss_cost_critic = Σ_k mean_i (V_{c,k}(s_i) − V̂_{c,k,i})²``
@@ -48,14 +50,7 @@ class ConstrainedCriticLoss(LossModule):
         if reduction not in ("mean", "none"):
             raise ValueError(f"reduction must be 'mean' or 'none', got {reduction!r}.")
         self.reduction = reduction
-        self._functional = functional
-        for network, name in ((critic, "critic_network"), (cost_critic, "cost_critic_network")):
-            if functional:
-                self.convert_to_functional(network, name)
-            else:
-                setattr(self, name, network)
-                setattr(self, f"{name}_params", None)
-                setattr(self, f"target_{name}_params", None)
+        hold_networks(self, functional, critic_network=critic, cost_critic_network=cost_critic)
         self._register_load_state_dict_pre_hook(self._keys_of_this_form)
 
     @property
@@ -72,11 +67,8 @@ class ConstrainedCriticLoss(LossModule):
                 state_dict[new + key[len(old) :]] = state_dict.pop(key)
 
     def _call(self, name: str, tensordict: TensorDictBase) -> TensorDictBase:
-        network = getattr(self, name)
-        if not self.functional:
-            return network(tensordict)
-        with getattr(self, f"{name}_params").to_module(network):
-            return network(tensordict)
+        with parameters_in(self, name):
+            return getattr(self, name)(tensordict)
 
     @property
     def in_keys(self) -> list[NestedKey]:
