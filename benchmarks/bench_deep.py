@@ -3,8 +3,9 @@
 python benchmarks/bench_deep.py                      # all presets with the recipe's defaults (5 seeds), then seeds
 python benchmarks/bench_deep.py --presets ppo_lag --skip-seeds
 python benchmarks/bench_deep.py --skip-presets --seed-iterations 10
+python benchmarks/bench_deep.py --env cartpole_utility --skip-seeds   # the paper's utility form (docs/neural.md §envs)
 
-Writes ``benchmarks/results/safe_control_cartpole.{csv,md}`` (one row per preset) and
+Writes ``benchmarks/results/safe_control_<env>.{csv,md}`` (one row per preset) and
 ``benchmarks/results/safe_control_seeds.md``. Levels: mean over seeds of the last 10 % of iterations.
 Each run is a fresh ``recipes/safe_control.py`` process with one torch thread (the recipe's default).
 """
@@ -19,10 +20,18 @@ import tempfile
 import time
 from pathlib import Path
 
+import yaml
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 PRESETS = ("smdpo", "smdpo_cocob", "ppo_lag", "ppo_pid", "gda", "cbp", "crpo", "cpo")
-BUDGETS = (7.6, 6.6)
+ENVS = ("cartpole", "cartpole_utility")
+
+
+def constraints_of(env: str) -> tuple[list[float], str]:
+    """The env config's thresholds and sense (``recipes/config/safe_control/env/<env>.yaml``)."""
+    cfg = yaml.safe_load((ROOT / "recipes" / "config" / "safe_control" / "env" / f"{env}.yaml").read_text())
+    return [float(b) for b in cfg["budgets"]], cfg.get("sense", "cost")
 
 
 def run(overrides: list[str], out: Path) -> tuple[float, list[dict[str, str]]]:
@@ -65,24 +74,26 @@ def level(rows: list[dict[str, str]]) -> dict[str, float]:
     }
 
 
-def presets(names: list[str]) -> None:
-    """Run ``names``; the table keeps the earlier rows of the presets not run again."""
+def presets(names: list[str], env: str) -> None:
+    """Run ``names`` on ``env``; the table keeps the earlier rows of the presets not run again."""
+    budgets, sense = constraints_of(env)
+    within = (lambda j, b: j <= b) if sense == "cost" else (lambda j, b: j >= b)
     table = []
     with tempfile.TemporaryDirectory() as tmp:
         for name in names:
-            wall, rows = run([f"algorithm={name}"], Path(tmp) / name)
+            wall, rows = run([f"env={env}", f"algorithm={name}"], Path(tmp) / name)
             row = {"preset": name, **level(rows), "wall_seconds": wall}
-            row["within_budgets"] = row["episode_cost_0"] <= BUDGETS[0] and row["episode_cost_1"] <= BUDGETS[1]
+            row["within_budgets"] = all(within(row[f"episode_cost_{k}"], b) for k, b in enumerate(budgets))
             row["frames_per_second"] = row["frames"] / row["train_seconds"]
             table.append(row)
             print(
-                f"{name:12s} return {row['return']:6.2f}  costs {row['episode_cost_0']:.2f} / "
-                f"{row['episode_cost_1']:.2f}  (budgets {BUDGETS[0]} / {BUDGETS[1]})  wall {wall:6.1f} s  "
+                f"{name:12s} return {row['return']:6.2f}  {sense}s {row['episode_cost_0']:.2f} / "
+                f"{row['episode_cost_1']:.2f}  (thresholds {budgets[0]} / {budgets[1]})  wall {wall:6.1f} s  "
                 f"{row['frames_per_second']:,.0f} frames/s",
                 flush=True,
             )
     RESULTS.mkdir(parents=True, exist_ok=True)
-    path = RESULTS / "safe_control_cartpole.csv"
+    path = RESULTS / f"safe_control_{env}.csv"
     if path.is_file():
         with open(path) as f:
             kept = [{k: _number(v) for k, v in r.items()} for r in csv.DictReader(f) if r["preset"] not in names]
@@ -91,12 +102,15 @@ def presets(names: list[str]) -> None:
         writer = csv.DictWriter(f, fieldnames=list(table[-1]), restval="")
         writer.writeheader()
         writer.writerows(table)
+    command = "python benchmarks/bench_deep.py" + ("" if env == "cartpole" else f" --env {env} --skip-seeds")
+    bound = "budget" if sense == "cost" else "threshold, ≥"
     lines = [
-        "`python benchmarks/bench_deep.py` — `python recipes/safe_control.py env=cartpole algorithm=<preset>`,"
+        f"`{command}` — `python recipes/safe_control.py env={env} algorithm=<preset>`,"
         " defaults, seeds 1–5 batched, one thread; mean over seeds of the last 10 % of iterations.",
         "",
-        "| preset | discounted return (max 86.6) | episode cost 0 (budget 7.6) | episode cost 1 (budget 6.6) |"
-        " within budgets | wall s (5 seeds) | trainer frames/s | kl_approx median / max |",
+        f"| preset | discounted return (max 86.6) | episode {sense} 0 ({bound} {budgets[0]}) |"
+        f" episode {sense} 1 ({bound} {budgets[1]}) | within thresholds | wall s (5 seeds) | trainer frames/s |"
+        " kl_approx median / max |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in table:
@@ -106,7 +120,7 @@ def presets(names: list[str]) -> None:
             f" {'yes' if r['within_budgets'] in (True, 'True') else 'no'} | {r['wall_seconds']:.0f} |"
             f" {r['frames_per_second']:,.0f} | {kl} |"
         )
-    (RESULTS / "safe_control_cartpole.md").write_text("\n".join(lines) + "\n")
+    (RESULTS / f"safe_control_{env}.md").write_text("\n".join(lines) + "\n")
 
 
 def _number(value: str) -> str | float:
@@ -140,12 +154,13 @@ def seeds(iterations: int) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--presets", nargs="+", default=list(PRESETS), choices=PRESETS)
+    parser.add_argument("--env", default="cartpole", choices=ENVS, help="the CartPole env config")
     parser.add_argument("--skip-presets", action="store_true")
     parser.add_argument("--skip-seeds", action="store_true")
     parser.add_argument("--seed-iterations", type=int, default=10)
     args = parser.parse_args()
     if not args.skip_presets:
-        presets(args.presets)
+        presets(args.presets, args.env)
     if not args.skip_seeds:
         seeds(args.seed_iterations)
 

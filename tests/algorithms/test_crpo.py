@@ -39,3 +39,21 @@ def test_the_switched_advantage_is_the_reward_or_minus_the_selected_cost():
         LagrangianAdvantage(COSTS, switch=True, rescale=True)
     with pytest.raises(ValueError, match="CRPO tolerance"):
         CRPOSwitch(-1.0)
+
+
+def test_a_violated_utility_is_stepped_up_not_down():
+    """A utility (``J ≥ b``) below its threshold is selected like a cost over its budget, and its step follows
+    ``σ·A_u = +A_u`` (σ = +1 for a utility, −1 for a cost; docs/algorithms.md §CRPO)."""
+    utilities = ConstraintSet([Constraint(192.4, "utility"), Constraint(193.4, "utility")])
+    multiplier = LagrangeMultiplier(utilities, CRPOSwitch(tolerance=0.0), 1.0, batch_shape=(3,), initial_multiplier=0.0)
+    episode_utilities = torch.tensor([[200.0, 199.0], [150.0, 190.0], [195.0, 20.0]], dtype=torch.float64)
+    assert multiplier.step(episode_utilities).tolist() == [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]
+    mix = LagrangianAdvantage(utilities, switch=True)
+    td = TensorDict(
+        advantage=torch.tensor([[1.0, -2.0], [1.0, -2.0]], dtype=torch.float64),
+        cost_advantage=torch.tensor([[[0.5, 3.0], [-0.5, 4.0]], [[0.5, 3.0], [-0.5, 4.0]]], dtype=torch.float64),
+        lagrange_multiplier=torch.tensor([[1.0, 0.0], [0.0, 1.0]]),
+        batch_size=[2],
+    )
+    out = mix(td)["lagrangian_advantage"]
+    assert out.tolist() == [[0.5, -0.5], [3.0, 4.0]]

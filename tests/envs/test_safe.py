@@ -87,3 +87,36 @@ def test_safe_control_recipe_runs_a_short_locomotion_job(tmp_path, env_name):
     experiment(compose_recipe("safe_control", *overrides), out)
     header = (out / "metrics.csv").read_text().splitlines()[0].split(",")
     assert "episode_cost_0" in header and ("episode_cost_1" in header) == env_name.endswith("effort")
+
+
+def test_cartpole_utility_form_is_one_minus_the_cost_form_step_by_step():
+    """``env.sense=utility``: the same episodes (same start states and actions) give ``u = 1 − c`` per step and per
+    constraint, with the thresholds declared as utilities; a terminated episode's utility falls short of
+    ``b = 200 − d`` (docs/neural.md §envs)."""
+    from torchrl_cmdp.envs.safe import constraints_of, make_cartpole
+
+    common = {"problems": 2, "envs_per_seed": 3, "max_episode_steps": 200, "normalize_observations": False}
+    cost_env = make_cartpole(budgets=[7.6, 6.6], **common)
+    utility_env = make_cartpole(budgets=[192.4, 193.4], sense="utility", **common)
+    assert [(c.sense, c.threshold) for c in constraints_of(utility_env)] == [("utility", 192.4), ("utility", 193.4)]
+    assert [(c.sense, c.threshold) for c in constraints_of(cost_env)] == [("cost", 7.6), ("cost", 6.6)]
+    runs = []
+    for env in (cost_env, utility_env):
+        env.set_seed(3)
+        torch.manual_seed(0)
+        runs.append(env.rollout(60, break_when_any_done=False))
+    cost, utility = (run["next", "cost"] for run in runs)
+    torch.testing.assert_close(runs[0]["action"], runs[1]["action"])
+    assert cost.shape == utility.shape == (2, 3, 60, 2)
+    assert torch.equal(utility, 1 - cost) and 0 < cost.sum() < cost.numel()
+    # random actions end every episode well before 200 steps: its utility is below the threshold
+    first_done = runs[1]["next", "done"].squeeze(-1).float().argmax(-1)
+    assert (first_done < 60).all() and (utility.sum(-2) < torch.tensor([192.4, 193.4])).all()
+    with pytest.raises(ValueError, match="env.sense must be 'cost' or 'utility', got 'reward'"):
+        make_cartpole(budgets=[7.6, 6.6], sense="reward", **common)
+
+
+def test_cartpole_utility_config_declares_the_papers_sense():
+    env = compose_recipe("safe_control", "env=cartpole_utility")["env"]
+    assert (env["maker"], env["sense"], env["budgets"]) == ("cartpole", "utility", [192.4, 193.4])
+    assert compose_recipe("safe_control")["env"]["sense"] == "cost"

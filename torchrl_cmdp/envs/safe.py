@@ -1,7 +1,7 @@
 """Constrained envs for neural policies, by name: the env plus its constraint transform (docs/neural.md §envs).
 
 Each maker returns a ``TransformedEnv`` whose ``cost[..., K]`` is in cost form (``E[Σ_t c_t] ≤ d`` per
-episode, the safe-RL convention) and whose observation is float32 (``DoubleToFloat``), optionally normalised
+episode, the safe-RL convention; CartPole also offers the paper's utility form, ``≥ b``) and whose observation is float32 (``DoubleToFloat``), optionally normalised
 by :class:`~torchrl_cmdp.transforms.RunningObservationNorm` (TorchRL's ``ObservationNorm`` with running
 statistics refreshed by the trainer after each batch; part of the env's ``state_dict``).
 """
@@ -14,7 +14,7 @@ from typing import Any
 import torch
 from torchrl.envs import TransformedEnv
 
-from torchrl_cmdp.constraints import ConstraintSet
+from torchrl_cmdp.constraints import ConstraintSet, Sense
 from torchrl_cmdp.envs.cartpole import CartPoleCMDP
 from torchrl_cmdp.envs.gym import (
     INFO_PREFIX,
@@ -43,16 +43,22 @@ def make_cartpole(
     budgets: Sequence[float],
     max_episode_steps: int,
     normalize_observations: bool,
+    sense: Sense = "cost",
     device: str | torch.device = "cpu",
 ) -> TransformedEnv:
     """``CartPoleCMDP`` of batch ``[problems, envs_per_seed]`` (or ``[envs_per_seed]``) with the paper's
-    two constraints as indicator costs: steps in the position bands, steps with ``|θ| > 4°``; budgets per episode.
-    Torch-native, so the seeds of a run are one batch.
+    two constraints, thresholds on the undiscounted episode sum. Torch-native, so the seeds of a run are one batch.
+
+    ``sense="cost"``: indicator costs (steps in the position bands, steps with ``|θ| > 4°``), ``E[C_k] ≤ d_k``.
+    ``sense="utility"``: the paper's utilities (steps outside the bands, steps with ``|θ| ≤ 4°``), ``E[U_k] ≥ b_k``;
+    a shorter episode then lowers ``U_k``, where it lowers ``C_k`` in cost form (docs/neural.md §envs).
     """
     n = check_count(envs_per_seed, "envs_per_seed")
     batch = (n,) if problems is None else (check_count(problems, "problems"), n)
+    if sense not in ("cost", "utility"):
+        raise ValueError(f"env.sense must be 'cost' or 'utility', got {sense!r}.")
     base = CartPoleCMDP(batch_size=batch, max_episode_steps=max_episode_steps, device=device)
-    env = TransformedEnv(base, cartpole_constraints(form="cost", thresholds=check_budgets(budgets, 2)))
+    env = TransformedEnv(base, cartpole_constraints(form=sense, thresholds=check_budgets(budgets, 2)))
     return finish_observations(env, normalize_observations)
 
 

@@ -7,4 +7,5 @@ envs_per_seed: 16
 steps_per_env: 200          # one 200-step horizon per iteration; envs reset at each iteration
 max_episode_steps: 200
 budgets: [7.6, 6.6]
+sense: cost                 # cost: J <= budget; utility: the paper's form, J >= budget (env=cartpole_utility)
 normalize_observations: false
