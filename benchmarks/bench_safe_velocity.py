@@ -206,13 +206,23 @@ def throughput(n_envs: int, steps: int = 2000) -> str:
     return text
 
 
+def _mean_se(values: np.ndarray, digits: int) -> str:
+    """``mean ± s.e.`` of the per-seed means of ``values`` ``[seeds, iterations]`` (the mean alone for one seed)."""
+    per_seed = values.mean(1)
+    text = f"{per_seed.mean():.{digits}f}"
+    if len(per_seed) > 1:
+        text += f" ± {per_seed.std(ddof=1) / math.sqrt(len(per_seed)):.{digits}f}"
+    return text
+
+
 def report(iterations: int) -> None:
     from reproduction.figures import _pyplot, mean_confidence_interval
 
     tidy, lines = [], []
     lines += [
         f"`python benchmarks/bench_safe_velocity.py` — {iterations * STEPS_PER_ITERATION:,} env steps per run, seeds"
-        f" 1–3; final = mean over the finished seeds of the last 5 iterations ({5 * STEPS_PER_ITERATION:,} steps);"
+        f" 1–3; final = mean over the finished seeds of the last 5 iterations ({5 * STEPS_PER_ITERATION:,} steps),"
+        " ± the standard error of the per-seed means;"
         " overshoot = Σ over the iterations of max(0, mean episode cost − 25), per seed; peak = largest seed-mean"
         " episode cost after the first 10 % of training; s per seed = training seconds per seed (seeds batched in one"
         " process: its seconds / 3, the rows made by this code; one process per seed: that process's seconds, the"
@@ -276,8 +286,8 @@ def report(iterations: int) -> None:
             lines.append(
                 f"| {task} | {preset} | {len(done)} done{f', {running} running' if running else ''}"
                 f"{' (batched)' if batched else ' (a process each)'}"
-                f"{'' if done else f' (at iteration {length})'} | {returns[:, tail].mean():.0f} |"
-                f" {costs[:, tail].mean():.1f}{extra} | {overshoot:.0f} | {peak:.1f} | {seconds:.0f} |"
+                f"{'' if done else f' (at iteration {length})'} | {_mean_se(returns[:, tail], 0)} |"
+                f" {_mean_se(costs[:, tail], 1)}{extra} | {overshoot:.0f} | {peak:.1f} | {seconds:.0f} |"
                 f" {np.median(kls):.3f} / {kls.max():.3f} |"
                 f" {OMNISAFE.get((task, preset), '—')} |"
             )
