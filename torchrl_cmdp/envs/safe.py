@@ -1,9 +1,10 @@
 """Constrained envs for neural policies, by name: the env plus its constraint transform (docs/neural.md §envs).
 
 Each maker returns a ``TransformedEnv`` whose ``cost[..., K]`` is in cost form (``E[Σ_t c_t] ≤ d`` per
-episode, the safe-RL convention; CartPole also offers the paper's utility form, ``≥ b``) and whose observation is float32 (``DoubleToFloat``), optionally normalised
-by :class:`~torchrl_cmdp.transforms.RunningObservationNorm` (TorchRL's ``ObservationNorm`` with running
-statistics refreshed by the trainer after each batch; part of the env's ``state_dict``).
+episode, the safe-RL convention; CartPole also offers the paper's utility form, ``≥ b``) and whose observation is
+float32 (``DoubleToFloat``), optionally normalised by :class:`~torchrl_cmdp.transforms.RunningObservationNorm`
+(TorchRL's ``ObservationNorm`` with running statistics refreshed by the trainer after each batch; part of the env's
+``state_dict``).
 """
 
 from __future__ import annotations
