@@ -87,7 +87,7 @@ def presets(names: list[str], env: str) -> None:
             row["frames_per_second"] = row["frames"] / row["train_seconds"]
             table.append(row)
             print(
-                f"{name:12s} return {row['return']:6.2f}  {sense}s {row['episode_cost_0']:.2f} / "
+                f"{name:12s} return {row['return']:6.2f}  episode {sense} {row['episode_cost_0']:.2f} / "
                 f"{row['episode_cost_1']:.2f}  (thresholds {budgets[0]} / {budgets[1]})  wall {wall:6.1f} s  "
                 f"{row['frames_per_second']:,.0f} frames/s",
                 flush=True,

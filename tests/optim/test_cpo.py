@@ -80,3 +80,61 @@ def test_the_cpo_step_stays_in_the_trust_region_and_lowers_a_violated_cost(viola
         assert change < 0  # the violated cost goes down
     else:
         assert reward_loss().item() < before[0] and change <= -violation  # reward up within the slack
+
+
+def test_the_linearised_cost_horizon_is_the_mean_episode_length_or_the_steps():
+    params = [torch.zeros(2, requires_grad=True)]
+    lengths = torch.tensor([200.0, float("nan"), 35.5], dtype=torch.float64)  # NaN: no episode ended
+    assert CPOStep(params).horizon(lengths, 1000).tolist() == [200.0, 1000.0, 35.5]
+    assert CPOStep(params, cost_horizon="steps").horizon(lengths, 1000).tolist() == [1000.0] * 3
+    with pytest.raises(ValueError, match=r"actor_optimizer.cost_horizon must be one of \('episode_length', 'steps'\)"):
+        CPOStep(params, cost_horizon="episodes")
+
+
+@pytest.mark.parametrize(("cost_horizon", "episode_length", "T"), [("episode_length", 25.0, 25.0),
+                         ("episode_length", float("nan"), 100.0), ("steps", 25.0, 100.0)])  # fmt: skip
+def test_loss_epochs_gives_cpo_the_episode_cost_linearised_over_its_horizon(
+    monkeypatch, cost_horizon, episode_length, T
+):
+    """The cost closure LossEpochs hands to CPOStep is ``T · mean_i r_i Ā_{c,i}`` (centred cost advantages): its
+    gradient is checked against that formula computed here, with ``T`` the estimates' mean episode length (the
+    batch's 100 steps per env where no episode ended) or the steps (docs/algorithms.md §CPO)."""
+    from torchrl_cmdp.constraints import Constraint, ConstraintSet
+    from torchrl_cmdp.modules import LagrangianAdvantage
+    from torchrl_cmdp.modules.networks import make_critic
+    from torchrl_cmdp.objectives import ConstrainedCriticLoss
+    from torchrl_cmdp.updates.epochs import LossEpochs
+
+    actor, data = _batch()
+    data["lagrangian_advantage"], data["cost_advantage"] = data["advantage"], data["cost"]
+    loss = LagrangianPGLoss(actor)
+    loss.set_keys(advantage="lagrangian_advantage")
+    critics = [make_critic(2, n, key, num_cells=[4], activation="tanh").double()
+               for n, key in ((1, "state_value"), (1, "cost_value"))]  # fmt: skip
+    critic_loss = ConstrainedCriticLoss(*critics, reduction="none")
+    optimizer = CPOStep(list(actor.parameters()), max_kl=0.01, cost_horizon=cost_horizon)
+    update = LossEpochs(
+        actor, loss, critic_loss, LagrangianAdvantage(ConstraintSet([Constraint(5.0, "cost")])), optimizer,
+        torch.optim.Adam(critic_loss.parameters()), samples_per_problem=256, epochs=1, minibatch_size=256,
+        problem_dims=0,
+    )  # fmt: skip
+    seen = {}
+
+    def record(self, loss_fn, kl_fn, cost_fn, violation, fisher_kl_fn=None):
+        seen["grad"] = torch.autograd.grad(cost_fn().sum(), self._params)
+        seen["violation"] = violation
+        false = torch.zeros((), dtype=torch.bool)
+        return {"kl": torch.zeros(()), "step_fraction": torch.ones(()), "accepted": ~false, "recovery": false}
+
+    monkeypatch.setattr(CPOStep, "step", record)
+    estimates = TensorDict(
+        cost_estimate=torch.tensor([7.0], dtype=torch.float64),
+        episode_length=torch.tensor(episode_length, dtype=torch.float64),
+        batch_size=[],
+    )
+    update._trust_region_step(data, estimates, 100, torch.ones((), dtype=torch.bool))
+    centred = data["cost"] - data["cost"].mean()
+    expected = torch.autograd.grad(T * loss.ratio_weighted_mean(data, centred).sum(), list(actor.parameters()))
+    for got, want in zip(seen["grad"], expected, strict=True):
+        torch.testing.assert_close(got, want, rtol=1e-12, atol=1e-15)
+    assert seen["violation"].tolist() == [2.0]  # Ĉ − d

@@ -122,6 +122,7 @@ def _trust_region(step_class: type[NaturalGradient]) -> Callable[..., torch.opti
         backtrack_steps: int,
         backtrack_coeff: float,
         fisher_subsample: int,
+        **options: Any,  # the step's own (CPOStep: cost_horizon)
     ) -> torch.optim.Optimizer:
         return step_class(
             params,
@@ -132,6 +133,7 @@ def _trust_region(step_class: type[NaturalGradient]) -> Callable[..., torch.opti
             backtrack_coeff=backtrack_coeff,
             problem_dims=problem_dims,
             fisher_subsample=fisher_subsample,
+            **options,
         )
 
     return build

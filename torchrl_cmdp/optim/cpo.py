@@ -15,7 +15,8 @@ feasible direction scaled to the trust region's boundary — for one constraint 
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
+from typing import Any
 
 import numpy as np
 import torch
@@ -59,13 +60,36 @@ def cpo_dual(q: float, r: np.ndarray, S: np.ndarray, c: np.ndarray, delta: float
     return "feasible", lam, nu
 
 
+#: what the linearised episode cost ``T · mean_i r_i Ā_{c,i}`` takes as ``T`` (docs/algorithms.md §CPO)
+COST_HORIZONS = ("episode_length", "steps")
+
+
 class CPOStep(NaturalGradient):
     """The CPO update on a policy's parameters (docs/algorithms.md §CPO): ``K + 1`` conjugate-gradient solves
     (``H⁻¹g``, ``H⁻¹b_k``), :func:`cpo_dual` per problem, then :meth:`NaturalGradient.line_search`, accepting a
     point where ``KL̄ ≤ δ``, every linearised constraint holds (``Δcost_k ≤ max(−c_k, 0)``) and — while every
     constraint is satisfied — the reward loss decreases (OmniSafe's acceptance test). Hyperparameters as
-    :class:`NaturalGradient`'s (δ = ``max_kl``).
+    :class:`NaturalGradient`'s (δ = ``max_kl``), and
+
+    Args:
+        cost_horizon: the ``T`` that turns a per-step mean into an episode cost: ``"episode_length"`` (Achiam's
+            ``c / EpLen``: the mean length of the episodes that ended in the batch) or ``"steps"`` (the steps per
+            env of the batch, which overstates the change of a shorter episode's cost).
     """
+
+    def __init__(self, params: Iterable, *, cost_horizon: str = "episode_length", **trust_region: Any) -> None:
+        super().__init__(params, **trust_region)
+        if cost_horizon not in COST_HORIZONS:
+            raise ValueError(f"actor_optimizer.cost_horizon must be one of {COST_HORIZONS}, got {cost_horizon!r}.")
+        self.cost_horizon = cost_horizon
+
+    def horizon(self, episode_length: torch.Tensor, steps: int) -> torch.Tensor:
+        """Per problem, the ``T`` of the linearised episode cost: ``steps``, or with ``cost_horizon=
+        "episode_length"`` the mean ``episode_length`` (``[*P]``; ``steps`` where no episode ended, NaN)."""
+        steps_t = torch.full_like(episode_length, float(steps))
+        if self.cost_horizon == "steps":
+            return steps_t
+        return torch.where(torch.isfinite(episode_length), episode_length, steps_t)
 
     def step(  # type: ignore[override]
         self,

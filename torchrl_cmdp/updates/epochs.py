@@ -58,6 +58,7 @@ class LossEpochs(KeyedModule):
             OmniSafe's loop breaks) or ``"minibatch"`` (before each actor step: the actor stops as soon as a
             minibatch's ``kl_approx`` from ``π_t`` exceeds ``target_kl``, the critics finish their epochs; for
             steps with no learning rate to bound them, e.g. coin betting).
+        cost_estimate_key, episode_length_key: the estimates' ``Ĉ`` and mean episode length (a CPO step's).
         A :class:`~torchrl_cmdp.optim.NaturalGradient` actor optimiser takes one trust-region step on the whole
         batch instead (its loss's per-problem ``surrogate`` and ``kl``); the epochs then train the critics.
     """
@@ -83,6 +84,7 @@ class LossEpochs(KeyedModule):
         target_kl: float | None = None,
         kl_check: str = "epoch",
         cost_estimate_key: str = "cost_estimate",
+        episode_length_key: str = "episode_length",
     ) -> None:
         super().__init__()
         self.actor, self.primal_loss, self.critic_loss, self.lagrangian = actor, primal_loss, critic_loss, lagrangian
@@ -101,7 +103,7 @@ class LossEpochs(KeyedModule):
         if kl_check not in ("epoch", "minibatch"):
             raise ValueError(f"kl_check must be 'epoch' or 'minibatch', got {kl_check!r}.")
         self.kl_check = kl_check
-        self.cost_estimate_key = cost_estimate_key
+        self.cost_estimate_key, self.episode_length_key = cost_estimate_key, episode_length_key
         self.trust_region = isinstance(actor_optimizer, NaturalGradient)
         for name, loss in (("primal_loss", primal_loss), ("critic_loss", critic_loss)):
             wanted = "mean" if name == "primal_loss" and self.trust_region else "none"
@@ -222,8 +224,9 @@ class LossEpochs(KeyedModule):
     ) -> dict[str, torch.Tensor]:
         """The natural-gradient step on the whole batch ``[*P, M]`` (GDA, docs/algorithms.md §GDA): the loss's
         per-problem ``surrogate`` and its mean KL from the policy before the step. A :class:`CPOStep` also gets the
-        linearised episode costs ``horizon · mean_i r_i (−σ_k) Ā_{c,k,i}`` (centred cost advantages; ``horizon``
-        the steps per env of the batch) and the violations ``Ĉ − d`` of the estimates (docs/algorithms.md §CPO).
+        linearised episode costs ``T · mean_i r_i (−σ_k) Ā_{c,k,i}`` (centred cost advantages; ``T`` the mean
+        episode length of the estimates or ``horizon``, the steps per env of the batch: :meth:`CPOStep.horizon`)
+        and the violations ``Ĉ − d`` of the estimates (docs/algorithms.md §CPO).
         Problems not ``healthy`` keep their parameters."""
         loss, optimizer, k = self.primal_loss, self.actor_optimizer, self.actor_optimizer.fisher_subsample
         fisher_batch = batch[..., ::k] if k > 1 else batch  # every k-th sample of each problem for Fv
@@ -242,8 +245,9 @@ class LossEpochs(KeyedModule):
                 cost_adv = cost_adv - cost_adv.mean(tuple(range(n, cost_adv.ndim - 1)), keepdim=True)
                 cost_like = cost_adv * -constraints.signs(cost_adv)  # a utility's advantage counts against it
                 violation = constraints.violation(estimates.get(self.cost_estimate_key).to(cost_adv))
+                T = optimizer.horizon(estimates.get(self.episode_length_key), horizon).to(cost_adv).unsqueeze(-1)
                 result = optimizer.step(
-                    *closures, lambda: horizon * loss.ratio_weighted_mean(batch, cost_like), violation, fisher
+                    *closures, lambda: T * loss.ratio_weighted_mean(batch, cost_like), violation, fisher
                 )
             else:
                 result = optimizer.step(*closures, fisher)
