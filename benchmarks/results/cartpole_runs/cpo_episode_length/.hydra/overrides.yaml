@@ -1,0 +1,3 @@
+- algorithm=cpo
+- figure=false
+- progress=false
