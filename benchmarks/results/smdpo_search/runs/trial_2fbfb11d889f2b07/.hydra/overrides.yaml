@@ -1,0 +1,9 @@
+- algorithm.primal.eta=0.3243064041124346
+- algorithm.primal.kl_estimator=log_ratio
+- algorithm.primal.clip_epsilon=0.2452727167888464
+- algorithm.actor_optimizer.lr=0.0024972651012729313
+- algorithm.epochs=10
+- algorithm.minibatch_size=250
+- algorithm.target_kl=0.02
+- algorithm.lagrangian.rescale=True
+- +search=smdpo

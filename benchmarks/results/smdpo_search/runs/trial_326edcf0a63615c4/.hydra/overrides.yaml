@@ -1,0 +1,9 @@
+- algorithm.primal.eta=1.8190305526601964
+- algorithm.primal.kl_estimator=log_ratio
+- algorithm.primal.clip_epsilon=0.22868670848246211
+- algorithm.actor_optimizer.lr=0.0006398397708387098
+- algorithm.epochs=20
+- algorithm.minibatch_size=250
+- algorithm.target_kl=0.02
+- algorithm.lagrangian.rescale=True
+- +search=smdpo

@@ -1,0 +1,9 @@
+- algorithm.primal.eta=0.7371320772041523
+- algorithm.primal.kl_estimator=ratio
+- algorithm.primal.clip_epsilon=0.18349149256861355
+- algorithm.actor_optimizer.lr=0.0012566945702515754
+- algorithm.epochs=5
+- algorithm.minibatch_size=250
+- algorithm.target_kl=0.05
+- algorithm.lagrangian.rescale=False
+- +search=smdpo

@@ -1,0 +1,9 @@
+- algorithm.primal.eta=1.4969547613522236
+- algorithm.primal.kl_estimator=log_ratio
+- algorithm.primal.clip_epsilon=0.26676920006775706
+- algorithm.actor_optimizer.lr=0.0013923683304179894
+- algorithm.epochs=20
+- algorithm.minibatch_size=250
+- algorithm.target_kl=0.02
+- algorithm.lagrangian.rescale=True
+- +search=smdpo

@@ -1,0 +1,9 @@
+- algorithm.primal.eta=2.98008817977944
+- algorithm.primal.kl_estimator=log_ratio
+- algorithm.primal.clip_epsilon=0.29815591658361085
+- algorithm.actor_optimizer.lr=0.0008712991405065093
+- algorithm.epochs=20
+- algorithm.minibatch_size=250
+- algorithm.target_kl=0.02
+- algorithm.lagrangian.rescale=True
+- +search=smdpo
