@@ -1,0 +1,16 @@
+- progress=false
+- figure=false
+- env=halfcheetah_velocity
+- algorithm=smdpo
+- seeds=[1,2,3]
+- iterations=125
+- checkpoint_every=5
+- resume=true
+- algorithm.primal.eta=1.69
+- algorithm.primal.kl_estimator=log_ratio
+- algorithm.primal.clip_epsilon=0.275
+- algorithm.actor_optimizer.lr=9.05e-4
+- algorithm.epochs=20
+- algorithm.minibatch_size=250
+- algorithm.target_kl=0.02
+- algorithm.lagrangian.rescale=true
