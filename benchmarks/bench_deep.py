@@ -20,7 +20,10 @@ import tempfile
 import time
 from pathlib import Path
 
+import torch
 import yaml
+
+from torchrl_cmdp.constraints import Constraint, ConstraintSet
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
@@ -28,10 +31,10 @@ PRESETS = ("smdpo", "smdpo_cocob", "ppo_lag", "ppo_pid", "gda", "cbp", "crpo", "
 ENVS = ("cartpole", "cartpole_utility")
 
 
-def constraints_of(env: str) -> tuple[list[float], str]:
-    """The env config's thresholds and sense (``recipes/config/safe_control/env/<env>.yaml``)."""
+def constraints_of(env: str) -> ConstraintSet:
+    """The constraints the env config declares (``recipes/config/safe_control/env/<env>.yaml``)."""
     cfg = yaml.safe_load((ROOT / "recipes" / "config" / "safe_control" / "env" / f"{env}.yaml").read_text())
-    return [float(b) for b in cfg["budgets"]], cfg.get("sense", "cost")
+    return ConstraintSet(Constraint(float(b), cfg.get("sense", "cost")) for b in cfg["budgets"])
 
 
 def run(overrides: list[str], out: Path) -> tuple[float, list[dict[str, str]]]:
@@ -76,14 +79,15 @@ def level(rows: list[dict[str, str]]) -> dict[str, float]:
 
 def presets(names: list[str], env: str) -> None:
     """Run ``names`` on ``env``; the table keeps the earlier rows of the presets not run again."""
-    budgets, sense = constraints_of(env)
-    within = (lambda j, b: j <= b) if sense == "cost" else (lambda j, b: j >= b)
+    constraints = constraints_of(env)
+    budgets, sense = [c.threshold for c in constraints], constraints[0].sense
     table = []
     with tempfile.TemporaryDirectory() as tmp:
         for name in names:
             wall, rows = run([f"env={env}", f"algorithm={name}"], Path(tmp) / name)
             row = {"preset": name, **level(rows), "wall_seconds": wall}
-            row["within_budgets"] = all(within(row[f"episode_cost_{k}"], b) for k, b in enumerate(budgets))
+            values = torch.tensor([row[f"episode_cost_{k}"] for k in range(len(constraints))], dtype=torch.float64)
+            row["within_budgets"] = bool((constraints.violation(values) <= 0).all())
             row["frames_per_second"] = row["frames"] / row["train_seconds"]
             table.append(row)
             print(
