@@ -84,7 +84,9 @@ def build(cfg: DictConfig) -> tuple[OnPolicyPrimalDual, str]:
     # actor and critics (one reward critic, one K-headed cost critic); the estimator: episode statistics, the
     # windowed episode cost of the dual step and GAE advantages
     problems = (len(seeds),) if batched else ()
-    actor = make_actor(obs_dim, env.action_spec, distribution=cfg.network.distribution, **net).to(device)
+    actor = make_actor(
+        obs_dim, env.action_spec, distribution=cfg.network.distribution, init_std=cfg.network.init_std, **net
+    ).to(device)
     policy = PerProblemSampler(actor, len(seeds) if batched else None)  # each seed's actions from its own stream
     critic = make_critic(obs_dim, 1, "state_value", stream=1, **net).to(device)
     cost_critic = make_critic(obs_dim, len(constraints), "cost_value", stream=2, **net).to(device)

@@ -318,3 +318,17 @@ def test_tensor_output_module_writes_what_tensordict_module_writes_without_from_
     assert isinstance(actor.module[0], TensorOutputModule)
     critic = make_critic(4, 2, "cost_value", num_cells=[8], activation="tanh")
     assert isinstance(critic, TensorOutputModule) and critic(td.clone())["cost_value"].shape == (5, 2)
+
+
+@pytest.mark.parametrize("distribution", ["normal", "tanh_normal"])
+def test_init_std_is_the_gaussians_initial_scale(distribution):
+    actor = make_actor(
+        3, Bounded(-1.0, 1.0, shape=(4, 2)), num_cells=[8], activation="tanh", distribution=distribution, init_std=0.5
+    )
+    head = actor.module[0].module[-1]  # StateIndependentScale / NormalParamExtractor after the MLP
+    loc, scale = head(torch.zeros(4, 2 if distribution == "normal" else 4))
+    assert torch.allclose(scale, torch.full((4, 2), 0.5))  # σ = init_std at a zero network output
+    with pytest.raises(ValueError, match=r"network.init_std must be in \(0.0, inf\), got \[0.0\]"):
+        make_actor(
+            3, Bounded(-1.0, 1.0, shape=(2,)), num_cells=[8], activation="tanh", distribution="normal", init_std=0
+        )

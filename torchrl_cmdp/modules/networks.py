@@ -19,7 +19,7 @@ from torchrl.data import Bounded, Categorical, OneHot, TensorSpec
 from torchrl.modules import OneHotCategorical, ProbabilisticActor, TanhNormal
 
 from torchrl_cmdp.modules.tensor_output import TensorOutputModule
-from torchrl_cmdp.utils import check_count
+from torchrl_cmdp.utils import as_hyperparameter, check_count
 
 _ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}
 
@@ -111,6 +111,7 @@ def make_actor(
     distribution: str,
     seeds: Sequence[int] | None = None,
     observation_key: str = "observation",
+    init_std: float = 1.0,
 ) -> ProbabilisticActor:
     """A stochastic MLP actor for ``action_spec`` that writes ``action`` and ``action_log_prob``.
 
@@ -119,7 +120,12 @@ def make_actor(
     * ``Bounded`` continuous spec → ``distribution="normal"`` (the recipe's default: a Gaussian with a
       state-independent learned σ, OmniSafe's; the env clips) or ``"tanh_normal"`` (TorchRL's ``TanhNormal`` on
       the bounds, the state-dependent scale of TorchRL's PPO recipe).
+
+    ``init_std`` is the Gaussian's initial σ: ``log σ = log init_std`` for ``"normal"`` (1: OmniSafe's
+    ``log σ = 0``), the scale at a zero network output (TensorDict's ``biased_softplus``) for ``"tanh_normal"``.
+    On tasks whose reward charges ``‖a‖²`` it sets the first policy's per-step reward (docs/neural.md §envs, Ant).
     """
+    init_std = float(as_hyperparameter(init_std, "network.init_std"))
     n_problems = None if seeds is None else len(seeds)
     if isinstance(action_spec, (Categorical, OneHot)):
         n = action_spec.space.n
@@ -134,7 +140,8 @@ def make_actor(
     action_dim = action_spec.shape[-1]
     if distribution == "tanh_normal":
         net = nn.Sequential(
-            make_mlp(observation_dim, 2 * action_dim, num_cells, activation, seeds), NormalParamExtractor()
+            make_mlp(observation_dim, 2 * action_dim, num_cells, activation, seeds),
+            NormalParamExtractor(scale_mapping=f"biased_softplus_{init_std}"),
         )
         dist_class = TanhNormal
         low, high = action_spec.space.low.reshape(-1, action_dim)[0], action_spec.space.high.reshape(-1, action_dim)[0]
@@ -142,7 +149,7 @@ def make_actor(
     elif distribution == "normal":
         net = nn.Sequential(
             make_mlp(observation_dim, action_dim, num_cells, activation, seeds),
-            StateIndependentScale(action_dim, n_problems),
+            StateIndependentScale(action_dim, n_problems, init_log_std=math.log(init_std)),
         )
         dist_class, dist_kwargs = _IndependentNormal, {}
     else:

@@ -19,6 +19,7 @@ network:
   num_cells: [64, 64]
   activation: tanh
   distribution: normal      # continuous actions: normal (state-independent std, OmniSafe's) | tanh_normal
+  init_std: 1.0             # the Gaussian's initial σ (OmniSafe's log σ = 0); Ant's ‖a‖² charge: docs/neural.md §envs
 critic:
   lr: 1.0e-3
 gae:
