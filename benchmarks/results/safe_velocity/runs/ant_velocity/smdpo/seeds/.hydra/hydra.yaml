@@ -1,6 +1,6 @@
 hydra:
   run:
-    dir: /work/bench5/benchmarks/results/safe_velocity/runs/ant_velocity/smdpo/seeds
+    dir: /work/bench6/benchmarks/results/safe_velocity/runs/ant_velocity/smdpo/seeds
   sweep:
     dir: multirun/safe_control/${now:%Y-%m-%d_%H-%M-%S_%f}
     subdir: ${hydra.job.override_dirname}
@@ -114,7 +114,7 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.run.dir=/work/bench5/benchmarks/results/safe_velocity/runs/ant_velocity/smdpo/seeds
+    - hydra.run.dir=/work/bench6/benchmarks/results/safe_velocity/runs/ant_velocity/smdpo/seeds
     - hydra.mode=RUN
     task:
     - env=ant_velocity
@@ -142,12 +142,12 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/bench5
+    cwd: /work/bench6
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/bench5/recipes/config/safe_control
+    - path: /work/bench6/recipes/config/safe_control
       schema: file
       provider: main
     - path: torchrl_cmdp.conf
@@ -159,7 +159,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/bench5/benchmarks/results/safe_velocity/runs/ant_velocity/smdpo/seeds
+    output_dir: /work/bench6/benchmarks/results/safe_velocity/runs/ant_velocity/smdpo/seeds
     choices:
       algorithm: smdpo
       env: ant_velocity
