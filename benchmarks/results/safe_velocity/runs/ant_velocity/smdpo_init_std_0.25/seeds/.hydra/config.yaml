@@ -41,7 +41,7 @@ seeds:
 - 1
 - 2
 - 3
-iterations: 40
+iterations: 125
 device: cpu
 threads: 1
 checkpoint_every: 5

@@ -120,7 +120,7 @@ hydra:
     - env=ant_velocity
     - algorithm=smdpo
     - seeds=[1,2,3]
-    - iterations=40
+    - iterations=125
     - checkpoint_every=5
     - resume=true
     - figure=false
@@ -129,7 +129,7 @@ hydra:
   job:
     name: safe_control
     chdir: null
-    override_dirname: algorithm=smdpo,checkpoint_every=5,env=ant_velocity,figure=false,iterations=40,network.init_std=0.25,progress=false,resume=true,seeds=[1,2,3]
+    override_dirname: algorithm=smdpo,checkpoint_every=5,env=ant_velocity,figure=false,iterations=125,network.init_std=0.25,progress=false,resume=true,seeds=[1,2,3]
     id: ???
     num: ???
     config_name: safe_control
