@@ -80,9 +80,9 @@ def _network_settings() -> dict:
 
 
 #: the safe-control recipe's networks (its YAML, the one source): ``make_actor(..., **NET)``, ``make_critic(...,
-#: **CRITIC)``
+#: **CRITIC)`` (without the actor's own settings)
 NET = _network_settings()
-CRITIC = {k: v for k, v in NET.items() if k != "distribution"}
+CRITIC = {k: v for k, v in NET.items() if k not in ("distribution", "init_std")}
 
 
 #: the gridworld recipe's dual settings (its YAML): ``run_tabular_sweep(..., **DUAL)``; with the exact estimator
