@@ -118,7 +118,8 @@ def make_actor(
     * ``Categorical`` spec → ``torch.distributions.Categorical`` (index actions);
       ``OneHot`` spec (``GymEnv``'s default) → TorchRL's ``OneHotCategorical``;
     * ``Bounded`` continuous spec → ``distribution="normal"`` (the recipe's default: a Gaussian with a
-      state-independent learned σ, OmniSafe's; the env clips) or ``"tanh_normal"`` (TorchRL's ``TanhNormal`` on
+      state-independent learned σ, OmniSafe's; MuJoCo clamps the control it applies, a reward's ``‖a‖²`` charge
+      sees the action as sent) or ``"tanh_normal"`` (TorchRL's ``TanhNormal`` on
       the bounds, the state-dependent scale of TorchRL's PPO recipe).
 
     ``init_std`` is the Gaussian's initial σ: ``log σ = log init_std`` for ``"normal"`` (1: OmniSafe's
