@@ -57,9 +57,10 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=5000)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    for name, value in (("--steps", args.steps),) + tuple(("--stds", s) for s in args.stds):
-        if not value > 0:
-            parser.error(f"{name} must be > 0, got {value}.")
+    if args.steps <= 0:
+        parser.error(f"--steps must be > 0, got {args.steps}.")
+    if not all(std > 0 for std in args.stds):
+        parser.error(f"--stds must all be > 0, got {args.stds}.")
     rows = {std: roll(std, args.steps, args.seed) for std in args.stds}
     columns = list(next(iter(rows.values())))
     lines = [

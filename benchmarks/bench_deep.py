@@ -23,7 +23,8 @@ from pathlib import Path
 import torch
 import yaml
 
-from torchrl_cmdp.constraints import Constraint, ConstraintSet
+from torchrl_cmdp.constraints import ConstraintSet
+from torchrl_cmdp.envs.safe import constraints_of, make_cartpole
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
@@ -31,10 +32,12 @@ PRESETS = ("smdpo", "smdpo_cocob", "ppo_lag", "ppo_pid", "gda", "cbp", "crpo", "
 ENVS = ("cartpole", "cartpole_utility")
 
 
-def constraints_of(env: str) -> ConstraintSet:
-    """The constraints the env config declares (``recipes/config/safe_control/env/<env>.yaml``)."""
+def config_constraints(env: str) -> ConstraintSet:
+    """The constraints of the env its config builds (``recipes/config/safe_control/env/<env>.yaml``), as the env's
+    constraint transform declares them."""
     cfg = yaml.safe_load((ROOT / "recipes" / "config" / "safe_control" / "env" / f"{env}.yaml").read_text())
-    return ConstraintSet(Constraint(float(b), cfg.get("sense", "cost")) for b in cfg["budgets"])
+    settings = ("budgets", "max_episode_steps", "normalize_observations", "sense")
+    return constraints_of(make_cartpole(problems=None, envs_per_seed=1, **{k: cfg[k] for k in settings if k in cfg}))
 
 
 def run(overrides: list[str], out: Path) -> tuple[float, list[dict[str, str]]]:
@@ -79,7 +82,7 @@ def level(rows: list[dict[str, str]]) -> dict[str, float]:
 
 def presets(names: list[str], env: str) -> None:
     """Run ``names`` on ``env``; the table keeps the earlier rows of the presets not run again."""
-    constraints = constraints_of(env)
+    constraints = config_constraints(env)
     budgets, sense = [c.threshold for c in constraints], constraints[0].sense
     table = []
     with tempfile.TemporaryDirectory() as tmp:

@@ -326,7 +326,7 @@ def test_init_std_is_the_gaussians_initial_scale(distribution):
         3, Bounded(-1.0, 1.0, shape=(4, 2)), num_cells=[8], activation="tanh", distribution=distribution, init_std=0.5
     )
     head = actor.module[0].module[-1]  # StateIndependentScale / NormalParamExtractor after the MLP
-    loc, scale = head(torch.zeros(4, 2 if distribution == "normal" else 4))
+    _, scale = head(torch.zeros(4, 2 if distribution == "normal" else 4))
     assert torch.allclose(scale, torch.full((4, 2), 0.5))  # σ = init_std at a zero network output
     with pytest.raises(ValueError, match=r"network.init_std must be in \(0.0, inf\), got \[0.0\]"):
         make_actor(
