@@ -51,6 +51,16 @@ PLAN = [
     ("ant_velocity", PRESETS),
     ("halfcheetah_velocity_effort", ("smdpo", "ppo_lag")),
 ]
+#: cells beside the table's: name → (preset, its overrides), run and reported as the task's last rows
+VARIANTS = {"smdpo_init_std_0.25": ("smdpo", ["network.init_std=0.25"])}  # Ant's first σ: docs/neural.md §envs
+VARIANT_TASKS = {"smdpo_init_std_0.25": ("ant_velocity",)}
+
+
+def cells(task: str, presets: tuple[str, ...]) -> tuple[str, ...]:
+    """The cells of ``task``: its presets, then its variants."""
+    return presets + tuple(name for name, tasks in VARIANT_TASKS.items() if task in tasks)
+
+
 #: OmniSafe's published on-policy numbers (cost limit 25, -v4 tasks): return / cost at 1e6 and 1e7 steps (≈: read off
 #: its 1e6 curves)
 OMNISAFE = {
@@ -90,7 +100,8 @@ def locomotion_settings(preset: str) -> list[str]:
     return [*LOCOMOTION, *(ADAM_LOCOMOTION if _steps_by_adam(preset) else [])]
 
 
-def command(task: str, preset: str, seeds: list[int], iterations: int, out: Path) -> list[str]:
+def command(task: str, cell: str, seeds: list[int], iterations: int, out: Path) -> list[str]:
+    preset, overrides = VARIANTS.get(cell, (cell, []))
     return [
         sys.executable,
         str(ROOT / "recipes" / "safe_control.py"),
@@ -99,6 +110,7 @@ def command(task: str, preset: str, seeds: list[int], iterations: int, out: Path
         f"seeds=[{','.join(str(s) for s in seeds)}]",
         f"iterations={iterations}",
         *locomotion_settings(preset),
+        *overrides,
         "resume=true",
         "figure=false",
         "progress=false",
@@ -236,7 +248,7 @@ def report(iterations: int) -> None:
     plt = _pyplot()
     for task, presets in PLAN:
         fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), squeeze=False)
-        for preset in presets:
+        for preset in cells(task, presets):
             per_seed: dict[int, list[dict[str, str]]] = {}
             for r in rows_of(RUNS / task / preset / "seeds" / "metrics.csv"):  # the seeds as one batch
                 per_seed.setdefault(int(r["seed"]), []).append(r)
@@ -343,7 +355,7 @@ def main() -> None:
         return
     if not args.report:
         for task, presets in PLAN:
-            for preset in presets:
+            for preset in cells(task, presets):
                 if task in args.tasks and (args.presets is None or preset in args.presets):
                     run(task, preset, args.seeds, iterations)
                     report(iterations)
