@@ -52,8 +52,12 @@ PLAN = [
     ("halfcheetah_velocity_effort", ("smdpo", "ppo_lag")),
 ]
 #: cells beside the table's: name → (preset, its overrides), run and reported as the task's last rows
-VARIANTS = {"smdpo_init_std_0.25": ("smdpo", ["network.init_std=0.25"])}  # Ant's first σ: docs/neural.md §envs
-VARIANT_TASKS = {"smdpo_init_std_0.25": ("ant_velocity",)}
+#: Ant's first σ (docs/neural.md §envs): the same σ₀ for the paper's method and its strongest baseline
+VARIANTS = {
+    "smdpo_init_std_0.25": ("smdpo", ["network.init_std=0.25"]),
+    "ppo_lag_init_std_0.25": ("ppo_lag", ["network.init_std=0.25"]),
+}
+VARIANT_TASKS = {name: ("ant_velocity",) for name in VARIANTS}
 
 
 def cells(task: str, presets: tuple[str, ...]) -> tuple[str, ...]:
