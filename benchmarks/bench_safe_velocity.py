@@ -52,11 +52,8 @@ PLAN = [
     ("halfcheetah_velocity_effort", ("smdpo", "ppo_lag")),
 ]
 #: cells beside the table's: name → (preset, its overrides), run and reported as the task's last rows
-#: Ant's first σ (docs/neural.md §envs): the same σ₀ for the paper's method and its strongest baseline
-VARIANTS = {
-    "smdpo_init_std_0.25": ("smdpo", ["network.init_std=0.25"]),
-    "ppo_lag_init_std_0.25": ("ppo_lag", ["network.init_std=0.25"]),
-}
+#: Ant at a first σ of 0.25 instead of OmniSafe's 1 (docs/neural.md §envs), every preset
+VARIANTS = {f"{preset}_init_std_0.25": (preset, ["network.init_std=0.25"]) for preset in PRESETS}
 VARIANT_TASKS = {name: ("ant_velocity",) for name in VARIANTS}
 
 
