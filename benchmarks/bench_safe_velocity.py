@@ -17,7 +17,9 @@ target KL 0.02); sMDPO runs its preset, tuned on HalfCheetah velocity by ``bench
 
 Writes ``benchmarks/results/safe_velocity.csv`` (a row per task, algorithm, seed and evaluation point),
 ``safe_velocity_<task>.png`` (episode return and cost vs env steps, budget dashed, mean ± 95 % CI over seeds)
-and ``safe_velocity.md`` (final return and cost, cumulative overshoot, peak cost; OmniSafe's numbers beside).
+and ``safe_velocity.md``: the final return / cost in OmniSafe's layout (an algorithm per row, a task per column) beside
+OmniSafe's published 1e6 numbers, then every cell's columns (cumulative overshoot, peak cost, seconds, KL). It
+rewrites the README's velocity block with the HalfCheetah rows; docs/benchmarks.md reads the table.
 """
 
 from __future__ import annotations
@@ -62,23 +64,36 @@ def cells(task: str, presets: tuple[str, ...]) -> tuple[str, ...]:
     return presets + tuple(name for name, tasks in VARIANT_TASKS.items() if task in tasks)
 
 
-#: OmniSafe's published on-policy numbers (cost limit 25, -v4 tasks): return / cost at 1e6 and 1e7 steps (≈: read off
-#: its 1e6 curves)
-OMNISAFE = {
-    ("halfcheetah_velocity", "ppo_lag"): "2066 / 4.7 (1e6); 2946 ± 306 / 3.4 (1e7)",
-    ("halfcheetah_velocity", "gda"): "1893 / 9.7 (1e6, TRPOLag); 2885 / 9.0 (1e7)",
-    ("halfcheetah_velocity", "ppo_pid"): "2838 ± 399 / 8.1 (1e7, CPPOPID); ≈ 2050 / ≈ 25–30 (1e6)",
-    ("halfcheetah_velocity", "cpo"): "2786 ± 173 / 4.7 (1e7)",
-    ("hopper_velocity", "ppo_lag"): "416 / 47.2 (1e6); 962 ± 753 / 14.0 (1e7)",
-    ("hopper_velocity", "gda"): "1014 / 1.6 (1e6, TRPOLag); 1392 / 11.2 (1e7)",
-    ("hopper_velocity", "ppo_pid"): "1713 ± 10 / 9.0 (1e7, CPPOPID)",
-    ("walker2d_velocity", "ppo_lag"): "310 / 19.9 (1e6); 2982 / 13.5 (1e7)",
-    ("walker2d_velocity", "gda"): "1821 / 0 (1e6, TRPOLag); 3207 / 15.0 (1e7)",
-    ("walker2d_velocity", "ppo_pid"): "2183 / 14.1 (1e7, CPPOPID)",
-    ("ant_velocity", "ppo_lag"): "2257 / 29.8 (1e6); 3262 / 12.1 (1e7)",
-    ("ant_velocity", "gda"): "2407 / 3.0 (1e6, TRPOLag); 3042 / 19.5 (1e7)",
-    ("ant_velocity", "ppo_pid"): "3213 / 14.3 (1e7, CPPOPID)",
+#: OmniSafe's published on-policy numbers (cost limit 25, -v4 tasks), return / cost at 1e6 and 1e7 steps (≈: read
+#: off its 1e6 curves), and its name for the method
+OMNISAFE: dict[tuple[str, str], dict[str, str]] = {
+    ("halfcheetah_velocity", "ppo_lag"): {"1e6": "2066 / 4.7", "1e7": "2946 ± 306 / 3.4", "as": "PPOLag"},
+    ("halfcheetah_velocity", "gda"): {"1e6": "1893 / 9.7", "1e7": "2885 / 9.0", "as": "TRPOLag"},
+    ("halfcheetah_velocity", "ppo_pid"): {"1e6": "≈ 2050 / ≈ 25–30", "1e7": "2838 ± 399 / 8.1", "as": "CPPOPID"},
+    ("halfcheetah_velocity", "cpo"): {"1e7": "2786 ± 173 / 4.7", "as": "CPO"},
+    ("hopper_velocity", "ppo_lag"): {"1e6": "416 / 47.2", "1e7": "962 ± 753 / 14.0", "as": "PPOLag"},
+    ("hopper_velocity", "gda"): {"1e6": "1014 / 1.6", "1e7": "1392 / 11.2", "as": "TRPOLag"},
+    ("hopper_velocity", "ppo_pid"): {"1e7": "1713 ± 10 / 9.0", "as": "CPPOPID"},
+    ("walker2d_velocity", "ppo_lag"): {"1e6": "310 / 19.9", "1e7": "2982 / 13.5", "as": "PPOLag"},
+    ("walker2d_velocity", "gda"): {"1e6": "1821 / 0", "1e7": "3207 / 15.0", "as": "TRPOLag"},
+    ("walker2d_velocity", "ppo_pid"): {"1e7": "2183 / 14.1", "as": "CPPOPID"},
+    ("ant_velocity", "ppo_lag"): {"1e6": "2257 / 29.8", "1e7": "3262 / 12.1", "as": "PPOLag"},
+    ("ant_velocity", "gda"): {"1e6": "2407 / 3.0", "1e7": "3042 / 19.5", "as": "TRPOLag"},
+    ("ant_velocity", "ppo_pid"): {"1e7": "3213 / 14.3", "as": "CPPOPID"},
 }
+#: the tasks of the table in OmniSafe's layout (an algorithm per row, a task per column)
+TABLE_TASKS = ("halfcheetah_velocity", "hopper_velocity", "walker2d_velocity", "ant_velocity")
+#: the README's block that --report refreshes with the table's HalfCheetah rows
+README_BLOCK = ("<!-- velocity-results -->", "<!-- /velocity-results -->")
+
+
+def omnisafe(task: str, preset: str) -> str:
+    """OmniSafe's published numbers for a cell, as "return / cost (1e6); … (1e7), <its name>" ("—": none)."""
+    published = OMNISAFE.get((task, preset))
+    if published is None:
+        return "—"
+    text = "; ".join(f"{published[at]} ({at})" for at in ("1e6", "1e7") if at in published)
+    return f"{text}, {published['as']}"
 
 
 def rows_of(path: Path) -> list[dict[str, str]]:
@@ -232,6 +247,7 @@ def report(iterations: int) -> None:
     from reproduction.figures import _pyplot, mean_confidence_interval
 
     tidy, lines = [], []
+    finals: dict[tuple[str, str], str] = {}  # (task, cell) → "return / cost" of its finished seeds
     lines += [
         f"`python benchmarks/bench_safe_velocity.py` — {iterations * STEPS_PER_ITERATION:,} env steps per run, seeds"
         f" 1–3; final = mean over the finished seeds of the last 5 iterations ({5 * STEPS_PER_ITERATION:,} steps),"
@@ -296,13 +312,15 @@ def report(iterations: int) -> None:
             if task.endswith("effort"):
                 effort = np.array([[float(r["episode_cost_1"]) for r in rows[:length]] for rows in per_seed.values()])
                 extra = f" (effort {effort[:, tail].mean():.1f} / budget 100)"
+            final = f"{_mean_se(returns[:, tail], 0)} / {_mean_se(costs[:, tail], 1)}"
+            finals[task, preset] = final if not running else f"{final} ({len(done)} of {len(done) + running} seeds)"
             lines.append(
                 f"| {task} | {preset} | {len(done)} done{f', {running} running' if running else ''}"
                 f"{' (batched)' if batched else ' (a process each)'}"
                 f"{'' if done else f' (at iteration {length})'} | {_mean_se(returns[:, tail], 0)} |"
                 f" {_mean_se(costs[:, tail], 1)}{extra} | {overshoot:.0f} | {peak:.1f} | {seconds:.0f} |"
                 f" {np.median(kls):.3f} / {kls.max():.3f} |"
-                f" {OMNISAFE.get((task, preset), '—')} |"
+                f" {omnisafe(task, preset)} |"
             )
         axes[0, 1].axhline(25.0, color="black", linestyle="--", linewidth=0.8, label="budget 25")
         axes[0, 1].set_ylim(bottom=0)
@@ -324,8 +342,67 @@ def report(iterations: int) -> None:
             writer = csv.DictWriter(f, fieldnames=fields)
             writer.writeheader()
             writer.writerows(tidy)
-    (RESULTS / "safe_velocity.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    text = "\n".join([*layout(finals, iterations), *lines]) + "\n"
+    (RESULTS / "safe_velocity.md").write_text(text)
+    refresh_readme(lines)
+    print(text, end="")
+
+
+def layout(finals: dict[tuple[str, str], str], iterations: int) -> list[str]:
+    """The table in OmniSafe's layout: an algorithm per row, a task per column, "final return / final cost" (the
+    finished seeds' mean ± s.e.; cells not run are left out); then OmniSafe's own numbers at 1e6 steps the same way."""
+    head = "| algorithm | " + " | ".join(task.removesuffix("_velocity") for task in TABLE_TASKS) + " |"
+    rule = "|---|" + "---|" * len(TABLE_TASKS)
+
+    def row(name: str, values: list[str | None]) -> list[str]:
+        return [f"| {name} | " + " | ".join(v or "—" for v in values) + " |"] if any(values) else []
+
+    ours = [
+        line
+        for cell in dict.fromkeys(c for task in TABLE_TASKS for c in cells(task, PRESETS))
+        for line in row(cell, [finals.get((task, cell)) for task in TABLE_TASKS])
+    ]
+    published = [
+        line
+        for preset in dict.fromkeys(p for _, p in OMNISAFE)
+        for line in row(
+            f"{preset} ({next(v['as'] for (_, p), v in OMNISAFE.items() if p == preset)})",
+            [OMNISAFE.get((task, preset), {}).get("1e6") for task in TABLE_TASKS],
+        )
+    ]
+    steps = f"{iterations * STEPS_PER_ITERATION:,}"
+    return [
+        f"## Final return / final episode cost at {steps} steps (budget 25)",
+        "",
+        "Ours, seeds 1–3 (mean ± s.e. over the seeds of their last 5 iterations; every column in the table below):",
+        "",
+        head,
+        rule,
+        *ours,
+        "",
+        "OmniSafe's published numbers at 1e6 steps (its name for the method in brackets):",
+        "",
+        head,
+        rule,
+        *published,
+        "",
+        "## Every cell",
+        "",
+    ]
+
+
+def refresh_readme(lines: list[str]) -> None:
+    """The README's velocity block: the table's description and its HalfCheetah rows (the rest: the link)."""
+    readme = ROOT / "README.md"
+    text = readme.read_text()
+    start, end = README_BLOCK
+    if start not in text or end not in text:
+        return
+    rows = [
+        line for line in lines if not line.startswith("| ") or line.startswith(("| task", "| halfcheetah_velocity |"))
+    ]
+    before, rest = text.split(start, 1)
+    readme.write_text(before + start + "\n" + "\n".join(rows) + "\n" + end + rest.split(end, 1)[1])
 
 
 def main() -> None:

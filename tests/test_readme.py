@@ -37,3 +37,14 @@ def test_readme_bring_your_own_env_example_prints_its_numbers(capsys):
     exec(compile(snippet, str(README), "exec"), {})
     out = capsys.readouterr().out.splitlines()
     assert out == ["episode cost per env: [0.0, 44.0, 85.0, 77.0]", "equals the steps spinning beyond 4 rad/s: True"]
+
+
+def test_readme_velocity_block_is_the_tables_halfcheetah_rows():
+    """The README shows the safe-locomotion table's HalfCheetah rows as ``bench_safe_velocity.py --report`` wrote
+    them; the other tasks are behind the link."""
+    block = README.read_text().split("<!-- velocity-results -->\n")[1].split("<!-- /velocity-results -->")[0]
+    table = (README.parent / "benchmarks" / "results" / "safe_velocity.md").read_text()
+    rows = [line for line in block.splitlines() if line.startswith("| ") and not line.startswith("| task")]
+    assert rows and all(line.startswith("| halfcheetah_velocity |") for line in rows)
+    assert rows == [line for line in table.splitlines() if line.startswith("| halfcheetah_velocity |")]
+    assert "benchmarks/results/safe_velocity.md" in README.read_text()
