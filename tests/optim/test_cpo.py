@@ -82,17 +82,19 @@ def test_the_cpo_step_stays_in_the_trust_region_and_lowers_a_violated_cost(viola
         assert reward_loss().item() < before[0] and change <= -violation  # reward up within the slack
 
 
-def test_the_linearised_cost_horizon_is_the_mean_episode_length_or_the_steps():
+def test_the_linearised_cost_horizon_is_the_mean_episode_length_the_steps_or_one():
     params = [torch.zeros(2, requires_grad=True)]
     lengths = torch.tensor([200.0, float("nan"), 35.5], dtype=torch.float64)  # NaN: no episode ended
     assert CPOStep(params).horizon(lengths, 1000).tolist() == [200.0, 1000.0, 35.5]
     assert CPOStep(params, cost_horizon="steps").horizon(lengths, 1000).tolist() == [1000.0] * 3
-    with pytest.raises(ValueError, match=r"actor_optimizer.cost_horizon must be one of \('episode_length', 'steps'\)"):
+    assert CPOStep(params, cost_horizon="per_step").horizon(lengths, 1000).tolist() == [1.0] * 3  # OmniSafe's
+    with pytest.raises(ValueError, match=r"cost_horizon must be one of \('episode_length', 'steps', 'per_step'\)"):
         CPOStep(params, cost_horizon="episodes")
 
 
 @pytest.mark.parametrize(("cost_horizon", "episode_length", "T"), [("episode_length", 25.0, 25.0),
-                         ("episode_length", float("nan"), 100.0), ("steps", 25.0, 100.0)])  # fmt: skip
+                         ("episode_length", float("nan"), 100.0), ("steps", 25.0, 100.0),
+                         ("per_step", 25.0, 1.0)])  # fmt: skip
 def test_loss_epochs_gives_cpo_the_episode_cost_linearised_over_its_horizon(
     monkeypatch, cost_horizon, episode_length, T
 ):

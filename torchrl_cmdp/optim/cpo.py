@@ -61,7 +61,7 @@ def cpo_dual(q: float, r: np.ndarray, S: np.ndarray, c: np.ndarray, delta: float
 
 
 #: what the linearised episode cost ``T · mean_i r_i Ā_{c,i}`` takes as ``T`` (docs/algorithms.md §CPO)
-COST_HORIZONS = ("episode_length", "steps")
+COST_HORIZONS = ("episode_length", "steps", "per_step")
 
 
 class CPOStep(NaturalGradient):
@@ -73,8 +73,10 @@ class CPOStep(NaturalGradient):
 
     Args:
         cost_horizon: the ``T`` that turns a per-step mean into an episode cost: ``"episode_length"`` (Achiam's
-            ``c / EpLen``: the mean length of the episodes that ended in the batch) or ``"steps"`` (the steps per
-            env of the batch, which overstates the change of a shorter episode's cost).
+            ``c / EpLen``: the mean length of the episodes that ended in the batch), ``"steps"`` (the steps per
+            env of the batch, which overstates the change of a shorter episode's cost) or ``"per_step"`` (``T = 1``:
+            OmniSafe's CPO, whose per-step surrogate ``mean_i r_i A_{c,i}`` is held against the episode-scale
+            ``c``, so a violated constraint all but always takes the recovery step).
     """
 
     def __init__(self, params: Iterable, *, cost_horizon: str = "episode_length", **trust_region: Any) -> None:
@@ -84,8 +86,10 @@ class CPOStep(NaturalGradient):
         self.cost_horizon = cost_horizon
 
     def horizon(self, episode_length: torch.Tensor, steps: int) -> torch.Tensor:
-        """Per problem, the ``T`` of the linearised episode cost: ``steps``, or with ``cost_horizon=
-        "episode_length"`` the mean ``episode_length`` (``[*P]``; ``steps`` where no episode ended, NaN)."""
+        """Per problem, the ``T`` of the linearised episode cost (``[*P]``): ``steps``; 1 with ``cost_horizon=
+        "per_step"``; with ``"episode_length"`` the mean ``episode_length`` (``steps`` where no episode ended, NaN)."""
+        if self.cost_horizon == "per_step":
+            return torch.ones_like(episode_length)
         steps_t = torch.full_like(episode_length, float(steps))
         if self.cost_horizon == "steps":
             return steps_t

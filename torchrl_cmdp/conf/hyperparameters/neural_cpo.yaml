@@ -10,7 +10,7 @@ actor_optimizer:
   backtrack_steps: 15
   backtrack_coeff: 0.8
   fisher_subsample: 1       # Fisher-vector products on every k-th sample (OpenAI baselines' TRPO: 5)
-  cost_horizon: episode_length   # T of the linearised episode cost: the mean episode length (Achiam's) | steps
+  cost_horizon: episode_length   # T of the linearised episode cost: the mean episode length (Achiam's) | steps | per_step (1, OmniSafe's)
 epochs: 10                  # critic epochs
 minibatch_size: 200
 max_grad_norm: 0.5          # the critics' clipping (the natural-gradient step is bounded by its trust region)
