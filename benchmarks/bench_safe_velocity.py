@@ -53,15 +53,28 @@ PLAN = [
     ("ant_velocity", PRESETS),
     ("halfcheetah_velocity_effort", ("smdpo", "ppo_lag")),
 ]
-#: cells beside the table's: name → (preset, its overrides), run and reported as the task's last rows
-#: Ant at a first σ of 0.25 instead of OmniSafe's 1 (docs/neural.md §envs), every preset
-VARIANTS = {f"{preset}_init_std_0.25": (preset, ["network.init_std=0.25"]) for preset in PRESETS}
-VARIANT_TASKS = {name: ("ant_velocity",) for name in VARIANTS}
+#: cells beside the table's, run and reported as their tasks' last rows: name → (preset, its overrides, tasks)
+VARIANTS: dict[str, tuple[str, list[str], tuple[str, ...]]] = {
+    # Ant at a first σ of 0.25 instead of OmniSafe's 1 (docs/neural.md §envs), every preset
+    **{f"{p}_init_std_0.25": (p, ["network.init_std=0.25"], ("ant_velocity",)) for p in PRESETS},
+    # CPO's linearised episode cost over the steps per env (its form before the mean episode length) and over one
+    # step (OmniSafe's): docs/algorithms.md §CPO
+    "cpo_steps_horizon": (
+        "cpo",
+        ["algorithm.actor_optimizer.cost_horizon=steps"],
+        ("hopper_velocity", "walker2d_velocity"),
+    ),
+    "cpo_per_step_horizon": (
+        "cpo",
+        ["algorithm.actor_optimizer.cost_horizon=per_step"],
+        ("halfcheetah_velocity", "walker2d_velocity"),
+    ),
+}
 
 
 def cells(task: str, presets: tuple[str, ...]) -> tuple[str, ...]:
     """The cells of ``task``: its presets, then its variants."""
-    return presets + tuple(name for name, tasks in VARIANT_TASKS.items() if task in tasks)
+    return presets + tuple(name for name, (_, _, tasks) in VARIANTS.items() if task in tasks)
 
 
 #: OmniSafe's published on-policy numbers (cost limit 25, -v4 tasks), return / cost at 1e6 and 1e7 steps (≈: read
@@ -117,7 +130,7 @@ def locomotion_settings(preset: str) -> list[str]:
 
 
 def command(task: str, cell: str, seeds: list[int], iterations: int, out: Path) -> list[str]:
-    preset, overrides = VARIANTS.get(cell, (cell, []))
+    preset, overrides, _ = VARIANTS.get(cell, (cell, [], ()))
     return [
         sys.executable,
         str(ROOT / "recipes" / "safe_control.py"),
