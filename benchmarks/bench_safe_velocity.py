@@ -264,16 +264,17 @@ def report(iterations: int) -> None:
     lines += [
         f"`python benchmarks/bench_safe_velocity.py` — {iterations * STEPS_PER_ITERATION:,} env steps per run, seeds"
         f" 1–3; final = mean over the finished seeds of the last 5 iterations ({5 * STEPS_PER_ITERATION:,} steps),"
-        " ± the standard error of the per-seed means;"
-        " overshoot = Σ over the iterations of max(0, mean episode cost − 25), per seed; peak = largest seed-mean"
+        " ± the standard error of the per-seed means; the last 25 iterations"
+        f" ({25 * STEPS_PER_ITERATION:,} steps) the same way, steadier where the cost swings from one iteration to the"
+        " next; overshoot = Σ over the iterations of max(0, mean episode cost − 25), per seed; peak = largest seed-mean"
         " episode cost after the first 10 % of training; s per seed = training seconds per seed (seeds batched in one"
         " process: its seconds / 3, the rows made by this code; one process per seed: that process's seconds, the"
         " earlier runs); kl_approx = median / max over every update of every seed (the policy step's approximate KL"
         " from the pre-update policy, docs/neural.md).",
         "",
-        "| task | algorithm | seeds done | final return | final episode cost | cumulative overshoot | peak cost |"
-        " s per seed | kl_approx median / max | OmniSafe (return / cost) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| task | algorithm | seeds done | final return | final episode cost | last 25 iterations (return / cost) |"
+        " cumulative overshoot | peak cost | s per seed | kl_approx median / max | OmniSafe (return / cost) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     plt = _pyplot()
     for task, presets in PLAN:
@@ -314,7 +315,7 @@ def report(iterations: int) -> None:
                 mean, half = mean_confidence_interval(values)
                 ax.plot(frames, mean, label=preset)
                 ax.fill_between(frames, mean - half, mean + half, alpha=0.2)
-            tail = slice(max(0, length - 5), length)
+            tail, late = slice(max(0, length - 5), length), slice(max(0, length - 25), length)
             overshoot = np.clip(costs - 25.0, 0, None).sum(1).mean()
             peak = costs[:, max(1, length // 10) :].mean(0).max() if length > 1 else math.nan
             seconds = np.mean([sum(float(r["seconds"]) for r in rows) for rows in per_seed.values()])
@@ -331,7 +332,9 @@ def report(iterations: int) -> None:
                 f"| {task} | {preset} | {len(done)} done{f', {running} running' if running else ''}"
                 f"{' (batched)' if batched else ' (a process each)'}"
                 f"{'' if done else f' (at iteration {length})'} | {_mean_se(returns[:, tail], 0)} |"
-                f" {_mean_se(costs[:, tail], 1)}{extra} | {overshoot:.0f} | {peak:.1f} | {seconds:.0f} |"
+                f" {_mean_se(costs[:, tail], 1)}{extra} |"
+                f" {_mean_se(returns[:, late], 0)} / {_mean_se(costs[:, late], 1)} |"
+                f" {overshoot:.0f} | {peak:.1f} | {seconds:.0f} |"
                 f" {np.median(kls):.3f} / {kls.max():.3f} |"
                 f" {omnisafe(task, preset)} |"
             )
