@@ -2,6 +2,7 @@
 
 python benchmarks/profile_safe_velocity.py                          # HalfCheetah velocity, ppo_lag, seeds 1-3
 python benchmarks/profile_safe_velocity.py --preset smdpo --iterations 4
+python benchmarks/profile_safe_velocity.py --inside                 # inside collection and the primal step
 
 Builds the run exactly as ``recipes/safe_control.py`` does (its ``build``, with the locomotion benchmark's settings
 for the preset, ``bench_safe_velocity.locomotion_settings``) and times each stage of its loop — seeding, collection
@@ -9,11 +10,21 @@ for the preset, ``bench_safe_velocity.locomotion_settings``) and times each stag
 (episode statistics and GAE over reward and costs), the dual step and the primal step (the Lagrangian advantage
 and the epochs of the loss and the critics) — over ``--iterations`` iterations after one warm-up. One thread. Writes
 ``benchmarks/results/profile_safe_velocity.md``.
+
+``--inside`` looks into the two large stages instead: cProfile over one collection and one primal step (after a
+warm-up iteration), their time split by the functions that make them up — the simulator with gymnasium's vector env
+(what the raw throughput measures), TorchRL's gymnasium wrapper, the transforms, the actor; the primal loss, the
+critics' loss, the backward passes, the optimisers, the per-seed gradient clip and the minibatch gather. Each part
+is a function's cumulative time less the parts inside it. cProfile's own overhead inflates the total; the shares are
+what it is for. Writes ``benchmarks/results/profile_safe_velocity_inside.md``.
 """
 
 from __future__ import annotations
 
 import argparse
+import cProfile
+import inspect
+import pstats
 import sys
 import time
 from pathlib import Path
@@ -25,6 +36,8 @@ sys.path.insert(0, str(ROOT / "recipes"))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_safe_velocity import STEPS_PER_ITERATION, locomotion_settings  # noqa: E402
+
+from torchrl_cmdp.updates.epochs import clip_grad_norm_per_problem  # noqa: E402
 
 STAGES = ("seed", "collect", "estimate", "dual", "primal")
 
@@ -60,14 +73,91 @@ def profile(task: str, preset: str, seeds: list[int], iterations: int) -> dict[s
     return {stage: seconds / iterations for stage, seconds in spent.items()}
 
 
+def _code(function) -> tuple[str, int, str]:
+    """cProfile's key of a Python function (decorators unwrapped)."""
+    code = inspect.unwrap(function).__code__
+    return code.co_filename, code.co_firstlineno, code.co_name
+
+
+def _parts(stats: pstats.Stats, parts: dict[str, tuple], total: float) -> list[tuple[str, float]]:
+    """``parts``: name → (the function, the names of the parts inside it); each part's seconds are its function's
+    cumulative time less those of the parts inside it; the rest of ``total`` is "other"."""
+    cumulative = {name: stats.stats.get(_code(fn), (0, 0, 0.0, 0.0))[3] for name, (fn, _) in parts.items()}
+    out = [(name, cumulative[name] - sum(cumulative[i] for i in inside)) for name, (_, inside) in parts.items()]
+    return [*out, ("other", total - sum(seconds for _, seconds in out))]
+
+
+def inside(task: str, preset: str, seeds: list[int]) -> list[tuple[str, list[tuple[str, float]], float]]:
+    """cProfile over one collection and one primal step, split into the functions that make them up."""
+    import gymnasium as gym
+    from hydra import compose, initialize_config_dir
+    from safe_control import build
+    from torchrl.envs import GymLikeEnv, TransformedEnv
+
+    overrides = [f"env={task}", f"algorithm={preset}", f"seeds=[{','.join(map(str, seeds))}]"]
+    overrides += locomotion_settings(preset)
+    with initialize_config_dir(str(ROOT / "recipes" / "config" / "safe_control"), version_base=None):
+        cfg = compose("safe_control", overrides=overrides)
+    run, _ = build(cfg)
+    update = run.primal_update
+    try:
+        for t in range(2):  # iteration 0 warms up, iteration 1 is profiled
+            run.seed_iteration(t)
+            collection = cProfile.Profile()
+            data = collection.runcall(run.collect)
+            estimates = run.estimate(t, data)
+            run.dual_step(run.cost_estimate(estimates))
+            primal = cProfile.Profile()
+            primal.runcall(run.primal_step, t, data, estimates)
+    finally:
+        run.shutdown()
+    collect_parts = {
+        "simulator and gymnasium's SyncVectorEnv": (gym.vector.SyncVectorEnv.step, ()),
+        "TorchRL's gymnasium wrapper": (GymLikeEnv._step, ("simulator and gymnasium's SyncVectorEnv",)),
+        "transforms (constraint cost, observation norm, …)": (TransformedEnv._step, ("TorchRL's gymnasium wrapper",)),
+        "actor and per-seed sampler": (type(run.actor).forward, ()),
+    }
+    primal_parts = {
+        "primal loss (forward)": (type(update.primal_loss).forward, ()),
+        "critics' loss (forward)": (type(update.critic_loss).forward, ()),
+        "backward passes": (torch.Tensor.backward, ()),
+        "optimiser steps": (type(update.actor_optimizer).step, ()),
+        "per-seed gradient clip": (clip_grad_norm_per_problem, ()),
+        "minibatch gather": (type(update)._minibatches, ()),
+    }
+    if type(update.critic_optimizer) is not type(update.actor_optimizer):
+        primal_parts["critic optimiser steps"] = (type(update.critic_optimizer).step, ())
+    out = []
+    for name, profiler, parts in (("collect", collection, collect_parts), ("primal", primal, primal_parts)):
+        stats = pstats.Stats(profiler)
+        total = stats.total_tt
+        out.append((name, _parts(stats, parts, total), total))
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="halfcheetah_velocity")
     parser.add_argument("--preset", default="ppo_lag")
     parser.add_argument("--seeds", nargs="+", type=int, default=[1, 2, 3])
     parser.add_argument("--iterations", type=int, default=3)
+    parser.add_argument("--inside", action="store_true", help="cProfile inside collection and the primal step")
     args = parser.parse_args()
     torch.set_num_threads(1)
+    if args.inside:
+        lines = [
+            f"`python benchmarks/profile_safe_velocity.py --inside --task {args.task} --preset {args.preset}` — seeds"
+            f" {args.seeds} as one batch, {STEPS_PER_ITERATION:,} steps per seed, one thread; cProfile over the"
+            " second iteration's collection and primal step (its overhead inflates the seconds, not the shares).",
+        ]
+        for stage, parts, total in inside(args.task, args.preset, args.seeds):
+            lines += ["", f"| {stage}: part | s (cProfile) | share |", "|---|---|---|"]
+            lines += [f"| {name} | {seconds:.2f} | {seconds / total:.0%} |" for name, seconds in parts]
+            lines.append(f"| all | {total:.2f} | 100% |")
+        text = "\n".join(lines) + "\n"
+        print(text, end="")
+        (ROOT / "benchmarks" / "results" / "profile_safe_velocity_inside.md").write_text(text)
+        return
     per_iteration = profile(args.task, args.preset, args.seeds, args.iterations)
     total = sum(per_iteration.values())
     per_million = 1e6 / STEPS_PER_ITERATION / len(args.seeds)  # iterations per 10⁶ steps, per seed
