@@ -21,6 +21,8 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
+from torchrl_cmdp.io.files import write_block
+
 RESULTS = Path(__file__).parent / "results" / "ant_first_policy.md"
 
 
@@ -75,7 +77,7 @@ def main() -> None:
         lines.append(f"| {std} | " + " | ".join(cells) + " |")
     text = "\n".join(lines) + "\n"
     print(text)
-    RESULTS.write_text(text)
+    write_block(RESULTS, RESULTS.stem, text)
 
 
 if __name__ == "__main__":

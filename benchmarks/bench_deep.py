@@ -25,6 +25,7 @@ import yaml
 
 from torchrl_cmdp.constraints import ConstraintSet
 from torchrl_cmdp.envs.safe import constraints_of, make_cartpole
+from torchrl_cmdp.io.files import write_block
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
@@ -127,7 +128,7 @@ def presets(names: list[str], env: str) -> None:
             f" {'yes' if r['within_budgets'] in (True, 'True') else 'no'} | {r['wall_seconds']:.0f} |"
             f" {r['frames_per_second']:,.0f} | {kl} |"
         )
-    (RESULTS / f"safe_control_{env}.md").write_text("\n".join(lines) + "\n")
+    write_block(RESULTS / f"safe_control_{env}.md", f"safe_control_{env}", "\n".join(lines))
 
 
 def _number(value: str) -> str | float:
@@ -155,7 +156,7 @@ def seeds(iterations: int) -> None:
     )
     print(text, end="")
     RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "safe_control_seeds.md").write_text(text)
+    write_block(RESULTS / "safe_control_seeds.md", "safe_control_seeds", text)
 
 
 def main() -> None:

@@ -32,6 +32,8 @@ from types import SimpleNamespace
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes"))
 
+from torchrl_cmdp.io.files import write_block  # noqa: E402
+
 
 def per_call_ms(module, tensordict, calls: int) -> float:
     start = time.perf_counter()
@@ -209,4 +211,4 @@ if __name__ == "__main__":
     args = parser.parse_args()
     text = main(args.rounds, args.calls)
     print(text)
-    (ROOT / "benchmarks" / "results" / "module_calls.md").write_text(text)
+    write_block(ROOT / "benchmarks" / "results" / "module_calls.md", "module_calls", text)

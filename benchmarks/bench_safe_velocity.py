@@ -34,6 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from torchrl_cmdp.io.files import write_block
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 RUNS = RESULTS / "safe_velocity" / "runs"
@@ -97,7 +99,7 @@ OMNISAFE: dict[tuple[str, str], dict[str, str]] = {
 #: the tasks of the table in OmniSafe's layout (an algorithm per row, a task per column)
 TABLE_TASKS = ("halfcheetah_velocity", "hopper_velocity", "walker2d_velocity", "ant_velocity")
 #: the README's block that --report refreshes with the table's HalfCheetah rows
-README_BLOCK = ("<!-- velocity-results -->", "<!-- /velocity-results -->")
+README_BLOCK = "velocity-results"  # the README's <!-- velocity-results --> block
 
 
 def omnisafe(task: str, preset: str) -> str:
@@ -359,7 +361,7 @@ def report(iterations: int) -> None:
             writer.writeheader()
             writer.writerows(tidy)
     text = "\n".join([*layout(finals, iterations), *lines]) + "\n"
-    (RESULTS / "safe_velocity.md").write_text(text)
+    write_block(RESULTS / "safe_velocity.md", "safe_velocity", text)
     refresh_readme(lines)
     print(text, end="")
 
@@ -409,16 +411,10 @@ def layout(finals: dict[tuple[str, str], str], iterations: int) -> list[str]:
 
 def refresh_readme(lines: list[str]) -> None:
     """The README's velocity block: the table's description and its HalfCheetah rows (the rest: the link)."""
-    readme = ROOT / "README.md"
-    text = readme.read_text()
-    start, end = README_BLOCK
-    if start not in text or end not in text:
-        return
     rows = [
         line for line in lines if not line.startswith("| ") or line.startswith(("| task", "| halfcheetah_velocity |"))
     ]
-    before, rest = text.split(start, 1)
-    readme.write_text(before + start + "\n" + "\n".join(rows) + "\n" + end + rest.split(end, 1)[1])
+    write_block(ROOT / "README.md", README_BLOCK, "\n".join(rows))
 
 
 def main() -> None:
@@ -441,11 +437,11 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as workdir:
             text = batching(args.tasks[0], (args.presets or ["ppo_lag"])[0], args.seeds, args.iterations, Path(workdir))
         print(text, end="")
-        (RESULTS / "safe_velocity_batching.md").write_text(text)
+        write_block(RESULTS / "safe_velocity_batching.md", "safe_velocity_batching", text)
         return
     if args.throughput:
         text = "".join(throughput(n) for n in args.envs)
-        (RESULTS / "safe_velocity_throughput.md").write_text(text)
+        write_block(RESULTS / "safe_velocity_throughput.md", "safe_velocity_throughput", text)
         return
     if not args.report:
         for task, presets in PLAN:

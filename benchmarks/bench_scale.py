@@ -23,6 +23,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from torchrl_cmdp.io.files import write_block
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 
@@ -119,7 +121,7 @@ def main() -> None:
     text = "\n".join(lines) + "\n"
     print(text)
     RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "scale.md").write_text(text)
+    write_block(RESULTS / "scale.md", "scale", text)
 
 
 if __name__ == "__main__":

@@ -26,6 +26,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_safe_velocity import ADAM_LOCOMOTION, LOCOMOTION, RESULTS, ROOT, rows_of  # noqa: E402
 
+from torchrl_cmdp.io.files import write_block  # noqa: E402
+
 #: variant → overrides on top of the locomotion settings (the preset's clip_epsilon is 0.2, chosen by this table)
 UNBOUNDED = "algorithm.primal.clip_epsilon=null"
 VARIANTS = {
@@ -99,7 +101,7 @@ def main() -> None:
         out = run(args.task, variant, args.seeds, args.iterations)
         lines.append(summary(args.task, variant, out, args.seeds))
         print(lines[-1], flush=True)
-    (RESULTS / "smdpo_bounding.md").write_text("\n".join(lines) + "\n")
+    write_block(RESULTS / "smdpo_bounding.md", "smdpo_bounding", "\n".join(lines))
 
 
 if __name__ == "__main__":

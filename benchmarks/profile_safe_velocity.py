@@ -35,8 +35,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes"))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_safe_velocity import STEPS_PER_ITERATION, locomotion_settings  # noqa: E402
+from bench_safe_velocity import RESULTS, STEPS_PER_ITERATION, locomotion_settings  # noqa: E402
 
+from torchrl_cmdp.io.files import write_block  # noqa: E402
 from torchrl_cmdp.updates.epochs import clip_grad_norm_per_problem  # noqa: E402
 
 STAGES = ("seed", "collect", "estimate", "dual", "primal")
@@ -156,7 +157,7 @@ def main() -> None:
             lines.append(f"| all | {total:.2f} | 100% |")
         text = "\n".join(lines) + "\n"
         print(text, end="")
-        (ROOT / "benchmarks" / "results" / "profile_safe_velocity_inside.md").write_text(text)
+        write_block(RESULTS / "profile_safe_velocity_inside.md", "profile_safe_velocity_inside", text)
         return
     per_iteration = profile(args.task, args.preset, args.seeds, args.iterations)
     total = sum(per_iteration.values())
@@ -176,7 +177,7 @@ def main() -> None:
     ]
     text = "\n".join(lines) + "\n"
     print(text, end="")
-    (ROOT / "benchmarks" / "results" / "profile_safe_velocity.md").write_text(text)
+    write_block(RESULTS / "profile_safe_velocity.md", "profile_safe_velocity", text)
 
 
 if __name__ == "__main__":

@@ -25,6 +25,8 @@ from pathlib import Path
 
 import yaml
 
+from torchrl_cmdp.io.files import write_block
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 RUNS = RESULTS / "smdpo_search" / "runs"
@@ -109,7 +111,7 @@ def report() -> None:
             "|" + "---|" * len(shown),
             *("| " + " | ".join(_cell(t.get(k, "")) for k in shown) + " |" for t in found),
         ]
-    (RESULTS / "smdpo_search.md").write_text("\n".join(lines) + "\n")
+    write_block(RESULTS / "smdpo_search.md", "smdpo_search", "\n".join(lines))
     print("\n".join(lines))
 
 

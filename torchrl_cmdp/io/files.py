@@ -1,4 +1,5 @@
-"""Atomic file writes with ordinary permissions, and content hashes (docs/conventions.md §run directories).
+"""Atomic file writes with ordinary permissions, marked blocks of text files, and content hashes
+(docs/conventions.md, run directories and the store).
 
 Every result file is written to a temporary file beside its destination and renamed over it, so a reader never
 sees half a file. ``tempfile.mkstemp`` creates files with mode 0600; results are given the mode the process's
@@ -37,6 +38,27 @@ def atomic_write(path: str | os.PathLike, write: Callable[[IO], None], binary: b
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def write_block(path: str | os.PathLike, name: str, text: str) -> Path:
+    """Replace the text between ``<!-- name -->`` and ``<!-- /name -->`` in ``path`` by ``text``, keeping the rest of
+    the file as it is (atomically); a missing file is created holding the block alone. What a script writes into a
+    results file or the README is its block, and what was written beside it by hand stays.
+
+    Raises:
+        ValueError: the file exists without both markers, in that order (nothing is written).
+    """
+    path = Path(path)
+    start, end = f"<!-- {name} -->", f"<!-- /{name} -->"
+    block = "\n".join((start, text.rstrip("\n"), end))
+    if not path.exists():
+        return atomic_write(path, lambda f: f.write(block + "\n"))
+    current = path.read_text()
+    head, found, rest = current.partition(start)
+    if not found or end not in rest:
+        raise ValueError(f"{path} has no {start} … {end} block: mark the part that is written there.")
+    tail = rest.split(end, 1)[1]
+    return atomic_write(path, lambda f: f.write(head + block + tail))
 
 
 def sha256_of(path: str | os.PathLike) -> str:
