@@ -43,7 +43,8 @@ from torchrl_cmdp.updates.epochs import clip_grad_norm_per_problem  # noqa: E402
 STAGES = ("seed", "collect", "estimate", "dual", "primal")
 
 
-def profile(task: str, preset: str, seeds: list[int], iterations: int) -> dict[str, float]:
+def build_run(task: str, preset: str, seeds: list[int]):
+    """The recipe's run (``safe_control.build``) with the locomotion benchmark's settings for ``preset``."""
     from hydra import compose, initialize_config_dir
     from safe_control import build
 
@@ -51,7 +52,11 @@ def profile(task: str, preset: str, seeds: list[int], iterations: int) -> dict[s
     overrides += locomotion_settings(preset)
     with initialize_config_dir(str(ROOT / "recipes" / "config" / "safe_control"), version_base=None):
         cfg = compose("safe_control", overrides=overrides)
-    run, timing = build(cfg)
+    return build(cfg)[0]
+
+
+def profile(task: str, preset: str, seeds: list[int], iterations: int) -> dict[str, float]:
+    run = build_run(task, preset, seeds)
     spent = dict.fromkeys(STAGES, 0.0)
     try:
         for t in range(iterations + 1):  # iteration 0 warms up
@@ -91,15 +96,9 @@ def _parts(stats: pstats.Stats, parts: dict[str, tuple], total: float) -> list[t
 def inside(task: str, preset: str, seeds: list[int]) -> list[tuple[str, list[tuple[str, float]], float]]:
     """cProfile over one collection and one primal step, split into the functions that make them up."""
     import gymnasium as gym
-    from hydra import compose, initialize_config_dir
-    from safe_control import build
     from torchrl.envs import GymLikeEnv, TransformedEnv
 
-    overrides = [f"env={task}", f"algorithm={preset}", f"seeds=[{','.join(map(str, seeds))}]"]
-    overrides += locomotion_settings(preset)
-    with initialize_config_dir(str(ROOT / "recipes" / "config" / "safe_control"), version_base=None):
-        cfg = compose("safe_control", overrides=overrides)
-    run, _ = build(cfg)
+    run = build_run(task, preset, seeds)
     update = run.primal_update
     try:
         for t in range(2):  # iteration 0 warms up, iteration 1 is profiled
