@@ -353,9 +353,8 @@ def report(iterations: int) -> None:
             fig.savefig(RESULTS / f"safe_velocity_{task}.png", dpi=110)
         plt.close(fig)
     if tidy:
-        fields = sorted(
-            {k for row in tidy for k in row}, key=lambda k: (k not in ("task", "algorithm", "seed", "frames"), k)
-        )
+        first = ("task", "algorithm", "seed", "frames", "episode_return")  # then the costs, then the seconds
+        fields = sorted({k for row in tidy for k in row}, key=lambda k: (first.index(k) if k in first else 5, k))
         with open(RESULTS / "safe_velocity.csv", "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=fields)
             writer.writeheader()
