@@ -21,3 +21,19 @@ def test_profile_parts_subtract_the_parts_inside_and_leave_the_rest_as_other():
     stats = SimpleNamespace(stats={_code(outer): (1, 1, 0.5, 3.0, {}), _code(inner): (2, 2, 2.0, 2.0, {})})
     parts = {"outer": (outer, ("inner",)), "inner": (inner, ()), "absent": (never_called, ())}
     assert _parts(stats, parts, total=4.0) == [("outer", 1.0), ("inner", 2.0), ("absent", 0.0), ("other", 1.0)]
+
+
+def test_the_committed_velocity_table_is_tidy_with_one_row_per_seed_and_iteration():
+    import csv
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "safe_velocity.csv"
+    with open(path) as f:
+        reader = csv.DictReader(f)
+        rows = list(reader)
+    assert reader.fieldnames[:6] == ["task", "algorithm", "seed", "frames", "episode_return", "episode_cost_0"]
+    keys = [(r["task"], r["algorithm"], r["seed"], r["frames"]) for r in rows]
+    assert len(keys) == len(set(keys))
+    tasks = {"halfcheetah_velocity", "hopper_velocity", "walker2d_velocity", "ant_velocity"}
+    presets = {"smdpo", "gda", "cbp", "ppo_lag", "ppo_pid", "crpo", "cpo"}
+    finished = {(t, a) for t, a, s, frames in keys if int(frames) == 1_000_000}
+    assert {(t, a) for t in tasks for a in presets} <= finished  # every cell of the table reached 10⁶ steps
