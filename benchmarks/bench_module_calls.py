@@ -5,6 +5,8 @@
   (``sample_per_problem``);
 * a minibatch's loss and backward pass, the networks in TorchRL's functional form vs called as they are
   (``functional=True`` / ``False``);
+* the actor's and the critics' losses of a minibatch: a backward pass each (``LossEpochs``) vs one over their sum
+  (a candidate: the parameters are disjoint, so the gradients are the same);
 * an epoch's minibatches: a gather per minibatch vs one gather per epoch and its slices
   (``LossEpochs._minibatches``);
 * a step of ``ProblemAdam`` (a step count per seed, masked steps) against ``torch.optim.Adam``.
@@ -161,6 +163,35 @@ def main(rounds: int, calls: int) -> str:
                 times[form].append(per_call_ms(step(loss), minibatch, calls))
         a, b = statistics.median(times["functional"]), statistics.median(times["as it is"])
         lines.append(f"| {name} | {a:.3f} | {b:.3f} | {a - b:.3f} | {a / b:.2f}× |")
+    actor_loss, critics_loss = (build(False) for build in losses.values())
+
+    def total(loss, td):
+        return sum(v.sum() for k, v in loss(td).items() if k.startswith("loss_"))
+
+    def backward(passes: int):
+        def call(td):
+            if passes == 2:  # LossEpochs: the actor's loss and the critics' loss, a backward pass each
+                total(actor_loss, td).backward()
+                total(critics_loss, td).backward()
+            else:
+                (total(actor_loss, td) + total(critics_loss, td)).backward()
+            actor_loss.zero_grad(set_to_none=True)
+            critics_loss.zero_grad(set_to_none=True)
+
+        return call
+
+    times = {2: [], 1: []}
+    for _ in range(rounds):
+        for passes in times:
+            times[passes].append(per_call_ms(backward(passes), minibatch, calls))
+    a, b = statistics.median(times[2]), statistics.median(times[1])
+    lines += [
+        "",
+        "| a minibatch of 3 seeds × 100, both losses + backward | two backward passes | one backward pass | saved per"
+        " call | ratio |",
+        "|---|---|---|---|---|",
+        f"| PPO-clip actor loss and critics' loss | {a:.3f} | {b:.3f} | {a - b:.3f} | {a / b:.2f}× |",
+    ]
     lines += [
         "",
         "| an epoch of 80 minibatches of 3 seeds × 100 (the PPO-Lag keys) | a gather per minibatch |"
