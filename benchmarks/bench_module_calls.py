@@ -146,14 +146,18 @@ def main(rounds: int, calls: int) -> str:
             critic, cost_critic, reduction="none", functional=functional
         ),
     }
+
+    def total(loss, td):
+        """The sum of a loss's ``loss_*`` entries (what ``LossEpochs`` steps on)."""
+        return sum(v.sum() for k, v in loss(td).items() if k.startswith("loss_"))
+
     for name, build in losses.items():
         forms = {"functional": build(True), "as it is": build(False)}
         times = {form: [] for form in forms}
 
         def step(loss):
             def call(td):
-                out = loss(td)
-                sum(v.sum() for k, v in out.items() if k.startswith("loss_")).backward()
+                total(loss, td).backward()
                 loss.zero_grad(set_to_none=True)
 
             return call
@@ -164,9 +168,6 @@ def main(rounds: int, calls: int) -> str:
         a, b = statistics.median(times["functional"]), statistics.median(times["as it is"])
         lines.append(f"| {name} | {a:.3f} | {b:.3f} | {a - b:.3f} | {a / b:.2f}× |")
     actor_loss, critics_loss = (build(False) for build in losses.values())
-
-    def total(loss, td):
-        return sum(v.sum() for k, v in loss(td).items() if k.startswith("loss_"))
 
     def backward(passes: int):
         def call(td):
