@@ -56,9 +56,12 @@ PLAN = [
     ("halfcheetah_velocity_effort", ("smdpo", "ppo_lag")),
 ]
 #: cells beside the table's, run and reported as their tasks' last rows: name → (preset, its overrides, tasks)
+#: overrides every cell of a task runs with, each a deviation from OmniSafe's settings: Ant's first policy at
+#: σ₀ = 0.25, not OmniSafe's 1, whose ``0.5 ‖a‖²`` charge pays for ending episodes early (docs/benchmarks.md §ant)
+TASK_SETTINGS: dict[str, list[str]] = {"ant_velocity": ["network.init_std=0.25"]}
 VARIANTS: dict[str, tuple[str, list[str], tuple[str, ...]]] = {
-    # Ant at a first σ of 0.25 instead of OmniSafe's 1 (docs/neural.md §envs), every preset
-    **{f"{p}_init_std_0.25": (p, ["network.init_std=0.25"], ("ant_velocity",)) for p in PRESETS},
+    # Ant at OmniSafe's first σ of 1 (docs/neural.md §envs), every preset
+    **{f"{p}_init_std_1": (p, ["network.init_std=1.0"], ("ant_velocity",)) for p in PRESETS},
     # CPO's linearised episode cost over the steps per env (its form before the mean episode length) and over one
     # step (OmniSafe's): docs/algorithms.md §CPO
     "cpo_steps_horizon": (
@@ -131,8 +134,18 @@ def locomotion_settings(preset: str) -> list[str]:
     return [*LOCOMOTION, *(ADAM_LOCOMOTION if _steps_by_adam(preset) else [])]
 
 
-def command(task: str, cell: str, seeds: list[int], iterations: int, out: Path) -> list[str]:
+def settings(task: str, cell: str) -> tuple[str, list[str]]:
+    """A cell's preset and its overrides: the locomotion settings, then the task's, then the variant's; a later
+    value of a key replaces an earlier one (Hydra takes one value per key)."""
     preset, overrides, _ = VARIANTS.get(cell, (cell, [], ()))
+    merged: dict[str, str] = {}
+    for override in (*locomotion_settings(preset), *TASK_SETTINGS.get(task, []), *overrides):
+        merged[override.split("=", 1)[0]] = override
+    return preset, list(merged.values())
+
+
+def command(task: str, cell: str, seeds: list[int], iterations: int, out: Path) -> list[str]:
+    preset, overrides = settings(task, cell)
     return [
         sys.executable,
         str(ROOT / "recipes" / "safe_control.py"),
@@ -140,7 +153,6 @@ def command(task: str, cell: str, seeds: list[int], iterations: int, out: Path) 
         f"algorithm={preset}",
         f"seeds=[{','.join(str(s) for s in seeds)}]",
         f"iterations={iterations}",
-        *locomotion_settings(preset),
         *overrides,
         "resume=true",
         "figure=false",
@@ -396,6 +408,12 @@ def layout(finals: dict[tuple[str, str], str], iterations: int) -> list[str]:
         head,
         rule,
         *ours,
+        "",
+        *(
+            f"Every {task.removesuffix('_velocity')} cell runs with `{' '.join(overrides)}`, a deviation from"
+            " OmniSafe's settings; its `_init_std_1` rows keep OmniSafe's (docs/benchmarks.md §setup)."
+            for task, overrides in TASK_SETTINGS.items()
+        ),
         "",
         "OmniSafe's published numbers at 1e6 steps (its name for the method in brackets):",
         "",

@@ -4,6 +4,7 @@ from types import SimpleNamespace
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
+from bench_safe_velocity import settings  # noqa: E402
 from profile_safe_velocity import _code, _parts  # noqa: E402
 
 
@@ -37,3 +38,12 @@ def test_the_committed_velocity_table_is_tidy_with_one_row_per_seed_and_iteratio
     presets = {"smdpo", "gda", "cbp", "ppo_lag", "ppo_pid", "crpo", "cpo"}
     finished = {(t, a) for t, a, s, frames in keys if int(frames) == 1_000_000}
     assert {(t, a) for t in tasks for a in presets} <= finished  # every cell of the table reached 10⁶ steps
+
+
+def test_a_cell_takes_the_task_settings_and_a_variant_replaces_them_key_by_key():
+    assert settings("ant_velocity", "smdpo") == ("smdpo", ["checkpoint_every=5", "network.init_std=0.25"])
+    assert settings("ant_velocity", "smdpo_init_std_1") == ("smdpo", ["checkpoint_every=5", "network.init_std=1.0"])
+    assert settings("halfcheetah_velocity", "smdpo") == ("smdpo", ["checkpoint_every=5"])
+    preset, overrides = settings("walker2d_velocity", "cpo_per_step_horizon")
+    assert preset == "cpo" and overrides[-1] == "algorithm.actor_optimizer.cost_horizon=per_step"
+    assert "algorithm.minibatch_size=100" in overrides and not any("init_std" in o for o in overrides)

@@ -55,7 +55,7 @@ network:
   - 64
   activation: tanh
   distribution: normal
-  init_std: 1.0
+  init_std: 0.25
 critic:
   lr: 0.001
 gae:

@@ -57,6 +57,7 @@ network:
   - 64
   activation: tanh
   distribution: normal
+  init_std: 0.25
 critic:
   lr: 0.001
 gae:

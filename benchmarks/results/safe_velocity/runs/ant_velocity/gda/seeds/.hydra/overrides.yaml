@@ -4,6 +4,7 @@
 - iterations=125
 - algorithm.minibatch_size=100
 - checkpoint_every=5
+- network.init_std=0.25
 - resume=true
 - figure=false
 - progress=false

@@ -6,6 +6,7 @@
 - checkpoint_every=5
 - algorithm.actor_optimizer.lr=3e-4
 - algorithm.target_kl=0.02
+- network.init_std=0.25
 - resume=true
 - figure=false
 - progress=false

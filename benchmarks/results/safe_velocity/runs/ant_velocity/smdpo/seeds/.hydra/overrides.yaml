@@ -6,3 +6,4 @@
 - resume=true
 - figure=false
 - progress=false
+- network.init_std=0.25
