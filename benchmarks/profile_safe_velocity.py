@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes"))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_safe_velocity import RESULTS, STEPS_PER_ITERATION, locomotion_settings  # noqa: E402
+from bench_safe_velocity import RESULTS, STEPS_PER_ITERATION, settings  # noqa: E402
 
 from torchrl_cmdp.io.files import write_block  # noqa: E402
 from torchrl_cmdp.updates.epochs import clip_grad_norm_per_problem  # noqa: E402
@@ -43,20 +43,22 @@ from torchrl_cmdp.updates.epochs import clip_grad_norm_per_problem  # noqa: E402
 STAGES = ("seed", "collect", "estimate", "dual", "primal")
 
 
-def build_run(task: str, preset: str, seeds: list[int]):
-    """The recipe's run (``safe_control.build``) with the locomotion benchmark's settings for ``preset``."""
+def build_run(task: str, cell: str, seeds: list[int], extra: tuple[str, ...] = ()):
+    """The recipe's run (``safe_control.build``) with the locomotion benchmark's settings for a cell (a preset or a
+    variant, ``bench_safe_velocity.settings``), then ``extra`` overrides."""
     from hydra import compose, initialize_config_dir
     from safe_control import build
 
+    preset, cell_overrides = settings(task, cell)
     overrides = [f"env={task}", f"algorithm={preset}", f"seeds=[{','.join(map(str, seeds))}]"]
-    overrides += locomotion_settings(preset)
+    overrides += [*cell_overrides, *extra]
     with initialize_config_dir(str(ROOT / "recipes" / "config" / "safe_control"), version_base=None):
         cfg = compose("safe_control", overrides=overrides)
     return build(cfg)[0]
 
 
-def profile(task: str, preset: str, seeds: list[int], iterations: int) -> dict[str, float]:
-    run = build_run(task, preset, seeds)
+def profile(task: str, preset: str, seeds: list[int], iterations: int, extra: tuple[str, ...] = ()) -> dict[str, float]:
+    run = build_run(task, preset, seeds, extra)
     spent = dict.fromkeys(STAGES, 0.0)
     try:
         for t in range(iterations + 1):  # iteration 0 warms up
@@ -93,12 +95,14 @@ def _parts(stats: pstats.Stats, parts: dict[str, tuple], total: float) -> list[t
     return [*out, ("other", total - sum(seconds for _, seconds in out))]
 
 
-def inside(task: str, preset: str, seeds: list[int]) -> list[tuple[str, list[tuple[str, float]], float]]:
+def inside(
+    task: str, preset: str, seeds: list[int], extra: tuple[str, ...] = ()
+) -> list[tuple[str, list[tuple[str, float]], float]]:
     """cProfile over one collection and one primal step, split into the functions that make them up."""
     import gymnasium as gym
     from torchrl.envs import GymLikeEnv, TransformedEnv
 
-    run = build_run(task, preset, seeds)
+    run = build_run(task, preset, seeds, extra)
     update = run.primal_update
     try:
         for t in range(2):  # iteration 0 warms up, iteration 1 is profiled
@@ -142,15 +146,18 @@ def main() -> None:
     parser.add_argument("--seeds", nargs="+", type=int, default=[1, 2, 3])
     parser.add_argument("--iterations", type=int, default=3)
     parser.add_argument("--inside", action="store_true", help="cProfile inside collection and the primal step")
+    parser.add_argument("overrides", nargs="*", help="more recipe overrides, after the cell's (key=value)")
     args = parser.parse_args()
+    extra = tuple(args.overrides)
+    shown = "".join(f" {o}" for o in extra)
     torch.set_num_threads(1)
     if args.inside:
         lines = [
-            f"`python benchmarks/profile_safe_velocity.py --inside --task {args.task} --preset {args.preset}` — seeds"
-            f" {args.seeds} as one batch, {STEPS_PER_ITERATION:,} steps per seed, one thread; cProfile over the"
+            f"`python benchmarks/profile_safe_velocity.py --inside --task {args.task} --preset {args.preset}{shown}`"
+            f" — seeds {args.seeds} as one batch, {STEPS_PER_ITERATION:,} steps per seed, one thread; cProfile over the"
             " second iteration's collection and primal step (its overhead inflates the seconds, not the shares).",
         ]
-        for stage, parts, total in inside(args.task, args.preset, args.seeds):
+        for stage, parts, total in inside(args.task, args.preset, args.seeds, extra):
             lines += ["", f"| {stage}: part | s (cProfile) | share |", "|---|---|---|"]
             lines += [f"| {name} | {seconds:.2f} | {seconds / total:.0%} |" for name, seconds in parts]
             lines.append(f"| all | {total:.2f} | 100% |")
@@ -158,12 +165,12 @@ def main() -> None:
         print(text, end="")
         write_block(RESULTS / "profile_safe_velocity_inside.md", "profile_safe_velocity_inside", text)
         return
-    per_iteration = profile(args.task, args.preset, args.seeds, args.iterations)
+    per_iteration = profile(args.task, args.preset, args.seeds, args.iterations, extra)
     total = sum(per_iteration.values())
     per_million = 1e6 / STEPS_PER_ITERATION / len(args.seeds)  # iterations per 10⁶ steps, per seed
     lines = [
         f"`python benchmarks/profile_safe_velocity.py --task {args.task} --preset {args.preset} --iterations "
-        f"{args.iterations}` — seeds {args.seeds} as one batch, {STEPS_PER_ITERATION:,} steps per seed and "
+        f"{args.iterations}{shown}` — seeds {args.seeds} as one batch, {STEPS_PER_ITERATION:,} steps per seed and "
         f"iteration, one thread, mean over {args.iterations} iterations after a warm-up.",
         "",
         "| stage | s per iteration | share | s per 10⁶ steps per seed |",
