@@ -74,12 +74,12 @@ VARIANTS: dict[str, tuple[str, list[str], tuple[str, ...]]] = {
         ["algorithm.actor_optimizer.cost_horizon=per_step"],
         ("halfcheetah_velocity", "walker2d_velocity"),
     ),
-    # sMDPO with 5× larger minibatches, so 5× fewer Adam steps per epoch (the ≤ 300 s target, docs/benchmarks.md
-    # §speed): at the preset's learning rate, and at √5 × it
-    "smdpo_minibatch_1000": ("smdpo", ["algorithm.minibatch_size=1000"], ("halfcheetah_velocity",)),
-    "smdpo_minibatch_1000_lr_2.2e-3": (
+    # sMDPO with 4× larger minibatches, so 4× fewer Adam steps per epoch (the ≤ 300 s target, docs/benchmarks.md
+    # §speed; 800 divides CartPole's 3200 samples too): at the preset's learning rate, and at √4 × it
+    "smdpo_minibatch_800": ("smdpo", ["algorithm.minibatch_size=800"], ("halfcheetah_velocity",)),
+    "smdpo_minibatch_800_lr_2e-3": (
         "smdpo",
-        ["algorithm.minibatch_size=1000", "algorithm.actor_optimizer.lr=2.2e-3"],
+        ["algorithm.minibatch_size=800", "algorithm.actor_optimizer.lr=2e-3"],
         ("halfcheetah_velocity",),
     ),
 }
