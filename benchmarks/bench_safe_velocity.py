@@ -74,13 +74,12 @@ VARIANTS: dict[str, tuple[str, list[str], tuple[str, ...]]] = {
         ["algorithm.actor_optimizer.cost_horizon=per_step"],
         ("halfcheetah_velocity", "walker2d_velocity"),
     ),
-    # sMDPO with 4× larger minibatches, so 4× fewer Adam steps per epoch (the ≤ 300 s target, docs/benchmarks.md
-    # §speed; 800 divides CartPole's 3200 samples too): at the preset's learning rate, and at √4 × it
-    "smdpo_minibatch_800": ("smdpo", ["algorithm.minibatch_size=800"], ("halfcheetah_velocity",)),
+    # sMDPO with 4× larger minibatches, so 4× fewer Adam steps per epoch, at √4 × the learning rate (the ≤ 300 s
+    # target, docs/neural.md §speed; 800 divides CartPole's 3200 samples too)
     "smdpo_minibatch_800_lr_2e-3": (
         "smdpo",
         ["algorithm.minibatch_size=800", "algorithm.actor_optimizer.lr=2e-3"],
-        ("halfcheetah_velocity",),
+        ("halfcheetah_velocity", "hopper_velocity", "walker2d_velocity", "ant_velocity"),
     ),
 }
 
