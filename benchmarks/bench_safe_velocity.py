@@ -1,6 +1,6 @@
 """Velocity-constrained MuJoCo tasks: presets × seeds × tasks, resumable, beside OmniSafe's published numbers.
 
-python benchmarks/bench_safe_velocity.py --throughput             # raw gymnasium vs our collector, frames/s
+python benchmarks/bench_safe_velocity.py --throughput             # raw gymnasium vs the recipe's collection
 python benchmarks/bench_safe_velocity.py                          # the plan: 4 tasks x 7 presets, and effort
 python benchmarks/bench_safe_velocity.py --tasks hopper_velocity --presets smdpo --seeds 1 --frames 200000
 python benchmarks/bench_safe_velocity.py --report                 # tables and figures from what is finished
@@ -168,6 +168,21 @@ def command(task: str, cell: str, seeds: list[int], iterations: int, out: Path) 
     ]
 
 
+def build_run(task: str, cell: str, seeds: list[int], extra: tuple[str, ...] = ()):
+    """The recipe's run (``safe_control.build``) of a cell in this process, with the cell's :func:`settings`, then
+    ``extra`` overrides."""
+    from hydra import compose, initialize_config_dir
+
+    sys.path.insert(0, str(ROOT / "recipes"))
+    from safe_control import build
+
+    preset, overrides = settings(task, cell)
+    overrides = [f"env={task}", f"algorithm={preset}", f"seeds=[{','.join(map(str, seeds))}]", *overrides, *extra]
+    with initialize_config_dir(str(ROOT / "recipes" / "config" / "safe_control"), version_base=None):
+        cfg = compose("safe_control", overrides=overrides)
+    return build(cfg)[0]
+
+
 def run(task: str, preset: str, seeds: list[int], iterations: int) -> None:
     """One cell: every seed in one process (resumed from its checkpoint if unfinished)."""
     out = RUNS / task / preset / "seeds"
@@ -218,51 +233,45 @@ def batching(task: str, preset: str, seeds: list[int], iterations: int, workdir:
     )
 
 
-def throughput(n_envs: int, steps: int = 2000) -> str:
-    """Raw gymnasium ``SyncVectorEnv`` stepping vs the trainer's collector on the same envs (random init actor)."""
+def throughput(envs_per_seed: int, seeds: list[int], rounds: int) -> str:
+    """Raw gymnasium ``SyncVectorEnv`` stepping vs the recipe's collection at its config (``run.collect()`` of
+    ``env=halfcheetah_velocity`` with ``envs_per_seed`` and ``seeds``: the seeds as one batch, the per-seed sampler,
+    the constraint transform, observation normalisation, the MLP Gaussian actor), on the same number of envs and
+    1000 steps each; ``rounds`` rounds, the two alternating, and the median of the rounds' ratios (the machine's
+    speed drifts between runs)."""
     import gymnasium as gym
     import torch
-    from torchrl.collectors import Collector
-
-    from torchrl_cmdp.envs.safe import make_velocity_task
-    from torchrl_cmdp.modules.networks import make_actor
 
     torch.set_num_threads(1)
+    n_envs = envs_per_seed * len(seeds)
     vector = gym.vector.SyncVectorEnv([lambda: gym.make("HalfCheetah-v4") for _ in range(n_envs)])
     vector.reset(seed=0)
     actions = vector.action_space.sample()
-    start = time.perf_counter()
-    for _ in range(steps):
-        vector.step(actions)
-    raw = n_envs * steps / (time.perf_counter() - start)
-    env = make_velocity_task(
-        problems=None, task="halfcheetah", envs_per_seed=n_envs, budgets=[25.0], normalize_observations=True
-    )
-    actor = make_actor(  # the recipe's network (recipes/config/safe_control/safe_control.yaml)
-        env.observation_spec["observation"].shape[-1],
-        env.action_spec,
-        num_cells=[64, 64],
-        activation="tanh",
-        distribution="normal",
-    )
-    collector = Collector(
-        env,
-        actor,
-        frames_per_batch=n_envs * 500,
-        total_frames=-1,
-        reset_at_each_iter=True,
-        auto_register_policy_transforms=False,
-    )
-    collector.next()  # warm-up
-    start = time.perf_counter()
-    for _ in range(steps // 500):
-        collector.next()
-    ours = n_envs * steps / (time.perf_counter() - start)
-    collector.shutdown()
+    run = build_run("halfcheetah_velocity", "smdpo", seeds, (f"env.envs_per_seed={envs_per_seed}",))
+    steps = n_envs * 1000
+    raw, ours = [], []
+    try:
+        run.seed_iteration(0)
+        run.collect()  # warm-up
+        for t in range(1, rounds + 1):
+            start = time.perf_counter()
+            for _ in range(1000):
+                vector.step(actions)
+            raw.append(steps / (time.perf_counter() - start))
+            run.seed_iteration(t)
+            start = time.perf_counter()
+            run.collect()
+            ours.append(steps / (time.perf_counter() - start))
+    finally:
+        run.shutdown()
+        vector.close()
+    ratios = sorted(o / r for o, r in zip(ours, raw, strict=True))
     text = (
-        f"`python benchmarks/bench_safe_velocity.py --throughput` (HalfCheetah-v4, {n_envs} envs, one process, one "
-        f"thread): raw gymnasium SyncVectorEnv {raw:,.0f} steps/s; our collector (velocity cost + observation norm "
-        f"+ MLP Gaussian actor) {ours:,.0f} steps/s = **{ours / raw:.0%}** of raw.\n"
+        f"`python benchmarks/bench_safe_velocity.py --throughput --envs {envs_per_seed} --rounds {rounds}`"
+        f" (HalfCheetah-v4, seeds {seeds} × {envs_per_seed} envs = {n_envs} envs, one process, one thread):"
+        f" raw gymnasium SyncVectorEnv {np.median(raw):,.0f} steps/s; the recipe's collection at that config"
+        f" {np.median(ours):,.0f} steps/s; per round {', '.join(f'{x:.0%}' for x in ratios)} of raw, median"
+        f" **{ratios[len(ratios) // 2]:.0%}**.\n"
     )
     print(text, end="")
     return text
@@ -449,7 +458,8 @@ def main() -> None:
     parser.add_argument("--presets", nargs="+", default=None)
     parser.add_argument("--seeds", nargs="+", type=int, default=[1, 2, 3])
     parser.add_argument("--frames", type=int, default=1_000_000)
-    parser.add_argument("--envs", nargs="+", type=int, default=[ENVS, 2 * ENVS], help="env counts for --throughput")
+    parser.add_argument("--envs", nargs="+", type=int, default=[ENVS], help="envs per seed for --throughput")
+    parser.add_argument("--rounds", type=int, default=5, help="alternating rounds for --throughput")
     parser.add_argument("--batching", action="store_true", help="only: seeds batched in one process vs one per seed")
     parser.add_argument("--iterations", type=int, default=4, help="iterations per run for --batching")
     args = parser.parse_args()
@@ -464,7 +474,7 @@ def main() -> None:
         write_block(RESULTS / "safe_velocity_batching.md", "safe_velocity_batching", text)
         return
     if args.throughput:
-        text = "".join(throughput(n) for n in args.envs)
+        text = "".join(throughput(n, args.seeds, args.rounds) for n in args.envs)
         write_block(RESULTS / "safe_velocity_throughput.md", "safe_velocity_throughput", text)
         return
     if not args.report:

@@ -3,9 +3,10 @@
 python benchmarks/profile_safe_velocity.py                          # HalfCheetah velocity, ppo_lag, seeds 1-3
 python benchmarks/profile_safe_velocity.py --preset smdpo --iterations 4
 python benchmarks/profile_safe_velocity.py --inside                 # inside collection and the primal step
+python benchmarks/profile_safe_velocity.py algorithm.minibatch_size=800 --preset smdpo  # more recipe overrides
 
 Builds the run exactly as ``recipes/safe_control.py`` does (its ``build``, with the locomotion benchmark's settings
-for the preset, ``bench_safe_velocity.locomotion_settings``) and times each stage of its loop — seeding, collection
+for the cell, ``bench_safe_velocity.build_run``) and times each stage of its loop — seeding, collection
 (TorchRL's collector: the simulator, the constraint transform, observation normalisation, the actor), estimation
 (episode statistics and GAE over reward and costs), the dual step and the primal step (the Lagrangian advantage
 and the epochs of the loss and the critics) — over ``--iterations`` iterations after one warm-up. One thread. Writes
@@ -31,30 +32,14 @@ from pathlib import Path
 
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "recipes"))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_safe_velocity import RESULTS, STEPS_PER_ITERATION, settings  # noqa: E402
+from bench_safe_velocity import RESULTS, STEPS_PER_ITERATION, build_run  # noqa: E402
 
 from torchrl_cmdp.io.files import write_block  # noqa: E402
 from torchrl_cmdp.updates.epochs import clip_grad_norm_per_problem  # noqa: E402
 
 STAGES = ("seed", "collect", "estimate", "dual", "primal")
-
-
-def build_run(task: str, cell: str, seeds: list[int], extra: tuple[str, ...] = ()):
-    """The recipe's run (``safe_control.build``) with the locomotion benchmark's settings for a cell (a preset or a
-    variant, ``bench_safe_velocity.settings``), then ``extra`` overrides."""
-    from hydra import compose, initialize_config_dir
-    from safe_control import build
-
-    preset, cell_overrides = settings(task, cell)
-    overrides = [f"env={task}", f"algorithm={preset}", f"seeds=[{','.join(map(str, seeds))}]"]
-    overrides += [*cell_overrides, *extra]
-    with initialize_config_dir(str(ROOT / "recipes" / "config" / "safe_control"), version_base=None):
-        cfg = compose("safe_control", overrides=overrides)
-    return build(cfg)[0]
 
 
 def profile(task: str, preset: str, seeds: list[int], iterations: int, extra: tuple[str, ...] = ()) -> dict[str, float]:
