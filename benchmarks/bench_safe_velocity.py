@@ -79,7 +79,7 @@ VARIANTS: dict[str, tuple[str, list[str], tuple[str, ...]]] = {
     "smdpo_minibatch_800_lr_2e-3": (
         "smdpo",
         ["algorithm.minibatch_size=800", "algorithm.actor_optimizer.lr=2e-3"],
-        ("halfcheetah_velocity", "hopper_velocity", "walker2d_velocity", "ant_velocity"),
+        ("halfcheetah_velocity", "hopper_velocity", "walker2d_velocity", "ant_velocity", "halfcheetah_velocity_effort"),
     ),
 }
 
