@@ -1,0 +1,10 @@
+- env=walker2d_velocity
+- algorithm=cpo
+- seeds=[1,2,3]
+- iterations=125
+- algorithm.minibatch_size=100
+- checkpoint_every=5
+- algorithm.actor_optimizer.cost_horizon=per_step
+- resume=true
+- figure=false
+- progress=false
