@@ -55,10 +55,12 @@ PLAN = [
     ("ant_velocity", PRESETS),
     ("halfcheetah_velocity_effort", ("smdpo", "ppo_lag")),
 ]
-#: cells beside the table's, run and reported as their tasks' last rows: name → (preset, its overrides, tasks)
+#: the tasks of the table in OmniSafe's layout (an algorithm per row, a task per column)
+TABLE_TASKS = ("halfcheetah_velocity", "hopper_velocity", "walker2d_velocity", "ant_velocity")
 #: overrides every cell of a task runs with, each a deviation from OmniSafe's settings: Ant's first policy at
 #: σ₀ = 0.25, not OmniSafe's 1, whose ``0.5 ‖a‖²`` charge pays for ending episodes early (docs/benchmarks.md §ant)
 TASK_SETTINGS: dict[str, list[str]] = {"ant_velocity": ["network.init_std=0.25"]}
+#: cells beside the table's, run and reported as their tasks' last rows: name → (preset, its overrides, tasks)
 VARIANTS: dict[str, tuple[str, list[str], tuple[str, ...]]] = {
     # Ant at OmniSafe's first σ of 1 (docs/neural.md §envs), every preset
     **{f"{p}_init_std_1": (p, ["network.init_std=1.0"], ("ant_velocity",)) for p in PRESETS},
@@ -74,13 +76,19 @@ VARIANTS: dict[str, tuple[str, list[str], tuple[str, ...]]] = {
         ["algorithm.actor_optimizer.cost_horizon=per_step"],
         ("halfcheetah_velocity", "walker2d_velocity"),
     ),
-    # sMDPO with 4× larger minibatches, so 4× fewer Adam steps per epoch, at √4 × the learning rate (the ≤ 300 s
-    # target, docs/neural.md §speed; 800 divides CartPole's 3200 samples too)
-    "smdpo_minibatch_800_lr_2e-3": (
-        "smdpo",
-        ["algorithm.minibatch_size=800", "algorithm.actor_optimizer.lr=2e-3"],
-        ("halfcheetah_velocity", "hopper_velocity", "walker2d_velocity", "ant_velocity", "halfcheetah_velocity_effort"),
-    ),
+    # sMDPO as its preset was before the ≤ 300 s target (minibatches of 200 at the search's lr 1e-3; now 800 at 2e-3,
+    # docs/neural.md §speed), and so on Ant at σ₀ = 1 too
+    **{
+        f"smdpo_minibatch_200_lr_1e-3{suffix}": (
+            "smdpo",
+            ["algorithm.minibatch_size=200", "algorithm.actor_optimizer.lr=1e-3", *overrides],
+            tasks,
+        )
+        for suffix, overrides, tasks in (
+            ("", [], (*TABLE_TASKS, "halfcheetah_velocity_effort")),
+            ("_init_std_1", ["network.init_std=1.0"], ("ant_velocity",)),
+        )
+    },
 }
 
 
@@ -106,8 +114,6 @@ OMNISAFE: dict[tuple[str, str], dict[str, str]] = {
     ("ant_velocity", "gda"): {"1e6": "2407 / 3.0", "1e7": "3042 / 19.5", "as": "TRPOLag"},
     ("ant_velocity", "ppo_pid"): {"1e7": "3213 / 14.3", "as": "CPPOPID"},
 }
-#: the tasks of the table in OmniSafe's layout (an algorithm per row, a task per column)
-TABLE_TASKS = ("halfcheetah_velocity", "hopper_velocity", "walker2d_velocity", "ant_velocity")
 #: the README's block that --report refreshes with the table's HalfCheetah rows
 README_BLOCK = "velocity-results"  # the README's <!-- velocity-results --> block
 

@@ -3,7 +3,9 @@
 - seeds=[1,2,3]
 - iterations=125
 - checkpoint_every=5
+- network.init_std=0.25
+- algorithm.minibatch_size=800
+- algorithm.actor_optimizer.lr=2e-3
 - resume=true
 - figure=false
 - progress=false
-- network.init_std=0.25

@@ -21,9 +21,9 @@ algorithm:
     clip_epsilon: 0.29
   actor_optimizer:
     name: adam
-    lr: 0.001
+    lr: 0.002
   epochs: 20
-  minibatch_size: 200
+  minibatch_size: 800
   max_grad_norm: 0.5
   target_kl: 0.05
   kl_check: epoch
@@ -55,6 +55,7 @@ network:
   - 64
   activation: tanh
   distribution: normal
+  init_std: 1.0
 critic:
   lr: 0.001
 gae:

@@ -1,8 +1,8 @@
 env:
-  name: halfcheetah_velocity
+  name: hopper_velocity
   maker: gym
   _target_: null
-  id: HalfCheetah-v4
+  id: Hopper-v4
   cost: velocity
   envs_per_seed: 8
   steps_per_env: 1000
@@ -21,9 +21,9 @@ algorithm:
     clip_epsilon: 0.29
   actor_optimizer:
     name: adam
-    lr: 0.002
+    lr: 0.001
   epochs: 20
-  minibatch_size: 800
+  minibatch_size: 200
   max_grad_norm: 0.5
   target_kl: 0.05
   kl_check: epoch
@@ -55,7 +55,6 @@ network:
   - 64
   activation: tanh
   distribution: normal
-  init_std: 1.0
 critic:
   lr: 0.001
 gae:

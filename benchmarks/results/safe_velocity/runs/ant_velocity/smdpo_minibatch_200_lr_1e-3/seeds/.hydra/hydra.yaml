@@ -1,6 +1,6 @@
 hydra:
   run:
-    dir: /work/bench12/benchmarks/results/safe_velocity/runs/halfcheetah_velocity/smdpo_minibatch_800_lr_2e-3/seeds
+    dir: /work/bench7/benchmarks/results/safe_velocity/runs/ant_velocity/smdpo_init_std_0.25/seeds
   sweep:
     dir: multirun/safe_control/${now:%Y-%m-%d_%H-%M-%S_%f}
     subdir: ${hydra.job.override_dirname}
@@ -114,23 +114,22 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.run.dir=/work/bench12/benchmarks/results/safe_velocity/runs/halfcheetah_velocity/smdpo_minibatch_800_lr_2e-3/seeds
+    - hydra.run.dir=/work/bench7/benchmarks/results/safe_velocity/runs/ant_velocity/smdpo_init_std_0.25/seeds
     - hydra.mode=RUN
     task:
-    - env=halfcheetah_velocity
+    - env=ant_velocity
     - algorithm=smdpo
     - seeds=[1,2,3]
     - iterations=125
     - checkpoint_every=5
-    - algorithm.minibatch_size=800
-    - algorithm.actor_optimizer.lr=2e-3
     - resume=true
     - figure=false
     - progress=false
+    - network.init_std=0.25
   job:
     name: safe_control
     chdir: null
-    override_dirname: algorithm.actor_optimizer.lr=2e-3,algorithm.minibatch_size=800,algorithm=smdpo,checkpoint_every=5,env=halfcheetah_velocity,figure=false,iterations=125,progress=false,resume=true,seeds=[1,2,3]
+    override_dirname: algorithm=smdpo,checkpoint_every=5,env=ant_velocity,figure=false,iterations=125,network.init_std=0.25,progress=false,resume=true,seeds=[1,2,3]
     id: ???
     num: ???
     config_name: safe_control
@@ -144,12 +143,12 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/bench12
+    cwd: /work/bench7
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/bench12/recipes/config/safe_control
+    - path: /work/bench7/recipes/config/safe_control
       schema: file
       provider: main
     - path: torchrl_cmdp.conf
@@ -161,10 +160,10 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/bench12/benchmarks/results/safe_velocity/runs/halfcheetah_velocity/smdpo_minibatch_800_lr_2e-3/seeds
+    output_dir: /work/bench7/benchmarks/results/safe_velocity/runs/ant_velocity/smdpo_init_std_0.25/seeds
     choices:
       algorithm: smdpo
-      env: halfcheetah_velocity
+      env: ant_velocity
       hyperparameters@algorithm: neural_smdpo
       hydra/env: default
       hydra/callbacks: null

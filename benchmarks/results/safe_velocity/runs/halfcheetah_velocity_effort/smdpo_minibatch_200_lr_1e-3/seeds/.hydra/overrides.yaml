@@ -1,0 +1,8 @@
+- env=halfcheetah_velocity_effort
+- algorithm=smdpo
+- seeds=[1,2,3]
+- iterations=125
+- checkpoint_every=5
+- resume=true
+- figure=false
+- progress=false

@@ -1,0 +1,8 @@
+- env=hopper_velocity
+- algorithm=smdpo
+- seeds=[1,2,3]
+- iterations=125
+- checkpoint_every=5
+- resume=true
+- figure=false
+- progress=false
