@@ -179,7 +179,8 @@ def build_run(task: str, cell: str, seeds: list[int], extra: tuple[str, ...] = (
     ``extra`` overrides."""
     from hydra import compose, initialize_config_dir
 
-    sys.path.insert(0, str(ROOT / "recipes"))
+    if str(ROOT / "recipes") not in sys.path:
+        sys.path.insert(0, str(ROOT / "recipes"))
     from safe_control import build
 
     preset, overrides = settings(task, cell)
@@ -480,6 +481,8 @@ def main() -> None:
         write_block(RESULTS / "safe_velocity_batching.md", "safe_velocity_batching", text)
         return
     if args.throughput:
+        if args.rounds < 1:
+            parser.error(f"--rounds must be >= 1, got {args.rounds}")
         text = "".join(throughput(n, args.seeds, args.rounds) for n in args.envs)
         write_block(RESULTS / "safe_velocity_throughput.md", "safe_velocity_throughput", text)
         return

@@ -131,7 +131,7 @@ def main() -> None:
     parser.add_argument("--seeds", nargs="+", type=int, default=[1, 2, 3])
     parser.add_argument("--iterations", type=int, default=3)
     parser.add_argument("--inside", action="store_true", help="cProfile inside collection and the primal step")
-    parser.add_argument("overrides", nargs="*", help="more recipe overrides, after the cell's (key=value)")
+    parser.add_argument("overrides", nargs="*", help="recipe overrides (key=value) after the cell's; before --seeds")
     args = parser.parse_args()
     extra = tuple(args.overrides)
     shown = "".join(f" {o}" for o in extra)
