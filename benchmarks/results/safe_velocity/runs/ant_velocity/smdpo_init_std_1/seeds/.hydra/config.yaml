@@ -1,0 +1,69 @@
+env:
+  name: ant_velocity
+  maker: gym
+  _target_: null
+  id: Ant-v4
+  cost: velocity
+  envs_per_seed: 8
+  steps_per_env: 1000
+  budgets:
+  - 25.0
+  v_max: null
+  effort_threshold: null
+  max_episode_steps: null
+  normalize_observations: true
+algorithm:
+  name: smdpo
+  primal:
+    loss: smdpo
+    eta: 2.45
+    kl_estimator: ratio
+    clip_epsilon: 0.29
+  actor_optimizer:
+    name: adam
+    lr: 0.002
+  epochs: 20
+  minibatch_size: 800
+  max_grad_norm: 0.5
+  target_kl: 0.05
+  kl_check: epoch
+  dual:
+    rule: gradient
+    lr: 0.05
+  initial_multiplier: 0.0
+  max_multiplier: 100.0
+  multiplier_timing: next
+  lagrangian:
+    standardize: true
+    rescale: true
+    switch: false
+seeds:
+- 1
+- 2
+- 3
+iterations: 125
+device: cpu
+threads: 1
+checkpoint_every: 5
+resume: true
+progress: false
+logger: csv
+figure: false
+network:
+  num_cells:
+  - 64
+  - 64
+  activation: tanh
+  distribution: normal
+  init_std: 1.0
+critic:
+  lr: 0.001
+gae:
+  gamma: 0.99
+  lmbda: 0.95
+collector:
+  kind: single
+  workers: 1
+  ray_address: null
+cost_window: 10
+score_tail: 5

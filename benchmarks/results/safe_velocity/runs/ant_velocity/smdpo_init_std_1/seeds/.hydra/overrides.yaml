@@ -1,0 +1,9 @@
+- env=ant_velocity
+- algorithm=smdpo
+- seeds=[1,2,3]
+- iterations=125
+- checkpoint_every=5
+- network.init_std=1.0
+- resume=true
+- figure=false
+- progress=false
