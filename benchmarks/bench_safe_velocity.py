@@ -40,7 +40,8 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 RUNS = RESULTS / "safe_velocity" / "runs"
 ENVS = 8  # the task configs' envs_per_seed
-STEPS_PER_ITERATION = ENVS * 1000  # one 1000-step episode per env and iteration
+STEPS_PER_ENV = 1000  # the task configs' steps_per_env: one 1000-step episode per env and iteration
+STEPS_PER_ITERATION = ENVS * STEPS_PER_ENV
 LOCOMOTION = ["algorithm.minibatch_size=100", "checkpoint_every=5"]
 #: and, for the presets whose policy step is Adam (gda steps by natural gradient, cbp by coin betting: no lr)
 ADAM_LOCOMOTION = ["algorithm.actor_optimizer.lr=3e-4", "algorithm.target_kl=0.02"]
@@ -244,8 +245,8 @@ def throughput(envs_per_seed: int, seeds: list[int], rounds: int) -> str:
     """Raw gymnasium ``SyncVectorEnv`` stepping vs the recipe's collection at its config (``run.collect()`` of
     ``env=halfcheetah_velocity`` with ``envs_per_seed`` and ``seeds``: the seeds as one batch, the per-seed sampler,
     the constraint transform, observation normalisation, the MLP Gaussian actor), on the same number of envs and
-    1000 steps each; ``rounds`` rounds, the two alternating, and the median of the rounds' ratios (the machine's
-    speed drifts between runs)."""
+    ``STEPS_PER_ENV`` steps each; ``rounds`` rounds, the two alternating, and the median of the rounds' ratios (the
+    machine's speed drifts between runs)."""
     import gymnasium as gym
     import torch
 
@@ -254,15 +255,17 @@ def throughput(envs_per_seed: int, seeds: list[int], rounds: int) -> str:
     vector = gym.vector.SyncVectorEnv([lambda: gym.make("HalfCheetah-v4") for _ in range(n_envs)])
     vector.reset(seed=0)
     actions = vector.action_space.sample()
-    run = build_run("halfcheetah_velocity", "smdpo", seeds, (f"env.envs_per_seed={envs_per_seed}",))
-    steps = n_envs * 1000
+    # the update is not timed: a minibatch of one env's steps divides the batch at any envs_per_seed
+    extra = (f"env.envs_per_seed={envs_per_seed}", f"algorithm.minibatch_size={STEPS_PER_ENV}")
+    run = build_run("halfcheetah_velocity", "smdpo", seeds, extra)
+    steps = n_envs * STEPS_PER_ENV
     raw, ours = [], []
     try:
         run.seed_iteration(0)
         run.collect()  # warm-up
         for t in range(1, rounds + 1):
             start = time.perf_counter()
-            for _ in range(1000):
+            for _ in range(STEPS_PER_ENV):
                 vector.step(actions)
             raw.append(steps / (time.perf_counter() - start))
             run.seed_iteration(t)
@@ -272,13 +275,13 @@ def throughput(envs_per_seed: int, seeds: list[int], rounds: int) -> str:
     finally:
         run.shutdown()
         vector.close()
-    ratios = sorted(o / r for o, r in zip(ours, raw, strict=True))
+    ratios = [o / r for o, r in zip(ours, raw, strict=True)]
     text = (
         f"`python benchmarks/bench_safe_velocity.py --throughput --envs {envs_per_seed} --rounds {rounds}`"
         f" (HalfCheetah-v4, seeds {seeds} × {envs_per_seed} envs = {n_envs} envs, one process, one thread):"
         f" raw gymnasium SyncVectorEnv {np.median(raw):,.0f} steps/s; the recipe's collection at that config"
-        f" {np.median(ours):,.0f} steps/s; per round {', '.join(f'{x:.0%}' for x in ratios)} of raw, median"
-        f" **{ratios[len(ratios) // 2]:.0%}**.\n"
+        f" {np.median(ours):,.0f} steps/s; per round {', '.join(f'{x:.0%}' for x in sorted(ratios))} of raw, median"
+        f" **{np.median(ratios):.0%}**.\n"
     )
     print(text, end="")
     return text
