@@ -2,11 +2,15 @@
 any gymnasium id from the command line, a maker of one's own."""
 
 import csv
+import functools
 
 import gymnasium as gym
+import numpy as np
 import pytest
 import torch
 from safe_control import experiment as safe_control_experiment
+from tensordict.nn import TensorDictModule
+from torchrl.collectors import Collector
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import GymWrapper, TransformedEnv
 from torchrl.envs.libs.gym import default_info_dict_reader
@@ -15,7 +19,7 @@ from torchrl.envs.utils import check_env_specs
 
 from tests.byo_env import CostlyWalk, SixTupleEnv
 from tests.conftest import compose_recipe, run_recipe
-from torchrl_cmdp.envs.gym import make_gym_cmdp
+from torchrl_cmdp.envs.gym import GymVectorEnv, make_gym_cmdp
 from torchrl_cmdp.transforms import ConstraintTransform, InfoCost
 
 
@@ -127,3 +131,61 @@ def test_a_velocity_task_is_the_gym_maker_with_the_velocity_cost(tmp_path):
         safe_control_experiment(compose_recipe("safe_control", *env, "env.cost=velocity", *common), out)
         rows[name] = [{k: v for k, v in r.items() if k not in ("env", "seconds")} for r in _rows(out / "metrics.csv")]
     assert rows["task"] == rows["gym"] and len(rows["gym"]) == 2
+
+
+class _Countdown(gym.Env):
+    """x moves by the action; reward x; terminated after ``length`` steps (each copy of a vector env its own)."""
+
+    observation_space = gym.spaces.Box(-np.inf, np.inf, (2,), np.float64)
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def __init__(self, length: int) -> None:
+        self.length = length
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.x, self.t = float(self.np_random.uniform(-1, 1)), 0
+        return np.array([self.x, 0.0]), {}
+
+    def step(self, action):
+        self.x += 0.3 * float(action[0])
+        self.t += 1
+        return np.array([self.x, float(self.t)]), self.x, self.t >= self.length, False, {}
+
+
+def test_a_problem_batch_is_the_flat_vector_env_unflattened():
+    """``GymVectorEnv(problems=2)`` over 6 copies is the flat wrapper's ``[6]`` batch as ``[2, 3]``, step for step,
+    through resets of some copies only (episodes of 2 to 7 steps) and actions that depend on the observation."""
+
+    lengths = (2, 3, 5, 4, 6, 7)
+
+    def vector():
+        copies = [functools.partial(_Countdown, n) for n in lengths]
+        return gym.vector.SyncVectorEnv(copies, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+
+    flat, batched = GymVectorEnv(vector()), GymVectorEnv(vector(), problems=2)
+    assert batched.batch_size == (2, 3) and batched.action_spec.shape == (2, 3, 1)
+    assert batched.full_done_spec["done"].shape == (2, 3, 1)
+    check_env_specs(batched)
+    policy = TensorDictModule(lambda obs: (0.5 - obs[..., :1]).clamp(-1, 1).float(), ["observation"], ["action"])
+    batches = []
+    for env in (flat, batched):
+        env.set_seed(3)
+        collector = Collector(
+            env, policy, frames_per_batch=6 * 20, total_frames=-1, auto_register_policy_transforms=False
+        )
+        batches.append(collector.next())
+        collector.shutdown()
+    flat_batch, batch = batches
+    assert batch.shape == (2, 3, 20)
+    assert flat_batch["next", "done"].sum() == sum(20 // n for n in lengths)  # at most steps some copies reset
+    keys = ["observation", "action", ("next", "observation"), ("next", "reward"), ("next", "done")]
+    keys += [("next", "terminated")]
+    for key in keys:
+        assert torch.equal(batch[key], flat_batch[key].reshape(2, 3, *flat_batch[key].shape[1:])), key
+
+
+def test_problems_that_do_not_divide_the_vector_env_are_a_named_error():
+    vector = gym.vector.SyncVectorEnv([CostlyWalk] * 6, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+    with pytest.raises(ValueError, match="4 problems do not divide the vector env's 6 envs"):
+        GymVectorEnv(vector, problems=4)

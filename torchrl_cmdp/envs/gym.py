@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
-from torchrl.envs import BatchSizeTransform, DoubleToFloat, GymWrapper, TransformedEnv
+from torchrl.envs import DoubleToFloat, GymWrapper, TransformedEnv
 from torchrl.envs.gym_like import BaseInfoDictReader
 
 from torchrl_cmdp.transforms.constraints import ConstraintSignal, ConstraintTransform, ControlEffort, SpeedLimit
@@ -63,8 +63,52 @@ class InfoReader(BaseInfoDictReader):
 
 
 class GymVectorEnv(GymWrapper):
-    """TorchRL's ``GymWrapper`` of a gymnasium vector env of ``problems × envs`` copies, batch ``[problems · envs]``
-    (:func:`make_gym_cmdp` reshapes it to ``[problems, envs]``), whose envs can be seeded problem by problem."""
+    """TorchRL's ``GymWrapper`` of a gymnasium vector env of ``problems × envs`` copies, of batch ``[problems, envs]``
+    (``problems=None``: ``[envs]``), whose envs can be seeded problem by problem.
+
+    The vector env's flat batch (copy ``p · envs + j`` is env ``j`` of problem ``p``) is unflattened in the wrapper
+    itself: its specs are the flat ones with the first dim split, actions and reset masks are flattened on their way
+    to gymnasium, observations, rewards and done flags are read into the ``[problems, envs]`` batch. TorchRL's
+    ``BatchSizeTransform`` does the same from outside, but with a transform that changes the batch the collection
+    of 3 seeds × 8 HalfCheetah envs took a fifth longer (docs/neural.md §speed).
+    """
+
+    def __init__(self, env: Any = None, *, problems: int | None = None, **kwargs: Any) -> None:
+        self.__dict__["_problems"] = None if problems is None else check_count(problems, "problems")
+        super().__init__(env, **kwargs)
+
+    @property
+    def problems(self) -> int | None:
+        return self.__dict__["_problems"]
+
+    def _make_specs(self, env: Any, batch_size: torch.Size | None = None) -> None:
+        super()._make_specs(env, batch_size)
+        if self.problems is None:
+            return
+        n = self.batch_size.numel()
+        if n % self.problems:
+            raise ValueError(f"{self.problems} problems do not divide the vector env's {n} envs.")
+        shape = torch.Size([self.problems, n // self.problems])
+        output, input_ = self.output_spec.unflatten(0, shape), self.input_spec.unflatten(0, shape)
+        # EnvBase's batch-size setter reshapes the specs in place, which cannot split a dim: set all three at once
+        self.__dict__.update(_batch_size=shape, _output_spec=output, _input_spec=input_)
+
+    def read_action(self, action: torch.Tensor) -> Any:
+        return super().read_action(action.reshape(-1, *action.shape[self.batch_dims :]))
+
+    def read_done(
+        self, terminated: Any = None, truncated: Any = None, done: Any = None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, bool]:
+        terminated, truncated, done, do_break = super().read_done(terminated=terminated, truncated=truncated, done=done)
+        return (*(x.reshape(self.batch_size) for x in (terminated, truncated, done)), do_break)
+
+    def _replace_reset(self, reset: torch.Tensor | None, kwargs: dict[str, Any]) -> dict[str, Any]:
+        """With autoreset off, the envs to reset go to gymnasium as its flat ``reset_mask``."""
+        import gymnasium as gym
+
+        if reset is not None and getattr(self._env, "autoreset_mode", None) == gym.vector.AutoresetMode.DISABLED:
+            kwargs.setdefault("options", {}).update(reset_mask=reset.reshape(-1).numpy())
+        return kwargs
 
     def seed_problems(self, seeds: Sequence[int]) -> None:
         """Seed env ``j`` of problem ``p`` from ``(seeds[p], j)``: each problem's episodes come from its own seed,
@@ -87,8 +131,8 @@ def make_gym_cmdp(
     **make_kwargs: Any,
 ) -> TransformedEnv:
     """``envs`` copies of a gymnasium env as one constrained TorchRL env of batch ``[envs]``, or with ``problems``
-    ``problems × envs`` copies of batch ``[problems, envs]`` (the seeds of a run as one batch; TorchRL's
-    ``BatchSizeTransform`` unflattens the vector env's batch).
+    ``problems × envs`` copies of batch ``[problems, envs]`` (the seeds of a run as one batch; :class:`GymVectorEnv`
+    unflattens the vector env's batch).
 
     A ``SyncVectorEnv`` (one process; autoreset off, TorchRL resets the finished envs) in :class:`GymVectorEnv`; each of
     ``info_keys`` read into ``info_<key>`` (:class:`InfoReader`); the :class:`ConstraintTransform` of ``signals``
@@ -124,18 +168,12 @@ def make_gym_cmdp(
     vector = gym.vector.SyncVectorEnv(
         [factory for _ in range(rows * n)], autoreset_mode=gym.vector.AutoresetMode.DISABLED
     )
-    base = GymVectorEnv(vector, device="cpu")  # gymnasium steps on the CPU; the collector moves data to the policy
+    # gymnasium steps on the CPU; the collector moves data to the policy
+    base = GymVectorEnv(vector, problems=problems, device="cpu")
     if info_keys:
         base.set_info_dict_reader(InfoReader(info_keys, base.batch_size))
-    env = TransformedEnv(base)
-    if problems is not None:
-        env.append_transform(BatchSizeTransform(reshape_fn=functools.partial(_unflatten, shape=(rows, n))))
-    env.append_transform(ConstraintTransform(list(signals)))
+    env = TransformedEnv(base, ConstraintTransform(list(signals)))
     return finish_observations(env, normalize_observations)
-
-
-def _unflatten(tensordict: TensorDictBase, shape: tuple[int, int]) -> TensorDictBase:
-    return tensordict.unflatten(0, shape)
 
 
 def finish_observations(env: TransformedEnv, normalize_observations: bool) -> TransformedEnv:
