@@ -9,7 +9,9 @@
   (a candidate: the parameters are disjoint, so the gradients are the same);
 * an epoch's minibatches: a gather per minibatch vs one gather per epoch and its slices
   (``LossEpochs._minibatches``);
-* a step of ``ProblemAdam`` (a step count per seed, masked steps) against ``torch.optim.Adam``.
+* a step of ``ProblemAdam`` (a step count per seed, masked steps) against ``torch.optim.Adam``;
+* a collector batch of 3 seeds × 8 HalfCheetah envs: the vector env's flat batch unflattened by TorchRL's
+  ``BatchSizeTransform`` vs declared ``[seeds, envs]`` by its wrapper (``GymVectorEnv(problems=3)``).
 
     python benchmarks/bench_module_calls.py              # HalfCheetah's networks, 3 seeds
     python benchmarks/bench_module_calls.py --rounds 9
@@ -18,7 +20,8 @@ Runs in the safe-control recipe's import environment (its ``sys.path``, where ``
 pandas walks every entry), one thread. The two sides of each row run on the same networks and data, timed in
 alternating rounds, so that a machine whose speed drifts (another job, a busy host) slows both alike; the medians
 over the rounds are printed with their ratio. The two sides compute the same numbers (the sampler's draws:
-``tests/modules/test_sampling.py``; the losses: ``tests/objectives/test_objectives.py``).
+``tests/modules/test_sampling.py``; the losses: ``tests/objectives/test_objectives.py``; the seeds' batch:
+``tests/envs/test_gym.py``).
 Writes ``benchmarks/results/module_calls.md``.
 """
 
@@ -233,7 +236,54 @@ def main(rounds: int, calls: int) -> str:
         "|---|---|---|---|---|",
         f"| ms per step | {a:.3f} | {b:.3f} | {b - a:+.3f} | {b / a:.2f}× |",
     ]
-    return "\n".join(lines) + "\n"
+    return "\n".join([*lines, *seeds_batch(rounds, steps=1000)]) + "\n"
+
+
+def seeds_batch(rounds: int, steps: int) -> list[str]:
+    """ms per collector step of 3 seeds × 8 HalfCheetah envs (the recipe's collector, Gaussian actor, velocity cost
+    and observation normalisation), the ``[3, 8]`` batch from TorchRL's ``BatchSizeTransform`` on the flat wrapper (the
+    construction before) vs declared by ``GymVectorEnv(problems=3)`` (``make_gym_cmdp``'s), a batch of ``steps``
+    steps each, alternating."""
+    import gymnasium as gym
+    from torchrl.envs import BatchSizeTransform, TransformedEnv
+
+    from torchrl_cmdp.envs.gym import GymVectorEnv, InfoReader, finish_observations, make_gym_cmdp, velocity_signals
+    from torchrl_cmdp.modules.networks import make_actor
+    from torchrl_cmdp.modules.sampling import PerProblemSampler
+    from torchrl_cmdp.trainers.on_policy import make_collector
+    from torchrl_cmdp.transforms import ConstraintTransform
+
+    signals, keys = velocity_signals("HalfCheetah-v4", [25.0])
+    declared = make_gym_cmdp("HalfCheetah-v4", signals, envs=8, problems=3, normalize_observations=True, info_keys=keys)
+    copies = [lambda: gym.make("HalfCheetah-v4")] * 24
+    flat = GymVectorEnv(gym.vector.SyncVectorEnv(copies, autoreset_mode=gym.vector.AutoresetMode.DISABLED))
+    flat.set_info_dict_reader(InfoReader(keys, flat.batch_size))
+    unflattened = TransformedEnv(flat, BatchSizeTransform(reshape_fn=lambda td: td.unflatten(0, (3, 8))))
+    unflattened.append_transform(ConstraintTransform(list(signals)))
+    envs = {"BatchSizeTransform": finish_observations(unflattened, True), "GymVectorEnv(problems=3)": declared}
+    actor = make_actor(
+        17, declared.action_spec, num_cells=[64, 64], activation="tanh", distribution="normal", seeds=[1, 2, 3]
+    )
+    sampler = PerProblemSampler(actor, 3)
+    batches = {
+        name: iter(make_collector("single", env, sampler, frames_per_batch=24 * steps)) for name, env in envs.items()
+    }
+    times = {name: [] for name in envs}
+    for batch in batches.values():
+        next(batch)  # warm-up
+    for _ in range(rounds):
+        for name, batch in batches.items():
+            start = time.perf_counter()
+            next(batch)
+            times[name].append((time.perf_counter() - start) / steps * 1e3)
+    a, b = (statistics.median(times[name]) for name in envs)
+    return [
+        "",
+        f"| a collector step of 3 seeds × 8 HalfCheetah envs (batches of {steps} steps) | BatchSizeTransform |"
+        " GymVectorEnv(problems=3) | saved per step | ratio |",
+        "|---|---|---|---|---|",
+        f"| ms per step, actor and transforms included | {a:.3f} | {b:.3f} | {a - b:.3f} | {a / b:.2f}× |",
+    ]
 
 
 if __name__ == "__main__":
@@ -241,6 +291,9 @@ if __name__ == "__main__":
     parser.add_argument("--rounds", type=int, default=7)
     parser.add_argument("--calls", type=int, default=300)
     args = parser.parse_args()
+    for name in ("rounds", "calls"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name} must be >= 1, got {getattr(args, name)}")
     text = main(args.rounds, args.calls)
     print(text)
     write_block(ROOT / "benchmarks" / "results" / "module_calls.md", "module_calls", text)
