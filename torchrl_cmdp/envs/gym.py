@@ -69,8 +69,8 @@ class GymVectorEnv(GymWrapper):
     The vector env's flat batch (copy ``p · envs + j`` is env ``j`` of problem ``p``) is unflattened in the wrapper
     itself: its specs are the flat ones with the first dim split, actions and reset masks are flattened on their way
     to gymnasium, observations, rewards and done flags are read into the ``[problems, envs]`` batch. TorchRL's
-    ``BatchSizeTransform`` does the same from outside, but with a transform that changes the batch the collection
-    of 3 seeds × 8 HalfCheetah envs took a fifth longer (docs/neural.md §speed).
+    ``BatchSizeTransform`` does the same from outside, but a transform that changes the batch made each collector
+    step of 3 seeds × 8 HalfCheetah envs about 0.5 ms (a tenth) longer (docs/neural.md §speed).
     """
 
     def __init__(self, env: Any = None, *, problems: int | None = None, **kwargs: Any) -> None:

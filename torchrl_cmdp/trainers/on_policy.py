@@ -27,7 +27,8 @@ from __future__ import annotations
 
 import importlib.util
 import math
-from collections.abc import Callable, Sequence
+import re
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Literal
 
 import torch
@@ -221,7 +222,7 @@ class OnPolicyPrimalDual(nn.Module):
             self.primal_update.load_state_dict(state["primal_update"])
         self.estimator.load_state_dict(state["estimator"])
         self.multiplier.load_state_dict(state["multiplier"])
-        self.env.load_state_dict(state["env"])
+        load_env_state(self.env, state["env"])
         if state["env_rng"] is not None:
             _base_env(self.env).set_rng_state(state["env_rng"])
         self.frames = int(state["frames"])
@@ -240,6 +241,35 @@ def _transforms(env: EnvBase) -> list[Any]:
 
 def _base_env(env: EnvBase) -> EnvBase:
     return getattr(env, "base_env", env)
+
+
+def load_env_state(env: EnvBase, state: Mapping[str, torch.Tensor]) -> None:
+    """``env.load_state_dict(state)``, where ``state`` may number the env's transforms differently: a state whose
+    transforms hold the same entries in the same order as ``env``'s, at other indices (an env with a stateless
+    transform more or fewer), loads transform by transform. A checkpoint of a gymnasium task written before its
+    wrapper declared the seeds' batch (TorchRL's ``BatchSizeTransform`` came first) resumes. Any other difference is
+    ``load_state_dict``'s error, naming the keys."""
+    current = env.state_dict()
+    saved, own = _transform_groups(state), _transform_groups(current)
+    if set(state) != set(current) and saved is not None and own is not None and [*saved.values()] == [*own.values()]:
+        state = {
+            f"transforms.{new}.{name}": state[f"transforms.{old}.{name}"]
+            for (old, names), new in zip(saved.items(), own, strict=True)
+            for name in names
+        }
+    env.load_state_dict(state)
+
+
+def _transform_groups(state: Mapping[str, Any]) -> dict[int, list[str]] | None:
+    """``{transform index: its entries}`` of a ``TransformedEnv``'s state dict in index order (``None``: some key is
+    not a transform's entry)."""
+    groups: dict[int, list[str]] = {}
+    for key in state:
+        match = re.fullmatch(r"transforms\.(\d+)\.(.+)", key)
+        if match is None:
+            return None
+        groups.setdefault(int(match[1]), []).append(match[2])
+    return {index: sorted(groups[index]) for index in sorted(groups)}
 
 
 def make_collector(
