@@ -11,7 +11,9 @@
   (``LossEpochs._minibatches``);
 * a step of ``ProblemAdam`` (a step count per seed, masked steps) against ``torch.optim.Adam``;
 * a collector batch of 3 seeds × 8 HalfCheetah envs: the vector env's flat batch unflattened by TorchRL's
-  ``BatchSizeTransform`` vs declared ``[seeds, envs]`` by its wrapper (``GymVectorEnv(problems=3)``).
+  ``BatchSizeTransform`` vs declared ``[seeds, envs]`` by its wrapper (``GymVectorEnv(problems=3)``);
+* for scale, not a change: torch's activations on a minibatch's hidden layer (``tanh``, the networks', vs
+  ``sigmoid`` and ``relu``).
 
     python benchmarks/bench_module_calls.py              # HalfCheetah's networks, 3 seeds
     python benchmarks/bench_module_calls.py --rounds 9
@@ -236,7 +238,27 @@ def main(rounds: int, calls: int) -> str:
         "|---|---|---|---|---|",
         f"| ms per step | {a:.3f} | {b:.3f} | {b - a:+.3f} | {b / a:.2f}× |",
     ]
-    return "\n".join([*lines, *seeds_batch(rounds, steps=1000)]) + "\n"
+    return "\n".join([*lines, *seeds_batch(rounds, steps=1000), *activations(rounds, calls)]) + "\n"
+
+
+def activations(rounds: int, calls: int) -> list[str]:
+    """ms per call of torch's ``tanh``, ``sigmoid`` and ``relu`` on a ``[3, 800, 64]`` float32 tensor (a hidden layer
+    of sMDPO's minibatch of 800 per seed), alternating."""
+    import torch
+
+    x = torch.randn(3, 800, 64)
+    functions = {"tanh": torch.tanh, "sigmoid": torch.sigmoid, "relu": torch.relu}
+    times = {name: [] for name in functions}
+    for _ in range(rounds):
+        for name, function in functions.items():
+            times[name].append(per_call_ms(function, x, calls))
+    a, b, c = (statistics.median(times[name]) for name in functions)
+    return [
+        "",
+        "| an activation on [3, 800, 64] float32 (for scale) | tanh | sigmoid | relu | tanh / sigmoid |",
+        "|---|---|---|---|---|",
+        f"| ms per call | {a:.3f} | {b:.3f} | {c:.3f} | {a / b:.2f}× |",
+    ]
 
 
 def seeds_batch(rounds: int, steps: int) -> list[str]:

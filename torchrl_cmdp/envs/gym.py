@@ -70,7 +70,7 @@ class GymVectorEnv(GymWrapper):
     itself: its specs are the flat ones with the first dim split, actions and reset masks are flattened on their way
     to gymnasium, observations, rewards and done flags are read into the ``[problems, envs]`` batch. TorchRL's
     ``BatchSizeTransform`` does the same from outside, but a transform that changes the batch made each collector
-    step of 3 seeds × 8 HalfCheetah envs about 0.5 ms (a tenth) longer (docs/neural.md §speed).
+    step of 3 seeds × 8 HalfCheetah envs 0.5–0.7 ms (11–18 %) longer (docs/neural.md §speed).
     """
 
     def __init__(self, env: Any = None, *, problems: int | None = None, **kwargs: Any) -> None:
