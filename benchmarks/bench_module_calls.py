@@ -287,17 +287,21 @@ def seeds_batch(rounds: int, steps: int) -> list[str]:
         17, declared.action_spec, num_cells=[64, 64], activation="tanh", distribution="normal", seeds=[1, 2, 3]
     )
     sampler = PerProblemSampler(actor, 3)
-    batches = {
-        name: iter(make_collector("single", env, sampler, frames_per_batch=24 * steps)) for name, env in envs.items()
+    collectors = {
+        name: make_collector("single", env, sampler, frames_per_batch=24 * steps) for name, env in envs.items()
     }
     times = {name: [] for name in envs}
-    for batch in batches.values():
-        next(batch)  # warm-up
-    for _ in range(rounds):
-        for name, batch in batches.items():
-            start = time.perf_counter()
-            next(batch)
-            times[name].append((time.perf_counter() - start) / steps * 1e3)
+    try:
+        for collector in collectors.values():
+            collector.next()  # warm-up
+        for _ in range(rounds):
+            for name, collector in collectors.items():
+                start = time.perf_counter()
+                collector.next()
+                times[name].append((time.perf_counter() - start) / steps * 1e3)
+    finally:
+        for collector in collectors.values():
+            collector.shutdown()
     a, b = (statistics.median(times[name]) for name in envs)
     return [
         "",
