@@ -12,7 +12,7 @@ from safe_control import experiment as safe_control_experiment
 from tensordict.nn import TensorDictModule
 from torchrl.collectors import Collector
 from torchrl.data import Composite, Unbounded
-from torchrl.envs import GymWrapper, TransformedEnv
+from torchrl.envs import BatchSizeTransform, GymWrapper, TransformedEnv
 from torchrl.envs.libs.gym import default_info_dict_reader
 from torchrl.envs.libs.safety_gymnasium import SafetyGymnasiumWrapper
 from torchrl.envs.utils import check_env_specs
@@ -20,7 +20,7 @@ from torchrl.envs.utils import check_env_specs
 from tests.byo_env import CostlyWalk, SixTupleEnv
 from tests.conftest import compose_recipe, run_recipe
 from torchrl_cmdp.envs.gym import GymVectorEnv, make_gym_cmdp
-from torchrl_cmdp.transforms import ConstraintTransform, InfoCost
+from torchrl_cmdp.transforms import ConstraintTransform, ControlEffort, InfoCost
 
 
 def _walk_cost(observation: torch.Tensor) -> torch.Tensor:
@@ -189,3 +189,21 @@ def test_problems_that_do_not_divide_the_vector_env_are_a_named_error():
     vector = gym.vector.SyncVectorEnv([CostlyWalk] * 6, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
     with pytest.raises(ValueError, match="4 problems do not divide the vector env's 6 envs"):
         GymVectorEnv(vector, problems=4)
+
+
+def test_the_effort_cost_reads_the_root_action_after_a_users_own_batch_size_transform():
+    """A user's ``BatchSizeTransform`` in front of the constraint transform leaves the root step data in the flat
+    batch; the effort cost, which reads the root ``action``, is that of the batch the wrapper declares."""
+
+    def vector():
+        copies = [functools.partial(_Countdown, 5)] * 4
+        return gym.vector.SyncVectorEnv(copies, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+
+    effort = [ControlEffort(0.04, 10.0)]  # c = 1[‖a‖² > 0.04]
+    users = TransformedEnv(GymVectorEnv(vector()), BatchSizeTransform(reshape_fn=lambda td: td.unflatten(0, (2, 2))))
+    users.append_transform(ConstraintTransform(effort))
+    declared = TransformedEnv(GymVectorEnv(vector(), problems=2), ConstraintTransform(effort))
+    action = torch.tensor([[[0.1], [0.3]], [[-0.25], [0.0]]])
+    costs = [env.step(env.reset().set("action", action))["next", "cost"] for env in (users, declared)]
+    assert costs[0].shape == costs[1].shape == (2, 2, 1)
+    assert costs[0].squeeze(-1).tolist() == costs[1].squeeze(-1).tolist() == [[0.0, 1.0], [1.0, 0.0]]
