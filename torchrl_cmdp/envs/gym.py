@@ -94,19 +94,26 @@ class GymVectorEnv(GymWrapper):
         self.__dict__.update(_batch_size=shape, _output_spec=output, _input_spec=input_)
 
     def read_action(self, action: torch.Tensor) -> Any:
-        return super().read_action(action.reshape(-1, *action.shape[self.batch_dims :]))
+        if self.problems is not None:  # [P, N, ...] → gymnasium's [P · N, ...]
+            action = action.reshape(-1, *action.shape[self.batch_dims :])
+        return super().read_action(action)
 
     def read_done(
         self, terminated: Any = None, truncated: Any = None, done: Any = None
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, bool]:
         terminated, truncated, done, do_break = super().read_done(terminated=terminated, truncated=truncated, done=done)
-        return (*(x.reshape(self.batch_size) for x in (terminated, truncated, done)), do_break)
+        if self.problems is not None:
+            terminated, truncated, done = (x.reshape(self.batch_size) for x in (terminated, truncated, done))
+        return terminated, truncated, done, do_break
 
     def _replace_reset(self, reset: torch.Tensor | None, kwargs: dict[str, Any]) -> dict[str, Any]:
-        """With autoreset off, the envs to reset go to gymnasium as its flat ``reset_mask``."""
+        """With autoreset off, the envs to reset go to gymnasium as its flat ``reset_mask`` (TorchRL's own, which
+        views the mask in the env's batch, serves the flat batch)."""
+        if self.problems is None or reset is None:
+            return super()._replace_reset(reset, kwargs)
         import gymnasium as gym
 
-        if reset is not None and getattr(self._env, "autoreset_mode", None) == gym.vector.AutoresetMode.DISABLED:
+        if getattr(self._env, "autoreset_mode", None) == gym.vector.AutoresetMode.DISABLED:
             kwargs.setdefault("options", {}).update(reset_mask=reset.reshape(-1).numpy())
         return kwargs
 
