@@ -153,17 +153,18 @@ class _Countdown(gym.Env):
         return np.array([self.x, float(self.t)]), self.x, self.t >= self.length, False, {}
 
 
+def _countdowns(lengths) -> gym.vector.SyncVectorEnv:
+    """A vector env of ``_Countdown`` copies, one per length, autoreset off (as ``make_gym_cmdp`` builds it)."""
+    copies = [functools.partial(_Countdown, n) for n in lengths]
+    return gym.vector.SyncVectorEnv(copies, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
+
+
 def test_a_problem_batch_is_the_flat_vector_env_unflattened():
     """``GymVectorEnv(problems=2)`` over 6 copies is the flat wrapper's ``[6]`` batch as ``[2, 3]``, step for step,
     through resets of some copies only (episodes of 2 to 7 steps) and actions that depend on the observation."""
 
     lengths = (2, 3, 5, 4, 6, 7)
-
-    def vector():
-        copies = [functools.partial(_Countdown, n) for n in lengths]
-        return gym.vector.SyncVectorEnv(copies, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
-
-    flat, batched = GymVectorEnv(vector()), GymVectorEnv(vector(), problems=2)
+    flat, batched = GymVectorEnv(_countdowns(lengths)), GymVectorEnv(_countdowns(lengths), problems=2)
     assert batched.batch_size == (2, 3) and batched.action_spec.shape == (2, 3, 1)
     assert batched.full_done_spec["done"].shape == (2, 3, 1)
     check_env_specs(batched)
@@ -178,9 +179,15 @@ def test_a_problem_batch_is_the_flat_vector_env_unflattened():
         collector.shutdown()
     flat_batch, batch = batches
     assert batch.shape == (2, 3, 20)
-    assert flat_batch["next", "done"].sum() == sum(20 // n for n in lengths)  # at most steps some copies reset
-    keys = ["observation", "action", ("next", "observation"), ("next", "reward"), ("next", "done")]
-    keys += [("next", "terminated")]
+    assert flat_batch["next", "done"].sum() == sum(20 // n for n in lengths)  # copy i ends every lengths[i] steps
+    keys = [
+        "observation",
+        "action",
+        ("next", "observation"),
+        ("next", "reward"),
+        ("next", "done"),
+        ("next", "terminated"),
+    ]
     for key in keys:
         assert torch.equal(batch[key], flat_batch[key].reshape(2, 3, *flat_batch[key].shape[1:])), key
 
@@ -194,15 +201,11 @@ def test_problems_that_do_not_divide_the_vector_env_are_a_named_error():
 def test_the_effort_cost_reads_the_root_action_after_a_users_own_batch_size_transform():
     """A user's ``BatchSizeTransform`` in front of the constraint transform leaves the root step data in the flat
     batch; the effort cost, which reads the root ``action``, is that of the batch the wrapper declares."""
-
-    def vector():
-        copies = [functools.partial(_Countdown, 5)] * 4
-        return gym.vector.SyncVectorEnv(copies, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
-
     effort = [ControlEffort(0.04, 10.0)]  # c = 1[‖a‖² > 0.04]
-    users = TransformedEnv(GymVectorEnv(vector()), BatchSizeTransform(reshape_fn=lambda td: td.unflatten(0, (2, 2))))
+    unflatten = BatchSizeTransform(reshape_fn=lambda td: td.unflatten(0, (2, 2)))
+    users = TransformedEnv(GymVectorEnv(_countdowns([5] * 4)), unflatten)
     users.append_transform(ConstraintTransform(effort))
-    declared = TransformedEnv(GymVectorEnv(vector(), problems=2), ConstraintTransform(effort))
+    declared = TransformedEnv(GymVectorEnv(_countdowns([5] * 4), problems=2), ConstraintTransform(effort))
     action = torch.tensor([[[0.1], [0.3]], [[-0.25], [0.0]]])
     costs = [env.step(env.reset().set("action", action))["next", "cost"] for env in (users, declared)]
     assert costs[0].shape == costs[1].shape == (2, 2, 1)
