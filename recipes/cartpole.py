@@ -24,7 +24,7 @@ from torchrl.envs import TransformedEnv
 from tqdm.auto import tqdm
 
 from reproduction.launchers import exit_if_launcher_unavailable
-from reproduction.runs import ConfigError, already_complete, finish_run, run_job, start_run, write_partial
+from reproduction.runs import ConfigError, already_complete, finish_run, preflight, run_job, start_run, write_partial
 from torchrl_cmdp.algorithms import check_hyperparameters, flatten_sections, get_algorithm
 from torchrl_cmdp.envs.cartpole import CartPoleCMDP
 from torchrl_cmdp.estimators.on_policy import LSTDQTrajectoryEstimator
@@ -151,7 +151,8 @@ def experiment(cfg: Mapping[str, Any], run_dir: str | Path) -> Table | None:
         {"config": hyperparameters, "seed": run.seeds[b], "iteration": int(run.diverged_at[b])}
         for b in (~run.alive).nonzero().flatten().tolist()
     ]
-    policies = {"actor": run.actor.state_dict(), "multiplier": run.multiplier.state_dict(), "seeds": run.seeds}
+    state = {"actor": run.actor.state_dict(), "multiplier": run.multiplier.state_dict()}
+    policies = {"kind": "linear", "seeds": run.seeds, "state": state}
 
     def figure(path: Path) -> None:
         from reproduction.figures import cartpole_figure
@@ -169,4 +170,5 @@ def main(cfg: DictConfig) -> None:
 
 if __name__ == "__main__":
     exit_if_launcher_unavailable("cartpole")
+    preflight("cartpole")
     main()

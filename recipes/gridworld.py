@@ -22,7 +22,7 @@ import hydra
 from omegaconf import DictConfig
 
 from reproduction.launchers import exit_if_launcher_unavailable
-from reproduction.runs import ConfigError, already_complete, finish_run, run_job, start_run, write_partial
+from reproduction.runs import ConfigError, already_complete, finish_run, preflight, run_job, start_run, write_partial
 from torchrl_cmdp.envs.gridworld import gridworld_model
 from torchrl_cmdp.estimators.config import EstimatorConfig
 from torchrl_cmdp.exact.lp import check_strictly_feasible
@@ -99,7 +99,8 @@ def experiment(cfg: Mapping[str, Any], run_dir: str | Path) -> SweepResult | Non
         gridworld_figure([result.table], path)
 
     entries = len(result.configs) * len(result.seeds)
-    finish_run(store, cfg, result.table, result.state_dict(), result.diverged, entries, figure)
+    policies = {"kind": "tabular", "seeds": result.seeds, "state": result.state_dict()}
+    finish_run(store, cfg, result.table, policies, result.diverged, entries, figure)
     # TorchRL's logger beside metrics.csv (logger=tensorboard|wandb|mlflow): each (configuration, seed)'s rows
     columns = {k: result.table[k].tolist() for k in result.table.names}
     logger.log({k: v[i] for k, v in columns.items()} for i in range(len(result.table)))
@@ -133,4 +134,5 @@ def main(cfg: DictConfig) -> None:
 
 if __name__ == "__main__":
     exit_if_launcher_unavailable("gridworld")
+    preflight("gridworld")
     main()

@@ -20,7 +20,6 @@ run directory and scores the run.
 from __future__ import annotations
 
 import functools
-import json
 import logging
 import math
 import time
@@ -33,20 +32,24 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
 from reproduction.launchers import exit_if_launcher_unavailable
-from reproduction.runs import ConfigError, run_job
+from reproduction.runs import ConfigError, preflight, run_job
 from torchrl_cmdp.algorithms import check_hyperparameters, get_algorithm
 from torchrl_cmdp.algorithms.neural import make_actor_optimizer
 from torchrl_cmdp.constraints import ConstraintSet
+from torchrl_cmdp.deploy.env import RECIPE_ENV_KEYS, make_task_env
+from torchrl_cmdp.deploy.evaluation import TrainingEvaluation
+from torchrl_cmdp.deploy.policy import policy_record
 from torchrl_cmdp.envs.safe import constraints_of, make_safe_env
 from torchrl_cmdp.estimators.advantages import ConstrainedGAE
 from torchrl_cmdp.estimators.on_policy import GAEEpisodeEstimator
 from torchrl_cmdp.io.checkpoint import Checkpoints, MetricsCSV
-from torchrl_cmdp.io.files import atomic_write
 from torchrl_cmdp.io.loggers import MetricsLogger
+from torchrl_cmdp.io.policy import save_policy
+from torchrl_cmdp.io.store import RunStore, fingerprint
 from torchrl_cmdp.modules.networks import make_actor, make_critic
 from torchrl_cmdp.modules.sampling import PerProblemSampler
 from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
-from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDual, make_collector
+from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDual, make_collector, observation_norm
 from torchrl_cmdp.utils import TrainingDivergedError, check_count, check_number, check_seeds
 
 log = logging.getLogger(__name__)
@@ -63,7 +66,7 @@ def build(cfg: DictConfig) -> tuple[OnPolicyPrimalDual, str]:
 
     # env: a torch-native env batches the seeds ([seeds, envs]) and the seeds' networks are stacked to match;
     # env._target_ names a user's maker (called with the env settings), else env.maker one of ours
-    settings = {k: v for k, v in env_cfg.items() if k not in ("name", "maker", "_target_", "steps_per_env")}
+    settings = {k: v for k, v in env_cfg.items() if k not in RECIPE_ENV_KEYS}
     maker = get_method(env_cfg._target_) if env_cfg._target_ else functools.partial(make_safe_env, env_cfg.maker)
     workers = check_count(cfg.collector.workers, "collector.workers")
     if check_count(env_cfg.envs_per_seed, "env.envs_per_seed") % workers:
@@ -132,6 +135,45 @@ def build(cfg: DictConfig) -> tuple[OnPolicyPrimalDual, str]:
     return run, parts.multiplier_timing
 
 
+class PolicySaver:
+    """The run's policy file (docs/conventions.md §policy files): the actor's stacked parameters, the observation
+    statistics and what rebuilds both and the env, written as ``policy.pt`` at every checkpoint and at the end."""
+
+    def __init__(self, run: OnPolicyPrimalDual, cfg: DictConfig, run_dir: Path | None) -> None:
+        self.run, self.path, self.fingerprint = (
+            run,
+            None if run_dir is None else run_dir / "policy.pt",
+            fingerprint(cfg),
+        )
+        self.network, self.env = OmegaConf.to_container(cfg.network), OmegaConf.to_container(cfg.env)
+
+    def record(self) -> dict:
+        """The current policy as a policy file's entries (``kind``, ``seeds``, ``state``, ``config``)."""
+        env = self.run.env
+        state, config = policy_record(
+            self.run.actor.actor,
+            observation_norm(env),
+            seeds=self.run.seeds,
+            batched=env.batch_dims == 2,
+            observation_dim=env.observation_spec["observation"].shape[-1],
+            action_spec=env.action_spec,
+            network=self.network,
+            env=self.env,
+            multiplier=self.run.multiplier.state_dict(),
+        )
+        return {
+            "kind": "neural",
+            "seeds": self.run.seeds,
+            "state": state,
+            "config": config,
+            "fingerprint": self.fingerprint,
+        }
+
+    def save(self, iteration: int) -> None:
+        if self.path is not None:
+            save_policy(self.path, iteration=iteration, **self.record())
+
+
 def train(
     run: OnPolicyPrimalDual,
     timing: str,
@@ -140,11 +182,16 @@ def train(
     checkpoints: Checkpoints,
     logger: MetricsLogger | None = None,
     progress: bool = False,
+    evaluation: TrainingEvaluation | None = None,
+    saver: PolicySaver | None = None,
 ) -> None:
-    """The loop, every seed at once, from the checkpoint's iteration (docs/algorithms.md §protocol)."""
-    start = checkpoints.resume(run, metrics)
+    """The loop, every seed at once, from the checkpoint's iteration (docs/algorithms.md §protocol); the policy's
+    evaluation episodes every ``eval_every`` iterations (docs/conventions.md §evaluation) and ``policy.pt`` with
+    every checkpoint."""
+    extras = {} if evaluation is None else {"evaluation": evaluation}
+    start = checkpoints.resume(run, metrics, extras)
     for t in tqdm(range(start, iterations), desc="safe_control", disable=not progress):
-        tic = time.perf_counter()
+        tic, cpu = time.perf_counter(), time.process_time()
         run.seed_iteration(t)  # every draw of iteration t from (seed, t): actions, minibatches, resets
         data = run.collect()  # [seeds, envs, steps] of π_t
         estimates = run.estimate(t, data)  # episode returns and costs, Ĉ, GAE advantages of reward and costs
@@ -154,43 +201,94 @@ def train(
         diagnostics = run.primal_step(t, data, estimates)  # A_L with λ, then the epochs of the primal loss
         if timing == "current":
             run.dual_step(cost_hat)
-        rows = metrics.append(t, run.metrics(estimates, lam_t, time.perf_counter() - tic, diagnostics), keep=run.alive)
+        seconds, cpu_seconds = time.perf_counter() - tic, time.process_time() - cpu
+        tic = time.perf_counter()
+        if evaluation is not None and evaluation.due(t + 1):  # π_{t+1}'s evaluation episodes, apart from training
+            evaluation(t + 1, saver.record())
+        row = run.metrics(estimates, lam_t, seconds, diagnostics)
+        row.set("cpu_seconds", torch.full(run.problem_shape, cpu_seconds, dtype=torch.float64))
+        row.set("eval_seconds", torch.full(run.problem_shape, time.perf_counter() - tic, dtype=torch.float64))
+        rows = metrics.append(t, row, keep=run.alive)
         if logger is not None:
             logger.log(rows)
-        checkpoints.after(t + 1, run, metrics)
+        if checkpoints.after(t + 1, run, metrics, extras) and saver is not None:
+            saver.save(t + 1)
         if not run.alive.any():
             raise TrainingDivergedError(f"every seed diverged (a non-finite loss or parameter) by iteration {t}.")
 
 
 def main(cfg: DictConfig, run_dir: Path) -> float:
-    """Train, write ``metrics.csv`` and ``complete.json``; return the run's :func:`score` (what a search
-    maximises). With ``resume=true`` a finished run (its ``complete.json`` for these iterations) is not trained
-    again: its recorded score is returned (a search resumed through its run directories skips its finished trials).
+    """Train in the run directory: ``metrics.csv`` (a row per seed and iteration, flushed as each ends),
+    ``eval.csv`` and ``best_policy.pt`` (the evaluations during training), ``policy.pt`` and ``complete.json``;
+    return the run's :func:`score` (what a search maximises). The directory is claimed first
+    (docs/conventions.md §run directories): a directory of another fingerprint is refused, naming the keys that
+    differ, and one another process holds too. With ``resume=true`` a finished run of this fingerprint is not
+    trained again (its recorded score is returned) and an unfinished one continues from its checkpoint.
     """
     iterations = check_count(cfg.iterations, "iterations")
     score_tail = check_count(cfg.score_tail, "score_tail")  # before any work, not after the run
-    finished = _finished(run_dir, iterations) if cfg.resume else None
-    if finished is not None:
-        log.info("%s is complete for %d iterations: skipped (resume=false reruns it)", run_dir, iterations)
-        return finished
+    eval_every = check_count(cfg.eval_every, "eval_every", 0)
+    eval_episodes = check_count(cfg.eval_episodes, "eval_episodes")
+    checkpoint_every = check_count(cfg.checkpoint_every, "checkpoint_every", 0)
+    store = RunStore(run_dir)
+    store.lock()
+    store.check(cfg)  # a directory of another fingerprint: refused before any work
+    if cfg.resume and store.is_complete(cfg):
+        log.info("%s is complete for this configuration: skipped (resume=false reruns it)", run_dir)
+        return float(store.marker()["score"])
     run, timing = build(cfg)
+    store.claim(cfg)
+    try:
+        return _train_in(store, run, timing, cfg, iterations, score_tail, eval_every, eval_episodes, checkpoint_every)
+    finally:
+        store.unlock()
+
+
+def _train_in(
+    store: RunStore,
+    run: OnPolicyPrimalDual,
+    timing: str,
+    cfg: DictConfig,
+    iterations: int,
+    score_tail: int,
+    eval_every: int,
+    eval_episodes: int,
+    checkpoint_every: int,
+) -> float:
+    """The claimed run: its writers, the loop, the final policy and the marker."""
+    run_dir = store.directory
 
     # one row per seed and iteration in metrics.csv (and TorchRL's logger beside it), a checkpoint every k iterations
     name, env_name = cfg.algorithm.name, cfg.env.name
     columns = [{"algorithm": name, "env": env_name, "seed": s} for s in run.seeds]
     metrics = MetricsCSV(run_dir / "metrics.csv", {}, columns)
     logger = MetricsLogger(cfg.logger, run_dir, f"{env_name}_{name}", id_columns=("seed",))
-    checkpoints = Checkpoints(run_dir / "checkpoint.pt", check_count(cfg.checkpoint_every, "checkpoint_every", 0))
+    checkpoints = Checkpoints(run_dir / "checkpoint.pt", checkpoint_every, fingerprint(cfg))
     if not cfg.resume:
-        checkpoints.path.unlink(missing_ok=True)
+        for stale in ("checkpoint.pt", "eval.csv", "best_policy.pt", "complete.json"):
+            (run_dir / stale).unlink(missing_ok=True)
+    saver = PolicySaver(run, cfg, run_dir)
+    evaluation = None
+    if eval_every:  # the seeds' evaluation episodes on an env of their own: [seeds, eval_episodes]
+        eval_env = make_task_env(
+            OmegaConf.to_container(cfg.env),
+            problems=len(run.seeds) if run.env.batch_dims == 2 else None,
+            envs_per_seed=eval_episodes,
+            normalize_observations=False,
+        )
+        evaluation = TrainingEvaluation(
+            eval_env, run.multiplier.constraints, run.seeds, every=eval_every, episodes=eval_episodes,
+            iterations=iterations, run_dir=run_dir,
+        )  # fmt: skip
     try:
-        train(run, timing, iterations, metrics, checkpoints, logger, progress=cfg.progress)
+        train(run, timing, iterations, metrics, checkpoints, logger, cfg.progress, evaluation, saver)
     except TrainingDivergedError as error:
         message = f"{error} The {len(metrics.rows)} rows so far are in {metrics.path}."
         raise TrainingDivergedError(message) from error
     finally:
         run.shutdown()
         logger.flush()
+    saver.save(iterations)
     diverged = [
         {"seed": run.seeds[p], "iteration": int(run.diverged_at.reshape(-1)[p])}
         for p in (~run.alive).reshape(-1).nonzero().flatten().tolist()
@@ -198,8 +296,8 @@ def main(cfg: DictConfig, run_dir: Path) -> float:
     for entry in diverged:
         log.warning("seed %s diverged at iteration %s: its rows end before it", entry["seed"], entry["iteration"])
     value = score(metrics.rows, run.multiplier.constraints, score_tail)
-    record = {"iterations": iterations, "diverged": diverged, "score": value}
-    atomic_write(run_dir / "complete.json", lambda f: json.dump(record, f))
+    store.complete(cfg, iterations=iterations, diverged=diverged, score=value)
+    checkpoints.path.unlink(missing_ok=True)
     log.info("score %.3f (mean return of the last %d iterations minus 10 x the overshoot)", value, score_tail)
     if cfg.figure:
         from reproduction.figures import learning_curves
@@ -227,15 +325,6 @@ def score(rows: list[dict], constraints: ConstraintSet, tail: int) -> float:
     return float(finite[:, 0].mean() - 10.0 * overshoot)
 
 
-def _finished(run_dir: Path, iterations: int) -> float | None:
-    """The recorded score of a finished run of ``iterations`` iterations in ``run_dir``, else ``None``."""
-    path = run_dir / "complete.json"
-    if not path.is_file():
-        return None
-    record = json.loads(path.read_text())
-    return float(record["score"]) if record.get("iterations") == iterations and "score" in record else None
-
-
 def experiment(cfg: dict, run_dir: Path) -> float:
     try:
         return main(OmegaConf.create(cfg), run_dir)
@@ -250,4 +339,5 @@ def app(cfg: DictConfig) -> float | None:
 
 if __name__ == "__main__":
     exit_if_launcher_unavailable("safe_control")
+    preflight("safe_control")
     app()

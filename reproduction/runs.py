@@ -14,8 +14,9 @@ from typing import Any
 import torch
 
 from reproduction.launchers import JOB_ERROR, exit_with_sweep, record_job_failure
-from torchrl_cmdp.io.checkpoint import Checkpoints
-from torchrl_cmdp.io.store import RunDirectoryConflict, RunStore
+from torchrl_cmdp.io.checkpoint import CheckpointError, Checkpoints
+from torchrl_cmdp.io.policy import save_policy
+from torchrl_cmdp.io.store import RunDirectoryConflict, RunStore, comparable_config, fingerprint
 from torchrl_cmdp.io.tables import Table
 from torchrl_cmdp.utils import TrainingDivergedError, check_count
 
@@ -65,7 +66,7 @@ def run_job(name: str, experiment: Callable[[Mapping[str, Any], Path], Any], cfg
     try:
         set_threads(cfg.threads)
         return experiment(OmegaConf.to_container(cfg, resolve=True), output_dir)
-    except (ConfigError, RunDirectoryConflict) as err:
+    except (ConfigError, RunDirectoryConflict, CheckpointError) as err:
         if not multirun:
             sys.exit(f"{name}: invalid configuration: {err}")
         log.error("invalid configuration: %s", err)
@@ -81,6 +82,45 @@ def run_job(name: str, experiment: Callable[[Mapping[str, Any], Path], Any], cfg
         log.exception("job failed")
         record_job_failure(output_dir, f"{type(err).__name__}: {err}")
     return None
+
+
+def preflight(name: str, argv: list[str] | None = None) -> None:
+    """Before Hydra starts (and writes ``.hydra/`` and its log into the run directory): a single run given an
+    existing ``hydra.run.dir`` is refused in one line, the directory untouched, when another process holds it or it
+    holds a run of another fingerprint (the job checks both again when it claims the directory;
+    docs/conventions.md §run directories)."""
+    argv = sys.argv[1:] if argv is None else argv
+    if any(a in ("-m", "--multirun") or a.startswith("--") for a in argv):
+        return
+    dirs = [a.split("=", 1)[1] for a in argv if a.startswith("hydra.run.dir=")]
+    if not dirs or not Path(dirs[-1]).is_dir():
+        return
+    store = RunStore(dirs[-1])
+    try:
+        store.lock()
+        store.unlock()
+        cfg = _composed(name, [a for a in argv if not a.startswith(("hydra.", "hydra/", "+hydra"))])
+        if cfg is not None:
+            store.check(cfg)
+    except RunDirectoryConflict as err:
+        sys.exit(f"{name}: invalid configuration: {err}")
+
+
+def _composed(name: str, overrides: list[str]) -> dict[str, Any] | None:
+    """The recipe's resolved job configuration for ``overrides`` as its job will see it (``None``: it cannot be
+    composed outside Hydra's run, e.g. an interpolation of Hydra's own config; the job decides then)."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from omegaconf import OmegaConf
+
+    config_dir = Path(__file__).resolve().parents[1] / "recipes" / "config" / name
+    try:
+        with initialize_config_dir(str(config_dir), version_base=None):
+            return OmegaConf.to_container(compose(name, overrides=overrides), resolve=True)
+    except Exception:  # noqa: BLE001 - any failure here is the job's to report, with Hydra's own message
+        return None
+    finally:
+        GlobalHydra.instance().clear()
 
 
 def set_threads(threads: object) -> None:
@@ -126,23 +166,32 @@ def start_run(cfg: Mapping[str, Any], store: RunStore) -> Checkpoints:
         path.unlink(missing_ok=True)
     elif path.is_file():
         log.info("resuming from %s", path)
-    return Checkpoints(path if every else None, every)
+    return Checkpoints(path if every else None, every, fingerprint(cfg))
 
 
 def finish_run(
     store: RunStore,
     cfg: Mapping[str, Any],
     table: Table,
-    state: Mapping[str, Any],
+    policy: Mapping[str, Any],
     diverged: list[dict[str, Any]],
     entries: int,
     figure: Callable[[Path], None],
 ) -> None:
-    """Write the policies, the metrics and the completion marker, then the figure (so a failing figure never
-    costs the metrics); a diverged entry is a warning, every entry diverged an error."""
-    torch.save(dict(state), store.directory / "policy.pt")
-    log.info("wrote %s", store.write(table, cfg, diverged=diverged))
-    (store.directory / "checkpoint.pt").unlink(missing_ok=True)
+    """Write the policies (``policy.pt``: ``policy`` holds the policy file's ``kind``, ``seeds`` and ``state``;
+    docs/conventions.md §policy files), the metrics and the completion marker, then the figure (so a failing figure
+    never costs the metrics), and release the directory; a diverged entry is a warning, every entry diverged an
+    error."""
+    try:
+        config = {k: v for k, v in comparable_config(cfg).items() if k != "seeds"}
+        save_policy(
+            store.directory / "policy.pt", config=config, iteration=cfg["iterations"], fingerprint=fingerprint(cfg),
+            **policy,
+        )  # fmt: skip
+        log.info("wrote %s", store.write(table, cfg, diverged=diverged))
+        (store.directory / "checkpoint.pt").unlink(missing_ok=True)
+    finally:
+        store.unlock()
     for entry in diverged:
         log.warning(
             "diverged (rows end before it): %s seed %s at iteration %s",
@@ -157,7 +206,8 @@ def finish_run(
 
 
 def write_partial(store: RunStore, table: Table | None) -> None:
-    """Write the rows computed before a failure to ``metrics.partial.csv``."""
+    """Write the rows computed before a failure to ``metrics.partial.csv``, and release the directory."""
+    store.unlock()
     if table is not None and len(table):
         log.error(
             "run failed; the iterations computed before it are in %s",

@@ -20,6 +20,7 @@ LAYERS = [
     {"updates"},
     {"algorithms"},
     {"trainers"},
+    {"deploy"},
 ]
 
 

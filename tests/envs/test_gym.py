@@ -20,6 +20,7 @@ from torchrl.envs.utils import check_env_specs
 from tests.byo_env import CostlyWalk, SixTupleEnv
 from tests.conftest import compose_recipe, run_recipe
 from torchrl_cmdp.envs.gym import GymVectorEnv, make_gym_cmdp
+from torchrl_cmdp.io.checkpoint import TIMING_COLUMNS
 from torchrl_cmdp.transforms import ConstraintTransform, ControlEffort, InfoCost
 
 
@@ -129,7 +130,9 @@ def test_a_velocity_task_is_the_gym_maker_with_the_velocity_cost(tmp_path):
     for name, env in (("task", ["env=halfcheetah_velocity"]), ("gym", ["env=gym", "env.id=HalfCheetah-v4"])):
         out = tmp_path / name
         safe_control_experiment(compose_recipe("safe_control", *env, "env.cost=velocity", *common), out)
-        rows[name] = [{k: v for k, v in r.items() if k not in ("env", "seconds")} for r in _rows(out / "metrics.csv")]
+        rows[name] = [
+            {k: v for k, v in r.items() if k not in ("env", *TIMING_COLUMNS)} for r in _rows(out / "metrics.csv")
+        ]
     assert rows["task"] == rows["gym"] and len(rows["gym"]) == 2
 
 

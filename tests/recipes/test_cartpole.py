@@ -359,7 +359,7 @@ def test_tile_coding_is_configurable_and_checked(tmp_path):
     small = compose_recipe("cartpole", *base, "tile_coding.n_tilings=4", "tile_coding.table_size=512")
     table = cartpole_experiment(small, tmp_path)
     assert len(table) == 2 and len(Table.read_csv(tmp_path / "metrics.csv")) == 2
-    actor = torch.load(tmp_path / "policy.pt")["actor"]
+    actor = torch.load(tmp_path / "policy.pt", weights_only=True)["state"]["actor"]
     assert next(v for k, v in actor.items() if k.endswith("mixed_weights")).shape == (1, 512, 2)
 
 

@@ -115,7 +115,7 @@ def test_5_a_directory_of_another_configuration_is_never_overwritten(tmp_path):
     first = compose_recipe("gridworld", *GW, "algorithm.eta=1.0")
     gridworld_experiment(first, tmp_path)
     before = (tmp_path / "metrics.csv").read_bytes()
-    with pytest.raises(ConfigError, match=r"holds a run of another configuration \(differing in: algorithm.eta\)"):
+    with pytest.raises(ConfigError, match=r"another configuration \(fingerprint \w+ → \w+; algorithm.eta: 1.0 → 2.0\)"):
         gridworld_experiment(compose_recipe("gridworld", *GW, "algorithm.eta=2.0"), tmp_path)
     assert (tmp_path / "metrics.csv").read_bytes() == before
 

@@ -16,6 +16,7 @@ from safe_control import experiment as safe_control_experiment
 
 from reproduction.runs import ConfigError
 from tests.conftest import CARTPOLE, CRITIC, NET, ROOT, compose_recipe, run_recipe
+from torchrl_cmdp.io.checkpoint import TIMING_COLUMNS
 
 pytestmark = pytest.mark.slow  # end-to-end recipe runs (CI runs them: pytest -m 'not slow' skips them)
 
@@ -37,7 +38,7 @@ def _rows(path):
 
 
 def _without_time(rows):
-    return [{k: v for k, v in r.items() if k != "seconds"} for r in rows]
+    return [{k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in rows]
 
 
 @pytest.mark.parametrize("preset", ["smdpo", "smdpo_cocob", "ppo_lag", "ppo_pid"])
@@ -66,6 +67,8 @@ def test_every_preset_runs_and_writes_tidy_metrics(tmp_path, preset):
         "kl_approx",
         "entropy",
         "seconds",
+        "cpu_seconds",
+        "eval_seconds",
     }
     assert expected <= set(rows[0])
     assert all(r["algorithm"] == preset for r in rows)

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from tests.conftest import compose_recipe
+from torchrl_cmdp.io.checkpoint import TIMING_COLUMNS
 from torchrl_cmdp.optim import ProblemAdam
 
 SHORT = ("figure=false", "progress=false", "env.envs_per_seed=4", "env.steps_per_env=50", "algorithm.minibatch_size=50")
@@ -16,7 +17,9 @@ SHORT = ("figure=false", "progress=false", "env.envs_per_seed=4", "env.steps_per
 def _seed_rows(path, seed):
     with open(path) as f:
         return [
-            {k: v for k, v in row.items() if k != "seconds"} for row in csv.DictReader(f) if row["seed"] == str(seed)
+            {k: v for k, v in row.items() if k not in TIMING_COLUMNS}
+            for row in csv.DictReader(f)
+            if row["seed"] == str(seed)
         ]
 
 

@@ -85,6 +85,7 @@ def make_gym(
     v_max: float | None = None,
     effort_threshold: float | None = None,
     max_episode_steps: int | None = None,
+    render_mode: str | None = None,
     device: str | torch.device = "cpu",  # noqa: ARG001 - gymnasium envs stay on the CPU
 ) -> TransformedEnv:
     """The recipe's ``env=gym``: any gymnasium ``id`` with its cost (docs/neural.md §bring your own env).
@@ -93,7 +94,7 @@ def make_gym(
     ``effort_threshold`` a second, control-effort cost); ``cost="info:<key>"``: the ``info[<key>]`` the env reports
     (:class:`~torchrl_cmdp.transforms.InfoCost`), one budget. With ``problems``, the seeds of a run are one batch
     ``[problems, envs_per_seed]`` (one vector env of ``problems × envs_per_seed`` copies, each seed's envs seeded
-    from its own seed).
+    from its own seed). ``render_mode`` is gymnasium's (``"rgb_array"`` for a video, docs/conventions.md §video).
     """
     check_gym_id(id)
     if cost == "velocity":
@@ -111,6 +112,7 @@ def make_gym(
         normalize_observations=normalize_observations,
         info_keys=info_keys,
         max_episode_steps=max_episode_steps,
+        **({} if render_mode is None else {"render_mode": render_mode}),
     )
 
 

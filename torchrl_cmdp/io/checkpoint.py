@@ -23,6 +23,9 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl_cmdp.io.files import atomic_write
 from torchrl_cmdp.io.tables import Table
 
+#: the columns that measure time, not results: a resumed or re-run run equals another in every other column
+TIMING_COLUMNS = ("seconds", "cpu_seconds", "eval_seconds")
+
 
 class MetricsCSV:
     """A tidy CSV of per-(problem, iteration) rows.
@@ -76,8 +79,12 @@ class MetricsCSV:
     def _write(self, rows: list[dict[str, Any]], append: bool) -> None:
         if self.path is None or (not rows and append):
             return
+        if not rows:  # nothing yet: an empty file, the header comes with the first rows
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.path.write_text("")
+            return
         if self._fields is None:
-            self._fields = list(rows[0]) if rows else []
+            self._fields = list(rows[0])
         self.path.parent.mkdir(parents=True, exist_ok=True)
         with open(self.path, "a" if append else "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=self._fields)
@@ -138,8 +145,16 @@ def _restored(value: Any) -> Any:
     return value
 
 
-class UntrustedCheckpointError(ValueError):
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be resumed from: the message names the file and what to do."""
+
+
+class UntrustedCheckpointError(CheckpointError):
     """A file that is not one of our checkpoints (it needs code run to be unpickled): refused, nothing executed."""
+
+
+class CorruptCheckpointError(CheckpointError):
+    """A checkpoint that is truncated or damaged (not a readable torch file)."""
 
 
 def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
@@ -148,6 +163,11 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     executing it (docs/conventions.md §resume)."""
     try:
         return _restored(torch.load(path, weights_only=True))
+    except (RuntimeError, EOFError, OSError) as error:  # torch's zip reader on a truncated or damaged file
+        first = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        raise CorruptCheckpointError(
+            f"{path} is damaged ({first[:120]}); delete it to start the run afresh (or restore it from a copy)."
+        ) from None
     except pickle.UnpicklingError as error:
         lines = [line.strip() for line in str(error).splitlines() if "GLOBAL" in line] or [type(error).__name__]
         reason = lines[0].split("error: ")[-1].split(" was not")[0]
@@ -166,14 +186,19 @@ class Checkpoints:
     running group's snapshot (:meth:`save`, :meth:`load`) under an ``identity`` that a checkpoint of another sweep
     does not match.
 
+    Every checkpoint records the run's ``fingerprint`` (docs/conventions.md §fingerprint): one saved under another
+    fingerprint is refused, naming both.
+
     Args:
         path: the file (``None``: no checkpoints).
         every: the period in iterations (0: never).
+        fingerprint: the run's fingerprint (``None``: not checked).
     """
 
-    def __init__(self, path: str | os.PathLike | None, every: int) -> None:
+    def __init__(self, path: str | os.PathLike | None, every: int, fingerprint: str | None = None) -> None:
         self.path = None if path is None else Path(path)
         self.every = int(every)
+        self.fingerprint = fingerprint
 
     @property
     def enabled(self) -> bool:
@@ -188,27 +213,42 @@ class Checkpoints:
         if self.path is None or not self.path.is_file():
             return None
         state = load_checkpoint(self.path)
-        if state.get("identity") != identity:
-            raise ValueError(
-                f"the checkpoint {self.path} belongs to another run; delete it or use another run directory."
+        saved = state.get("fingerprint")
+        if state.get("identity") != identity or (saved and self.fingerprint and saved != self.fingerprint):
+            detail = f" (fingerprint {saved} → {self.fingerprint})" if saved != self.fingerprint else ""
+            raise CheckpointError(
+                f"the checkpoint {self.path} belongs to another run{detail}; delete it or use another run directory."
             )
         return state
 
     def save(self, state: Mapping[str, Any], identity: str | None = None) -> None:
         """Write ``state`` (tensors, TensorDicts and plain containers) atomically under ``identity``."""
         if self.path is not None:
-            save_checkpoint(self.path, {**state, "identity": identity})
+            save_checkpoint(self.path, {**state, "identity": identity, "fingerprint": self.fingerprint})
 
-    def resume(self, trainer: Any, metrics: MetricsCSV) -> int:
-        """Load the checkpoint into ``trainer`` and ``metrics`` if there is one; the iteration to start at."""
+    def resume(self, trainer: Any, metrics: MetricsCSV, extras: Mapping[str, Any] = {}) -> int:  # noqa: B006
+        """Load the checkpoint into ``trainer``, ``metrics`` and each of ``extras`` (name → a part with
+        ``load_state_dict``, e.g. the evaluation during training) if there is one; the iteration to start at."""
         state = self.load()
         if state is None:
             return 0
         trainer.load_state_dict(state["trainer"])
         metrics.restore(state["rows"])
+        for name, part in extras.items():
+            part.load_state_dict(state[name])
         return int(state["iteration"])
 
-    def after(self, iterations_done: int, trainer: Any, metrics: MetricsCSV) -> None:
-        """Save if a checkpoint is due after ``iterations_done`` iterations."""
-        if self.due(iterations_done):
-            self.save({"trainer": trainer.state_dict(), "rows": metrics.rows, "iteration": iterations_done})
+    def after(
+        self,
+        iterations_done: int,
+        trainer: Any,
+        metrics: MetricsCSV,
+        extras: Mapping[str, Any] = {},  # noqa: B006
+    ) -> bool:
+        """Save if a checkpoint is due after ``iterations_done`` iterations (with each of ``extras``' state); whether
+        it was."""
+        if not self.due(iterations_done):
+            return False
+        state = {"trainer": trainer.state_dict(), "rows": metrics.rows, "iteration": iterations_done}
+        self.save({**state, **{name: part.state_dict() for name, part in extras.items()}})
+        return True

@@ -239,6 +239,11 @@ def _transforms(env: EnvBase) -> list[Any]:
     return [] if transform is None else list(transform) if isinstance(transform, Compose) else [transform]
 
 
+def observation_norm(env: EnvBase) -> RunningObservationNorm | None:
+    """The env's :class:`~torchrl_cmdp.transforms.RunningObservationNorm` (``None``: observations not normalised)."""
+    return next((t for t in _transforms(env) if isinstance(t, RunningObservationNorm)), None)
+
+
 def _base_env(env: EnvBase) -> EnvBase:
     return getattr(env, "base_env", env)
 

@@ -30,6 +30,8 @@ collector:
   workers: 1                # processes / Ray actors; must divide env.envs_per_seed
   ray_address: null         # collector.kind=ray: an existing cluster (host:port), null: a local Ray instance
 cost_window: 10             # batches of the running episode-cost window (used when no episode ended)
+eval_every: ${env.eval_every}   # k > 0: evaluate the policy every k iterations and after the last (eval.csv, best_policy.pt); 0: never
+eval_episodes: 10           # evaluation episodes per seed, deterministic actions, from the evaluation stream
 score_tail: 5               # the score (what a search maximises) averages the last k iterations (docs/neural.md §search)
 
 hydra:

@@ -9,3 +9,4 @@ max_episode_steps: 200
 budgets: [7.6, 6.6]
 sense: cost                 # cost: J <= budget; utility: the paper's form, J >= budget (env=cartpole_utility)
 normalize_observations: false
+eval_every: 10            # the recipe's default eval_every on this task (docs/conventions.md §evaluation)

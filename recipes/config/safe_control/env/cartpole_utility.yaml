@@ -11,3 +11,4 @@ max_episode_steps: 200
 budgets: [192.4, 193.4]
 sense: utility
 normalize_observations: false
+eval_every: 10            # the recipe's default eval_every on this task (docs/conventions.md §evaluation)

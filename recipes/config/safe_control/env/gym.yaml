@@ -14,3 +14,4 @@ v_max: null                 # cost=velocity: null takes Safety-Gymnasium's thres
 effort_threshold: null      # cost=velocity: a second cost 1[|a|^2 > threshold] (then two budgets)
 max_episode_steps: null     # null: the env's own time limit
 normalize_observations: true
+eval_every: 25            # the recipe's default eval_every on this task (docs/conventions.md §evaluation)

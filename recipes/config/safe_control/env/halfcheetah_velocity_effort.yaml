@@ -12,3 +12,4 @@ v_max: null
 effort_threshold: 3.0
 max_episode_steps: null
 normalize_observations: true
+eval_every: 25            # the recipe's default eval_every on this task (docs/conventions.md §evaluation)
