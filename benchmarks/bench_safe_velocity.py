@@ -191,17 +191,53 @@ def build_run(task: str, cell: str, seeds: list[int], extra: tuple[str, ...] = (
     return build(cfg)[0]
 
 
+def cell_fingerprint(task: str, cell: str, seeds: list[int], iterations: int) -> str | None:
+    """The fingerprint a cell's run would have today (docs/conventions.md §fingerprint)."""
+    from reproduction.runs import composed_config
+    from torchrl_cmdp.io.store import fingerprint
+
+    overrides = [a for a in command(task, cell, seeds, iterations, Path("."))[2:] if not a.startswith("hydra.")]
+    config = composed_config("safe_control", overrides)
+    return None if config is None else fingerprint(config)
+
+
+def cell_state(task: str, cell: str, seeds: list[int], iterations: int) -> str:
+    """``"complete"`` (finished under today's fingerprint), ``"stale"`` (finished under another one: a preset or the
+    code changed since), ``"unverified"`` (finished before runs had fingerprints) or ``"unfinished"``."""
+    out = RUNS / task / cell / "seeds"
+    marker = rows_of_json(out / "complete.json")
+    if marker is None:
+        return "unfinished"
+    if "fingerprint" not in marker:
+        return "unverified"
+    return "complete" if marker["fingerprint"] == cell_fingerprint(task, cell, seeds, iterations) else "stale"
+
+
+def rows_of_json(path: Path) -> dict | None:
+    import json
+
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
 def run(task: str, preset: str, seeds: list[int], iterations: int) -> None:
-    """One cell: every seed in one process (resumed from its checkpoint if unfinished)."""
+    """One cell: every seed in one process, through the recipe's own resume (``resume=true``): a cell finished
+    under today's fingerprint is skipped, an unfinished one continues from its checkpoint, one of another
+    fingerprint is refused by the recipe, naming what changed (delete its directory to re-run it) and the plan goes
+    on; one from before fingerprints is re-run."""
     out = RUNS / task / preset / "seeds"
-    if len(rows_of(out / "metrics.csv")) >= iterations * len(seeds) and not (out / "checkpoint.pt").is_file():
+    if cell_state(task, preset, seeds, iterations) == "complete":
         print(f"{task} {preset}: complete", flush=True)
         return
     start = time.perf_counter()
     proc = subprocess.run(command(task, preset, seeds, iterations, out), capture_output=True, text=True)
+    if proc.returncode and "another configuration" in proc.stderr:
+        print(f"{task} {preset}: stale, not re-run: {proc.stderr.strip().splitlines()[-1]}", flush=True)
+        return
     if proc.returncode:
         raise SystemExit(f"{task} {preset} seeds {seeds} failed:\n{proc.stderr[-3000:]}")
-    (out / "checkpoint.pt").unlink(missing_ok=True)  # finished: the metrics are the record
     print(f"{task} {preset} seeds {seeds}: {time.perf_counter() - start:.0f} s", flush=True)
 
 

@@ -99,16 +99,17 @@ def preflight(name: str, argv: list[str] | None = None) -> None:
     try:
         store.lock()
         store.unlock()
-        cfg = _composed(name, [a for a in argv if not a.startswith(("hydra.", "hydra/", "+hydra"))])
+        cfg = composed_config(name, [a for a in argv if not a.startswith(("hydra.", "hydra/", "+hydra"))])
         if cfg is not None:
             store.check(cfg)
     except RunDirectoryConflict as err:
         sys.exit(f"{name}: invalid configuration: {err}")
 
 
-def _composed(name: str, overrides: list[str]) -> dict[str, Any] | None:
-    """The recipe's resolved job configuration for ``overrides`` as its job will see it (``None``: it cannot be
-    composed outside Hydra's run, e.g. an interpolation of Hydra's own config; the job decides then)."""
+def composed_config(name: str, overrides: list[str]) -> dict[str, Any] | None:
+    """The recipe's resolved job configuration for ``overrides`` as its job will see it, e.g. to compute the
+    fingerprint a run would have (``None``: it cannot be composed outside Hydra's run, e.g. an interpolation of
+    Hydra's own config; the job decides then)."""
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
     from omegaconf import OmegaConf
