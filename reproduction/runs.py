@@ -14,7 +14,7 @@ from typing import Any
 import torch
 
 from reproduction.launchers import JOB_ERROR, exit_with_sweep, record_job_failure
-from torchrl_cmdp.io.checkpoint import CheckpointError, Checkpoints
+from torchrl_cmdp.io.checkpoint import CheckpointError, Checkpoints, DiskFullError
 from torchrl_cmdp.io.policy import save_policy
 from torchrl_cmdp.io.store import RunDirectoryConflict, RunStore, comparable_config, fingerprint
 from torchrl_cmdp.io.tables import Table
@@ -71,7 +71,7 @@ def run_job(name: str, experiment: Callable[[Mapping[str, Any], Path], Any], cfg
             sys.exit(f"{name}: invalid configuration: {err}")
         log.error("invalid configuration: %s", err)
         record_job_failure(output_dir, f"invalid configuration: {err}")
-    except TrainingDivergedError as err:
+    except (TrainingDivergedError, DiskFullError) as err:
         if not multirun:
             sys.exit(f"{name}: {err}")
         log.error("%s", err)
@@ -97,8 +97,7 @@ def preflight(name: str, argv: list[str] | None = None) -> None:
         return
     store = RunStore(dirs[-1])
     try:
-        store.lock()
-        store.unlock()
+        store.check_free()
         cfg = composed_config(name, [a for a in argv if not a.startswith(("hydra.", "hydra/", "+hydra"))])
         if cfg is not None:
             store.check(cfg)

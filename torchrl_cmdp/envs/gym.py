@@ -27,24 +27,38 @@ from torchrl_cmdp.utils import check_count
 INFO_PREFIX = "info_"
 
 
+class MissingInfoKeyError(ValueError):
+    """A cost reads an ``info`` entry the env never reports: the run would look safe with a cost of 0."""
+
+
 class InfoReader(BaseInfoDictReader):
     """Reads ``info[key]`` for each of ``keys`` into ``info_<key>``: ``float64`` of the env's batch shape whatever
     Python or numpy type the env returns (an ``int`` on one step, a ``float`` on the next, a mix across the envs
     of a vector env), 0 where an env's info lacks the key (e.g. at reset).
 
+    A key that no env of the vector reports on any of the first ``window`` steps is an error
+    (:class:`MissingInfoKeyError`, naming it and the keys the env does report): a misspelled cost key would make an
+    unconstrained run look safe. A key reported on some steps only is legal (0 elsewhere).
+
     TorchRL's ``default_info_dict_reader`` keeps the env's own dtype (which then changes with the first env's value)
     and writes under the info's name, where ``info["cost"]`` meets the constraint transform's ``cost``.
     """
 
-    def __init__(self, keys: Sequence[str], batch_size: torch.Size) -> None:
+    def __init__(self, keys: Sequence[str], batch_size: torch.Size, window: int = 1000) -> None:
         self.keys = list(keys)
         self.batch_size = torch.Size(batch_size)
+        self.window = check_count(window, "window")
         self._info_spec = Composite(
             {INFO_PREFIX + k: Unbounded(shape=self.batch_size, dtype=torch.float64) for k in self.keys},
             shape=self.batch_size,
         )
+        self._unseen = set(self.keys)
+        self._reported: set[str] = set()
+        self._calls = 0
 
     def __call__(self, info_dict: dict[str, Any], tensordict: TensorDictBase) -> TensorDictBase:
+        if self._unseen:
+            self._check(info_dict)
         for key in self.keys:
             value = info_dict.get(key) if isinstance(info_dict, dict) else None
             if value is None:
@@ -56,6 +70,20 @@ class InfoReader(BaseInfoDictReader):
                     array = np.where(np.asarray(present, dtype=bool).reshape(self.batch_size), array, 0.0)
             tensordict.set(INFO_PREFIX + key, torch.from_numpy(array))
         return tensordict
+
+    def _check(self, info_dict: Any) -> None:
+        """Record which keys the env reported; past ``window`` calls, one never seen is an error."""
+        if isinstance(info_dict, dict):
+            reported = {k for k in info_dict if not str(k).startswith("_")}
+            self._reported |= reported
+            self._unseen -= {k for k in reported if np.asarray(info_dict.get(f"_{k}", True)).any()}
+        self._calls += 1
+        if self._unseen and self._calls > self.window:
+            raise MissingInfoKeyError(
+                f"the cost reads info[{sorted(self._unseen)[0]!r}], which the env did not report on any of its first "
+                f"{self.window} steps; the info keys it reports: {sorted(self._reported) or 'none'} (check "
+                "env.cost=info:<key>)."
+            )
 
     @property
     def info_spec(self) -> Composite:

@@ -9,6 +9,7 @@ rows written after the checkpoint by a killed process are dropped and recomputed
 from __future__ import annotations
 
 import csv
+import io
 import math
 import os
 import pickle
@@ -20,7 +21,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 
-from torchrl_cmdp.io.files import atomic_write
+from torchrl_cmdp.io.files import atomic_write, default_file_mode
 from torchrl_cmdp.io.tables import Table
 
 #: the columns that measure time, not results: a resumed or re-run run equals another in every other column
@@ -86,11 +87,40 @@ class MetricsCSV:
         if self._fields is None:
             self._fields = list(rows[0])
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        with open(self.path, "a" if append else "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=self._fields)
-            if not append:
-                writer.writeheader()
-            writer.writerows(rows)
+        buffer = io.StringIO(newline="")
+        writer = csv.DictWriter(buffer, fieldnames=self._fields, lineterminator="\r\n")
+        if not append:
+            writer.writeheader()
+        writer.writerows(rows)
+        write_rows(self.path, buffer.getvalue(), append)
+
+
+class DiskFullError(OSError):
+    """The disk filled while rows were written: the rows written before are on disk, whole."""
+
+
+def write_rows(path: Path, text: str, append: bool) -> None:
+    """Write (or append) ``text`` to ``path``; a failed write (a full disk) is undone to the file's size before it,
+    so the rows already on disk stay whole and no half row is left, and raised as :class:`DiskFullError` naming the
+    file (docs/conventions.md §faults)."""
+    data = text.encode()
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | (os.O_APPEND if append else os.O_TRUNC), default_file_mode())
+    try:
+        start = os.lseek(fd, 0, os.SEEK_END)
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view) :]
+        except OSError as error:
+            os.ftruncate(fd, start)
+            raise DiskFullError(
+                error.errno,
+                f"writing {path} failed ({os.strerror(error.errno) if error.errno else error}); the rows before this "
+                "iteration are on disk, whole: free space and re-run with resume=true to continue from the last "
+                "checkpoint",
+            ) from None
+    finally:
+        os.close(fd)
 
 
 def _put(row: dict[str, Any], key: str, value: torch.Tensor) -> None:

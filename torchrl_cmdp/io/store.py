@@ -19,7 +19,7 @@ import json
 import os
 import subprocess
 import weakref
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -45,8 +45,17 @@ class RunDirectoryBusy(RunDirectoryConflict):
 
 
 def comparable_config(config: Mapping[str, Any]) -> dict[str, Any]:
-    """``config`` without :data:`VOLATILE_KEYS`, as JSON values."""
-    return json.loads(json.dumps({k: v for k, v in config.items() if k not in VOLATILE_KEYS}, default=str))
+    """``config`` (a dict or an OmegaConf ``DictConfig``) without :data:`VOLATILE_KEYS`, as JSON values."""
+    return json.loads(json.dumps(_plain({k: v for k, v in config.items() if k not in VOLATILE_KEYS}), default=str))
+
+
+def _plain(value: Any) -> Any:
+    """Mappings and sequences (OmegaConf's containers among them) as dicts and lists."""
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, Sequence) and not isinstance(value, (str, bytes)):
+        return [_plain(v) for v in value]
+    return value
 
 
 @cache
@@ -137,6 +146,24 @@ class RunStore:
         os.ftruncate(fd, 0)
         os.write(fd, str(os.getpid()).encode())
         self._lock = weakref.finalize(self, os.close, fd)  # released when this store goes, at the latest
+
+    def check_free(self) -> None:
+        """Raise :class:`RunDirectoryBusy` if another process holds the directory; writes nothing (a run that has
+        not started yet asks this before it touches the directory)."""
+        path = self.directory / self.LOCK
+        if not path.is_file():
+            return
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 64).decode(errors="replace").strip() or "?"
+            raise RunDirectoryBusy(
+                f"the run directory {self.directory} is in use by another process (pid {holder}); wait for it to "
+                "end or choose another hydra.run.dir."
+            ) from None
+        finally:
+            os.close(fd)
 
     def unlock(self) -> None:
         """Release the run directory (closing the descriptor releases the ``flock``)."""

@@ -10,8 +10,8 @@ seeds: [1, 2, 3, 4, 5]      # run numbers; they train as one batch (stacked netw
 iterations: 60              # collection + update rounds (60 × 16 envs × 200 steps = 192k steps per seed)
 device: cpu                 # cpu | cuda: networks, losses, advantages and the replay buffer
 threads: 1                  # torch intra-op threads: small per-call tensors; oversubscribed threads cost up to 20×
-checkpoint_every: 0         # k > 0: write checkpoint.pt every k iterations
-resume: false               # true: continue from checkpoint.pt in the run directory (set hydra.run.dir)
+checkpoint_every: 10        # save the whole state (and policy.pt) every k iterations; a re-launch with resume=true continues it (0: never)
+resume: true                # skip a complete run of this configuration; continue from checkpoint.pt after a kill
 progress: true
 logger: csv                 # csv (metrics.csv only) | tensorboard | wandb | mlflow: TorchRL's loggers beside it
 figure: true
