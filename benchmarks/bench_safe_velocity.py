@@ -213,6 +213,15 @@ def cell_state(task: str, cell: str, seeds: list[int], iterations: int) -> str:
     return "complete" if marker["fingerprint"] == cell_fingerprint(task, cell, seeds, iterations) else "stale"
 
 
+#: how the report names a cell's :func:`cell_state`
+STATES = {
+    "complete": "today's",
+    "stale": "**stale** (another preset or code)",
+    "unverified": "none (before fingerprints)",
+    "unfinished": "running",
+}
+
+
 def rows_of_json(path: Path) -> dict | None:
     import json
 
@@ -332,6 +341,34 @@ def _mean_se(values: np.ndarray, digits: int) -> str:
     return text
 
 
+def evaluations(out: Path, budget: float = 25.0) -> tuple[str, str]:
+    """A cell's deterministic evaluations from its ``eval.csv`` (docs/conventions.md §evaluation): the final policy's
+    (the evaluation after the last iteration) and each seed's best feasible policy's (``best_policy.pt``'s
+    iterations), as "return / cost (share of episodes within the budget)", mean ± s.e. over the seeds' means."""
+    rows = [r for r in rows_of(out / "eval.csv") if r["policy"] == "training"]
+    if not rows:
+        return "— (no saved policy)", "—"
+    last = max(int(r["iteration"]) for r in rows)
+    best_at: dict[int, int] = {}
+    if (out / "best_policy.pt").is_file():
+        from torchrl_cmdp.io.policy import read_policy
+
+        record = read_policy(out / "best_policy.pt")
+        best_at = dict(zip(record["seeds"], record["iteration"], strict=True))
+
+    def text(chosen: list[dict[str, str]]) -> str:
+        seeds = sorted({int(r["seed"]) for r in chosen})
+        ret = np.array([[float(r["episode_return"]) for r in chosen if int(r["seed"]) == s] for s in seeds])
+        cost = np.array([[float(r["episode_cost_0"]) for r in chosen if int(r["seed"]) == s] for s in seeds])
+        within = (cost <= budget).mean()
+        return f"{_mean_se(ret, 0)} / {_mean_se(cost, 1)} ({within:.0%})"
+
+    final = text([r for r in rows if int(r["iteration"]) == last])
+    best = [r for r in rows if best_at.get(int(r["seed"])) == int(r["iteration"])]
+    its = ", ".join(str(best_at[s]) for s in sorted(best_at))
+    return final, f"{text(best)} at {its}" if best else "—"
+
+
 def report(iterations: int) -> None:
     from reproduction.figures import _pyplot, mean_confidence_interval
 
@@ -346,11 +383,16 @@ def report(iterations: int) -> None:
         " episode cost after the first 10 % of training; s per seed = training seconds per seed (seeds batched in one"
         " process: its seconds / 3, the rows made by this code; one process per seed: that process's seconds, the"
         " earlier runs); kl_approx = median / max over every update of every seed (the policy step's approximate KL"
-        " from the pre-update policy, docs/neural.md).",
+        " from the pre-update policy, docs/neural.md); deterministic evaluation = the final policy's 10 evaluation"
+        " episodes per seed (mean actions, the seeds' evaluation streams; docs/conventions.md §evaluation), return /"
+        " cost and the share of episodes within the budget; best feasible = each seed's best evaluated policy within"
+        " the budget (FSRL's rule), its evaluation; fingerprint = whether the cell's run has today's preset's"
+        " fingerprint (**stale**: another; none: run before fingerprints, docs/conventions.md §fingerprint).",
         "",
         "| task | algorithm | seeds done | final return | final episode cost | last 25 iterations (return / cost) |"
-        " cumulative overshoot | peak cost | s per seed | kl_approx median / max | OmniSafe (return / cost) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        " cumulative overshoot | peak cost | s per seed | kl_approx median / max | deterministic evaluation of the"
+        " final policy | best feasible policy (at iterations) | fingerprint | OmniSafe (return / cost) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     plt = _pyplot()
     for task, presets in PLAN:
@@ -403,6 +445,8 @@ def report(iterations: int) -> None:
                 effort = np.array([[float(r["episode_cost_1"]) for r in rows[:length]] for rows in per_seed.values()])
                 extra = f" (effort {effort[:, tail].mean():.1f} / budget 100)"
             final = f"{_mean_se(returns[:, tail], 0)} / {_mean_se(costs[:, tail], 1)}"
+            evaluated, best = evaluations(RUNS / task / preset / "seeds")
+            state = cell_state(task, preset, list(per_seed), iterations) if batched else "unverified"
             finals[task, preset] = final if not running else f"{final} ({len(done)} of {len(done) + running} seeds)"
             lines.append(
                 f"| {task} | {preset} | {len(done)} done{f', {running} running' if running else ''}"
@@ -412,6 +456,7 @@ def report(iterations: int) -> None:
                 f" {_mean_se(returns[:, late], 0)} / {_mean_se(costs[:, late], 1)} |"
                 f" {overshoot:.0f} | {peak:.1f} | {seconds:.0f} |"
                 f" {np.median(kls):.3f} / {kls.max():.3f} |"
+                f" {evaluated} | {best} | {STATES[state]} |"
                 f" {omnisafe(task, preset)} |"
             )
         axes[0, 1].axhline(25.0, color="black", linestyle="--", linewidth=0.8, label="budget 25")

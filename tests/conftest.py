@@ -23,6 +23,7 @@ LONGEST_FIRST = (
     "tests/recipes/test_ray.py",
     "test_shortened_defaults_reach_the_level",
     "test_report_at_small_scale",
+    "test_a_search_killed_during_a_trial_resumes",
     "test_search_records_the_best_trial",
     "test_joblib_multirun_resumes",
     "test_shortened_table_3_runs_reach_the_level",

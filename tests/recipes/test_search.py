@@ -2,11 +2,16 @@
 run again in the same directory skips its finished trials and ends with the same result."""
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 
 import pytest
 import yaml
 
-from tests.conftest import run_recipe
+from tests.conftest import ROOT, run_recipe
 
 pytestmark = pytest.mark.slow  # end-to-end recipe runs (CI runs them: pytest -m 'not slow' skips them)
 
@@ -42,3 +47,40 @@ def test_search_records_the_best_trial_and_resumes_without_retraining(tmp_path):
     assert again.stdout.count("skipped (resume=false reruns it)") == 2  # the same proposals, nothing retrained
     assert yaml.safe_load((sweep / "optimization_results.yaml").read_text()) == result
     assert {t.name: (t / "metrics.csv").read_bytes() for t in sorted(sweep.glob("trial_*"))} == metrics
+
+
+def test_a_search_killed_during_a_trial_resumes_to_the_uninterrupted_best(tmp_path):
+    """20 trials of 2 CartPole iterations: straight, and SIGKILLed during its ninth trial or later and run again in
+    the same directory. The finished trials are kept byte for byte, the killed one is redone and both searches end
+    with the same best trial (the same sampler seed, the same scores)."""
+    many = (*SEARCH[:-2], "hydra.sweeper.n_trials=20", "hydra.sweeper.sampler.n_startup_trials=5")
+    straight = run_recipe("safe_control", *many, f"hydra.sweep.dir={tmp_path / 'straight'}", cwd=tmp_path)
+    assert straight.returncode == 0, straight.stderr[-2000:]
+    sweep = tmp_path / "killed"
+    cmd = [sys.executable, str(ROOT / "recipes" / "safe_control.py"), *many, f"hydra.sweep.dir={sweep}"]
+    proc = subprocess.Popen(
+        cmd, cwd=tmp_path, env={**os.environ, "OMP_NUM_THREADS": "1"}, stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL, start_new_session=True,
+    )  # fmt: skip
+    deadline, unfinished = time.time() + 600, []
+    while time.time() < deadline and proc.poll() is None:
+        trials = list(sweep.glob("trial_*"))
+        done = [t for t in trials if (t / "complete.json").is_file()]
+        unfinished = [t for t in trials if (t / "metrics.csv").is_file() and t not in done]
+        if len(done) >= 8 and unfinished:
+            break
+        time.sleep(0.005)
+    assert proc.poll() is None and unfinished, "the search ended before it could be killed during a trial"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    finished = {
+        t.name: (t / "metrics.csv").read_bytes() for t in sweep.glob("trial_*") if (t / "complete.json").is_file()
+    }
+    again = run_recipe("safe_control", *many, f"hydra.sweep.dir={sweep}", cwd=tmp_path)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert again.stdout.count("skipped (resume=false reruns it)") == len(finished)
+    assert {name: (sweep / name / "metrics.csv").read_bytes() for name in finished} == finished
+    assert all((t / "complete.json").is_file() for t in unfinished)  # the killed trial, redone
+    assert len(list(sweep.glob("trial_*"))) == 20
+    best = yaml.safe_load((sweep / "optimization_results.yaml").read_text())
+    assert best == yaml.safe_load((tmp_path / "straight" / "optimization_results.yaml").read_text())
