@@ -33,8 +33,10 @@ from tqdm.auto import tqdm
 
 from reproduction.launchers import exit_if_launcher_unavailable
 from reproduction.runs import ConfigError, preflight, run_job
+from reproduction.schemas import SAFE_CONTROL, SAFE_CONTROL_REQUIRED
 from torchrl_cmdp.algorithms import check_hyperparameters, get_algorithm
 from torchrl_cmdp.algorithms.neural import make_actor_optimizer
+from torchrl_cmdp.conf.checks import check_settings
 from torchrl_cmdp.constraints import ConstraintSet
 from torchrl_cmdp.deploy.env import RECIPE_ENV_KEYS, make_task_env
 from torchrl_cmdp.deploy.evaluation import TrainingEvaluation
@@ -225,8 +227,10 @@ def main(cfg: DictConfig, run_dir: Path) -> float:
     differ, and one another process holds too. With ``resume=true`` a finished run of this fingerprint is not
     trained again (its recorded score is returned) and an unfinished one continues from its checkpoint.
     """
+    check_settings(cfg, SAFE_CONTROL, required=SAFE_CONTROL_REQUIRED)  # every setting's range, before any work
+    check_hyperparameters(cfg.algorithm.name, {k: v for k, v in cfg.algorithm.items() if k != "name"}, "neural")
     iterations = check_count(cfg.iterations, "iterations")
-    score_tail = check_count(cfg.score_tail, "score_tail")  # before any work, not after the run
+    score_tail = check_count(cfg.score_tail, "score_tail")
     eval_every = check_count(cfg.eval_every, "eval_every", 0)
     eval_episodes = check_count(cfg.eval_episodes, "eval_episodes")
     checkpoint_every = check_count(cfg.checkpoint_every, "checkpoint_every", 0)

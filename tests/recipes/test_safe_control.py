@@ -114,9 +114,10 @@ def test_a_killed_run_resumes_to_the_same_metrics(tmp_path):
     "override,message",
     [
         ("algorithm=foo", "Could not find 'algorithm/foo'"),
-        ("algorithm.dual.rule=bar", "unknown dual rule 'bar'"),
-        ("algorithm=ppo_pid algorithm.dual.k_p=-1", "k_p must be in [0.0, inf), got [-1.0]"),
-        ("env.budgets=[nan,1]", "env.budgets must be 2 value(s) >= 0"),
+        ("algorithm.dual.rule=bar", "algorithm.dual.rule must be one of ['gradient', 'cocob', 'pid', 'optimizer'"),
+        ("algorithm=ppo_pid algorithm.dual.k_p=-1", "algorithm.dual.k_p must be a finite number >= 0, got -1"),
+        ("env.budgets=[nan,1]", "env.budgets must be a non-empty list, each a finite number >= 0, got [nan, 1]"),
+        ("env.budgets=[1]", "env.budgets must be 2 value(s) >= 0"),
         ("algorithm.minibatch_size=30", "minibatch_size (30) must divide the samples per problem"),
         ("seeds=[1,1]", "seeds must be distinct"),
         ("iterations=abc", "iterations must be an integer >= 1, got 'abc'"),
@@ -135,7 +136,7 @@ def test_the_app_prints_bad_input_as_one_line_without_a_traceback(tmp_path):
     proc = run_recipe(
         "safe_control", *SMALL, "iterations=1", "algorithm.dual.rule=bar", f"hydra.run.dir={tmp_path}/r", cwd=tmp_path
     )
-    assert proc.returncode != 0 and "unknown dual rule 'bar'" in proc.stderr, proc.stderr
+    assert proc.returncode != 0 and "algorithm.dual.rule must be one of" in proc.stderr, proc.stderr
     assert "Traceback" not in proc.stderr and not (tmp_path / "r" / "metrics.csv").exists()
 
 

@@ -20,7 +20,9 @@ from torchrl_cmdp.algorithms.base import (
     nest_sections,
 )
 from torchrl_cmdp.algorithms.gda import dirichlet_initial_policies
+from torchrl_cmdp.algorithms.schema import neural_schema
 from torchrl_cmdp.algorithms.smdpo import LinearSMDPOStep
+from torchrl_cmdp.conf.checks import check_settings
 from torchrl_cmdp.envs.tabular import TabularCMDP
 
 #: name → :class:`Algorithm`; defaults in ``torchrl_cmdp/conf/hyperparameters``.
@@ -69,6 +71,9 @@ def check_hyperparameters(
     for key, value in (hyperparameters or {}).items():  # a nested section (a neural preset's primal, dual) merges
         both = isinstance(value, Mapping) and isinstance(defaults[key], Mapping)
         merged[key] = {**defaults[key], **value} if both else value
+    if setting == "neural":  # every setting's allowed values (algorithms/schema.py), before any part is built
+        schema = neural_schema(tuple(neural.PRIMAL_LOSSES), tuple(neural.ACTOR_OPTIMIZERS), tuple(neural.DUAL_RULES))
+        check_settings(merged, schema, prefix="algorithm.")
     return merged
 
 

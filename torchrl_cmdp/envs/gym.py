@@ -264,6 +264,11 @@ def velocity_signals(
             f"{sorted(VELOCITY_THRESHOLDS)})."
         )
     default_v_max, planar = VELOCITY_THRESHOLDS.get(base_id, (None, False))
+    if effort_threshold is not None and len(list(budgets)) != 2:
+        raise ValueError(
+            f"env.effort_threshold={effort_threshold} adds a second cost (control effort): env.budgets must then be "
+            f"2 values >= 0 (velocity, effort), got {list(budgets)}."
+        )
     budgets = check_budgets(budgets, 1 if effort_threshold is None else 2)
     signals: list[ConstraintSignal] = [SpeedLimit(default_v_max if v_max is None else float(v_max), budgets[0], planar)]
     if effort_threshold is not None:
