@@ -2,6 +2,7 @@ import re
 from pathlib import Path
 
 README = Path(__file__).resolve().parents[1] / "README.md"
+GUIDE = README.parent / "docs" / "guide.md"
 
 
 def test_readme_starts_with_the_two_commands():
@@ -15,9 +16,13 @@ def test_readme_starts_with_the_two_commands():
     assert block[1] in ci
 
 
-def test_readme_python_example_runs(capsys):
-    code = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)[0]
-    exec(compile(code, str(README), "exec"), {})
+def test_the_readme_is_short():
+    assert len(README.read_text().splitlines()) <= 150
+
+
+def test_the_guide_composition_example_runs(capsys):
+    code = re.findall(r"```python\n(.*?)```", GUIDE.read_text(), re.S)[0]
+    exec(compile(code, str(GUIDE), "exec"), {})
     gaps = capsys.readouterr().out
     # sMDPO from the uniform policy (every seed the same start): a gap of −0.0085 per seed after 1500 iterations
     # (a little above the optimum, as the constraint is still a little violated: docs/algorithms.md §sMDPO)
@@ -31,10 +36,10 @@ def test_readme_neural_snippet_runs(capsys):
     assert capsys.readouterr().out.strip().splitlines()[-1] == "λ = tensor([0.0000, 0.3813])"  # seeded torch and env
 
 
-def test_readme_bring_your_own_env_example_prints_its_numbers(capsys):
-    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
+def test_the_guide_bring_your_own_env_example_prints_its_numbers(capsys):
+    blocks = re.findall(r"```python\n(.*?)```", GUIDE.read_text(), re.S)
     snippet = next(b for b in blocks if "make_gym_cmdp" in b)
-    exec(compile(snippet, str(README), "exec"), {})
+    exec(compile(snippet, str(GUIDE), "exec"), {})
     out = capsys.readouterr().out.splitlines()
     assert out == ["episode cost per env: [0.0, 44.0, 85.0, 77.0]", "equals the steps spinning beyond 4 rad/s: True"]
 
@@ -48,3 +53,35 @@ def test_readme_velocity_block_is_the_tables_halfcheetah_rows():
     assert rows and all(line.startswith("| halfcheetah_velocity |") for line in rows)
     assert rows == [line for line in table.splitlines() if line.startswith("| halfcheetah_velocity |")]
     assert "benchmarks/results/safe_velocity.md" in README.read_text()
+
+
+def test_the_algorithm_table_is_the_registry():
+    """Each row: the name, its neural preset's primal loss, actor optimizer and dual rule, and its policy kinds, as
+    the registry has them (a new entry or a changed preset that the README does not show fails here)."""
+    from torchrl_cmdp.algorithms import ALGORITHMS
+    from torchrl_cmdp.algorithms.base import KINDS
+
+    block = README.read_text().split("<!-- algorithm-table -->\n")[1].split("<!-- /algorithm-table -->")[0]
+    rows = [[c.strip().strip("`") for c in line.strip("|").split("|")] for line in block.splitlines()[2:]]
+    shown = {r[0]: r[1:5] for r in rows}
+    expected = {}
+    for name, algorithm in ALGORITHMS.items():
+        preset = algorithm.defaults("neural")
+        kinds = ", ".join(k for k in KINDS if getattr(algorithm, k) is not None)
+        expected[name] = [preset["primal"]["loss"], preset["actor_optimizer"]["name"], preset["dual"]["rule"], kinds]
+    assert shown == expected
+
+
+def test_the_lifecycle_snippet_runs_on_a_trained_run(tmp_path, capsys):
+    from safe_control import experiment
+
+    from tests.conftest import compose_recipe
+
+    run = tmp_path / "run"
+    small = ("seeds=[1,2]", "env.envs_per_seed=2", "env.steps_per_env=50", "algorithm.minibatch_size=50",
+             "iterations=1", "eval_every=0", "progress=false", "figure=false")  # fmt: skip
+    experiment(compose_recipe("safe_control", *small), run)
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), re.S)
+    snippet = next(b for b in blocks if "load_policy" in b).replace("runs/cheetah", str(run))
+    exec(compile(snippet, str(README), "exec"), {})
+    assert capsys.readouterr().out.strip() == "torch.Size([4])"  # CartPole: an action index per env

@@ -147,12 +147,15 @@ def test_the_best_feasible_policy_follows_fsrl_rule_seed_by_seed(tmp_path):
             batch_size=[2],
         )
         weights = torch.full((2, 3), float(it + 1))
-        record = {"kind": "neural", "seeds": [1, 2], "config": {"batched": True}, "state": {"actor": {"w": weights}}}
+        pid_history = torch.zeros(10, 2, 1)  # a dual rule's state is not one entry per seed: not kept
+        state = {"actor": {"w": weights}, "observation_norm": None, "multiplier": {"history": pid_history}}
+        record = {"kind": "neural", "seeds": [1, 2], "config": {"batched": True}, "state": state}
         best.update(it + 1, means, record)
     assert best.iteration.tolist() == [3, 4] and best.feasible.tolist() == [True, False]
     saved = read_policy(tmp_path / "best_policy.pt")
     assert saved["iteration"] == [3, 4]
     assert torch.equal(saved["state"]["actor"]["w"], torch.tensor([[3.0] * 3, [4.0] * 3]))
+    assert "multiplier" not in saved["state"]
 
 
 def _policy_file(path, spec, distribution, normalized=True):

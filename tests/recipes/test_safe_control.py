@@ -110,6 +110,38 @@ def test_a_killed_run_resumes_to_the_same_metrics(tmp_path):
     assert _without_time(_rows(killed / "metrics.csv")) == _without_time(_rows(straight / "metrics.csv"))
 
 
+def test_a_killed_gymnasium_task_resumes_to_the_same_rows_evaluations_and_policies(tmp_path):
+    """HalfCheetah velocity, 3 seeds batched, 4 iterations with a checkpoint after each and an evaluation every 2:
+    SIGKILLed after its second iteration and resumed, its metrics (``seconds`` aside), ``eval.csv`` and policy files
+    equal an uninterrupted run's."""
+    args = (
+        *("env=halfcheetah_velocity", "seeds=[1,2,3]", "iterations=4", "checkpoint_every=1", "eval_every=2"),
+        *("eval_episodes=2", "env.envs_per_seed=2", "env.steps_per_env=100", "algorithm.minibatch_size=100"),
+        *("algorithm.epochs=2", "figure=false", "progress=false"),
+    )
+    straight = tmp_path / "straight"
+    safe_control_experiment(compose_recipe("safe_control", *args), straight)
+    killed = tmp_path / "killed"
+    cmd = [sys.executable, str(ROOT / "recipes" / "safe_control.py"), *args, f"hydra.run.dir={killed}"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None:
+        if (killed / "metrics.csv").is_file() and len(_rows(killed / "metrics.csv")) >= 3 * 2:
+            break
+        time.sleep(0.005)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert len(_rows(killed / "metrics.csv")) < 3 * 4
+    safe_control_experiment(compose_recipe("safe_control", *args), killed)  # resume=true is the default
+    assert _without_time(_rows(killed / "metrics.csv")) == _without_time(_rows(straight / "metrics.csv"))
+    assert (killed / "eval.csv").read_bytes() == (straight / "eval.csv").read_bytes()
+    for name in ("policy.pt", "best_policy.pt"):
+        a, b = (torch.load(d / name, weights_only=True)["state"]["actor"] for d in (killed, straight))
+        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
 @pytest.mark.parametrize(
     "override,message",
     [

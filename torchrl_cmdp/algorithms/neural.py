@@ -11,6 +11,7 @@ rule, and their hyperparameters. Any loss combines with any optimiser and any ru
 from __future__ import annotations
 
 import functools
+import re
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -146,6 +147,9 @@ def _cocob_optimizer(
 
 
 #: name → builder ``(actor parameters, problem_dims, **hyperparameters) -> optimiser`` of the policy's step.
+#: the primal losses a trust-region optimiser (natural_gradient, cpo) can step: they give ``distribution`` and ``kl``
+TRUST_REGION_LOSSES = ("policy_gradient",)
+
 ACTOR_OPTIMIZERS: dict[str, Callable[..., torch.optim.Optimizer]] = {
     "adam": _adam,
     "natural_gradient": _trust_region(NaturalGradient),
@@ -215,6 +219,11 @@ def _build(registry: Mapping[str, Callable[..., Any]], what: str, name: str, hp:
     try:
         return registry[name](*args, **dict(hp))
     except TypeError as error:  # an unknown or missing hyperparameter name
+        missing = re.findall(r"'(\w+)'", str(error).split("argument", 1)[-1]) if "missing" in str(error) else []
+        if missing:  # a section switched to another entry without that entry's settings
+            section = {"primal loss": "primal", "actor optimizer": "actor_optimizer", "dual rule": "dual"}[what]
+            wanted = ", ".join(f"algorithm.{section}.{m}" for m in missing)
+            raise ValueError(f"{what} {name!r} needs {wanted} (the presets that use it set them all).") from None
         raise ValueError(f"{what} {name!r}: {error}") from None
 
 
@@ -259,7 +268,14 @@ def neural(
     problem_dims = len(problem_shape)
     optimizer = make_actor_optimizer(stepper.pop("name"), actor.parameters(), stepper, problem_dims)
     reduction = "mean" if isinstance(optimizer, NaturalGradient) else "none"  # what LossEpochs reads
-    loss = make_primal_loss(primal.pop("loss"), actor, primal, problem_dims, reduction)
+    loss_name = primal.pop("loss")
+    loss = make_primal_loss(loss_name, actor, primal, problem_dims, reduction)
+    if isinstance(optimizer, NaturalGradient) and not (hasattr(loss, "distribution") and hasattr(loss, "kl")):
+        raise ValueError(
+            f"algorithm.actor_optimizer.name={actor_optimizer['name']} needs a primal loss that gives the policy's "
+            f"distribution and KL (its trust region): algorithm.primal.loss={'|'.join(TRUST_REGION_LOSSES)}, got "
+            f"{loss_name!r}; the first-order optimizers (adam, cocob) take any loss."
+        )
     loss.set_keys(advantage="lagrangian_advantage")
     rule = make_dual_rule(dual.pop("rule"), dual)
     multiplier = LagrangeMultiplier(

@@ -265,19 +265,20 @@ class BestFeasiblePolicy:
 
 
 def _take_seeds(old: Mapping[str, Any] | None, new: Mapping[str, Any], take: torch.Tensor) -> dict[str, Any]:
-    """``new``'s stacked parameters and statistics where ``take [seeds]``, ``old``'s elsewhere."""
+    """``new``'s stacked actor parameters and observation statistics where ``take [seeds]``, ``old``'s elsewhere; a
+    best policy keeps no multiplier state (a dual rule's state, e.g. PID's history, is not one entry per seed)."""
+    state = {k: v for k, v in new["state"].items() if k in ("actor", "observation_norm")}
     if old is None or not new["config"]["batched"]:
-        return {**new, "state": _clone(new["state"])}
+        return {**new, "state": _clone(state)}
 
     def mix(a: Any, b: Any) -> Any:
         if isinstance(b, torch.Tensor):
-            mask = take.reshape(-1, *([1] * (b.ndim - 1)))
-            return torch.where(mask, b, a)
+            return torch.where(take.reshape(-1, *([1] * (b.ndim - 1))), b, a)
         if isinstance(b, Mapping):
             return {k: mix(a[k], v) for k, v in b.items()}
         return b
 
-    return {**new, "state": mix(old["state"], new["state"])}
+    return {**new, "state": mix(old["state"], state)}
 
 
 def _clone(value: Any) -> Any:

@@ -73,7 +73,7 @@ def read_policy(path: str | os.PathLike, kind: PolicyKind | None = None) -> dict
         found = sorted(p.name for p in path.parent.glob("*")) if path.parent.is_dir() else None
         where = "the directory does not exist" if found is None else f"it holds {', '.join(found) or 'nothing'}"
         raise PolicyFileError(
-            f"{path} does not exist ({where}): this run saved no policy (runs from before torchrl_cmdp 0.2 keep "
+            f"{path} does not exist ({where}): this run saved no policy (runs made before policy files existed keep "
             "none; train again to get one)."
         )
     record = load_checkpoint(path)

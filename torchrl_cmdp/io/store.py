@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import fcntl
 import hashlib
-import importlib.metadata
 import json
 import os
 import subprocess
@@ -60,11 +59,11 @@ def _plain(value: Any) -> Any:
 
 @cache
 def code_version() -> dict[str, str | None]:
-    """The installed package's version and, where the code is a git checkout, its commit (``None`` elsewhere)."""
-    try:
-        version = importlib.metadata.version("torchrl_cmdp")
-    except importlib.metadata.PackageNotFoundError:
-        version = None
+    """The package's version (``torchrl_cmdp.__version__``, the imported code's) and, where the code is a git
+    checkout, its commit (``None`` elsewhere)."""
+    import torchrl_cmdp
+
+    version = torchrl_cmdp.__version__
     try:
         commit = (
             subprocess.run(
