@@ -337,8 +337,11 @@ def experiment(cfg: dict, run_dir: Path) -> float:
 
 
 @hydra.main(config_path="config/safe_control", config_name="safe_control", version_base=None)
-def app(cfg: DictConfig) -> float | None:
-    return run_job("safe_control", experiment, cfg)  # the score: what hydra/sweeper=optuna maximises
+def app(cfg: DictConfig) -> float:
+    """The score: what hydra/sweeper=optuna maximises; a job that failed in a sweep (its error in its
+    ``job_error.txt``, named at the sweep's end) scores ``-inf``, so a search goes on past it."""
+    value = run_job("safe_control", experiment, cfg)
+    return -math.inf if value is None else value
 
 
 if __name__ == "__main__":

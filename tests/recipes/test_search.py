@@ -53,7 +53,10 @@ def test_a_search_killed_during_a_trial_resumes_to_the_uninterrupted_best(tmp_pa
     """20 trials of 2 CartPole iterations: straight, and SIGKILLed during its ninth trial or later and run again in
     the same directory. The finished trials are kept byte for byte, the killed one is redone and both searches end
     with the same best trial (the same sampler seed, the same scores)."""
-    many = (*SEARCH[:-2], "hydra.sweeper.n_trials=20", "hydra.sweeper.sampler.n_startup_trials=5")
+    many = (
+        *SEARCH[:-2], "hydra.sweeper.n_trials=20", "hydra.sweeper.sampler.n_startup_trials=5",
+        "env.steps_per_env=250",  # 4 × 250 samples per trial: every minibatch size of the search divides them
+    )  # fmt: skip
     straight = run_recipe("safe_control", *many, f"hydra.sweep.dir={tmp_path / 'straight'}", cwd=tmp_path)
     assert straight.returncode == 0, straight.stderr[-2000:]
     sweep = tmp_path / "killed"

@@ -1,6 +1,6 @@
-"""Losses (TorchRL ``LossModule``s): the sMDPO surrogate, the Lagrangian policy gradient (GDA, CBP), the linear
-surrogate of the tabular NPG and KT steps, TorchRL's clipped PPO loss with per-sample diagnostics, the dual loss and
-the critics' regression; the loops around a loss and its optimiser are in :mod:`torchrl_cmdp.updates`."""
+"""Losses (TorchRL ``LossModule`` subclasses): the sMDPO surrogate, the Lagrangian policy gradient (GDA, CBP), the
+linear surrogate of the tabular NPG and KT steps, TorchRL's clipped PPO loss with per-sample diagnostics, the dual
+loss and the critics' regression; the loops around a loss and its optimiser are in :mod:`torchrl_cmdp.updates`."""
 
 from torchrl_cmdp.objectives.common import total_loss
 from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss

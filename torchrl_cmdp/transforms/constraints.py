@@ -279,7 +279,7 @@ def cartpole_constraints(
     """The reference code's CartPole constraints as a :class:`ConstraintTransform` (docs/reference.md §4).
 
     Args:
-        names: which constraints, among ``"position"`` (the four bands) and ``"angle"`` (|θ| ≤ 4°).
+        names: which constraints, among ``"position"`` (the four bands) and ``"angle"`` (``|θ| ≤ 4°``).
         form: ``"utility"`` (the reference code's, ``J ≥ b`` with ``b = [79, 80]``) or ``"cost"`` (indicator costs).
         thresholds: override the thresholds (one per name).
     """

@@ -59,8 +59,9 @@ class LossEpochs(KeyedModule):
             minibatch's ``kl_approx`` from ``π_t`` exceeds ``target_kl``, the critics finish their epochs; for
             steps with no learning rate to bound them, e.g. coin betting).
         cost_estimate_key, episode_length_key: the estimates' ``Ĉ`` and mean episode length (a CPO step's).
-        A :class:`~torchrl_cmdp.optim.NaturalGradient` actor optimiser takes one trust-region step on the whole
-        batch instead (its loss's per-problem ``surrogate`` and ``kl``); the epochs then train the critics.
+
+    A :class:`~torchrl_cmdp.optim.NaturalGradient` actor optimiser takes one trust-region step on the whole batch
+    instead (its loss's per-problem ``surrogate`` and ``kl``); the epochs then train the critics.
     """
 
     @dataclass
