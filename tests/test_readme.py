@@ -85,3 +85,10 @@ def test_the_lifecycle_snippet_runs_on_a_trained_run(tmp_path, capsys):
     snippet = next(b for b in blocks if "load_policy" in b).replace("runs/cheetah", str(run))
     exec(compile(snippet, str(README), "exec"), {})
     assert capsys.readouterr().out.strip() == "torch.Size([4])"  # CartPole: an action index per env
+
+
+def test_the_tutorials_run(capsys):
+    tutorials = README.parent / "docs" / "tutorials.md"
+    for block in re.findall(r"```python\n(.*?)```", tutorials.read_text(), re.S):
+        exec(compile(block, str(tutorials), "exec"), {})
+    assert capsys.readouterr().out.strip().splitlines()[-1] == "episodes ended: 0 | λ in [0, 100]: True"

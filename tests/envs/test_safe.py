@@ -120,3 +120,27 @@ def test_cartpole_utility_config_declares_the_papers_sense():
     env = compose_recipe("safe_control", "env=cartpole_utility")["env"]
     assert (env["maker"], env["sense"], env["budgets"]) == ("cartpole", "utility", [192.4, 193.4])
     assert compose_recipe("safe_control")["env"]["sense"] == "cost"
+
+
+def test_an_observation_norm_never_refreshed_warns_once():
+    import warnings
+
+    from torchrl.envs import TransformedEnv
+
+    from torchrl_cmdp.envs.cartpole import CartPoleCMDP
+    from torchrl_cmdp.transforms import RunningObservationNorm
+
+    norm = RunningObservationNorm(4, warn_after=30)
+    env = TransformedEnv(CartPoleCMDP(batch_size=(2,), dtype=torch.float32), norm)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        env.rollout(80, break_when_any_done=False)
+    messages = [str(w.message) for w in caught if "RunningObservationNorm" in str(w.message)]
+    assert len(messages) == 1 and "normalised 30 steps without a refresh" in messages[0]
+    refreshed = RunningObservationNorm(4, warn_after=30)
+    env = TransformedEnv(CartPoleCMDP(batch_size=(2,), dtype=torch.float32), refreshed)
+    refreshed.update_(env.rollout(5)["observation"])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        env.rollout(80, break_when_any_done=False)
+    assert not [w for w in caught if "RunningObservationNorm" in str(w.message)]

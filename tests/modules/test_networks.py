@@ -189,8 +189,15 @@ def test_monte_carlo_returns_by_hand():
     assert stats["unfinished_cost"].tolist() == [[35.0]]
 
 
+def test_monte_carlo_returns_fit_a_plain_batch_and_name_a_batch_without_time():
+    plain = _episodes_batch()[0]  # [N, T] of one problem: the default problem_dims=0
+    assert MonteCarloReturns(gamma=0.5)(plain)["episode_return"].item() == pytest.approx(2.5)
+    with pytest.raises(ValueError, match=r"problem_dims=1\) reads a batch \[\*P, \(N,\) T\] .* got batch \[5\]"):
+        MonteCarloReturns(gamma=0.5, problem_dims=1)(plain[0])
+
+
 def test_episode_cost_window_falls_back_to_earlier_batches_then_to_unfinished_costs():
-    returns = MonteCarloReturns(gamma=1.0)
+    returns = MonteCarloReturns(gamma=1.0, problem_dims=1)
     window = EpisodeCostWindow((1,), 1, window=3)
     none_ended = _episodes_batch()
     none_ended["next", "done"] = torch.zeros(1, 2, 5, 1, dtype=torch.bool)

@@ -77,6 +77,16 @@ def check_hyperparameters(
     return merged
 
 
+def preset_loss(name: str, actor: Any, problem_dims: int = 0, reduction: str = "mean") -> Any:
+    """The primal loss of the neural preset ``name`` on ``actor``, with the preset's tuned settings (e.g. sMDPO's
+    η 2.45, ratio KL estimator, clip 0.29; docs/neural.md §presets), its advantage key set to the Lagrangian
+    advantage (``lagrangian_advantage``): the tuned values are the easy path in a loop of one's own."""
+    primal = dict(check_hyperparameters(name, setting="neural")["primal"])
+    loss = neural.make_primal_loss(primal.pop("loss"), actor, primal, problem_dims, reduction)
+    loss.set_keys(advantage="lagrangian_advantage")
+    return loss
+
+
 def build_tabular_algorithm(
     name: str,
     model: TabularCMDP,
@@ -113,4 +123,5 @@ __all__ = [
     "flatten_sections",
     "get_algorithm",
     "nest_sections",
+    "preset_loss",
 ]

@@ -23,9 +23,11 @@ class MonteCarloReturns(KeyedModule):
     * ``episode_return``: ``Σ_t r_t``, ``episode_cost``: ``Σ_t c_t`` (``[*P, K]``), ``episode_length``;
 
     plus ``episodes`` (their number) and ``unfinished_cost`` (the mean cost so far of the episodes still
-    running at the end of the batch). An episode that began before the batch would be counted from the batch's
-    first step: collect with ``reset_at_each_iter=True`` so that none does. Means are NaN where no episode
-    ended. Vectorised: episodes are numbered by a cumulative sum of the starts and summed by ``scatter_add``.
+    running at the end of the batch). ``problem_dims`` is the number of leading problem (seed) dims: 0 (the
+    default) for a plain collector batch ``[N, T]`` or ``[T]`` of one problem, 1 for the recipe's ``[seeds, N, T]``.
+    An episode that began before the batch would be counted from the batch's first step: collect with
+    ``reset_at_each_iter=True`` so that none does. Means are NaN where no episode ended. Vectorised: episodes are
+    numbered by a cumulative sum of the starts and summed by ``scatter_add``.
     """
 
     @dataclass
@@ -34,7 +36,7 @@ class MonteCarloReturns(KeyedModule):
         cost: NestedKey = "cost"
         done: NestedKey = "done"
 
-    def __init__(self, gamma: float = 0.99, problem_dims: int = 1) -> None:
+    def __init__(self, gamma: float = 0.99, problem_dims: int = 0) -> None:
         super().__init__()
         self.gamma = float(as_hyperparameter(gamma, "gamma", high=1.0, high_inclusive=True))
         self.problem_dims = check_count(problem_dims, "problem_dims", minimum=0)
@@ -45,6 +47,12 @@ class MonteCarloReturns(KeyedModule):
         reward = nxt.get(self.tensor_keys.reward).to(torch.float64)[..., 0]
         cost = nxt.get(self.tensor_keys.cost).to(torch.float64)
         done = nxt.get(self.tensor_keys.done)[..., 0]
+        if tensordict.batch_dims < self.problem_dims + 1:
+            raise ValueError(
+                f"MonteCarloReturns(problem_dims={self.problem_dims}) reads a batch [*P, (N,) T] with "
+                f"{self.problem_dims} problem dim(s) and time last; got batch {list(tensordict.shape)} (a plain "
+                "collector batch [N, T] or [T] is problem_dims=0)."
+            )
         problems = tensordict.shape[: self.problem_dims]
         T, K = done.shape[-1], cost.shape[-1]
         rows = done.reshape(-1, T)

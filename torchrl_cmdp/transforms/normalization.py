@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import torch
 from torchrl.envs import ObservationNorm
 
@@ -19,10 +21,20 @@ class RunningObservationNorm(ObservationNorm):
         problem_shape: ``P``, the leading batch dims of independent problems (seeds): one set of statistics
             ``[*P, D]`` per problem, pooled over the problem's envs and steps (``()``: one set pooled over every
             batch dim), so that a seed's normalisation never depends on the other seeds of the batch.
+        warn_after: steps normalised without any :meth:`update_` after which a warning says the statistics are still
+            ``loc 0 / scale 1`` (a loop of one's own that never refreshes them; the recipes' trainer does).
     """
 
+    #: the statistics are refreshed by the loop, not by the transform: count the steps until the first refresh
+    _unrefreshed_steps = 0
+
     def __init__(
-        self, size: int, in_key: str = "observation", eps: float = 1e-4, problem_shape: tuple[int, ...] = ()
+        self,
+        size: int,
+        in_key: str = "observation",
+        eps: float = 1e-4,
+        problem_shape: tuple[int, ...] = (),
+        warn_after: int = 10_000,
     ) -> None:
         self.problem_shape = tuple(problem_shape)
         stats = (*self.problem_shape, 1, size) if self.problem_shape else (size,)  # broadcast over [*P, N, D]
@@ -31,6 +43,23 @@ class RunningObservationNorm(ObservationNorm):
         self.register_buffer("count", torch.zeros(self.problem_shape, dtype=torch.float64))
         self.register_buffer("mean", torch.zeros(*self.problem_shape, size, dtype=torch.float64))
         self.register_buffer("sum_squares", torch.zeros(*self.problem_shape, size, dtype=torch.float64))
+        self.warn_after = int(warn_after)
+
+    def _apply_transform(self, obs: torch.Tensor) -> torch.Tensor:
+        if self._unrefreshed_steps >= 0:
+            if bool(self.count.any()):  # statistics loaded (a resumed run): nothing to watch
+                self._unrefreshed_steps = -1
+                return super()._apply_transform(obs)
+            self._unrefreshed_steps += 1
+            if self._unrefreshed_steps == self.warn_after:
+                warnings.warn(
+                    f"RunningObservationNorm has normalised {self.warn_after} steps without a refresh: its statistics "
+                    "are still loc 0 / scale 1. Call transform.update_(batch['observation']) after each collected "
+                    "batch (OnPolicyPrimalDual.collect does; docs/neural.md §envs).",
+                    stacklevel=2,
+                )
+                self._unrefreshed_steps = -1  # once
+        return super()._apply_transform(obs)
 
     @torch.no_grad()
     def update_(self, normalized: torch.Tensor) -> None:
@@ -52,6 +81,7 @@ class RunningObservationNorm(ObservationNorm):
         self.mean += delta * n / total_
         self.sum_squares += batch_ss + delta**2 * count * n / total_
         self.count = total
+        self._unrefreshed_steps = -1
         self.loc.copy_(self.mean.reshape(self.loc.shape).to(self.loc))
         variance = self.sum_squares / total_
         self.scale.copy_(variance.sqrt().clamp_min(self.min_scale).reshape(self.scale.shape).to(self.scale))
