@@ -91,4 +91,8 @@ def test_the_tutorials_run(capsys):
     tutorials = README.parent / "docs" / "tutorials.md"
     for block in re.findall(r"```python\n(.*?)```", tutorials.read_text(), re.S):
         exec(compile(block, str(tutorials), "exec"), {})
-    assert capsys.readouterr().out.strip().splitlines()[-1] == "episodes ended: 0 | λ in [0, 100]: True"
+    assert capsys.readouterr().out.strip().splitlines() == [
+        "episodes ended: 0 | λ in [0, 100]: True",
+        "gda λ finite and in [0, 100]: True",
+        "cbp λ finite and in [0, 100]: True",
+    ]

@@ -286,3 +286,13 @@ def test_the_dual_loss_gradient_is_the_slack_and_sgd_on_it_is_projected_gradient
     )
     for _ in range(3):
         assert torch.allclose(gradient_rule.step(values), sgd_rule.step(values), atol=1e-15, rtol=0)
+
+
+def test_natural_gradient_names_a_closure_that_reuses_a_freed_graph():
+    from torchrl_cmdp.optim import NaturalGradient
+
+    w = torch.nn.Parameter(torch.tensor([1.0, -2.0]))
+    once = (w**2).sum()  # computed once: the second evaluation back-propagates through a freed graph
+    optimizer = NaturalGradient([w], max_kl=0.01)
+    with pytest.raises(ValueError, match=r"each call must build a new graph .* loss.trust_region_closures\(batch\)"):
+        optimizer.step(lambda: once, lambda: once)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Literal
 
 import torch
@@ -76,6 +77,23 @@ class LagrangianPGLoss(SampledPolicyLoss):
             self._per_problem(ratio * values[..., k].reshape(ratio.shape), weight) for k in range(values.shape[-1])
         ]
         return torch.stack(columns, -1)
+
+    def trust_region_closures(
+        self, tensordict: TensorDictBase, fisher_subsample: int = 1
+    ) -> tuple[Callable[[], torch.Tensor], Callable[[], torch.Tensor], Callable[[], torch.Tensor]]:
+        """What :meth:`NaturalGradient.step <torchrl_cmdp.optim.NaturalGradient.step>` takes on this batch:
+        ``(loss_fn, kl_fn, fisher_kl_fn)`` — the per-problem ``−surrogate``, the mean ``KL(π_t ‖ π_θ)`` from the
+        policy as it is now (the reference, taken once without gradients) and the same KL on every
+        ``fisher_subsample``-th sample. Each call builds a new graph, as the optimiser's several evaluations need."""
+        batch = tensordict
+        fisher_batch = batch[..., ::fisher_subsample] if fisher_subsample > 1 else batch
+        with torch.no_grad():
+            reference, fisher_reference = self.distribution(batch), self.distribution(fisher_batch)
+        return (
+            lambda: -self(batch)["surrogate"],
+            lambda: self.kl(batch, reference),
+            lambda: self.kl(fisher_batch, fisher_reference),
+        )
 
     def kl(self, tensordict: TensorDictBase, reference: torch.distributions.Distribution) -> torch.Tensor:
         """Per-problem mean ``KL(π_ref ‖ π_θ)`` over the samples (``[*P]``; analytic where torch has it)."""

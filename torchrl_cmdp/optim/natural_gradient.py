@@ -121,9 +121,18 @@ class NaturalGradient(Optimizer):
     def direction(self, loss_fn: Closure, kl_fn: Closure) -> tuple[list[torch.Tensor], torch.Tensor, torch.Tensor]:
         """``(x, xᵀFx, loss)``: the conjugate-gradient solution of ``(F + damping·I) x = −∇ℓ`` per problem (``F``
         the Hessian of ``kl_fn`` at the current parameters), its Fisher norm and the loss before the step."""
-        loss = loss_fn()
-        grads = torch.autograd.grad(loss.sum(), self._params)
-        kl_grads = self.kl_gradients(kl_fn)
+        try:
+            loss = loss_fn()
+            grads = torch.autograd.grad(loss.sum(), self._params)
+            kl_grads = self.kl_gradients(kl_fn)
+        except RuntimeError as error:
+            if "second time" not in str(error) and "does not require grad" not in str(error):
+                raise
+            raise ValueError(
+                "NaturalGradient.step calls loss_fn and kl_fn several times, and each call must build a new graph "
+                "from the current parameters (a closure returning a tensor computed once, e.g. from a batch's stored "
+                "loc/scale, fails); use loss.trust_region_closures(batch) (docs/algorithms.md §GDA)."
+            ) from None
         x = self.solve(kl_grads, [-g.detach() for g in grads])
         xFx = self._dot(x, self._fvp(kl_grads, x))
         return x, xFx, loss.detach()
@@ -176,6 +185,14 @@ class NaturalGradient(Optimizer):
         ``kl_fn()`` the per-problem mean ``KL(π_old ‖ π_θ)``; both are re-evaluated during the line search, which
         accepts a trial where the loss decreases. ``fisher_kl_fn`` (default ``kl_fn``) is the KL whose Hessian gives
         the Fisher-vector products.
+
+        The contract (docs/algorithms.md §GDA): the step computes its own gradients (``torch.autograd.grad`` of the
+        closures; no ``backward`` and no ``zero_grad`` around it), and it calls each closure several times — the
+        gradient, the Fisher-vector products, every line-search trial — so each call must build a new graph from
+        the parameters as they are then, with the reference policy ``π_old`` fixed beforehand without gradients.
+        :meth:`LagrangianPGLoss.trust_region_closures <torchrl_cmdp.objectives.LagrangianPGLoss.trust_region_closures>`
+        makes the three closures of a batch; a closure that returns a tensor computed once is named in a
+        ``ValueError``.
 
         Returns per problem: ``accepted`` (bool), ``step_fraction`` (``β^j``, 0 if rejected) and ``kl`` after the
         step.

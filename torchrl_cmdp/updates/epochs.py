@@ -229,15 +229,8 @@ class LossEpochs(KeyedModule):
         episode length of the estimates or ``horizon``, the steps per env of the batch: :meth:`CPOStep.horizon`)
         and the violations ``Ĉ − d`` of the estimates (docs/algorithms.md §CPO).
         Problems not ``healthy`` keep their parameters."""
-        loss, optimizer, k = self.primal_loss, self.actor_optimizer, self.actor_optimizer.fisher_subsample
-        fisher_batch = batch[..., ::k] if k > 1 else batch  # every k-th sample of each problem for Fv
-        with torch.no_grad():
-            reference, fisher_reference = loss.distribution(batch), loss.distribution(fisher_batch)
-        closures = (
-            lambda: -loss(batch)["surrogate"],
-            lambda: loss.kl(batch, reference),
-        )
-        fisher = lambda: loss.kl(fisher_batch, fisher_reference)  # noqa: E731
+        loss, optimizer = self.primal_loss, self.actor_optimizer
+        *closures, fisher = loss.trust_region_closures(batch, optimizer.fisher_subsample)  # Fv on every k-th sample
         with frozen(optimizer, ~healthy):
             if isinstance(optimizer, CPOStep):
                 constraints = self.lagrangian.constraints
