@@ -382,8 +382,10 @@ def report(iterations: int) -> None:
         " next; overshoot = Σ over the iterations of max(0, mean episode cost − 25), per seed; peak = largest seed-mean"
         " episode cost after the first 10 % of training; s per seed = training seconds per seed (seeds batched in one"
         " process: its seconds / 3, the rows made by this code; one process per seed: that process's seconds, the"
-        " earlier runs); kl_approx = median / max over every update of every seed (the policy step's approximate KL"
-        " from the pre-update policy, docs/neural.md); deterministic evaluation = the final policy's 10 evaluation"
+        " earlier runs; × raw: its ratio to raw gymnasium stepping of the same envs timed in the run's own process,"
+        " `raw_seconds_per_1e6`, which holds across days of different machine speed); kl_approx = median / max over"
+        " every update of every seed (the policy step's approximate KL from the pre-update policy, docs/neural.md);"
+        " deterministic evaluation = the final policy's 10 evaluation"
         " episodes per seed (mean actions, the seeds' evaluation streams; docs/conventions.md §evaluation), return /"
         " cost and the share of episodes within the budget; best feasible = each seed's best evaluated policy within"
         " the budget (FSRL's rule), its evaluation; fingerprint = whether the cell's run has today's preset's"
@@ -439,6 +441,13 @@ def report(iterations: int) -> None:
             seconds = np.mean([sum(float(r["seconds"]) for r in rows) for rows in per_seed.values()])
             if batched:  # one process trained every seed: its time, shared by the seeds
                 seconds /= len(per_seed)
+            raws = [
+                float(r["raw_seconds_per_1e6"])
+                for rows in per_seed.values()
+                for r in rows
+                if r.get("raw_seconds_per_1e6")
+            ]
+            speed = f"{seconds:.0f}" + (f" ({seconds / np.median(raws):.1f}× raw)" if raws else "")
             kls = np.array([float(r["kl_approx"]) for rows in per_seed.values() for r in rows[:length]])
             extra = ""
             if task.endswith("effort"):
@@ -454,7 +463,7 @@ def report(iterations: int) -> None:
                 f"{'' if done else f' (at iteration {length})'} | {_mean_se(returns[:, tail], 0)} |"
                 f" {_mean_se(costs[:, tail], 1)}{extra} |"
                 f" {_mean_se(returns[:, late], 0)} / {_mean_se(costs[:, late], 1)} |"
-                f" {overshoot:.0f} | {peak:.1f} | {seconds:.0f} |"
+                f" {overshoot:.0f} | {peak:.1f} | {speed} |"
                 f" {np.median(kls):.3f} / {kls.max():.3f} |"
                 f" {evaluated} | {best} | {STATES[state]} |"
                 f" {omnisafe(task, preset)} |"

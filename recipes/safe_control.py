@@ -176,6 +176,14 @@ class PolicySaver:
             save_policy(self.path, iteration=iteration, **self.record())
 
 
+def raw_speed(run: OnPolicyPrimalDual) -> float | None:
+    """Seconds per 10⁶ steps of raw gymnasium stepping on a copy of the run's envs, in this process (``None`` off a
+    gymnasium task): a run's seconds divided by it compare across days of different machine speed."""
+    from torchrl_cmdp.envs.gym import raw_seconds_per_million
+
+    return raw_seconds_per_million(run.env) if run.collector_kind == "single" else None
+
+
 def train(
     run: OnPolicyPrimalDual,
     timing: str,
@@ -192,6 +200,7 @@ def train(
     every checkpoint."""
     extras = {} if evaluation is None else {"evaluation": evaluation}
     start = checkpoints.resume(run, metrics, extras)
+    raw = raw_speed(run)  # the simulator's own speed in this process, beside each row's seconds
     for t in tqdm(range(start, iterations), desc="safe_control", disable=not progress):
         tic, cpu = time.perf_counter(), time.process_time()
         run.seed_iteration(t)  # every draw of iteration t from (seed, t): actions, minibatches, resets
@@ -210,6 +219,8 @@ def train(
         row = run.metrics(estimates, lam_t, seconds, diagnostics)
         row.set("cpu_seconds", torch.full(run.problem_shape, cpu_seconds, dtype=torch.float64))
         row.set("eval_seconds", torch.full(run.problem_shape, time.perf_counter() - tic, dtype=torch.float64))
+        if raw is not None:
+            row.set("raw_seconds_per_1e6", torch.full(run.problem_shape, raw, dtype=torch.float64))
         rows = metrics.append(t, row, keep=run.alive)
         if logger is not None:
             logger.log(rows)

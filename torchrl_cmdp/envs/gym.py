@@ -154,6 +154,30 @@ class GymVectorEnv(GymWrapper):
         self._env.reset(seed=[hash((int(s), j)) % 2**31 for s in seeds for j in range(n)])
 
 
+def raw_seconds_per_million(env: Any, steps: int = 300) -> float | None:
+    """Seconds per 10⁶ env steps of raw gymnasium stepping of a copy of the vector env inside ``env`` (a
+    :class:`GymVectorEnv`, possibly transformed): the same envs made anew, stepped ``steps`` times with zero actions
+    from a seeded reset, outside TorchRL — the simulator's own speed in this process, the yardstick of a run's
+    seconds (docs/neural.md §speed). ``None`` for an env that is not a gymnasium vector env."""
+    import time
+
+    import gymnasium as gym
+
+    base = getattr(env, "base_env", env)
+    if not isinstance(base, GymVectorEnv) or not hasattr(base._env, "env_fns"):
+        return None
+    vector = gym.vector.SyncVectorEnv(base._env.env_fns, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
+    try:
+        vector.reset(seed=0)
+        actions = np.zeros(vector.action_space.shape, dtype=vector.action_space.dtype)
+        start = time.perf_counter()
+        for _ in range(check_count(steps, "steps")):
+            vector.step(actions)
+        return (time.perf_counter() - start) / (steps * vector.num_envs) * 1e6
+    finally:
+        vector.close()
+
+
 def make_gym_cmdp(
     env: str | Callable[[], Any],
     signals: Sequence[ConstraintSignal],

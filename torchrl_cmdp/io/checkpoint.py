@@ -25,7 +25,7 @@ from torchrl_cmdp.io.files import atomic_write, default_file_mode
 from torchrl_cmdp.io.tables import Table
 
 #: the columns that measure time, not results: a resumed or re-run run equals another in every other column
-TIMING_COLUMNS = ("seconds", "cpu_seconds", "eval_seconds")
+TIMING_COLUMNS = ("seconds", "cpu_seconds", "eval_seconds", "raw_seconds_per_1e6")
 
 
 class MetricsCSV:
