@@ -14,6 +14,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from reproduction.runs import ConfigError
 from tests.conftest import compose_recipe, run_python
+from tests.recipes.test_safe_control import SMALL as RECIPE_SMALL
 from torchrl_cmdp.constraints import Constraint, ConstraintSet
 from torchrl_cmdp.deploy import (
     BestFeasiblePolicy,
@@ -28,18 +29,8 @@ from torchrl_cmdp.io.policy import PolicyFileError, read_policy, save_policy
 from torchrl_cmdp.modules.networks import make_actor
 from torchrl_cmdp.transforms import RunningObservationNorm
 
-SMALL = (
-    "seeds=[1,2]",
-    "env.envs_per_seed=4",
-    "env.steps_per_env=50",
-    "algorithm.minibatch_size=50",
-    "algorithm.epochs=2",
-    "iterations=3",
-    "eval_every=2",
-    "eval_episodes=3",
-    "progress=false",
-    "figure=false",
-)
+#: the recipe tests' small CartPole run (2 seeds × 4 envs × 50 steps), evaluated after iterations 2 and 3
+SMALL = (*RECIPE_SMALL, "iterations=3", "eval_every=2", "eval_episodes=3")
 
 
 @pytest.fixture(scope="module")
