@@ -92,6 +92,7 @@ def export_policy(
         raise ValueError(f"seed must be one integer seed of the run, got {seed!r}.")
     record = read_policy(policy_path(run_dir, policy), kind="neural")
     module = deterministic_module(load_policy(run_dir, seed, policy=policy), record["config"]).eval()
+    module.requires_grad_(False)  # a deployed policy: its actions carry no autograd graph
     example = torch.zeros(2, record["config"]["observation_dim"])
     batch = torch.export.Dim("batch", min=1)
     program = torch.export.export(module, (example,), dynamic_shapes=({0: batch},))
