@@ -247,13 +247,13 @@ def main(cfg: DictConfig, run_dir: Path) -> float:
     checkpoint_every = check_count(cfg.checkpoint_every, "checkpoint_every", 0)
     store = RunStore(run_dir)
     store.lock()
-    store.check(cfg)  # a directory of another fingerprint: refused before any work
-    if cfg.resume and store.is_complete(cfg):
-        log.info("%s is complete for this configuration: skipped (resume=false reruns it)", run_dir)
-        return float(store.marker()["score"])
-    run, timing = build(cfg)
-    store.claim(cfg)
-    try:
+    try:  # the directory is this process's until the run ends, however it ends
+        store.check(cfg)  # a directory of another fingerprint: refused before any work
+        if cfg.resume and store.is_complete(cfg):
+            log.info("%s is complete for this configuration: skipped (resume=false reruns it)", run_dir)
+            return float(store.marker()["score"])
+        run, timing = build(cfg)
+        store.claim(cfg)
         return _train_in(store, run, timing, cfg, iterations, score_tail, eval_every, eval_episodes, checkpoint_every)
     finally:
         store.unlock()
@@ -302,6 +302,8 @@ def _train_in(
         raise TrainingDivergedError(message) from error
     finally:
         run.shutdown()
+        if evaluation is not None:
+            evaluation.env.close()
         logger.flush()
     saver.save(iterations)
     diverged = [

@@ -68,3 +68,16 @@ def test_threads_above_one_on_a_busy_machine_warn():
     assert "threads=1" in busy_cores_warning(2, load_average=1.5, cores=2)
     assert busy_cores_warning(2, load_average=0.2, cores=2) is None
     assert busy_cores_warning(1, load_average=8.0, cores=2) is None  # one thread never waits on another
+
+
+def test_rows_with_a_new_column_after_a_resume_rewrite_the_file_with_it(tmp_path):
+    """A checkpoint written before a column existed (e.g. ``cpu_seconds``) resumes: the file gains the column, the
+    older rows' cells empty, every row kept."""
+    from tensordict import TensorDict
+
+    from torchrl_cmdp.io.checkpoint import MetricsCSV
+
+    metrics = MetricsCSV(tmp_path / "metrics.csv", {}, [{"seed": 1}])
+    metrics.restore([{"seed": 1, "iteration": 0, "a": 1.0}])
+    metrics.append(1, TensorDict(a=torch.tensor([2.0]), b=torch.tensor([3.0]), batch_size=[1]))
+    assert (tmp_path / "metrics.csv").read_text().splitlines() == ["seed,iteration,a,b", "1,0,1.0,", "1,1,2.0,3.0"]
