@@ -4,6 +4,7 @@ python benchmarks/bench_deep.py                      # all presets with the reci
 python benchmarks/bench_deep.py --presets ppo_lag --skip-seeds
 python benchmarks/bench_deep.py --skip-presets --seed-iterations 10
 python benchmarks/bench_deep.py --env cartpole_utility --skip-seeds   # the paper's utility form (docs/neural.md §envs)
+python benchmarks/bench_deep.py --evaluated          # kept runs: training levels beside the policies' evaluations
 
 Writes ``benchmarks/results/safe_control_<env>.{csv,md}`` (one row per preset) and
 ``benchmarks/results/safe_control_seeds.md``. Levels: mean over seeds of the last 10 % of iterations.
@@ -131,6 +132,61 @@ def presets(names: list[str], env: str) -> None:
     write_block(RESULTS / f"safe_control_{env}.md", f"safe_control_{env}", "\n".join(lines))
 
 
+def evaluated(names: list[str], env: str) -> None:
+    """Each preset's run kept in ``benchmarks/results/cartpole_runs/evaluated[_<env>]/<preset>`` (run if missing or
+    unfinished: the recipe's resume), its training level beside its policies' deterministic evaluations
+    (docs/conventions.md §evaluation): ``safe_control_<env>_evaluated.md``."""
+    constraints = config_constraints(env)
+    runs = RESULTS / "cartpole_runs" / ("evaluated" if env == "cartpole" else f"evaluated_{env}")
+    lines = [
+        f"`python benchmarks/bench_deep.py --evaluated{'' if env == 'cartpole' else f' --env {env}'}` —"
+        f" `python recipes/safe_control.py env={env} algorithm=<preset>` with its defaults (seeds 1–5 batched, 60"
+        " iterations, an evaluation every 10: 10 deterministic episodes per seed from the evaluation streams), runs in"
+        f" `{runs.relative_to(ROOT)}`. Training: the stochastic training episodes, mean over the seeds of the last 10 %"
+        " of iterations; final policy: its last evaluation; best feasible: each seed's best_policy.pt (the best"
+        " evaluation within both budgets), ± s.e. over the seeds, % = episodes within both budgets.",
+        "",
+        "| preset | training episode return / costs | final policy, deterministic: return / costs (%) |"
+        " best feasible: return / costs (%) at iterations |",
+        "|---|---|---|---|",
+    ]
+    for name in names:
+        out = runs / name
+        if not (out / "complete.json").is_file():
+            run([f"env={env}", f"algorithm={name}"], out)
+        rows = list(csv.DictReader(open(out / "metrics.csv")))
+        lvl = level(rows)
+        training = f"{lvl['episode_return']:.1f} / {lvl['episode_cost_0']:.2f}, {lvl['episode_cost_1']:.2f}"
+        evals = [r for r in csv.DictReader(open(out / "eval.csv")) if r["policy"] == "training"]
+        best = torch.load(out / "best_policy.pt", weights_only=True)
+        best_at = dict(zip(best["seeds"], best["iteration"], strict=True))
+        last = max(int(r["iteration"]) for r in evals)
+        final = _evaluation([r for r in evals if int(r["iteration"]) == last], constraints)
+        chosen = _evaluation([r for r in evals if best_at[int(r["seed"])] == int(r["iteration"])], constraints)
+        its = ", ".join(str(best_at[s]) for s in sorted(best_at))
+        lines.append(f"| {name} | {training} | {final} | {chosen} at {its} |")
+    text = "\n".join(lines)
+    print(text)
+    write_block(RESULTS / f"safe_control_{env}_evaluated.md", f"safe_control_{env}_evaluated", text)
+
+
+def _evaluation(rows: list[dict[str, str]], constraints: ConstraintSet) -> str:
+    """``return / cost_0, cost_1 (% within)``: per-seed means, their mean ± s.e. over the seeds."""
+    seeds = sorted({r["seed"] for r in rows})
+    K = len(constraints)
+    per_seed = torch.tensor(
+        [[[float(r["episode_return"]), *(float(r[f"episode_cost_{k}"]) for k in range(K))]
+          for r in rows if r["seed"] == s] for s in seeds],
+        dtype=torch.float64,
+    )  # fmt: skip
+    means = per_seed.mean(1)
+    se = means.std(0, correction=1) / len(seeds) ** 0.5 if len(seeds) > 1 else torch.zeros(K + 1)
+    within = (constraints.violation(per_seed[..., 1:]) <= 0).all(-1).double().mean()
+    centre = means.mean(0)
+    costs = ", ".join(f"{centre[k + 1]:.2f}" for k in range(K))
+    return f"{centre[0]:.1f} ± {se[0]:.1f} / {costs} ({within:.0%})"
+
+
 def _number(value: str) -> str | float:
     try:
         return float(value)
@@ -166,7 +222,11 @@ def main() -> None:
     parser.add_argument("--skip-presets", action="store_true")
     parser.add_argument("--skip-seeds", action="store_true")
     parser.add_argument("--seed-iterations", type=int, default=10)
+    parser.add_argument("--evaluated", action="store_true", help="only: the kept runs with their evaluations")
     args = parser.parse_args()
+    if args.evaluated:
+        evaluated(args.presets, args.env)
+        return
     if not args.skip_presets:
         presets(args.presets, args.env)
     if not args.skip_seeds:

@@ -1,0 +1,3 @@
+- algorithm=cbp
+- progress=false
+- figure=false

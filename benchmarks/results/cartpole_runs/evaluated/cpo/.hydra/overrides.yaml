@@ -1,0 +1,3 @@
+- algorithm=cpo
+- progress=false
+- figure=false

@@ -1,0 +1,3 @@
+- algorithm=crpo
+- progress=false
+- figure=false

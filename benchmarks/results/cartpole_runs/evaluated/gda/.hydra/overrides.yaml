@@ -1,0 +1,3 @@
+- algorithm=gda
+- progress=false
+- figure=false

@@ -1,0 +1,3 @@
+- algorithm=ppo_lag
+- progress=false
+- figure=false

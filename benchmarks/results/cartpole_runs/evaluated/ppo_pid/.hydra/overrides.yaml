@@ -1,0 +1,3 @@
+- algorithm=ppo_pid
+- progress=false
+- figure=false

@@ -1,0 +1,3 @@
+- algorithm=smdpo
+- progress=false
+- figure=false

@@ -1,0 +1,3 @@
+- algorithm=smdpo_cocob
+- progress=false
+- figure=false
