@@ -16,6 +16,7 @@ passed to every run but a tuned preset's (minibatches of 100, 10 epochs; to the 
 target KL 0.02); sMDPO runs its preset, tuned on HalfCheetah velocity by ``benchmarks/search_smdpo.py``.
 
 Writes ``benchmarks/results/safe_velocity.csv`` (a row per task, algorithm, seed and evaluation point),
+``safe_velocity_eval.csv`` (per cell and seed, the final and the best feasible policy's deterministic evaluation),
 ``safe_velocity_<task>.png`` (episode return and cost vs env steps, budget dashed, mean ± 95 % CI over seeds)
 and ``safe_velocity.md``: the final return / cost in OmniSafe's layout (an algorithm per row, a task per column) beside
 OmniSafe's published 1e6 numbers, then every cell's columns (cumulative overshoot, peak cost, seconds, KL). It
@@ -369,10 +370,34 @@ def evaluations(out: Path, budget: float = 25.0) -> tuple[str, str]:
     return final, f"{text(best)} at {its}" if best else "—"
 
 
+def evaluation_rows(task: str, cell: str, out: Path, budget: float = 25.0) -> list[dict]:
+    """A cell's tidy evaluation rows (``safe_velocity_eval.csv``): per seed, the final policy's and the best feasible
+    policy's deterministic evaluation — the iteration, mean return, mean cost and share of episodes within budget."""
+    rows = [r for r in rows_of(out / "eval.csv") if r["policy"] == "training"]
+    if not rows or not (out / "best_policy.pt").is_file():
+        return []
+    from torchrl_cmdp.io.policy import read_policy
+
+    record = read_policy(out / "best_policy.pt")
+    best_at = dict(zip(record["seeds"], record["iteration"], strict=True))
+    last = max(int(r["iteration"]) for r in rows)
+    tidy = []
+    for seed in sorted(best_at):
+        for policy, iteration in (("final", last), ("best_feasible", best_at[seed])):
+            chosen = [r for r in rows if int(r["seed"]) == seed and int(r["iteration"]) == iteration]
+            costs = [float(r["episode_cost_0"]) for r in chosen]
+            tidy.append({
+                "task": task, "algorithm": cell, "seed": seed, "policy": policy, "iteration": iteration,
+                "episodes": len(chosen), "eval_return": float(np.mean([float(r["episode_return"]) for r in chosen])),
+                "eval_cost_0": float(np.mean(costs)), "within_budget": float(np.mean([c <= budget for c in costs])),
+            })  # fmt: skip
+    return tidy
+
+
 def report(iterations: int) -> None:
     from reproduction.figures import _pyplot, mean_confidence_interval
 
-    tidy, lines = [], []
+    tidy, lines, evaluation_tidy = [], [], []
     finals: dict[tuple[str, str], str] = {}  # (task, cell) → "return / cost" of its finished seeds
     lines += [
         f"`python benchmarks/bench_safe_velocity.py` — {iterations * STEPS_PER_ITERATION:,} env steps per run, seeds"
@@ -455,6 +480,7 @@ def report(iterations: int) -> None:
                 extra = f" (effort {effort[:, tail].mean():.1f} / budget 100)"
             final = f"{_mean_se(returns[:, tail], 0)} / {_mean_se(costs[:, tail], 1)}"
             evaluated, best = evaluations(RUNS / task / preset / "seeds")
+            evaluation_tidy += evaluation_rows(task, preset, RUNS / task / preset / "seeds")
             state = cell_state(task, preset, list(per_seed), iterations) if batched else "unverified"
             finals[task, preset] = final if not running else f"{final} ({len(done)} of {len(done) + running} seeds)"
             lines.append(
@@ -487,6 +513,11 @@ def report(iterations: int) -> None:
             writer = csv.DictWriter(f, fieldnames=fields)
             writer.writeheader()
             writer.writerows(tidy)
+    if evaluation_tidy:
+        with open(RESULTS / "safe_velocity_eval.csv", "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(evaluation_tidy[0]))
+            writer.writeheader()
+            writer.writerows(evaluation_tidy)
     text = "\n".join([*layout(finals, iterations), *lines]) + "\n"
     write_block(RESULTS / "safe_velocity.md", "safe_velocity", text)
     refresh_readme(lines)

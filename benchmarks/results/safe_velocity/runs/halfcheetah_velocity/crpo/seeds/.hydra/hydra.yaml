@@ -107,9 +107,10 @@ hydra:
   mode: RUN
   searchpath:
   - pkg://torchrl_cmdp.conf
+  - pkg://reproduction.conf
   callbacks:
     sweep_summary:
-      _target_: torchrl_cmdp.launchers.SweepSummary
+      _target_: reproduction.launchers.SweepSummary
   output_subdir: .hydra
   overrides:
     hydra:
@@ -151,6 +152,9 @@ hydra:
       schema: file
       provider: main
     - path: torchrl_cmdp.conf
+      schema: pkg
+      provider: hydra.searchpath in main
+    - path: reproduction.conf
       schema: pkg
       provider: hydra.searchpath in main
     - path: ''
