@@ -47,3 +47,24 @@ def test_a_cell_takes_the_task_settings_and_a_variant_replaces_them_key_by_key()
     preset, overrides = settings("walker2d_velocity", "cpo_per_step_horizon")
     assert preset == "cpo" and overrides[-1] == "algorithm.actor_optimizer.cost_horizon=per_step"
     assert "algorithm.minibatch_size=100" in overrides and not any("init_std" in o for o in overrides)
+
+
+def test_the_committed_evaluations_name_a_final_and_a_feasible_best_policy_per_seed():
+    """``safe_velocity_eval.csv``: each re-run HalfCheetah cell has, per seed, its final policy's and its best
+    feasible policy's 10 deterministic episodes; here every seed had a feasible evaluation, so every best policy's
+    mean cost is within the budget, and a best policy's return is at least the final one's where both are feasible."""
+    import csv
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "safe_velocity_eval.csv"
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    by = {(r["algorithm"], r["seed"], r["policy"]): r for r in rows if r["task"] == "halfcheetah_velocity"}
+    presets = {"smdpo", "gda", "cbp", "ppo_lag", "ppo_pid", "crpo", "cpo"}
+    assert {(a, s) for a, s, _ in by} == {(a, s) for a in presets for s in ("1", "2", "3")}
+    for (algorithm, seed, policy), row in by.items():
+        assert int(row["episodes"]) == 10 and 0.0 <= float(row["within_budget"]) <= 1.0
+        if policy == "best_feasible":
+            assert float(row["eval_cost_0"]) <= 25.0
+            final = by[algorithm, seed, "final"]
+            if float(final["eval_cost_0"]) <= 25.0:
+                assert float(row["eval_return"]) >= float(final["eval_return"])
