@@ -3,7 +3,8 @@ files, §evaluation, §export).
 
 ``load_policy(run_dir, seed=1)`` is the TorchRL module (observation normalisation included), ``load_env(run_dir,
 seed=1)`` the env it trained on with its constraint transform; ``evaluate_record`` runs evaluation episodes from the
-evaluation stream; ``export_policy`` writes a ``torch.export`` program that needs plain torch only.
+evaluation stream; ``EpisodeVideos`` renders them to mp4s; ``export_policy`` writes a ``torch.export`` program that
+needs plain torch only.
 """
 
 from torchrl_cmdp.deploy.env import load_env, make_task_env
@@ -23,10 +24,13 @@ from torchrl_cmdp.deploy.policy import (
     load_policy,
     policy_record,
 )
+from torchrl_cmdp.deploy.video import EpisodeVideos, MP4Logger
 
 __all__ = [
     "BestFeasiblePolicy",
     "DeterministicPolicy",
+    "EpisodeVideos",
+    "MP4Logger",
     "ObservationScaler",
     "TrainingEvaluation",
     "build_policy",
