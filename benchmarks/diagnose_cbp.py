@@ -1,0 +1,69 @@
+"""Why CBP's λ stays at 0 on the velocity tasks (issue #43, the diagnosis first): COCOB's dual state per seed, read
+back from each ``cbp`` cell's ``metrics.csv``.
+
+python benchmarks/diagnose_cbp.py        # every task's cbp cell → benchmarks/results/cbp_diagnosis.md
+
+COCOB on λ bets on the sum of the dual gradients, ``λ = x₀ + Σg · (L + R) / (L · max(G + L, αL))`` with
+``g_t = Ĉ_t − d`` (docs/algorithms.md §CBP): ``Σg`` is the whole history of the slack, never projected. Where a
+HalfCheetah cell saved its policy, its multiplier state (``sum_grad``, ``max_grad``, ``sum_abs_grad``) is compared with
+the sums recomputed from ``cost_estimate_0``.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+from pathlib import Path
+
+from torchrl_cmdp.io.files import write_block
+
+ROOT = Path(__file__).resolve().parents[1]
+RUNS = ROOT / "benchmarks" / "results" / "safe_velocity" / "runs"
+BUDGET = 25.0
+
+
+def seed_rows(task: str) -> dict[str, list[dict[str, str]]]:
+    path = RUNS / task / "cbp" / "seeds" / "metrics.csv"
+    if not path.is_file():
+        return {}
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    return {s: [r for r in rows if r["seed"] == s] for s in sorted({r["seed"] for r in rows})}
+
+
+def main() -> None:
+    lines = [
+        "`python benchmarks/diagnose_cbp.py` — per seed of each task's `cbp` cell (10⁶ steps): the dual gradient"
+        " `g_t = Ĉ_t − 25` in episode-cost units; Σg (COCOB's bet, `sum_grad`), its lowest running value (the slack"
+        " banked before the cost first exceeds the budget), L = max |g| (`max_grad`), the iterations over budget and"
+        " those of them with λ = 0; `state` = the saved multiplier's `sum_grad` where the cell kept its policy.",
+        "",
+        "| task | seed | Σg | lowest running Σg (at) | L | iterations over budget | of them, λ = 0 | λ max | state |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for task in ("halfcheetah_velocity", "hopper_velocity", "walker2d_velocity", "ant_velocity"):
+        state = None
+        policy = RUNS / task / "cbp" / "seeds" / "policy.pt"
+        if policy.is_file():
+            from torchrl_cmdp.io.policy import read_policy
+
+            state = read_policy(policy)["state"]["multiplier"]["rule.sum_grad"].reshape(-1).tolist()
+        for i, (seed, rows) in enumerate(seed_rows(task).items()):
+            g = [float(r["cost_estimate_0"]) - BUDGET for r in rows]
+            lam = [float(r["lam_0"]) for r in rows]
+            running = list(itertools.accumulate(g))
+            lowest = min(running)
+            over = [t for t, x in enumerate(g) if x > 0]
+            idle = [t for t in over if lam[t] == 0.0]
+            saved = "—" if state is None else f"{state[i]:.3f}"
+            lines.append(
+                f"| {task} | {seed} | {sum(g):.1f} | {lowest:.0f} ({running.index(lowest)}) | {max(map(abs, g)):.1f} |"
+                f" {len(over)} | {len(idle)} | {max(lam):.3f} | {saved} |"
+            )
+    text = "\n".join(lines)
+    print(text)
+    write_block(ROOT / "benchmarks" / "results" / "cbp_diagnosis.md", "cbp_diagnosis", text)
+
+
+if __name__ == "__main__":
+    main()
