@@ -112,3 +112,19 @@ def test_initial_multiplier_above_the_bound_is_clipped_with_a_warning():
     with pytest.warns(UserWarning, match="exceeds lambda_max"):
         lam = LagrangeMultiplier(UTILITY, ProjectedGradientDescent(0.1), max_multiplier=0.5, initial_multiplier=1.0)
     assert torch.equal(lam.value, torch.full_like(lam.value, 0.5))
+
+
+def test_cocob_restart_starts_a_new_bettor_where_the_slack_flips_sign():
+    """g = −slack = [−1, −1, +2] from λ₀ = 0, α = 50, textbook form. One bettor: after the third step θ = 0, so
+    λ = 0 although the constraint is now violated. Restarted at the flip: L = 2, G = 2, θ = 2, Reward = 0, so
+    β = 2 / (2 · max(2 + 2, 50 · 2)) = 0.01 and λ = 0 + 0.01 · (2 + 0) = 0.02 (by hand)."""
+    from torchrl_cmdp.modules import COCOB
+
+    for restart, expected in ((False, 0.0), (True, 0.02)):
+        rule = COCOB(50.0, faithful=False, restart=restart)
+        rule.reset_state(torch.zeros(1, dtype=torch.float64))
+        lam = torch.zeros(1, dtype=torch.float64)
+        for g in (-1.0, -1.0, 2.0):
+            lam = rule(lam, torch.tensor([-g], dtype=torch.float64)).clamp_min(0.0)
+        assert lam.item() == pytest.approx(expected, abs=1e-12)
+    assert "last_grad" not in COCOB(50.0).state_dict()  # the one-bettor form's state is as before

@@ -162,8 +162,8 @@ def _gradient(*, lr: float) -> MultiplierUpdateRule:
     return ProjectedGradientDescent(lr)
 
 
-def _cocob(*, alpha: float, faithful: bool) -> MultiplierUpdateRule:
-    return COCOB(alpha, faithful=faithful)
+def _cocob(*, alpha: float, faithful: bool, restart: bool = False) -> MultiplierUpdateRule:
+    return COCOB(alpha, faithful=faithful, restart=restart)
 
 
 def _crpo(*, tolerance: float) -> MultiplierUpdateRule:

@@ -62,22 +62,34 @@ class COCOB(MultiplierUpdateRule):
         faithful: the reference code never updates ``w_t`` (it stays ``w₁``), so ``Reward`` stays 0. ``True``
             (default) reproduces that; ``False`` is textbook COCOB with ``w_t`` the multiplier played at ``t``
             (after projection).
+        restart: ``True``: when the slack changes sign (``g_t · g_{t−1} < 0``) the bettor starts afresh from the
+            multiplier it plays — ``L = G = Reward = θ = 0``, ``w₁ = λ_t`` — before taking ``g_t``, so slack banked
+            while the constraint was loose does not hold ``λ`` at 0 once it is violated (a candidate of issue #43,
+            docs/algorithms.md §CBP). ``False`` (default): one bettor for the whole run.
     """
 
-    def __init__(self, alpha: float | torch.Tensor, faithful: bool = True) -> None:
+    def __init__(self, alpha: float | torch.Tensor, faithful: bool = True, restart: bool = False) -> None:
         super().__init__()
         self.register_buffer("alpha", as_hyperparameter(alpha, "dual.alpha (COCOB)"))
         self.faithful = faithful
-        for name in ("max_grad", "sum_abs_grad", "sum_grad", "reward", "initial"):
+        self.restart = bool(restart)
+        # the last gradient only where it is read: a checkpoint of the one-bettor form stays loadable
+        for name in ("max_grad", "sum_abs_grad", "sum_grad", "reward", "initial", *(("last_grad",) * self.restart)):
             self.register_buffer(name, torch.zeros(0))
 
     def reset_state(self, initial: torch.Tensor, constraints: ConstraintSet | None = None) -> None:
-        for name in ("max_grad", "sum_abs_grad", "sum_grad", "reward"):
+        for name in ("max_grad", "sum_abs_grad", "sum_grad", "reward", *(("last_grad",) * self.restart)):
             setattr(self, name, torch.zeros_like(initial))
         self.initial = initial.clone()
 
     def forward(self, multipliers: torch.Tensor, slack: torch.Tensor) -> torch.Tensor:
         g = -slack
+        if self.restart:  # a new bettor where the slack's sign flips, from the multiplier played
+            flip = g * self.last_grad < 0
+            for name in ("max_grad", "sum_abs_grad", "sum_grad", "reward"):
+                setattr(self, name, torch.where(flip, 0.0, getattr(self, name)))
+            self.initial = torch.where(flip, multipliers, self.initial)
+            self.last_grad = g.clone()
         w_t = self.initial if self.faithful else multipliers
         self.max_grad = torch.maximum(self.max_grad, g.abs())
         self.sum_abs_grad = self.sum_abs_grad + g.abs()
