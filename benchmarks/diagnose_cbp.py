@@ -2,6 +2,7 @@
 back from each ``cbp`` cell's ``metrics.csv``.
 
 python benchmarks/diagnose_cbp.py        # every task's cbp cell → benchmarks/results/cbp_diagnosis.md
+python benchmarks/diagnose_cbp.py --candidates   # the dual's candidate forms at 3·10⁵ steps beside the preset's
 
 COCOB on λ bets on the sum of the dual gradients, ``λ = x₀ + Σg · (L + R) / (L · max(G + L, αL))`` with
 ``g_t = Ĉ_t − d`` (docs/algorithms.md §CBP): ``Σg`` is the whole history of the slack, never projected. Where a
@@ -29,6 +30,47 @@ def seed_rows(task: str) -> dict[str, list[dict[str, str]]]:
     with open(path) as f:
         rows = list(csv.DictReader(f))
     return {s: [r for r in rows if r["seed"] == s] for s in sorted({r["seed"] for r in rows})}
+
+
+CANDIDATES = ROOT / "benchmarks" / "results" / "cbp_candidates"
+
+
+def summary(rows: list[dict[str, str]], iterations: int) -> tuple[float, float, float, int]:
+    """Over the seeds' first ``iterations`` iterations: the mean return and cost of the last 5, the largest λ and
+    the iterations over budget."""
+    first = [r for r in rows if int(r["iteration"]) < iterations]
+    tail = [r for r in first if int(r["iteration"]) >= iterations - 5]
+    ret = sum(float(r["episode_return"]) for r in tail) / len(tail)
+    cost = sum(float(r["episode_cost_0"]) for r in tail) / len(tail)
+    over = sum(float(r["cost_estimate_0"]) > BUDGET for r in first)
+    return ret, cost, max(float(r["lam_0"]) for r in first), over
+
+
+def candidates() -> None:
+    """Each candidate run in ``cbp_candidates/<task>/<name>`` (3 seeds, 37 iterations = 296 000 steps) beside the
+    preset's cell over its first as many iterations (the same computation up to there)."""
+    lines = [
+        "`python benchmarks/diagnose_cbp.py --candidates` — CBP's dual forms on 3 seeds × 37 iterations (296 000 steps"
+        " per seed), the bench's locomotion settings; the preset's numbers are its 10⁶-step cell's first 37 iterations;"
+        " return / cost = mean of the last 5 iterations over the seeds; over = seed-iterations with Ĉ > 25 (of 111).",
+        "",
+        "| task | dual form | return / cost | λ max | over budget |",
+        "|---|---|---|---|---|",
+    ]
+    for task_dir in sorted(CANDIDATES.glob("*")):
+        task = task_dir.name
+        with open(RUNS / task / "cbp" / "seeds" / "metrics.csv") as f:
+            preset = list(csv.DictReader(f))
+        forms = [("preset (one bettor)", preset)]
+        for run in sorted(task_dir.glob("*/metrics.csv")):
+            with open(run) as f:
+                forms.append((run.parent.name, list(csv.DictReader(f))))
+        for name, rows in forms:
+            ret, cost, lam, over = summary(rows, 37)
+            lines.append(f"| {task} | {name} | {ret:.0f} / {cost:.1f} | {lam:.3f} | {over} |")
+    text = "\n".join(lines)
+    print(text)
+    write_block(ROOT / "benchmarks" / "results" / "cbp_candidates.md", "cbp_candidates", text)
 
 
 def main() -> None:
@@ -66,4 +108,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    candidates() if "--candidates" in sys.argv[1:] else main()
