@@ -1,6 +1,6 @@
 hydra:
   run:
-    dir: /work/bench13/benchmarks/results/safe_velocity/runs/hopper_velocity/smdpo_minibatch_800_lr_2e-3/seeds
+    dir: /work/bench/benchmarks/results/safe_velocity/runs/hopper_velocity/smdpo/seeds
   sweep:
     dir: multirun/safe_control/${now:%Y-%m-%d_%H-%M-%S_%f}
     subdir: ${hydra.job.override_dirname}
@@ -114,7 +114,7 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.run.dir=/work/bench13/benchmarks/results/safe_velocity/runs/hopper_velocity/smdpo_minibatch_800_lr_2e-3/seeds
+    - hydra.run.dir=/work/bench/benchmarks/results/safe_velocity/runs/hopper_velocity/smdpo/seeds
     - hydra.mode=RUN
     task:
     - env=hopper_velocity
@@ -122,15 +122,13 @@ hydra:
     - seeds=[1,2,3]
     - iterations=125
     - checkpoint_every=5
-    - algorithm.minibatch_size=800
-    - algorithm.actor_optimizer.lr=2e-3
     - resume=true
     - figure=false
     - progress=false
   job:
     name: safe_control
     chdir: null
-    override_dirname: algorithm.actor_optimizer.lr=2e-3,algorithm.minibatch_size=800,algorithm=smdpo,checkpoint_every=5,env=hopper_velocity,figure=false,iterations=125,progress=false,resume=true,seeds=[1,2,3]
+    override_dirname: algorithm=smdpo,checkpoint_every=5,env=hopper_velocity,figure=false,iterations=125,progress=false,resume=true,seeds=[1,2,3]
     id: ???
     num: ???
     config_name: safe_control
@@ -144,12 +142,12 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/bench13
+    cwd: /work/bench
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/bench13/recipes/config/safe_control
+    - path: /work/bench/recipes/config/safe_control
       schema: file
       provider: main
     - path: torchrl_cmdp.conf
@@ -161,7 +159,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/bench13/benchmarks/results/safe_velocity/runs/hopper_velocity/smdpo_minibatch_800_lr_2e-3/seeds
+    output_dir: /work/bench/benchmarks/results/safe_velocity/runs/hopper_velocity/smdpo/seeds
     choices:
       algorithm: smdpo
       env: hopper_velocity

@@ -3,8 +3,6 @@
 - seeds=[1,2,3]
 - iterations=125
 - checkpoint_every=5
-- algorithm.minibatch_size=800
-- algorithm.actor_optimizer.lr=2e-3
 - resume=true
 - figure=false
 - progress=false
