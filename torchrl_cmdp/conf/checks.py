@@ -114,23 +114,18 @@ class Optional(Rule):
 
 @dataclass(frozen=True)
 class ListOf(Rule):
-    """A non-empty list whose every entry ``rule`` allows (``length``: exactly that many)."""
+    """A non-empty list whose every entry ``rule`` allows."""
 
     rule: Rule
-    length: int | None = None
 
     def problem(self, value: Any) -> str | None:
         entries_ok = (
             isinstance(value, Sequence)
             and not isinstance(value, (str, bytes))
             and len(value) > 0
-            and (self.length is None or len(value) == self.length)
             and all(self.rule.problem(v) is None for v in value)
         )
-        if entries_ok:
-            return None
-        count = "a non-empty list" if self.length is None else f"a list of {self.length} value(s)"
-        return f"{count}, each {self.rule.problem(math.nan)}"
+        return None if entries_ok else f"a non-empty list, each {self.rule.problem(math.nan)}"
 
 
 def _leaves(values: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
