@@ -16,13 +16,12 @@ from torchrl_cmdp.algorithms.base import (
     LinearParts,
     NoFormError,
     TabularParts,
-    flatten_sections,
     nest_sections,
 )
 from torchrl_cmdp.algorithms.gda import dirichlet_initial_policies
 from torchrl_cmdp.algorithms.schema import neural_schema
 from torchrl_cmdp.algorithms.smdpo import LinearSMDPOStep
-from torchrl_cmdp.conf.checks import check_settings
+from torchrl_cmdp.conf.checks import check_settings, flatten_sections
 from torchrl_cmdp.envs.tabular import TabularCMDP
 
 #: name → :class:`Algorithm`; defaults in ``torchrl_cmdp/conf/hyperparameters``.

@@ -89,16 +89,6 @@ def step_sizes(actor_optimizer: Mapping[str, Any], dual: Mapping[str, Any]) -> t
     return policy_lr, lambda_lr
 
 
-def flatten_sections(config: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """``{"dual": {"lr": 0.1}, "eta": 1}`` → ``{"dual.lr": 0.1, "eta": 1}``: a configuration's leaves by their
-    dotted names (the names of a sweep's grid axes and of its metrics columns)."""
-    flat: dict[str, Any] = {}
-    for key, value in config.items():
-        name = f"{prefix}{key}"
-        flat.update(flatten_sections(value, name + ".") if isinstance(value, Mapping) else {name: value})
-    return flat
-
-
 def nest_sections(flat: Mapping[str, Any]) -> dict[str, Any]:
     """The inverse of :func:`flatten_sections`."""
     nested: dict[str, Any] = {}

@@ -146,10 +146,11 @@ def _cocob_optimizer(
     return optim.COCOB(params, alpha=alpha, eps=eps, faithful=faithful)
 
 
-#: name → builder ``(actor parameters, problem_dims, **hyperparameters) -> optimiser`` of the policy's step.
-#: the primal losses a trust-region optimiser (natural_gradient, cpo) can step: they give ``distribution`` and ``kl``
+#: the primal losses a trust-region optimiser (natural_gradient, cpo) can step: they give its closures
+#: (``trust_region_closures``: the surrogate and the KL from the policy before the step)
 TRUST_REGION_LOSSES = ("policy_gradient",)
 
+#: name → builder ``(actor parameters, problem_dims, **hyperparameters) -> optimiser`` of the policy's step.
 ACTOR_OPTIMIZERS: dict[str, Callable[..., torch.optim.Optimizer]] = {
     "adam": _adam,
     "natural_gradient": _trust_region(NaturalGradient),
@@ -270,7 +271,7 @@ def neural(
     reduction = "mean" if isinstance(optimizer, NaturalGradient) else "none"  # what LossEpochs reads
     loss_name = primal.pop("loss")
     loss = make_primal_loss(loss_name, actor, primal, problem_dims, reduction)
-    if isinstance(optimizer, NaturalGradient) and not (hasattr(loss, "distribution") and hasattr(loss, "kl")):
+    if isinstance(optimizer, NaturalGradient) and not hasattr(loss, "trust_region_closures"):
         raise ValueError(
             f"algorithm.actor_optimizer.name={actor_optimizer['name']} needs a primal loss that gives the policy's "
             f"distribution and KL (its trust region): algorithm.primal.loss={'|'.join(TRUST_REGION_LOSSES)}, got "

@@ -128,12 +128,14 @@ class ListOf(Rule):
         return None if entries_ok else f"a non-empty list, each {self.rule.problem(math.nan)}"
 
 
-def _leaves(values: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in values.items():
+def flatten_sections(config: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"dual": {"lr": 0.1}, "eta": 1}`` → ``{"dual.lr": 0.1, "eta": 1}``: a configuration's leaves by their
+    dotted names (the names of a schema's settings, a sweep's grid axes and its metrics columns)."""
+    flat: dict[str, Any] = {}
+    for key, value in config.items():
         name = f"{prefix}{key}"
-        out.update(_leaves(value, name + ".") if isinstance(value, Mapping) else {name: value})
-    return out
+        flat.update(flatten_sections(value, name + ".") if isinstance(value, Mapping) else {name: value})
+    return flat
 
 
 def check_settings(
@@ -141,7 +143,7 @@ def check_settings(
 ) -> None:
     """Check every setting of ``values`` (nested) that ``schema`` names, and that each of ``required`` is present;
     raise ``ValueError`` naming the first bad one as ``<prefix><name>``, with what is allowed and the value."""
-    leaves = _leaves(values)
+    leaves = flatten_sections(values)
     for name in required:
         if name not in leaves:
             raise ValueError(f"{prefix}{name} is missing: it must be {schema[name].problem(object())}.")

@@ -35,8 +35,6 @@ EXPLORATIONS: dict[str, ExplorationType] = {
     "deterministic": ExplorationType.DETERMINISTIC,
     "random": ExplorationType.RANDOM,
 }
-#: the identifying columns of ``eval.csv``, first in every row
-EVAL_ID_COLUMNS = ("seed", "policy", "exploration", "episode")
 
 
 def evaluation_seed(seed: int) -> int:
@@ -202,9 +200,8 @@ class BestFeasiblePolicy:
         self.violation = torch.full((n_seeds,), math.inf, dtype=torch.float64)
         self.record: dict[str, Any] | None = None
 
-    def better(self, means: TensorDictBase) -> torch.Tensor:
-        """``[seeds]``: where an evaluation's means beat the seed's best so far."""
-        violation = self.constraints.violation(means.get("eval_cost")).clamp_min(0).sum(-1)
+    def better(self, means: TensorDictBase, violation: torch.Tensor) -> torch.Tensor:
+        """``[seeds]``: where an evaluation's means (and total violation ``[seeds]``) beat the seed's best so far."""
         feasible = violation <= 0
         ret = means.get("eval_return")
         return (feasible & (~self.feasible | (ret > self.eval_return))) | (
@@ -213,10 +210,10 @@ class BestFeasiblePolicy:
 
     def update(self, iteration: int, means: TensorDictBase, record: Mapping[str, Any]) -> torch.Tensor:
         """Take the seeds where ``record`` (evaluated as ``means``) is better; returns them ``[seeds]``."""
-        better = self.better(means)
+        violation = self.constraints.violation(means.get("eval_cost")).clamp_min(0).sum(-1)
+        better = self.better(means, violation)
         if not better.any():
             return better
-        violation = self.constraints.violation(means.get("eval_cost")).clamp_min(0).sum(-1)
         self.iteration = torch.where(better, iteration, self.iteration)
         self.feasible = torch.where(better, violation <= 0, self.feasible)
         self.eval_return = torch.where(better, means.get("eval_return"), self.eval_return)

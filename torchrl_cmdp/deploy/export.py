@@ -18,7 +18,8 @@ from tensordict.nn import TensorDictSequential
 from torch import nn
 from torchrl.modules import TanhNormal
 
-from torchrl_cmdp.deploy.policy import ObservationScaler, load_policy
+from torchrl_cmdp.deploy.policy import ObservationScaler, build_policy, policy_path
+from torchrl_cmdp.io.policy import read_policy
 
 
 class DeterministicPolicy(nn.Module):
@@ -85,13 +86,10 @@ def export_policy(
     """Write seed ``seed``'s deterministic policy of ``run_dir`` as a ``torch.export`` program (default
     ``<run_dir>/policy_seed<seed>.pt2``, ``best_policy_seed<seed>.pt2`` for the best policy); a batch dim of any
     size."""
-    from torchrl_cmdp.deploy.policy import policy_path
-    from torchrl_cmdp.io.policy import read_policy
-
     if isinstance(seed, bool) or not isinstance(seed, int):
         raise ValueError(f"seed must be one integer seed of the run, got {seed!r}.")
     record = read_policy(policy_path(run_dir, policy), kind="neural")
-    module = deterministic_module(load_policy(run_dir, seed, policy=policy), record["config"]).eval()
+    module = deterministic_module(build_policy(record, seed), record["config"]).eval()
     module.requires_grad_(False)  # a deployed policy: its actions carry no autograd graph
     example = torch.zeros(2, record["config"]["observation_dim"])
     batch = torch.export.Dim("batch", min=1)

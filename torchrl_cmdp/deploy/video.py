@@ -19,7 +19,9 @@ from torchrl.envs import EnvBase
 from torchrl.record import PixelRenderTransform, VideoRecorder
 from torchrl.record.loggers import Logger
 
+from torchrl_cmdp.deploy.env import make_task_env
 from torchrl_cmdp.deploy.evaluation import evaluation_policy, run_episodes, seed_evaluation
+from torchrl_cmdp.io.files import first_line
 
 
 class RendererUnavailable(ValueError):
@@ -92,8 +94,6 @@ def _frames(rendered: Any, batch: tuple[int, ...]) -> torch.Tensor:
 
 def make_video_env(env: Mapping[str, Any], batched: bool) -> EnvBase:
     """One env of a run's task (batch ``[1, 1]``, ``[1]`` for a run without a seed dim) rendering ``rgb_array``."""
-    from torchrl_cmdp.deploy.env import make_task_env
-
     os.environ.setdefault("MUJOCO_GL", "egl")  # headless MuJoCo (read when mujoco first renders)
     try:
         return make_task_env(
@@ -142,9 +142,8 @@ class EpisodeVideos:
         except RendererUnavailable:
             raise
         except Exception as error:  # the renderer's own failure: no display, no EGL, an env without rgb_array
-            first = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
             raise RendererUnavailable(
-                f"the env could not render ({type(error).__name__}: {first[:160]}); MuJoCo renders headless with "
+                f"the env could not render ({type(error).__name__}: {first_line(error)}); MuJoCo renders headless with "
                 "MUJOCO_GL=egl (Mesa's EGL: apt-get install libegl1) or MUJOCO_GL=osmesa."
             ) from None
         frames = len(self.recorder.obs)

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 
-from torchrl_cmdp.io.files import atomic_write, default_file_mode
+from torchrl_cmdp.io.files import atomic_write, default_file_mode, first_line
 from torchrl_cmdp.io.tables import Table
 
 #: the columns that measure time, not results: a resumed or re-run run equals another in every other column
@@ -198,9 +198,9 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     try:
         return _restored(torch.load(path, weights_only=True))
     except (RuntimeError, EOFError, OSError) as error:  # torch's zip reader on a truncated or damaged file
-        first = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
         raise CorruptCheckpointError(
-            f"{path} is damaged ({first[:120]}); delete it to start the run afresh (or restore it from a copy)."
+            f"{path} is damaged ({first_line(error, 120)}); delete it to start the run afresh (or restore it from a "
+            "copy)."
         ) from None
     except pickle.UnpicklingError as error:
         lines = [line.strip() for line in str(error).splitlines() if "GLOBAL" in line] or [type(error).__name__]

@@ -68,3 +68,10 @@ def sha256_of(path: str | os.PathLike) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+def first_line(error: BaseException, limit: int = 160) -> str:
+    """The first line of ``error``'s message (its type's name when it has none), at most ``limit`` characters: what a
+    one-line error message of ours quotes of a library's longer one (a damaged file, a renderer's failure)."""
+    text = str(error).strip()
+    return (text.splitlines()[0] if text else type(error).__name__)[:limit]

@@ -136,12 +136,9 @@ class RunStore:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            holder = os.read(fd, 64).decode(errors="replace").strip() or "?"
+            error = self._busy(fd)
             os.close(fd)
-            raise RunDirectoryBusy(
-                f"the run directory {self.directory} is in use by another process (pid {holder}); wait for it to "
-                "end or choose another hydra.run.dir."
-            ) from None
+            raise error from None
         os.ftruncate(fd, 0)
         os.write(fd, str(os.getpid()).encode())
         self._lock = weakref.finalize(self, os.close, fd)  # released when this store goes, at the latest
@@ -156,13 +153,17 @@ class RunStore:
         try:
             fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
         except BlockingIOError:
-            holder = os.read(fd, 64).decode(errors="replace").strip() or "?"
-            raise RunDirectoryBusy(
-                f"the run directory {self.directory} is in use by another process (pid {holder}); wait for it to "
-                "end or choose another hydra.run.dir."
-            ) from None
+            raise self._busy(fd) from None
         finally:
             os.close(fd)
+
+    def _busy(self, fd: int) -> RunDirectoryBusy:
+        """The error for a directory another process holds, naming it by the pid its lock file records."""
+        holder = os.read(fd, 64).decode(errors="replace").strip() or "?"
+        return RunDirectoryBusy(
+            f"the run directory {self.directory} is in use by another process (pid {holder}); wait for it to end or "
+            "choose another hydra.run.dir."
+        )
 
     def unlock(self) -> None:
         """Release the run directory (closing the descriptor releases the ``flock``)."""
