@@ -408,7 +408,8 @@ def report(iterations: int) -> None:
         " episode cost after the first 10 % of training; s per seed = training seconds per seed (seeds batched in one"
         " process: its seconds / 3, the rows made by this code; one process per seed: that process's seconds, the"
         " earlier runs; × raw: its ratio to raw gymnasium stepping of the same envs timed in the run's own process,"
-        " `raw_seconds_per_1e6`, which holds across days of different machine speed); kl_approx = median / max over"
+        " `raw_seconds_per_1e6`, which holds across days of different machine speed; eval: the evaluation's share"
+        " of the run's time, `eval_seconds` beside `seconds`); kl_approx = median / max over"
         " every update of every seed (the policy step's approximate KL from the pre-update policy, docs/neural.md);"
         " deterministic evaluation = the final policy's 10 evaluation"
         " episodes per seed (mean actions, the seeds' evaluation streams; docs/conventions.md §evaluation), return /"
@@ -473,6 +474,10 @@ def report(iterations: int) -> None:
                 if r.get("raw_seconds_per_1e6")
             ]
             speed = f"{seconds:.0f}" + (f" ({seconds / np.median(raws):.1f}× raw)" if raws else "")
+            evals = [float(r["eval_seconds"]) for rows in per_seed.values() for r in rows if r.get("eval_seconds")]
+            if evals:  # evaluation beside training (the same share for every seed of a batched run)
+                train = sum(float(r["seconds"]) for rows in per_seed.values() for r in rows)
+                speed += f", eval {sum(evals) / (sum(evals) + train):.1%}"
             kls = np.array([float(r["kl_approx"]) for rows in per_seed.values() for r in rows[:length]])
             extra = ""
             if task.endswith("effort"):
