@@ -128,3 +128,38 @@ def test_cocob_restart_starts_a_new_bettor_where_the_slack_flips_sign():
             lam = rule(lam, torch.tensor([-g], dtype=torch.float64)).clamp_min(0.0)
         assert lam.item() == pytest.approx(expected, abs=1e-12)
     assert "last_grad" not in COCOB(50.0).state_dict()  # the one-bettor form's state is as before
+
+
+def _cocob_path(rule, gradients):
+    rule.reset_state(torch.zeros(1, dtype=torch.float64))
+    lam, path = torch.zeros(1, dtype=torch.float64), []
+    for g in gradients:
+        lam = rule(lam, torch.tensor([-g], dtype=torch.float64)).clamp_min(0.0)
+        path.append(lam.item())
+    return path
+
+
+def test_cocob_projected_bettor_stops_banking_slack_below_zero():
+    """g = [−1, −1, +2] from λ₀ = 0, α = 50, textbook form, projected (Cutkosky & Orabona's reduction), by hand:
+    step 1: w = 0, L = G = 1, θ = −1, bet = −1/max(2, 50) = −0.02; step 2: w = −0.02 < 0 so g̃ = max(−1, 0) = 0,
+    nothing changes; step 3: g̃ = 2, L = 2, G = 3, θ = 1, Reward = max((−0.02 − 0)·2, 0) = 0,
+    β = 1/(2·max(5, 100)) = 0.005, λ = 0.005·2 = 0.01 (the one bettor: 0, θ = 0)."""
+    from torchrl_cmdp.modules import COCOB
+
+    path = _cocob_path(COCOB(50.0, faithful=False, projected=True), (-1.0, -1.0, 2.0))
+    assert path == pytest.approx([0.0, 0.0, 0.01], abs=1e-12)
+    assert _cocob_path(COCOB(50.0, faithful=False), (-1.0, -1.0, 2.0))[-1] == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("faithful", [True, False])
+@pytest.mark.parametrize("projected", [True, False])
+def test_cocob_is_invariant_to_the_scale_of_the_slack(faithful, projected):
+    """Every λ_t is unchanged when every gradient is multiplied by c > 0: a slack in budget units (Ĉ − d)/d plays as
+    Ĉ − d (docs/algorithms.md §CBP)."""
+    from torchrl_cmdp.modules import COCOB
+
+    g = torch.randn(40, generator=torch.Generator().manual_seed(0), dtype=torch.float64).add(0.3).tolist()
+    base = _cocob_path(COCOB(5.0, faithful=faithful, projected=projected), g)
+    scaled = _cocob_path(COCOB(5.0, faithful=faithful, projected=projected), [x / 25.0 for x in g])
+    assert max(base) > 0.05  # the path moves
+    assert scaled == pytest.approx(base, rel=1e-9, abs=1e-12)

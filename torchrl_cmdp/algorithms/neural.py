@@ -163,8 +163,8 @@ def _gradient(*, lr: float) -> MultiplierUpdateRule:
     return ProjectedGradientDescent(lr)
 
 
-def _cocob(*, alpha: float, faithful: bool, restart: bool = False) -> MultiplierUpdateRule:
-    return COCOB(alpha, faithful=faithful, restart=restart)
+def _cocob(*, alpha: float, faithful: bool, restart: bool = False, projected: bool = False) -> MultiplierUpdateRule:
+    return COCOB(alpha, faithful=faithful, restart=restart, projected=projected)
 
 
 def _crpo(*, tolerance: float) -> MultiplierUpdateRule:

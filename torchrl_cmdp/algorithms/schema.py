@@ -43,6 +43,7 @@ def neural_schema(primal_losses: tuple[str, ...], optimizers: tuple[str, ...], d
         "dual.alpha": Positive(),
         "dual.faithful": Flag(),
         "dual.restart": Flag(),
+        "dual.projected": Flag(),
         "dual.k_p": NonNegative(),
         "dual.k_i": NonNegative(),
         "dual.k_d": NonNegative(),

@@ -66,13 +66,25 @@ class COCOB(MultiplierUpdateRule):
             multiplier it plays — ``L = G = Reward = θ = 0``, ``w₁ = λ_t`` — before taking ``g_t``, so slack banked
             while the constraint was loose does not hold ``λ`` at 0 once it is violated (a candidate of issue #43,
             docs/algorithms.md §CBP). ``False`` (default): one bettor for the whole run.
+        projected: ``True``: the bettor learns on ``λ ≥ 0`` by the constrained-domain reduction of Cutkosky &
+            Orabona (2018, Theorem 3): where its own unprojected bet ``w = w₁ + β·(L + Reward)`` is below 0, it is
+            fed ``g̃ = max(g, 0)`` — slack that would push an already-negative bet further down is not banked —
+            and its ``Reward`` uses ``w`` (the bettor's own play), not the projected ``λ``. Violations are never
+            forgotten, only slack beyond ``λ = 0`` (a candidate of issue #43, docs/algorithms.md §CBP). ``False``
+            (default): the unprojected sum, as the reference code.
+
+    COCOB is invariant to the scale of its gradients (``g → c·g``, ``c > 0``, leaves every ``λ_t`` unchanged: ``β·L``
+    and ``Reward / L`` are scale-free), so a slack in budget units, ``(Ĉ − d)/d``, plays exactly as ``Ĉ − d``.
     """
 
-    def __init__(self, alpha: float | torch.Tensor, faithful: bool = True, restart: bool = False) -> None:
+    def __init__(
+        self, alpha: float | torch.Tensor, faithful: bool = True, restart: bool = False, projected: bool = False
+    ) -> None:
         super().__init__()
         self.register_buffer("alpha", as_hyperparameter(alpha, "dual.alpha (COCOB)"))
         self.faithful = faithful
         self.restart = bool(restart)
+        self.projected = bool(projected)
         # the last gradient only where it is read: a checkpoint of the one-bettor form stays loadable
         for name in ("max_grad", "sum_abs_grad", "sum_grad", "reward", "initial", *(("last_grad",) * self.restart)):
             self.register_buffer(name, torch.zeros(0))
@@ -82,6 +94,15 @@ class COCOB(MultiplierUpdateRule):
             setattr(self, name, torch.zeros_like(initial))
         self.initial = initial.clone()
 
+    def bet(self) -> torch.Tensor:
+        """The bettor's unprojected play ``w = w₁ + β·(L + Reward)``, ``β = θ / (L · max(G + L, α·L))`` (0 while
+        ``L = 0``)."""
+        L = self.max_grad
+        alpha = expand_right(self.alpha.to(L), L.ndim)
+        denominator = L * torch.maximum(self.sum_abs_grad + L, alpha * L)
+        beta = torch.where(L > 0, self.sum_grad / denominator.clamp_min(torch.finfo(L.dtype).tiny), 0.0)
+        return self.initial + beta * (L + self.reward)
+
     def forward(self, multipliers: torch.Tensor, slack: torch.Tensor) -> torch.Tensor:
         g = -slack
         if self.restart:  # a new bettor where the slack's sign flips, from the multiplier played
@@ -90,16 +111,18 @@ class COCOB(MultiplierUpdateRule):
                 setattr(self, name, torch.where(flip, 0.0, getattr(self, name)))
             self.initial = torch.where(flip, multipliers, self.initial)
             self.last_grad = g.clone()
-        w_t = self.initial if self.faithful else multipliers
+        if self.projected:  # Cutkosky & Orabona's reduction onto λ ≥ 0
+            w_t = self.bet()
+            g = torch.where(w_t < 0, g.clamp_min(0.0), g)
+        else:
+            w_t = multipliers
+        if self.faithful:
+            w_t = self.initial
         self.max_grad = torch.maximum(self.max_grad, g.abs())
         self.sum_abs_grad = self.sum_abs_grad + g.abs()
         self.sum_grad = self.sum_grad + g
         self.reward = (self.reward + (w_t - self.initial) * g).clamp_min(0.0)
-        L = self.max_grad
-        alpha = expand_right(self.alpha.to(g), g.ndim)
-        denominator = L * torch.maximum(self.sum_abs_grad + L, alpha * L)
-        beta = torch.where(L > 0, self.sum_grad / denominator.clamp_min(torch.finfo(g.dtype).tiny), 0.0)
-        return self.initial + beta * (L + self.reward)
+        return self.bet()
 
 
 class PIDLagrangian(MultiplierUpdateRule):
