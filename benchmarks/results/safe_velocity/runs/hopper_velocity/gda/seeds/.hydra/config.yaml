@@ -12,6 +12,7 @@ env:
   effort_threshold: null
   max_episode_steps: null
   normalize_observations: true
+  eval_every: 25
 algorithm:
   name: gda
   primal:
@@ -57,6 +58,7 @@ network:
   - 64
   activation: tanh
   distribution: normal
+  init_std: 1.0
 critic:
   lr: 0.001
 gae:
@@ -67,4 +69,6 @@ collector:
   workers: 1
   ray_address: null
 cost_window: 10
+eval_every: ${env.eval_every}
+eval_episodes: 10
 score_tail: 5
