@@ -37,7 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_safe_velocity import RESULTS, STEPS_PER_ITERATION, build_run  # noqa: E402
 
 from torchrl_cmdp.io.files import write_block  # noqa: E402
-from torchrl_cmdp.updates.epochs import clip_grad_norm_per_problem  # noqa: E402
+from torchrl_cmdp.optim.per_seed import clip_grad_norm_per_problem  # noqa: E402
 
 STAGES = ("seed", "collect", "estimate", "dual", "primal")
 

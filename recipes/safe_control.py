@@ -201,6 +201,7 @@ def train(
     extras = {} if evaluation is None else {"evaluation": evaluation}
     start = checkpoints.resume(run, metrics, extras)
     raw = raw_speed(run)  # the simulator's own speed in this process, beside each row's seconds
+    update = run.primal_update  # LossEpochs: the primal loss and its step, the critics' loss and theirs
     for t in tqdm(range(start, iterations), desc="safe_control", disable=not progress):
         tic, cpu = time.perf_counter(), time.process_time()
         run.seed_iteration(t)  # every draw of iteration t from (seed, t): actions, minibatches, resets
@@ -209,7 +210,19 @@ def train(
         cost_hat, lam_t = run.cost_estimate(estimates), run.multiplier.value.clone()
         if timing == "next":
             run.dual_step(cost_hat)  # λ_{t+1} from Ĉ, before the primal step (OmniSafe's order)
-        diagnostics = run.primal_step(t, data, estimates)  # A_L with λ, then the epochs of the primal loss
+        # the primal step: A_L with λ, then epochs of the loss over per-seed minibatches (docs/neural.md §trainer)
+        state = update.begin(data, estimates, run.multiplier.value, dead=~run.alive)
+        if update.trust_region is not None:  # GDA, CRPO, CPO: one trust-region step of the actor on the whole batch
+            state.diagnostics = update.trust_region.step(state.batch, state.estimates, state.steps, state.masks.healthy)
+        for _ in state.epochs():  # a seed stops on its own KL (kl_check=epoch) or diverges on a non-finite loss
+            for minibatch in state.minibatches():  # [seeds, minibatch_size], each seed in its own order
+                critic_loss = update.critic_loss(minibatch)  # per sample: loss_critic, loss_cost_critic
+                actor_loss = update.primal_loss(minibatch) if state.masks.actor.any() else None
+                actor, critic = state.per_seed(actor_loss, critic_loss)  # each seed's mean losses [seeds]
+                if actor is not None:  # Σ_seeds backward, each seed's gradient clipped, the active seeds stepped
+                    update.actor_step.step(actor, state.masks.actor)
+                update.critic_step.step(critic, state.masks.critic)
+        diagnostics = run.primal_done(t, state.finish())  # a diverged seed: its networks back, isolated
         if timing == "current":
             run.dual_step(cost_hat)
         seconds, cpu_seconds = time.perf_counter() - tic, time.process_time() - cpu

@@ -18,7 +18,7 @@ from torchrl_cmdp.modules.lagrangian import LagrangianAdvantage
 from torchrl_cmdp.modules.multipliers import LagrangeMultiplier, OptimizerRule, PIDLagrangian
 from torchrl_cmdp.modules.networks import ProblemLinear, make_actor, make_critic
 from torchrl_cmdp.objectives import SMDPOLoss, tabular_surrogate_samples
-from torchrl_cmdp.updates.epochs import clip_grad_norm_per_problem
+from torchrl_cmdp.optim.per_seed import clip_grad_norm_per_problem
 
 COSTS = ConstraintSet([Constraint(25.0, "cost", "velocity"), Constraint(10.0, "cost", "effort")])
 

@@ -9,7 +9,7 @@ from torchrl.data import Categorical
 
 from torchrl_cmdp.modules.networks import make_actor
 from torchrl_cmdp.objectives import LagrangianPGLoss
-from torchrl_cmdp.optim import CPOStep, cpo_dual
+from torchrl_cmdp.optim import CPOStep, TrustRegionProblem, cpo_dual
 
 
 def _step_of(H, g, B, c, delta):
@@ -70,9 +70,8 @@ def test_the_cpo_step_stays_in_the_trust_region_and_lowers_a_violated_cost(viola
     cost = lambda: loss.ratio_weighted_mean(data, data["cost"])  # noqa: E731
     kl = lambda: loss.kl(data, reference)  # noqa: E731
     before = reward_loss().item(), cost().detach()
-    result = CPOStep(list(actor.parameters()), max_kl=0.01).step(
-        reward_loss, kl, cost, torch.tensor([violation], dtype=torch.float64)
-    )
+    problem = TrustRegionProblem(reward_loss, kl, cost=cost, violation=torch.tensor([violation], dtype=torch.float64))
+    result = CPOStep(list(actor.parameters()), max_kl=0.01, cost_horizon="per_step").step(problem)
     assert bool(result["accepted"]) and bool(result["recovery"]) == recovery
     assert kl().item() <= 0.01 + 1e-12
     change = (cost().detach() - before[1]).item()
@@ -95,36 +94,27 @@ def test_the_linearised_cost_horizon_is_the_mean_episode_length_the_steps_or_one
 @pytest.mark.parametrize(("cost_horizon", "episode_length", "T"), [("episode_length", 25.0, 25.0),
                          ("episode_length", float("nan"), 100.0), ("steps", 25.0, 100.0),
                          ("per_step", 25.0, 1.0)])  # fmt: skip
-def test_loss_epochs_gives_cpo_the_episode_cost_linearised_over_its_horizon(
+def test_the_trust_region_step_gives_cpo_the_episode_cost_linearised_over_its_horizon(
     monkeypatch, cost_horizon, episode_length, T
 ):
-    """The cost closure LossEpochs hands to CPOStep is ``T · mean_i r_i Ā_{c,i}`` (centred cost advantages): its
+    """The linearised cost TrustRegionStep hands to CPOStep is ``T · mean_i r_i Ā_{c,i}`` (centred cost advantages): its
     gradient is checked against that formula computed here, with ``T`` the estimates' mean episode length (the
     batch's 100 steps per env where no episode ended) or the steps (docs/algorithms.md §CPO)."""
     from torchrl_cmdp.constraints import Constraint, ConstraintSet
-    from torchrl_cmdp.modules import LagrangianAdvantage
-    from torchrl_cmdp.modules.networks import make_critic
-    from torchrl_cmdp.objectives import ConstrainedCriticLoss
-    from torchrl_cmdp.updates.epochs import LossEpochs
+    from torchrl_cmdp.updates import TrustRegionStep
 
     actor, data = _batch()
     data["lagrangian_advantage"], data["cost_advantage"] = data["advantage"], data["cost"]
     loss = LagrangianPGLoss(actor)
     loss.set_keys(advantage="lagrangian_advantage")
-    critics = [make_critic(2, n, key, num_cells=[4], activation="tanh").double()
-               for n, key in ((1, "state_value"), (1, "cost_value"))]  # fmt: skip
-    critic_loss = ConstrainedCriticLoss(*critics, reduction="none")
     optimizer = CPOStep(list(actor.parameters()), max_kl=0.01, cost_horizon=cost_horizon)
-    update = LossEpochs(
-        actor, loss, critic_loss, LagrangianAdvantage(ConstraintSet([Constraint(5.0, "cost")])), optimizer,
-        torch.optim.Adam(critic_loss.parameters()), samples_per_problem=256, epochs=1, minibatch_size=256,
-        problem_dims=0,
-    )  # fmt: skip
+    step = TrustRegionStep(loss, optimizer, ConstraintSet([Constraint(5.0, "cost")]), problem_dims=0)
     seen = {}
 
-    def record(self, loss_fn, kl_fn, cost_fn, violation, fisher_kl_fn=None):
-        seen["grad"] = torch.autograd.grad(cost_fn().sum(), self._params)
-        seen["violation"] = violation
+    def record(self, problem):
+        T_ = self.horizon(problem.episode_length, problem.steps).to(problem.violation)
+        seen["grad"] = torch.autograd.grad((T_ * problem.cost()).sum(), self._params)
+        seen["violation"] = problem.violation
         false = torch.zeros((), dtype=torch.bool)
         return {"kl": torch.zeros(()), "step_fraction": torch.ones(()), "accepted": ~false, "recovery": false}
 
@@ -134,7 +124,7 @@ def test_loss_epochs_gives_cpo_the_episode_cost_linearised_over_its_horizon(
         episode_length=torch.tensor(episode_length, dtype=torch.float64),
         batch_size=[],
     )
-    update._trust_region_step(data, estimates, 100, torch.ones((), dtype=torch.bool))
+    step.step(data, estimates, 100, torch.ones((), dtype=torch.bool))
     centred = data["cost"] - data["cost"].mean()
     expected = torch.autograd.grad(T * loss.ratio_weighted_mean(data, centred).sum(), list(actor.parameters()))
     for got, want in zip(seen["grad"], expected, strict=True):

@@ -17,7 +17,7 @@ from torchrl_cmdp.modules.multipliers import COCOB as COCOBRule
 from torchrl_cmdp.modules.multipliers import LagrangeMultiplier, OptimizerRule
 from torchrl_cmdp.modules.networks import make_actor
 from torchrl_cmdp.objectives import LagrangianPGLoss
-from torchrl_cmdp.optim import COCOB, KT, NaturalGradient
+from torchrl_cmdp.optim import COCOB, KT, NaturalGradient, TrustRegionProblem
 
 GRADIENTS = ([1.0, -2.0], [-0.5, 1.0], [0.25, 0.5])
 
@@ -172,7 +172,7 @@ def test_natural_gradient_direction_is_the_exact_fisher_solve():
 
     # the step: within the trust region, and the surrogate improved
     before = loss_fn().item()
-    result = NaturalGradient(params, max_kl=0.01).step(loss_fn, kl_fn)
+    result = NaturalGradient(params, max_kl=0.01).step(TrustRegionProblem(loss_fn, kl_fn))
     assert bool(result["accepted"]) and kl_fn().item() <= 0.01 + 1e-12
     assert loss_fn().item() < before
 
@@ -182,13 +182,15 @@ def test_natural_gradient_per_problem_equals_each_problem_alone():
     actor = _categorical_actor(seeds)
     data = _samples(actor, (3, 40))
     loss = LagrangianPGLoss(actor, problem_dims=1)
-    result = NaturalGradient(list(actor.parameters()), problem_dims=1).step(*_closures(loss, data))
+    result = NaturalGradient(list(actor.parameters()), problem_dims=1).step(TrustRegionProblem(*_closures(loss, data)))
     assert result["accepted"].shape == (3,)
     for i, seed in enumerate(seeds):
         alone = _categorical_actor([seed])
         alone_data = data[i : i + 1]
         alone_loss = LagrangianPGLoss(alone, problem_dims=1)
-        NaturalGradient(list(alone.parameters()), problem_dims=1).step(*_closures(alone_loss, alone_data))
+        NaturalGradient(list(alone.parameters()), problem_dims=1).step(
+            TrustRegionProblem(*_closures(alone_loss, alone_data))
+        )
         for batched, single in zip(actor.parameters(), alone.parameters(), strict=True):
             assert torch.allclose(batched[i], single[0], atol=1e-10, rtol=0)
 
@@ -201,7 +203,7 @@ def test_natural_gradient_rejects_a_step_the_line_search_cannot_accept(caplog):
     before = [p.detach().clone() for p in actor.parameters()]
     optimizer = NaturalGradient(list(actor.parameters()), max_kl=0.01)
     with caplog.at_level(logging.INFO, logger="torchrl_cmdp.optim.natural_gradient"):
-        result = optimizer.step(loss_fn, lambda: kl_fn() + 1.0)  # every trial reports KL > δ
+        result = optimizer.step(TrustRegionProblem(loss_fn, lambda: kl_fn() + 1.0))  # every trial reports KL > δ
     assert not bool(result["accepted"]) and result["step_fraction"].item() == 0.0
     assert optimizer.rejected == 1 and "no step" in caplog.text
     assert all(torch.equal(a, b) for a, b in zip(before, actor.parameters(), strict=True))
@@ -294,5 +296,5 @@ def test_natural_gradient_names_a_closure_that_reuses_a_freed_graph():
     w = torch.nn.Parameter(torch.tensor([1.0, -2.0]))
     once = (w**2).sum()  # computed once: the second evaluation back-propagates through a freed graph
     optimizer = NaturalGradient([w], max_kl=0.01)
-    with pytest.raises(ValueError, match=r"each call must build a new graph .* loss.trust_region_closures\(batch\)"):
-        optimizer.step(lambda: once, lambda: once)
+    with pytest.raises(ValueError, match=r"each call must build a new graph .* loss.trust_region_problem\(batch\)"):
+        optimizer.step(TrustRegionProblem(lambda: once, lambda: once))

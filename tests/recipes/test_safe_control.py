@@ -236,6 +236,7 @@ def collected_log_probs_match_the_local_actor(kind, ray_address=None):
     from torchrl_cmdp.modules import LagrangeMultiplier, LagrangianAdvantage, ProjectedGradientDescent
     from torchrl_cmdp.modules.networks import make_actor, make_critic
     from torchrl_cmdp.objectives import ConstrainedCriticLoss, SMDPOLoss
+    from torchrl_cmdp.optim import PerSeedStep
     from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDual, make_collector
     from torchrl_cmdp.updates.epochs import LossEpochs
 
@@ -261,8 +262,8 @@ def collected_log_probs_match_the_local_actor(kind, ray_address=None):
         loss,
         critic_loss,
         LagrangianAdvantage(constraints),
-        torch.optim.Adam(actor.parameters(), lr=1e-2),
-        torch.optim.Adam(critic_loss.parameters(), lr=1e-3),
+        PerSeedStep(torch.optim.Adam(actor.parameters(), lr=1e-2)),
+        PerSeedStep(torch.optim.Adam(critic_loss.parameters(), lr=1e-3)),
         samples_per_problem=4 * 25,
         epochs=2,
         minibatch_size=50,

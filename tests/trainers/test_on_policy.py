@@ -44,15 +44,23 @@ class FixedEstimates(KeyedModule):
 
 
 class RecordingUpdate:
-    """A primal step that records what it is given (the on-policy input: ``updates.SampledStepKeys``)."""
+    """A primal update that records what the recipe's loop gives it (``LossEpochs.begin``'s arguments) and runs no
+    epoch."""
+
+    trust_region = None
 
     def __init__(self) -> None:
         self.seen: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = []
 
-    def __call__(self, tensordict):
-        assert tensordict.shape == (2,) and tensordict["batch"].shape == (2, 2, 5)  # [P, N, T] as collected
-        estimates, multiplier, dead = (tensordict[k] for k in ("estimates", "lagrange_multiplier", "dead"))
+    def begin(self, data, estimates, multiplier, dead):
+        assert data.shape == (2, 2, 5)  # [P, N, T] as collected
         self.seen.append((estimates["c_hat"].clone(), multiplier.clone(), dead.clone()))
+        return self
+
+    def epochs(self):
+        return iter(())
+
+    def finish(self):
         return {}
 
 

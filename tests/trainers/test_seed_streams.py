@@ -50,12 +50,15 @@ def _run_in_process(run_dir, seeds, inject=None, overrides=("iterations=5",)):
     from torchrl_cmdp.updates import epochs
 
     cfg = OmegaConf.create(compose_recipe("safe_control", f"seeds={seeds}", *SHORT, *overrides))
-    original = epochs.LossEpochs.forward
-    calls = {"n": 0}
+    original = epochs.LossEpochs.begin
+    calls = {"n": 0, "clean": None}
 
-    def forward(self, tensordict):
+    def begin(self, *args, **kwargs):  # the primal loss of iteration inject[0] is poisoned, the others are not
+        if calls["clean"] is not None:
+            self.primal_loss.forward = calls["clean"]
+            calls["clean"] = None
         if inject is not None and calls["n"] == inject[0]:
-            loss_forward = self.primal_loss.forward
+            loss_forward = calls["clean"] = self.primal_loss.forward
 
             def poisoned(td):
                 out = loss_forward(td)
@@ -65,19 +68,14 @@ def _run_in_process(run_dir, seeds, inject=None, overrides=("iterations=5",)):
                 return out
 
             self.primal_loss.forward = poisoned
-            try:
-                return original(self, tensordict)
-            finally:
-                self.primal_loss.forward = loss_forward
-                calls["n"] += 1
         calls["n"] += 1
-        return original(self, tensordict)
+        return original(self, *args, **kwargs)
 
-    epochs.LossEpochs.forward = forward
+    epochs.LossEpochs.begin = begin
     try:
         main(cfg, run_dir)
     finally:
-        epochs.LossEpochs.forward = original
+        epochs.LossEpochs.begin = original
 
 
 def test_a_seed_whose_loss_turns_nan_is_frozen_and_the_others_run_on_unchanged(tmp_path):
@@ -119,7 +117,7 @@ def test_problem_adam_is_adam_per_problem_and_leaves_masked_problems_untouched()
 
 def test_masked_step_of_any_optimizer_leaves_the_inactive_problems_bit_for_bit():
     from torchrl_cmdp.optim import COCOB
-    from torchrl_cmdp.updates.epochs import masked_step
+    from torchrl_cmdp.optim.per_seed import masked_step
 
     torch.manual_seed(0)
     w = torch.randn(3, 5, requires_grad=True)

@@ -40,7 +40,11 @@ from torchrl_cmdp.objectives.ppo import PerSampleClipPPOLoss
 from torchrl_cmdp.objectives.smdpo import SMDPOLoss
 from torchrl_cmdp.optim.cpo import CPOStep
 from torchrl_cmdp.optim.natural_gradient import NaturalGradient
+from torchrl_cmdp.optim.per_seed import PerSeedStep
+from torchrl_cmdp.optim.trust_region import TrustRegionLoss
 from torchrl_cmdp.updates.epochs import LossEpochs
+from torchrl_cmdp.updates.kl_stop import KLStop
+from torchrl_cmdp.updates.trust_region import TrustRegionStep
 from torchrl_cmdp.utils import as_hyperparameter
 
 
@@ -146,9 +150,11 @@ def _cocob_optimizer(
     return optim.COCOB(params, alpha=alpha, eps=eps, faithful=faithful)
 
 
-#: the primal losses a trust-region optimiser (natural_gradient, cpo) can step: they give its closures
-#: (``trust_region_closures``: the surrogate and the KL from the policy before the step)
+#: the primal losses a trust-region optimiser can step: :class:`~torchrl_cmdp.optim.trust_region.TrustRegionLoss`s,
+#: which make its problem (``trust_region_problem``: the surrogate and the KL from the policy before the step)
 TRUST_REGION_LOSSES = ("policy_gradient",)
+#: the actor optimisers that take a trust-region step on the whole batch instead of epochs of minibatches
+TRUST_REGION_OPTIMIZERS = ("natural_gradient", "cpo")
 
 #: name → builder ``(actor parameters, problem_dims, **hyperparameters) -> optimiser`` of the policy's step.
 ACTOR_OPTIMIZERS: dict[str, Callable[..., torch.optim.Optimizer]] = {
@@ -267,13 +273,13 @@ def neural(
     ``initial_multiplier`` (docs/neural.md §presets, docs/algorithms.md)."""
     primal, dual, stepper = dict(primal), dict(dual), dict(actor_optimizer)
     problem_dims = len(problem_shape)
-    optimizer = make_actor_optimizer(stepper.pop("name"), actor.parameters(), stepper, problem_dims)
-    reduction = "mean" if isinstance(optimizer, NaturalGradient) else "none"  # what LossEpochs reads
-    loss_name = primal.pop("loss")
-    loss = make_primal_loss(loss_name, actor, primal, problem_dims, reduction)
-    if isinstance(optimizer, NaturalGradient) and not hasattr(loss, "trust_region_closures"):
+    optimizer_name, loss_name = stepper.pop("name"), primal.pop("loss")
+    trust_region = optimizer_name in TRUST_REGION_OPTIMIZERS
+    optimizer = make_actor_optimizer(optimizer_name, actor.parameters(), stepper, problem_dims)
+    loss = make_primal_loss(loss_name, actor, primal, problem_dims, "mean" if trust_region else "none")
+    if trust_region and not isinstance(loss, TrustRegionLoss):
         raise ValueError(
-            f"algorithm.actor_optimizer.name={actor_optimizer['name']} needs a primal loss that gives the policy's "
+            f"algorithm.actor_optimizer.name={optimizer_name} needs a primal loss that gives the policy's "
             f"distribution and KL (its trust region): algorithm.primal.loss={'|'.join(TRUST_REGION_LOSSES)}, got "
             f"{loss_name!r}; the first-order optimizers (adam, cocob) take any loss."
         )
@@ -287,15 +293,14 @@ def neural(
         loss,
         critic_loss,
         LagrangianAdvantage(constraints, **lagrangian),
-        optimizer,
-        critic_optimizer,
+        None if trust_region else PerSeedStep(optimizer, max_grad_norm, problem_dims),
+        PerSeedStep(critic_optimizer, max_grad_norm, problem_dims),
         samples_per_problem=samples_per_problem,
         epochs=epochs,
         minibatch_size=minibatch_size,
-        problem_dims=len(problem_shape),
-        max_grad_norm=max_grad_norm,
-        target_kl=target_kl,
-        kl_check=kl_check,
+        trust_region=TrustRegionStep(loss, optimizer, constraints, problem_dims) if trust_region else None,
+        kl_stop=KLStop(target_kl, kl_check),
+        problem_dims=problem_dims,
     )
     return NeuralParts(update, multiplier, multiplier_timing)
 

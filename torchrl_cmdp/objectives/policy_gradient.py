@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Literal
 
 import torch
@@ -11,6 +10,7 @@ from tensordict.nn import ProbabilisticTensorDictSequential
 
 from torchrl_cmdp.objectives.common import SampledPolicyLoss, match_advantage, reduce_per_problem
 from torchrl_cmdp.optim.natural_gradient import mean_kl
+from torchrl_cmdp.optim.trust_region import TrustRegionProblem
 from torchrl_cmdp.utils import check_count
 
 Reduction = Literal["mean", "sum"]
@@ -78,21 +78,24 @@ class LagrangianPGLoss(SampledPolicyLoss):
         ]
         return torch.stack(columns, -1)
 
-    def trust_region_closures(
-        self, tensordict: TensorDictBase, fisher_subsample: int = 1
-    ) -> tuple[Callable[[], torch.Tensor], Callable[[], torch.Tensor], Callable[[], torch.Tensor]]:
-        """What :meth:`NaturalGradient.step <torchrl_cmdp.optim.NaturalGradient.step>` takes on this batch:
-        ``(loss_fn, kl_fn, fisher_kl_fn)`` — the per-problem ``−surrogate``, the mean ``KL(π_t ‖ π_θ)`` from the
-        policy as it is now (the reference, taken once without gradients) and the same KL on every
-        ``fisher_subsample``-th sample. Each call builds a new graph, as the optimiser's several evaluations need."""
+    def trust_region_problem(
+        self, tensordict: TensorDictBase, fisher_subsample: int = 1, cost_values: torch.Tensor | None = None
+    ) -> TrustRegionProblem:
+        """What a trust-region optimiser's ``step`` takes on this batch (the
+        :class:`~torchrl_cmdp.optim.trust_region.TrustRegionLoss` contract): the per-problem ``−surrogate``, the
+        mean ``KL(π_t ‖ π_θ)`` from the policy as it is now (the reference, taken once without gradients), the same
+        KL on every ``fisher_subsample``-th sample and, given ``cost_values [*P, ..., K]``, their
+        :meth:`ratio_weighted_mean` (CPO's linearised costs). Each call builds a new graph, as the optimiser's
+        several evaluations need."""
         batch = tensordict
         fisher_batch = batch[..., ::fisher_subsample] if fisher_subsample > 1 else batch
         with torch.no_grad():
             reference, fisher_reference = self.distribution(batch), self.distribution(fisher_batch)
-        return (
-            lambda: -self(batch)["surrogate"],
-            lambda: self.kl(batch, reference),
-            lambda: self.kl(fisher_batch, fisher_reference),
+        return TrustRegionProblem(
+            loss=lambda: -self(batch)["surrogate"],
+            kl=lambda: self.kl(batch, reference),
+            fisher_kl=lambda: self.kl(fisher_batch, fisher_reference),
+            cost=None if cost_values is None else lambda: self.ratio_weighted_mean(batch, cost_values),
         )
 
     def kl(self, tensordict: TensorDictBase, reference: torch.distributions.Distribution) -> torch.Tensor:

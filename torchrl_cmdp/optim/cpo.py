@@ -15,13 +15,14 @@ feasible direction scaled to the trust region's boundary — for one constraint 
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
 import torch
 
 from torchrl_cmdp.optim.natural_gradient import NaturalGradient
+from torchrl_cmdp.optim.trust_region import TrustRegionProblem
 from torchrl_cmdp.utils import expand_right
 
 _TIGHT = {"ftol": 1e-15, "gtol": 1e-12, "maxiter": 1000}
@@ -95,24 +96,29 @@ class CPOStep(NaturalGradient):
             return steps_t
         return torch.where(torch.isfinite(episode_length), episode_length, steps_t)
 
-    def step(  # type: ignore[override]
-        self,
-        loss_fn: Callable[[], torch.Tensor],
-        kl_fn: Callable[[], torch.Tensor],
-        cost_fn: Callable[[], torch.Tensor],
-        violation: torch.Tensor,
-        fisher_kl_fn: Callable[[], torch.Tensor] | None = None,
-    ) -> dict[str, torch.Tensor]:
-        """``loss_fn()``: per-problem reward loss ``[*P]``; ``cost_fn()``: per-problem linearised episode costs
-        ``[*P, K]`` (their change estimates the change of ``Ĉ``); ``violation``: ``Ĉ − d`` ``[*P, K]``.
+    def step(self, problem: TrustRegionProblem) -> dict[str, torch.Tensor]:  # type: ignore[override]
+        """One CPO step on ``problem``: its ``loss`` (the per-problem reward loss ``[*P]``), ``kl``, ``cost`` (the
+        per-step linearised costs ``[*P, K]``, turned into episode costs by :meth:`horizon`: their change
+        estimates the change of ``Ĉ``) and ``violation`` (``Ĉ − d``, ``[*P, K]``).
 
         Returns per problem ``accepted``, ``step_fraction``, ``kl`` and ``recovery`` (where the step recovered).
         """
+        if problem.cost is None or problem.violation is None:
+            raise ValueError("CPOStep needs the problem's linearised costs and violations (cost, violation).")
+        loss_fn, kl_fn, violation = problem.loss, problem.kl, problem.violation
+        episode_length = problem.episode_length
+        if episode_length is None:  # no episode statistics: the steps of the batch
+            episode_length = torch.full(violation.shape[:-1], float("nan"), dtype=torch.float64)
+        T = self.horizon(episode_length, problem.steps or 1).to(violation).unsqueeze(-1)
+
+        def cost_fn() -> torch.Tensor:
+            return T * problem.cost()
+
         delta = self.param_groups[0]["max_kl"]
         params = self._params
         loss, costs = loss_fn(), cost_fn()
         K = costs.shape[-1]
-        kl_grads = self.kl_gradients(kl_fn if fisher_kl_fn is None else fisher_kl_fn)
+        kl_grads = self.kl_gradients(problem.fisher)
         g = [-x.detach() for x in torch.autograd.grad(loss.sum(), params)]
         b = [[x.detach() for x in torch.autograd.grad(costs[..., k].sum(), params, retain_graph=True)]
              for k in range(K)]  # fmt: skip

@@ -1,8 +1,9 @@
 """The natural-gradient step with a KL trust region: conjugate gradient on Fisher-vector products and a backtracking
 line search (TRPO / OmniSafe's NaturalPG; docs/algorithms.md §GDA).
 
-Usable with any loss: :meth:`NaturalGradient.step` takes two closures, the per-problem loss to minimise and the
-per-problem mean ``KL(π_old ‖ π_θ)`` from a fixed reference ``π_old`` (the policy before the step). Parameters whose
+Usable with any loss: :meth:`NaturalGradient.step` takes a :class:`~torchrl_cmdp.optim.trust_region.TrustRegionProblem`,
+two closures — the per-problem loss to minimise and the per-problem mean ``KL(π_old ‖ π_θ)`` from a fixed reference
+``π_old`` (the policy before the step). Parameters whose
 leading ``problem_dims`` dims index independent problems (stacked per-seed networks) get one conjugate-gradient
 solve, one step size and one line search per problem, batched: no problem's step depends on another's.
 """
@@ -15,11 +16,10 @@ from collections.abc import Callable, Iterable
 import torch
 from torch.optim import Optimizer
 
+from torchrl_cmdp.optim.trust_region import Closure, TrustRegionProblem
 from torchrl_cmdp.utils import as_hyperparameter, check_count, expand_right
 
 logger = logging.getLogger(__name__)
-
-Closure = Callable[[], torch.Tensor]
 
 
 class NaturalGradient(Optimizer):
@@ -44,7 +44,7 @@ class NaturalGradient(Optimizer):
         problem_dims: the number of leading parameter dims that index independent problems (``0``: one problem).
         fisher_subsample: ``k ≥ 1``: the caller's Fisher-vector products may use every ``k``-th sample (OpenAI
             baselines' TRPO uses 5; OmniSafe 1, the default); read by
-            :class:`~torchrl_cmdp.updates.LossEpochs`, which passes such a ``fisher_kl_fn`` to :meth:`step`.
+            :class:`~torchrl_cmdp.updates.TrustRegionStep`, which passes such a ``fisher_kl`` to :meth:`step`.
     """
 
     def __init__(
@@ -131,7 +131,7 @@ class NaturalGradient(Optimizer):
             raise ValueError(
                 "NaturalGradient.step calls loss_fn and kl_fn several times, and each call must build a new graph "
                 "from the current parameters (a closure returning a tensor computed once, e.g. from a batch's stored "
-                "loc/scale, fails); use loss.trust_region_closures(batch) (docs/algorithms.md §GDA)."
+                "loc/scale, fails); use loss.trust_region_problem(batch) (docs/algorithms.md §GDA)."
             ) from None
         x = self.solve(kl_grads, [-g.detach() for g in grads])
         xFx = self._dot(x, self._fvp(kl_grads, x))
@@ -178,26 +178,25 @@ class NaturalGradient(Optimizer):
         return {"accepted": accepted, "step_fraction": fraction, "kl": kl_after}
 
     # ------------------------------------------------------------------------------------------------ the step
-    def step(  # type: ignore[override]
-        self, loss_fn: Closure, kl_fn: Closure, fisher_kl_fn: Closure | None = None
-    ) -> dict[str, torch.Tensor]:
-        """One trust-region step. ``loss_fn()`` returns the per-problem loss ``[*P]`` (a scalar for one problem),
-        ``kl_fn()`` the per-problem mean ``KL(π_old ‖ π_θ)``; both are re-evaluated during the line search, which
-        accepts a trial where the loss decreases. ``fisher_kl_fn`` (default ``kl_fn``) is the KL whose Hessian gives
-        the Fisher-vector products.
+    def step(self, problem: TrustRegionProblem) -> dict[str, torch.Tensor]:  # type: ignore[override]
+        """One trust-region step on ``problem`` (:class:`~torchrl_cmdp.optim.trust_region.TrustRegionProblem`):
+        ``problem.loss()`` the per-problem loss ``[*P]`` (a scalar for one problem), ``problem.kl()`` the
+        per-problem mean ``KL(π_old ‖ π_θ)``; both are re-evaluated during the line search, which accepts a trial
+        where the loss decreases; ``problem.fisher_kl`` (default ``kl``) is the KL whose Hessian gives the
+        Fisher-vector products.
 
         The contract (docs/algorithms.md §GDA): the step computes its own gradients (``torch.autograd.grad`` of the
         closures; no ``backward`` and no ``zero_grad`` around it), and it calls each closure several times — the
         gradient, the Fisher-vector products, every line-search trial — so each call must build a new graph from
         the parameters as they are then, with the reference policy ``π_old`` fixed beforehand without gradients.
-        :meth:`LagrangianPGLoss.trust_region_closures <torchrl_cmdp.objectives.LagrangianPGLoss.trust_region_closures>`
-        makes the three closures of a batch; a closure that returns a tensor computed once is named in a
-        ``ValueError``.
+        A :class:`~torchrl_cmdp.optim.trust_region.TrustRegionLoss`'s ``trust_region_problem(batch)`` makes the
+        problem of a batch; a closure that returns a tensor computed once is named in a ``ValueError``.
 
         Returns per problem: ``accepted`` (bool), ``step_fraction`` (``β^j``, 0 if rejected) and ``kl`` after the
         step.
         """
-        x, xFx, loss_old = self.direction(loss_fn, kl_fn if fisher_kl_fn is None else fisher_kl_fn)
+        loss_fn, kl_fn = problem.loss, problem.kl
+        x, xFx, loss_old = self.direction(loss_fn, problem.fisher)
         ok_norm = torch.isfinite(xFx) & (xFx > 0)
         scale = torch.where(ok_norm, (2 * self.param_groups[0]["max_kl"] / xFx.clamp_min(1e-30)).sqrt(), 0.0)
 

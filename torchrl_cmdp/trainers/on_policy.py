@@ -161,9 +161,8 @@ class OnPolicyPrimalDual(nn.Module):
             self.multiplier.value = torch.where(dead, before, self.multiplier.value)
 
     def primal_step(self, iteration: int, data: TensorDictBase, estimates: TensorDictBase) -> dict[str, Any]:
-        """The primal step on the batch, its estimates and the ``λ`` the multiplier holds now; a problem it reports
-        as ``diverged`` is isolated from ``iteration`` on (the step freezes it). The collector gets the new weights.
-        Returns the step's diagnostics."""
+        """The primal update's step on the batch, its estimates and the ``λ`` the multiplier holds now, then
+        :meth:`primal_done`. Returns the step's diagnostics."""
         keys = getattr(self.primal_update, "tensor_keys", SampledStepKeys())
         td = TensorDict(batch_size=self.problem_shape)
         td.set(keys.batch, data)
@@ -174,8 +173,16 @@ class OnPolicyPrimalDual(nn.Module):
             diagnostics = dict(self.primal_update(td))
         except TrainingDivergedError as error:
             raise TrainingDivergedError(f"at iteration {iteration}: {error}") from error
+        return self.primal_done(iteration, diagnostics)
+
+    def primal_done(self, iteration: int, diagnostics: dict[str, Any]) -> dict[str, Any]:
+        """After the primal step of ``iteration``: a seed its ``diagnostics`` report as ``diverged`` is isolated
+        from ``iteration`` on (the step froze it; with no seed dim, an error), and the collector gets the new
+        weights. Returns the other diagnostics."""
         diverged = diagnostics.pop("diverged", None)
         if diverged is not None and diverged.any():
+            if not self.problem_shape:
+                raise TrainingDivergedError(f"at iteration {iteration}: a non-finite loss or actor parameter.")
             self.diverged_at = torch.where(diverged & self.alive, iteration, self.diverged_at)
         self.collector.update_policy_weights_()
         return diagnostics

@@ -4,19 +4,29 @@ sMDPO's inner steps (closed form on a table, autograd on samples) and :class:`Lo
 over minibatches."""
 
 from torchrl_cmdp.updates.base import PolicyUpdate, PrimalStep, SampledStepKeys
-from torchrl_cmdp.updates.epochs import LossEpochs
+from torchrl_cmdp.updates.epochs import EpochsState, LossEpochs
+from torchrl_cmdp.updates.kl_stop import KLStop
 from torchrl_cmdp.updates.kt import KTPolicyUpdate, cbp_gradient_bound
+from torchrl_cmdp.updates.minibatches import PerSeedMinibatches
 from torchrl_cmdp.updates.npg import NPGPolicyUpdate
+from torchrl_cmdp.updates.seeds import NetworkSnapshot, SeedMasks
 from torchrl_cmdp.updates.smdpo import SMDPOPolicyUpdate, TabularSMDPOUpdate
+from torchrl_cmdp.updates.trust_region import TrustRegionStep
 
 __all__ = [
+    "EpochsState",
+    "KLStop",
     "KTPolicyUpdate",
     "LossEpochs",
+    "NetworkSnapshot",
+    "PerSeedMinibatches",
     "NPGPolicyUpdate",
     "PolicyUpdate",
     "PrimalStep",
     "SampledStepKeys",
+    "SeedMasks",
     "SMDPOPolicyUpdate",
     "TabularSMDPOUpdate",
+    "TrustRegionStep",
     "cbp_gradient_bound",
 ]
