@@ -272,7 +272,7 @@ def seeds_batch(rounds: int, steps: int) -> list[str]:
     from torchrl_cmdp.envs.gym import GymVectorEnv, InfoReader, finish_observations, make_gym_cmdp, velocity_signals
     from torchrl_cmdp.modules.networks import make_actor
     from torchrl_cmdp.modules.sampling import PerProblemSampler
-    from torchrl_cmdp.trainers.on_policy import make_collector
+    from torchrl_cmdp.trainers.collectors import make_collector
     from torchrl_cmdp.transforms import ConstraintTransform
 
     signals, keys = velocity_signals("HalfCheetah-v4", [25.0])

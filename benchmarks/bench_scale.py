@@ -68,7 +68,7 @@ def collectors(steps: int = 3) -> list[str]:
 
     from torchrl_cmdp.envs.safe import make_velocity_task
     from torchrl_cmdp.modules.networks import make_actor
-    from torchrl_cmdp.trainers.on_policy import make_collector
+    from torchrl_cmdp.trainers.collectors import make_collector
 
     torch.set_num_threads(1)
     lines = []

@@ -34,7 +34,8 @@ from torchrl_cmdp.io.store import RunStore
 from torchrl_cmdp.io.tables import Table
 from torchrl_cmdp.modules.linear import make_linear_actor
 from torchrl_cmdp.modules.multipliers import LagrangeMultiplier
-from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDual, make_collector
+from torchrl_cmdp.trainers.collectors import make_collector
+from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDual
 from torchrl_cmdp.transforms.constraints import cartpole_constraints
 from torchrl_cmdp.transforms.tile_coding import TileCoder
 from torchrl_cmdp.utils import check_count, check_number, check_seeds

@@ -11,10 +11,9 @@ python recipes/safe_control.py -m +search=smdpo                 # Optuna's searc
 python recipes/safe_control.py checkpoint_every=10 hydra.run.dir=runs/a   # then resume=true to continue a kill
 
 Reads top to bottom: :func:`build` makes the env with its constraint transform, the actor and the critics, GAE and
-the episode estimator, the algorithm's parts (the primal loss in its epochs with its optimiser, the multiplier with
-its dual rule; a registry entry) and TorchRL's collector; :func:`train` is the loop — collect, estimate, the dual
-step, the Lagrangian advantage and the epochs of the primal loss, a row per seed; :func:`main` runs them in the
-run directory and scores the run.
+the episode estimator, the algorithm's parts (a registry entry: the primal loss and its optimiser, the multiplier
+with its dual rule) and TorchRL's collector; :func:`train` is the loop — collect, estimate, the dual step, then the
+primal step written out: ``A_L``, epochs of ``loss(minibatch)``, backward and step per seed; :func:`main` runs it.
 """
 
 from __future__ import annotations
@@ -32,42 +31,41 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
 from reproduction.launchers import exit_if_launcher_unavailable
-from reproduction.runs import ConfigError, preflight, run_job
+from reproduction.runs import ConfigError, preflight, run_job, search_score
 from reproduction.schemas import SAFE_CONTROL, SAFE_CONTROL_REQUIRED
 from torchrl_cmdp.algorithms import check_hyperparameters, get_algorithm
 from torchrl_cmdp.algorithms.neural import make_actor_optimizer
 from torchrl_cmdp.conf.checks import check_settings
-from torchrl_cmdp.constraints import ConstraintSet
-from torchrl_cmdp.deploy.env import RECIPE_ENV_KEYS, make_task_env
+from torchrl_cmdp.deploy.env import RECIPE_ENV_KEYS
 from torchrl_cmdp.deploy.evaluation import TrainingEvaluation
-from torchrl_cmdp.deploy.policy import policy_record
+from torchrl_cmdp.deploy.policy import PolicySaver
+from torchrl_cmdp.envs.gym import raw_seconds_per_million
 from torchrl_cmdp.envs.safe import constraints_of, make_safe_env
 from torchrl_cmdp.estimators.advantages import ConstrainedGAE
 from torchrl_cmdp.estimators.on_policy import GAEEpisodeEstimator
 from torchrl_cmdp.io.checkpoint import Checkpoints, MetricsCSV
 from torchrl_cmdp.io.loggers import MetricsLogger
-from torchrl_cmdp.io.policy import save_policy
 from torchrl_cmdp.io.store import RunStore, fingerprint
 from torchrl_cmdp.modules.networks import make_actor, make_critic
 from torchrl_cmdp.modules.sampling import PerProblemSampler
 from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
-from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDual, make_collector, observation_norm
+from torchrl_cmdp.trainers.collectors import make_collector
+from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDual
 from torchrl_cmdp.utils import TrainingDivergedError, check_count, check_number, check_seeds
 
 log = logging.getLogger(__name__)
 
 
 def build(cfg: DictConfig) -> tuple[OnPolicyPrimalDual, str]:
-    """The run's parts from the configuration, every value checked where it is read; returns them with the
-    algorithm's dual-step timing (``"next"``: before the primal step, OmniSafe's; ``"current"``: after)."""
+    """The run's parts, every value checked where it is read, and the dual step's timing (``"next"``: before the
+    primal step, OmniSafe's; ``"current"``: after)."""
     algo, env_cfg = cfg.algorithm, cfg.env
     seeds = check_seeds(cfg.seeds)
     device = torch.device(cfg.device)
     if device.type == "cuda" and not torch.cuda.is_available():
         raise ValueError(f"device={cfg.device} but CUDA is not available on this machine (use device=cpu).")
 
-    # env: a torch-native env batches the seeds ([seeds, envs]) and the seeds' networks are stacked to match;
-    # env._target_ names a user's maker (called with the env settings), else env.maker one of ours
+    # env: [seeds, envs] if torch-native (the networks stacked to match); env._target_ a user's maker, else env.maker
     settings = {k: v for k, v in env_cfg.items() if k not in RECIPE_ENV_KEYS}
     maker = get_method(env_cfg._target_) if env_cfg._target_ else functools.partial(make_safe_env, env_cfg.maker)
     workers = check_count(cfg.collector.workers, "collector.workers")
@@ -137,53 +135,6 @@ def build(cfg: DictConfig) -> tuple[OnPolicyPrimalDual, str]:
     return run, parts.multiplier_timing
 
 
-class PolicySaver:
-    """The run's policy file (docs/conventions.md §policy files): the actor's stacked parameters, the observation
-    statistics and what rebuilds both and the env, written as ``policy.pt`` at every checkpoint and at the end."""
-
-    def __init__(self, run: OnPolicyPrimalDual, cfg: DictConfig, run_dir: Path | None) -> None:
-        self.run, self.path, self.fingerprint = (
-            run,
-            None if run_dir is None else run_dir / "policy.pt",
-            fingerprint(cfg),
-        )
-        self.network, self.env = OmegaConf.to_container(cfg.network), OmegaConf.to_container(cfg.env)
-
-    def record(self) -> dict:
-        """The current policy as a policy file's entries (``kind``, ``seeds``, ``state``, ``config``)."""
-        env = self.run.env
-        state, config = policy_record(
-            self.run.actor.actor,
-            observation_norm(env),
-            seeds=self.run.seeds,
-            batched=env.batch_dims == 2,
-            observation_dim=env.observation_spec["observation"].shape[-1],
-            action_spec=env.action_spec,
-            network=self.network,
-            env=self.env,
-            multiplier=self.run.multiplier.state_dict(),
-        )
-        return {
-            "kind": "neural",
-            "seeds": self.run.seeds,
-            "state": state,
-            "config": config,
-            "fingerprint": self.fingerprint,
-        }
-
-    def save(self, iteration: int) -> None:
-        if self.path is not None:
-            save_policy(self.path, iteration=iteration, **self.record())
-
-
-def raw_speed(run: OnPolicyPrimalDual) -> float | None:
-    """Seconds per 10⁶ steps of raw gymnasium stepping on a copy of the run's envs, in this process (``None`` off a
-    gymnasium task): a run's seconds divided by it compare across days of different machine speed."""
-    from torchrl_cmdp.envs.gym import raw_seconds_per_million
-
-    return raw_seconds_per_million(run.env) if run.collector_kind == "single" else None
-
-
 def train(
     run: OnPolicyPrimalDual,
     timing: str,
@@ -200,7 +151,8 @@ def train(
     every checkpoint."""
     extras = {} if evaluation is None else {"evaluation": evaluation}
     start = checkpoints.resume(run, metrics, extras)
-    raw = raw_speed(run)  # the simulator's own speed in this process, beside each row's seconds
+    # the simulator's own speed in this process (a gymnasium task's), beside each row's seconds: comparable across days
+    raw = raw_seconds_per_million(run.env) if run.collector_kind == "single" else None
     update = run.primal_update  # LossEpochs: the primal loss and its step, the critics' loss and theirs
     for t in tqdm(range(start, iterations), desc="safe_control", disable=not progress):
         tic, cpu = time.perf_counter(), time.process_time()
@@ -230,10 +182,9 @@ def train(
         if evaluation is not None and evaluation.due(t + 1):  # π_{t+1}'s evaluation episodes, apart from training
             evaluation(t + 1, saver.record())
         row = run.metrics(estimates, lam_t, seconds, diagnostics)
-        row.set("cpu_seconds", torch.full(run.problem_shape, cpu_seconds, dtype=torch.float64))
-        row.set("eval_seconds", torch.full(run.problem_shape, time.perf_counter() - tic, dtype=torch.float64))
-        if raw is not None:
-            row.set("raw_seconds_per_1e6", torch.full(run.problem_shape, raw, dtype=torch.float64))
+        times = {"cpu_seconds": cpu_seconds, "eval_seconds": time.perf_counter() - tic, "raw_seconds_per_1e6": raw}
+        for key, value in ((k, v) for k, v in times.items() if v is not None):
+            row.set(key, torch.full(run.problem_shape, value, dtype=torch.float64))
         rows = metrics.append(t, row, keep=run.alive)
         if logger is not None:
             logger.log(rows)
@@ -246,7 +197,7 @@ def train(
 def main(cfg: DictConfig, run_dir: Path) -> float:
     """Train in the run directory: ``metrics.csv`` (a row per seed and iteration, flushed as each ends),
     ``eval.csv`` and ``best_policy.pt`` (the evaluations during training), ``policy.pt`` and ``complete.json``;
-    return the run's :func:`score` (what a search maximises). The directory is claimed first
+    return the run's ``search_score`` (what a search maximises). The directory is claimed first
     (docs/conventions.md §run directories): a directory of another fingerprint is refused, naming the keys that
     differ, and one another process holds too. With ``resume=true`` a finished run of this fingerprint is not
     trained again (its recorded score is returned) and an unfinished one continues from its checkpoint.
@@ -295,18 +246,14 @@ def _train_in(
     if not cfg.resume:
         for stale in ("checkpoint.pt", "eval.csv", "best_policy.pt", "complete.json"):
             (run_dir / stale).unlink(missing_ok=True)
-    saver = PolicySaver(run, cfg, run_dir)
+    saver = PolicySaver(
+        run, OmegaConf.to_container(cfg.network), OmegaConf.to_container(cfg.env), fingerprint(cfg), run_dir
+    )
     evaluation = None
     if eval_every:  # the seeds' evaluation episodes on an env of their own: [seeds, eval_episodes]
-        eval_env = make_task_env(
-            OmegaConf.to_container(cfg.env),
-            problems=len(run.seeds) if run.env.batch_dims == 2 else None,
-            envs_per_seed=eval_episodes,
-            normalize_observations=False,
-        )
-        evaluation = TrainingEvaluation(
-            eval_env, run.multiplier.constraints, run.seeds, every=eval_every, episodes=eval_episodes,
-            iterations=iterations, run_dir=run_dir,
+        evaluation = TrainingEvaluation.of_task(
+            OmegaConf.to_container(cfg.env), run.multiplier.constraints, run.seeds, run.env.batch_dims == 2,
+            every=eval_every, episodes=eval_episodes, iterations=iterations, run_dir=run_dir,
         )  # fmt: skip
     try:
         train(run, timing, iterations, metrics, checkpoints, logger, cfg.progress, evaluation, saver)
@@ -319,13 +266,10 @@ def _train_in(
             evaluation.env.close()
         logger.flush()
     saver.save(iterations)
-    diverged = [
-        {"seed": run.seeds[p], "iteration": int(run.diverged_at.reshape(-1)[p])}
-        for p in (~run.alive).reshape(-1).nonzero().flatten().tolist()
-    ]
+    diverged = run.diverged_seeds()
     for entry in diverged:
         log.warning("seed %s diverged at iteration %s: its rows end before it", entry["seed"], entry["iteration"])
-    value = score(metrics.rows, run.multiplier.constraints, score_tail)
+    value = search_score(metrics.rows, run.multiplier.constraints, score_tail)
     store.complete(cfg, iterations=iterations, diverged=diverged, score=value)
     checkpoints.path.unlink(missing_ok=True)
     log.info("score %.3f (mean return of the last %d iterations minus 10 x the overshoot)", value, score_tail)
@@ -334,25 +278,6 @@ def _train_in(
 
         learning_curves(metrics.path, run_dir / "figure.png", budgets=list(cfg.env.budgets))
     return value
-
-
-def score(rows: list[dict], constraints: ConstraintSet, tail: int) -> float:
-    """What a search maximises (docs/neural.md §search): over the seeds' rows of the last ``tail`` iterations,
-    ``mean episode return − 10 · Σ_k max(0, v_k)`` with ``v_k`` the constraint violation of the mean episode
-    cost (``J − d`` for a cost, ``b − J`` for a utility): each unit over a budget costs ten of return. Rows
-    without a finished episode (NaN) are left out; a run with none scores ``−inf``."""
-    last = max(int(r["iteration"]) for r in rows)
-    recent = [
-        [float(r["episode_return"]), *(float(r[f"episode_cost_{k}"]) for k in range(len(constraints)))]
-        for r in rows
-        if int(r["iteration"]) > last - tail
-    ]
-    finite = torch.tensor(recent, dtype=torch.float64)
-    finite = finite[finite.isfinite().all(-1)]
-    if not len(finite):
-        return -math.inf
-    overshoot = constraints.violation(finite[:, 1:].mean(0)).clamp_min(0).sum()
-    return float(finite[:, 0].mean() - 10.0 * overshoot)
 
 
 def experiment(cfg: dict, run_dir: Path) -> float:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import math
 import os
 import sys
 from collections.abc import Callable, Mapping
@@ -14,6 +15,7 @@ from typing import Any
 import torch
 
 from reproduction.launchers import JOB_ERROR, exit_with_sweep, record_job_failure
+from torchrl_cmdp.constraints import ConstraintSet
 from torchrl_cmdp.io.checkpoint import CheckpointError, Checkpoints, DiskFullError
 from torchrl_cmdp.io.policy import save_policy
 from torchrl_cmdp.io.store import RunDirectoryConflict, RunStore, comparable_config, fingerprint
@@ -232,3 +234,22 @@ def gridworld_dual_settings() -> dict[str, Any]:
         Path(__file__).resolve().parents[1] / "recipes" / "config" / "gridworld" / "gridworld.yaml"
     )
     return {k: values[k] for k in ("multiplier_timing", "max_multiplier", "initial_multiplier")}
+
+
+def search_score(rows: list[dict], constraints: ConstraintSet, tail: int) -> float:
+    """What a search maximises (docs/neural.md §search): over the seeds' rows of the last ``tail`` iterations,
+    ``mean episode return − 10 · Σ_k max(0, v_k)`` with ``v_k`` the constraint violation of the mean episode
+    cost (``J − d`` for a cost, ``b − J`` for a utility): each unit over a budget costs ten of return. Rows
+    without a finished episode (NaN) are left out; a run with none scores ``−inf``."""
+    last = max(int(r["iteration"]) for r in rows)
+    recent = [
+        [float(r["episode_return"]), *(float(r[f"episode_cost_{k}"]) for k in range(len(constraints)))]
+        for r in rows
+        if int(r["iteration"]) > last - tail
+    ]
+    finite = torch.tensor(recent, dtype=torch.float64)
+    finite = finite[finite.isfinite().all(-1)]
+    if not len(finite):
+        return -math.inf
+    overshoot = constraints.violation(finite[:, 1:].mean(0)).clamp_min(0).sum()
+    return float(finite[:, 0].mean() - 10.0 * overshoot)

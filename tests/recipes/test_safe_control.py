@@ -237,7 +237,8 @@ def collected_log_probs_match_the_local_actor(kind, ray_address=None):
     from torchrl_cmdp.modules.networks import make_actor, make_critic
     from torchrl_cmdp.objectives import ConstrainedCriticLoss, SMDPOLoss
     from torchrl_cmdp.optim import PerSeedStep
-    from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDual, make_collector
+    from torchrl_cmdp.trainers.collectors import make_collector
+    from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDual
     from torchrl_cmdp.updates.epochs import LossEpochs
 
     assert compose_recipe("safe_control", f"collector.kind={kind}")["collector"]["kind"] == kind

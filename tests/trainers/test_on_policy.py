@@ -10,14 +10,12 @@ from tensordict import TensorDict
 
 from tests.conftest import CARTPOLE, NET
 from torchrl_cmdp.algorithms import algorithms_with, check_hyperparameters, get_algorithm
-from torchrl_cmdp.envs.gym import make_gym_cmdp, velocity_signals
 from torchrl_cmdp.envs.safe import constraints_of, make_cartpole
 from torchrl_cmdp.io.checkpoint import Checkpoints, MetricsCSV
 from torchrl_cmdp.keys import KeyedModule
 from torchrl_cmdp.modules import LagrangeMultiplier, ProjectedGradientDescent
 from torchrl_cmdp.modules.networks import make_actor
 from torchrl_cmdp.trainers import OnPolicyPrimalDual, make_collector
-from torchrl_cmdp.trainers.on_policy import load_env_state
 
 COST = torch.tensor([[30.0, 2.0], [5.0, 40.0]], dtype=torch.float64)  # Ĉ of the two problems
 
@@ -155,22 +153,3 @@ def test_the_registry_holds_every_algorithm_with_its_policy_kinds():
     assert hp["epochs"] == 3
     with pytest.raises(ValueError, match=r"unknown hyperparameter\(s\) \['eta'\] for algorithm 'ppo_lag'"):
         check_hyperparameters("ppo_lag", {"eta": 1.0}, setting="neural")
-
-
-def test_an_env_state_with_its_transforms_numbered_otherwise_loads_transform_by_transform():
-    """A gymnasium task's checkpoint from before its wrapper declared the seeds' batch (a stateless
-    ``BatchSizeTransform`` first: the observation statistics at ``transforms.3``) loads into today's env (at
-    ``transforms.2``); a state with other entries is still ``load_state_dict``'s error."""
-    signals, keys = velocity_signals("HalfCheetah-v4", [25.0])
-    env = make_gym_cmdp("HalfCheetah-v4", signals, envs=2, problems=3, normalize_observations=True, info_keys=keys)
-    current = env.state_dict()
-    assert {key.split(".")[1] for key in current} == {"2"}
-    moved = {key: value + 1.5 if value.is_floating_point() else value for key, value in current.items()}
-    before = {key.replace("transforms.2.", "transforms.3."): value for key, value in moved.items()}
-    load_env_state(env, before)
-    assert env.state_dict().keys() == moved.keys()
-    for key, value in env.state_dict().items():
-        assert torch.equal(value, moved[key])
-    with pytest.raises(RuntimeError, match="Unexpected key"):
-        load_env_state(env, {**before, "transforms.4.count": torch.zeros(3)})
-    env.close()

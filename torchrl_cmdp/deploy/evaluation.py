@@ -24,6 +24,7 @@ from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_cmdp.constraints import ConstraintSet
+from torchrl_cmdp.deploy.env import make_task_env
 from torchrl_cmdp.deploy.policy import build_policy
 from torchrl_cmdp.io.checkpoint import MetricsCSV
 from torchrl_cmdp.io.files import atomic_write
@@ -316,6 +317,26 @@ class TrainingEvaluation:
         self.best = BestFeasiblePolicy(
             None if directory is None else directory / "best_policy.pt", constraints, len(seeds)
         )
+
+    @classmethod
+    def of_task(
+        cls,
+        env_settings: Mapping[str, Any],
+        constraints: ConstraintSet,
+        seeds: Sequence[int],
+        batched: bool,
+        **options: Any,
+    ) -> TrainingEvaluation:
+        """The evaluation of a recipe's task: an env of its own from the run's ``env`` settings, ``[seeds,
+        episodes]`` (``batched``; else ``[episodes]``) with raw observations (the policy carries the statistics);
+        ``options`` as the constructor's (``every``, ``episodes``, ``iterations``, ``run_dir``)."""
+        env = make_task_env(
+            dict(env_settings),
+            problems=len(seeds) if batched else None,
+            envs_per_seed=options["episodes"],
+            normalize_observations=False,
+        )
+        return cls(env, constraints, seeds, **options)
 
     def due(self, iterations_done: int) -> bool:
         return self.every > 0 and (iterations_done % self.every == 0 or iterations_done == self.iterations)

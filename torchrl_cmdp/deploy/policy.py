@@ -22,8 +22,9 @@ from torch import nn
 from torchrl.data import Bounded, Categorical, OneHot, TensorSpec
 from torchrl.modules import ProbabilisticActor
 
-from torchrl_cmdp.io.policy import PolicyFileError, read_policy
+from torchrl_cmdp.io.policy import PolicyFileError, read_policy, save_policy
 from torchrl_cmdp.modules.networks import make_actor
+from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDual, observation_norm
 
 #: the key the policy's normalisation writes and its actor reads (the env's own ``observation`` stays raw)
 NORMALIZED_KEY = "observation_normalized"
@@ -214,3 +215,53 @@ def deterministic_actions(policy: TensorDictSequential, observation: torch.Tenso
     td = TensorDict(observation=observation, batch_size=observation.shape[:-1])
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         return policy(td).get("action")
+
+
+class PolicySaver:
+    """The run's policy file (docs/conventions.md §policy files): the actor's stacked parameters, the observation
+    statistics and what rebuilds both and the env, written as ``policy.pt`` at every checkpoint and at the end.
+
+
+    Args:
+        run: the run whose actor, observation statistics and multiplier are saved.
+        network, env: the run's ``network`` and ``env`` settings (what rebuilds the actor and the env).
+        fingerprint: the run's (docs/conventions.md §fingerprint).
+        run_dir: where ``policy.pt`` goes (``None``: nowhere; :meth:`record` still gives the entries).
+    """
+
+    def __init__(
+        self,
+        run: OnPolicyPrimalDual,
+        network: Mapping[str, Any],
+        env: Mapping[str, Any],
+        fingerprint: str,
+        run_dir: Path | None,
+    ) -> None:
+        self.run, self.network, self.env, self.fingerprint = run, dict(network), dict(env), fingerprint
+        self.path = None if run_dir is None else Path(run_dir) / "policy.pt"
+
+    def record(self) -> dict:
+        """The current policy as a policy file's entries (``kind``, ``seeds``, ``state``, ``config``)."""
+        env = self.run.env
+        state, config = policy_record(
+            self.run.actor.actor,
+            observation_norm(env),
+            seeds=self.run.seeds,
+            batched=env.batch_dims == 2,
+            observation_dim=env.observation_spec["observation"].shape[-1],
+            action_spec=env.action_spec,
+            network=self.network,
+            env=self.env,
+            multiplier=self.run.multiplier.state_dict(),
+        )
+        return {
+            "kind": "neural",
+            "seeds": self.run.seeds,
+            "state": state,
+            "config": config,
+            "fingerprint": self.fingerprint,
+        }
+
+    def save(self, iteration: int) -> None:
+        if self.path is not None:
+            save_policy(self.path, iteration=iteration, **self.record())

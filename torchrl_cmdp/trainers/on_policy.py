@@ -25,25 +25,22 @@ state. Either way a seed's rows do not depend on the other seeds of the batch, a
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import re
-from collections.abc import Callable, Mapping, Sequence
-from typing import Any, Literal
+from collections.abc import Sequence
+from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
-from torchrl.collectors import BaseCollector, Collector, MultiSyncCollector
+from torchrl.collectors import BaseCollector
 from torchrl.envs import Compose, EnvBase
 
 from torchrl_cmdp.modules.multipliers import LagrangeMultiplier
+from torchrl_cmdp.trainers.collectors import collector_kind
 from torchrl_cmdp.transforms.normalization import RunningObservationNorm
 from torchrl_cmdp.updates.base import PrimalStep, SampledStepKeys
-from torchrl_cmdp.utils import TrainingDivergedError, check_count, unreachable_ray_address, zero_entries
-
-CollectorKind = Literal["single", "multi", "ray"]
+from torchrl_cmdp.utils import TrainingDivergedError, zero_entries
 
 
 class OnPolicyPrimalDual(nn.Module):
@@ -105,6 +102,13 @@ class OnPolicyPrimalDual(nn.Module):
     def alive(self) -> torch.Tensor:
         """``[*P]``: the problems not isolated."""
         return self.diverged_at < 0
+
+    def diverged_seeds(self) -> list[dict[str, int]]:
+        """``[{"seed": s, "iteration": t}]``: each isolated seed and the iteration it diverged at."""
+        return [
+            {"seed": self.seeds[p], "iteration": int(self.diverged_at.reshape(-1)[p])}
+            for p in (~self.alive).reshape(-1).nonzero().flatten().tolist()
+        ]
 
     # ------------------------------------------------------------------------------------------------ the stages
     def seed_iteration(self, iteration: int) -> None:
@@ -229,7 +233,7 @@ class OnPolicyPrimalDual(nn.Module):
             self.primal_update.load_state_dict(state["primal_update"])
         self.estimator.load_state_dict(state["estimator"])
         self.multiplier.load_state_dict(state["multiplier"])
-        load_env_state(self.env, state["env"])
+        self.env.load_state_dict(state["env"])
         if state["env_rng"] is not None:
             _base_env(self.env).set_rng_state(state["env_rng"])
         self.frames = int(state["frames"])
@@ -253,131 +257,6 @@ def observation_norm(env: EnvBase) -> RunningObservationNorm | None:
 
 def _base_env(env: EnvBase) -> EnvBase:
     return getattr(env, "base_env", env)
-
-
-def load_env_state(env: EnvBase, state: Mapping[str, torch.Tensor]) -> None:
-    """``env.load_state_dict(state)``, where ``state`` may number the env's transforms differently: a state whose
-    transforms hold the same entries in the same order as ``env``'s, at other indices (an env with a stateless
-    transform more or fewer), loads transform by transform. A checkpoint of a gymnasium task written before its
-    wrapper declared the seeds' batch (TorchRL's ``BatchSizeTransform`` came first) resumes. Any other difference is
-    ``load_state_dict``'s error, naming the keys."""
-    current = env.state_dict()
-    saved, own = _transform_groups(state), _transform_groups(current)
-    if set(state) != set(current) and saved is not None and own is not None and [*saved.values()] == [*own.values()]:
-        state = {
-            f"transforms.{new}.{name}": state[f"transforms.{old}.{name}"]
-            for (old, names), new in zip(saved.items(), own, strict=True)
-            for name in names
-        }
-    env.load_state_dict(state)
-
-
-def _transform_groups(state: Mapping[str, Any]) -> dict[int, list[str]] | None:
-    """``{transform index: its entries}`` of a ``TransformedEnv``'s state dict in index order (``None``: some key is
-    not a transform's entry)."""
-    groups: dict[int, list[str]] = {}
-    for key in state:
-        match = re.fullmatch(r"transforms\.(\d+)\.(.+)", key)
-        if match is None:
-            return None
-        groups.setdefault(int(match[1]), []).append(match[2])
-    return {index: sorted(groups[index]) for index in sorted(groups)}
-
-
-def make_collector(
-    kind: CollectorKind,
-    env: EnvBase | Callable[[], EnvBase],
-    actor: TensorDictModuleBase,
-    *,
-    frames_per_batch: int,
-    workers: int = 1,
-    env_dim: int = 0,
-    device: torch.device | str = "cpu",
-    ray_address: str | None = None,
-) -> BaseCollector:
-    """TorchRL's collector of ``kind`` for on-policy batches of ``frames_per_batch`` frames, envs reset at each
-    batch; the policy's weights reach the workers through TorchRL's own weight updaters
-    (``collector.update_policy_weights_()``).
-
-    * ``single``: ``Collector`` on ``env`` (an env or a factory);
-    * ``multi``: ``MultiSyncCollector`` over ``workers`` processes, each running ``env()`` (``N / workers`` envs
-      per problem), batches concatenated along the env dim ``env_dim``;
-    * ``ray``: ``RayCollector`` with ``workers`` remote collectors (``ray_address``: an existing cluster, else a
-      local Ray instance); batches stacked by worker (the trainer folds them back).
-
-    Seeds: the env streams are seeded through ``collector.set_seed``; in ``multi`` and ``ray`` the actions are
-    sampled in the workers with their own generators, so those runs are not bit-reproducible (docs/scaling.md).
-    """
-    check_count(workers, "collector.workers")
-    common = {"total_frames": -1, "reset_at_each_iter": True}
-    if kind == "single":
-        return Collector(
-            env,
-            actor,
-            frames_per_batch=frames_per_batch,
-            policy_device=device,
-            storing_device=device,
-            auto_register_policy_transforms=False,
-            **common,
-        )
-    if not callable(env) or isinstance(env, EnvBase):
-        raise ValueError(f"collector.kind={kind} needs an env factory (env_maker), not an env instance.")
-    if frames_per_batch % workers:
-        raise ValueError(f"collector.workers ({workers}) must divide the frames per batch ({frames_per_batch}).")
-    if kind == "multi":
-        return MultiSyncCollector(
-            [env] * workers,
-            actor,
-            frames_per_batch=frames_per_batch,
-            cat_results=env_dim,
-            storing_device=device,
-            auto_register_policy_transforms=False,
-            **common,
-        )
-    if kind == "ray":
-        try:
-            from torchrl.collectors.distributed import RayCollector
-            from torchrl.collectors.weight_update import RayWeightUpdater
-        except ImportError as error:  # pragma: no cover - torchrl ships it; ray itself is the extra
-            raise ValueError(f"collector.kind=ray needs the Ray extra: pip install -e '.[ray]' ({error})") from None
-        if importlib.util.find_spec("ray") is None:
-            raise ValueError("collector.kind=ray needs the Ray extra: pip install -e '.[ray]'.")
-        problem = unreachable_ray_address(ray_address, "collector.ray_address") if ray_address else None
-        if problem:
-            raise ValueError(problem)
-        # TorchRL's RayWeightUpdater ships the weights through Ray's object store: it works wherever Ray does (the
-        # default RayWeightSyncScheme opens a torch.distributed group at the host name's address instead)
-        updater = RayWeightUpdater(policy_weights=TensorDict.from_module(actor).data, remote_collectors=[])
-        collector = RayCollector(
-            [env] * workers,
-            actor,
-            frames_per_batch=frames_per_batch,  # RayCollector splits it between its collectors
-            num_collectors=workers,
-            sync=True,
-            collector_class=Collector,
-            collector_kwargs={"auto_register_policy_transforms": False},
-            # no address: a local Ray instance on the loopback interface
-            ray_init_config={"address": ray_address}
-            if ray_address
-            else {"num_cpus": workers, "_node_ip_address": "127.0.0.1"},
-            remote_configs={"num_cpus": 1, "num_gpus": 0},
-            total_frames=2**62,  # RayCollector does not read -1 as endless
-            reset_at_each_iter=True,
-            weight_updater=updater,
-        )
-        updater.remote_collectors = collector.remote_collectors
-        updater._batches_since_weight_update = [0] * len(collector.remote_collectors)
-        return collector
-    raise ValueError(f"collector.kind must be 'single', 'multi' or 'ray', got {kind!r}.")
-
-
-def collector_kind(collector: BaseCollector) -> CollectorKind:
-    """``"single"``, ``"multi"`` or ``"ray"``: which of :func:`make_collector`'s kinds ``collector`` is."""
-    if isinstance(collector, MultiSyncCollector):
-        return "multi"
-    if type(collector).__name__ == "RayCollector":  # not imported unless used: Ray is an extra
-        return "ray"
-    return "single"
 
 
 def _check_action_spec(actor: TensorDictModuleBase, env: EnvBase) -> None:

@@ -129,48 +129,50 @@ class TabularPrimalDualTrainer(KeyedModule):
         self._records = records
         bar = tqdm(range(first, iterations + 1), desc=description or "primal-dual", disable=not self.progress)
         for t in bar:
-            probs = self.policy.probs()
-            probs = self._isolate(t, _entry_finite(probs, 2), probs)
-            batch = probs.shape[:-2]
-            estimates = self.estimator(TensorDict({ekeys.probs: probs}, batch_size=batch))
-            truth = estimates if self.estimator.is_exact else self.evaluator(TensorDict({tkeys.probs: probs}, batch))
-            finite = torch.stack([_entry_finite(v, v.ndim - len(self.batch_shape)) for v in estimates.values()], 0)
-            estimates = self._isolate(t, finite.all(0), estimates)
-            truth = estimates if self.estimator.is_exact else self._isolate(t, None, truth)
+            probs, estimates, truth = self._estimate(t)
             j_reward, j_cost = truth.get(tkeys.j_reward), truth.get(tkeys.j_cost)
-            j_reward_hat, j_cost_hat = estimates.get(ekeys.j_reward), estimates.get(ekeys.j_cost)
-            q_reward, q_cost = estimates.get(ekeys.q_reward), estimates.get(ekeys.q_cost)
+            j_cost_hat = estimates.get(ekeys.j_cost)
             lam_t = self.multiplier.value.clone()
-            for name, value in zip(
-                _LOG_KEYS,
-                (
-                    j_reward,
-                    j_cost,
-                    self.optimal_value - j_reward,
-                    constraints.violation(j_cost),
-                    lam_t,
-                    j_reward_hat,
-                    j_cost_hat,
-                ),
-                strict=True,
-            ):
+            logged = (j_reward, j_cost, self.optimal_value - j_reward, constraints.violation(j_cost), lam_t,
+                      estimates.get(ekeys.j_reward), j_cost_hat)  # fmt: skip
+            for name, value in zip(_LOG_KEYS, logged, strict=True):
                 records[name].append(value)
             if t < iterations:
                 self.multiplier.step(j_cost_hat)
-                lam = lam_t if self.multiplier_timing == "current" else self.multiplier.value
-                mixed = TensorDict(q_reward=q_reward, q_cost=q_cost, multiplier=lam, batch_size=probs.shape[:-2])
-                q_value = self.lagrangian(mixed).get("q_value")
-                advantage = q_value - (probs * q_value).sum(-1, keepdim=True)
-                inputs = {"probs": probs, "q_value": q_value, "advantage": advantage}
-                if "state_weight" in self.policy_update.tensor_keys.__dataclass_fields__:
-                    inputs["state_weight"] = self._state_weight(estimates, probs)
-                keys = self.policy_update.tensor_keys  # the update's names, renamed or not
-                self.policy_update(
-                    TensorDict({getattr(keys, k, k): v for k, v in inputs.items()}, batch_size=probs.shape[:-2])
-                )
+                self._primal_step(probs, estimates, lam_t if self.multiplier_timing == "current" else None)
                 if checkpoint is not None and checkpoints is not None and checkpoints.due(t + 1):
                     checkpoint(self.snapshot(t + 1))
         return _stack(records)
+
+    def _estimate(self, t: int) -> tuple[torch.Tensor, TensorDict, TensorDict]:
+        """``π_t``, its estimates and its true values (the estimates where they are exact); an entry whose policy or
+        estimates are not finite is isolated at ``t`` first."""
+        ekeys, tkeys = self.estimator.tensor_keys, self.evaluator.tensor_keys
+        probs = self.policy.probs()
+        probs = self._isolate(t, _entry_finite(probs, 2), probs)
+        batch = probs.shape[:-2]
+        estimates = self.estimator(TensorDict({ekeys.probs: probs}, batch_size=batch))
+        truth = estimates if self.estimator.is_exact else self.evaluator(TensorDict({tkeys.probs: probs}, batch))
+        finite = torch.stack([_entry_finite(v, v.ndim - len(self.batch_shape)) for v in estimates.values()], 0)
+        estimates = self._isolate(t, finite.all(0), estimates)
+        truth = estimates if self.estimator.is_exact else self._isolate(t, None, truth)
+        return probs, estimates, truth
+
+    def _primal_step(self, probs: torch.Tensor, estimates: TensorDict, lam: torch.Tensor | None) -> None:
+        """The policy update on ``Q_L`` (and ``A_L``) mixed with ``lam`` (``None``: the multiplier's value now)."""
+        ekeys = self.estimator.tensor_keys
+        lam = self.multiplier.value if lam is None else lam
+        mixed = TensorDict(
+            q_reward=estimates.get(ekeys.q_reward), q_cost=estimates.get(ekeys.q_cost), multiplier=lam,
+            batch_size=probs.shape[:-2],
+        )  # fmt: skip
+        q_value = self.lagrangian(mixed).get("q_value")
+        advantage = q_value - (probs * q_value).sum(-1, keepdim=True)
+        inputs = {"probs": probs, "q_value": q_value, "advantage": advantage}
+        if "state_weight" in self.policy_update.tensor_keys.__dataclass_fields__:
+            inputs["state_weight"] = self._state_weight(estimates, probs)
+        keys = self.policy_update.tensor_keys  # the update's names, renamed or not
+        self.policy_update(TensorDict({getattr(keys, k, k): v for k, v in inputs.items()}, batch_size=probs.shape[:-2]))
 
     @property
     def batch_shape(self) -> torch.Size:

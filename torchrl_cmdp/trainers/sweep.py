@@ -111,18 +111,60 @@ def run_tabular_sweep(
     seeds = check_seeds(seeds)
     iterations = check_count(iterations, "iterations")
     log_every = check_count(log_every, "log_every")
-    spec = get_algorithm(algorithm)
     setting = "model_based" if estimator.is_exact else "model_free"
     hp = check_hyperparameters(algorithm, nest_sections(flatten_sections(hyperparameters or {})), setting)
     configs = expand_grid(hp, grid)
     solution = solve_cmdp(model)
     lam_max = 2.0 * dual_bound(model) if max_multiplier is None else max_multiplier
 
+    trainers = _build_groups(model, algorithm, configs, seeds, estimator, solution.value, lam_max,
+                             initial_multiplier=initial_multiplier, multiplier_timing=multiplier_timing,
+                             progress=progress)  # fmt: skip
+    n_seeds = len(seeds)
+    final_probs = torch.zeros(len(configs), n_seeds, model.n_states, model.n_actions, dtype=torch.float64)
+    final_lam = torch.zeros(len(configs), n_seeds, model.n_constraints, dtype=torch.float64)
+    tables: list[Table] = []
+    diverged: list[dict[str, Any]] = []
+    checkpoints = checkpoints or Checkpoints(None, 0)
+    identity = repr((algorithm, configs, seeds, iterations))
+    saved = checkpoints.load(identity) or {"done": {}, "current": None}
+    for g, (members, trainer) in enumerate(trainers):
+        group_configs = [configs[i] for i in members]
+        try:
+            log = _run_group(trainer, g, len(trainers), algorithm, iterations, saved, checkpoints, identity)
+        except BaseException as err:  # keep what was computed: the caller writes it as partial metrics
+            partial = _tidy(trainer.log_so_far(), algorithm, model, group_configs, seeds, 1, estimator, None)
+            err.partial_table = Table.concat([*tables, partial])  # type: ignore[attr-defined]
+            raise
+        diverged_at = trainer.diverged_at
+        tables.append(_tidy(log, algorithm, model, group_configs, seeds, log_every, estimator, diverged_at))
+        for entry in torch.nonzero(diverged_at >= 0).flatten().tolist():
+            config = group_configs[entry // n_seeds]
+            axes = {k: config[k] for k in flatten_sections(grid or {})} or config
+            diverged.append({"config": axes, "seed": seeds[entry % n_seeds], "iteration": int(diverged_at[entry])})
+        idx = torch.tensor(members)
+        final_probs[idx] = trainer.policy.probs().reshape(len(members), n_seeds, model.n_states, model.n_actions)
+        final_lam[idx] = trainer.multiplier.value.reshape(len(members), n_seeds, -1)
+    return SweepResult(Table.concat(tables), configs, seeds, final_probs, final_lam, diverged)
+
+
+def _build_groups(
+    model: TabularCMDP,
+    algorithm: str,
+    configs: list[dict[str, Any]],
+    seeds: list[int],
+    estimator: EstimatorConfig,
+    optimal_value: torch.Tensor,
+    lam_max: float | torch.Tensor,
+    **trainer_options: Any,
+) -> list[tuple[list[int], TabularPrimalDualTrainer]]:
+    """One trainer per structural group of ``configs`` (the configurations that differ only in batchable values),
+    its batch ``[configs of the group × seeds]``; every one is built, and so validated, before any runs."""
+    spec = get_algorithm(algorithm)
+    initial_multiplier = trainer_options.pop("initial_multiplier")
     groups: dict[tuple, list[int]] = {}
     for i, config in enumerate(configs):
         groups.setdefault(tuple(repr(config[k]) for k in spec.structural), []).append(i)
-
-    # Build (and so validate) every batch before running any.
     trainers = []
     for members in groups.values():
         group_configs = [configs[i] for i in members]
@@ -142,65 +184,42 @@ def run_tabular_sweep(
             parts.policy_update,
             parts.multiplier,
             estimator.build(model, batch_seeds, parts.policy, occupancy=parts.state_weighting == "occupancy"),
-            solution.value,
+            optimal_value,
             state_weighting=parts.state_weighting,
-            multiplier_timing=multiplier_timing,
-            progress=progress,
+            **trainer_options,
         )
         trainers.append((members, trainer))
+    return trainers
 
-    n_cfg, n_seeds = len(configs), len(seeds)
-    final_probs = torch.zeros(n_cfg, n_seeds, model.n_states, model.n_actions, dtype=torch.float64)
-    final_lam = torch.zeros(n_cfg, n_seeds, model.n_constraints, dtype=torch.float64)
-    tables: list[Table] = []
-    diverged: list[dict[str, Any]] = []
-    checkpoints = checkpoints or Checkpoints(None, 0)
-    identity = repr((algorithm, configs, seeds, iterations))
-    saved = checkpoints.load(identity) or {"done": {}, "current": None}
-    for g, (members, trainer) in enumerate(trainers):
-        desc = f"{algorithm} [{g + 1}/{len(trainers)}]" if len(trainers) > 1 else algorithm
-        group_configs = [configs[i] for i in members]
-        if g in saved["done"]:
-            trainer.load_state_dict(saved["done"][g]["modules"])
-            log = saved["done"][g]["log"]
-        else:
 
-            def save(state: dict[str, Any], g: int = g) -> None:
-                saved["current"] = {"group": g, "state": state}
-                checkpoints.save(saved, identity)
+def _run_group(
+    trainer: TabularPrimalDualTrainer,
+    g: int,
+    n_groups: int,
+    algorithm: str,
+    iterations: int,
+    saved: dict[str, Any],
+    checkpoints: Checkpoints,
+    identity: str,
+) -> TensorDict:
+    """Group ``g``'s log: loaded where the checkpoint ``saved`` holds it finished, else trained (from the
+    checkpoint's state of it, if any) and then recorded as finished in ``saved``."""
+    if g in saved["done"]:
+        trainer.load_state_dict(saved["done"][g]["modules"])
+        return saved["done"][g]["log"]
 
-            resume = saved["current"]["state"] if saved["current"] and saved["current"]["group"] == g else None
-            try:
-                log = trainer.train(
-                    iterations,
-                    description=desc,
-                    resume=resume,
-                    checkpoint=save,
-                    checkpoints=checkpoints,
-                )
-            except BaseException as err:  # keep what was computed: the caller writes it as partial metrics
-                partial = _tidy(trainer.log_so_far(), algorithm, model, group_configs, seeds, 1, estimator, None)
-                err.partial_table = Table.concat([*tables, partial])  # type: ignore[attr-defined]
-                raise
-            if checkpoints.enabled:
-                saved["done"][g] = {"modules": trainer.state_dict(), "log": log}
-                saved["current"] = None
-                checkpoints.save(saved, identity)
-        diverged_at = trainer.diverged_at
-        tables.append(_tidy(log, algorithm, model, group_configs, seeds, log_every, estimator, diverged_at))
-        for entry in torch.nonzero(diverged_at >= 0).flatten().tolist():
-            config = group_configs[entry // n_seeds]
-            diverged.append(
-                {
-                    "config": {k: config[k] for k in flatten_sections(grid or {})} or config,
-                    "seed": seeds[entry % n_seeds],
-                    "iteration": int(diverged_at[entry]),
-                }
-            )
-        idx = torch.tensor(members)
-        final_probs[idx] = trainer.policy.probs().reshape(len(members), n_seeds, model.n_states, model.n_actions)
-        final_lam[idx] = trainer.multiplier.value.reshape(len(members), n_seeds, -1)
-    return SweepResult(Table.concat(tables), configs, seeds, final_probs, final_lam, diverged)
+    def save(state: dict[str, Any]) -> None:
+        saved["current"] = {"group": g, "state": state}
+        checkpoints.save(saved, identity)
+
+    resume = saved["current"]["state"] if saved["current"] and saved["current"]["group"] == g else None
+    desc = f"{algorithm} [{g + 1}/{n_groups}]" if n_groups > 1 else algorithm
+    log = trainer.train(iterations, description=desc, resume=resume, checkpoint=save, checkpoints=checkpoints)
+    if checkpoints.enabled:
+        saved["done"][g] = {"modules": trainer.state_dict(), "log": log}
+        saved["current"] = None
+        checkpoints.save(saved, identity)
+    return log
 
 
 def _tidy(

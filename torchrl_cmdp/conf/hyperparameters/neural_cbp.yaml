@@ -1,5 +1,8 @@
 # CBP with a network: coin betting on both players, no learning rate anywhere. COCOB-Backprop (Orabona & Tommasi
 # 2017) on the actor's weights for the Lagrangian policy gradient, COCOB on lambda (the paper's CBP dual).
+defaults:
+  - neural_base
+  - _self_
 primal:
   loss: policy_gradient     # -mean(r * A_L), r = pi / pi_t
 actor_optimizer:
@@ -8,19 +11,9 @@ actor_optimizer:
                             # ~t/100 in the first steps, too far for a policy (CartPole: 1e3 and 1e4 both learn)
   eps: 1.0e-8               # L_0
   faithful: false           # textbook COCOB (the reward uses the point played)
-epochs: 10
-minibatch_size: 200
-max_grad_norm: 0.5
 target_kl: 0.02             # a safety stop: COCOB has no step size to shrink
 kl_check: minibatch                # stop before the first actor step beyond target_kl
 dual:
   rule: cocob
   alpha: 50.0
   faithful: false           # textbook COCOB (w_t = lambda played)
-initial_multiplier: 0.0
-max_multiplier: 100.0
-multiplier_timing: next
-lagrangian:
-  standardize: true
-  rescale: true
-  switch: false             # CRPO's reward-or-cost switch (docs/algorithms.md §CRPO)

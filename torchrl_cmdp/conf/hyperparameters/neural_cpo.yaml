@@ -1,5 +1,8 @@
 # CPO (Achiam et al. 2017): the natural-gradient trust region with the linearised episode-cost constraints and its
 # recovery step (docs/algorithms.md §CPO); no multiplier in the mix.
+defaults:
+  - neural_base
+  - _self_
 primal:
   loss: policy_gradient     # the reward surrogate -mean(r * A_r), r = pi / pi_t
 actor_optimizer:
@@ -11,17 +14,7 @@ actor_optimizer:
   backtrack_coeff: 0.8
   fisher_subsample: 1       # Fisher-vector products on every k-th sample (OpenAI baselines' TRPO: 5)
   cost_horizon: episode_length   # T of the linearised episode cost: the mean episode length (Achiam's) | steps | per_step (1, OmniSafe's)
-epochs: 10                  # critic epochs
-minibatch_size: 200
-max_grad_norm: 0.5          # the critics' clipping (the natural-gradient step is bounded by its trust region)
-target_kl: null
-kl_check: epoch                    # epoch: the target_kl test after each epoch | minibatch: before each step
 dual:
   rule: none                # lambda stays 0: the constraints are in the step
-initial_multiplier: 0.0
-max_multiplier: 100.0
-multiplier_timing: next     # the step reads this batch's episode costs (the estimates)
 lagrangian:
-  standardize: true         # standardise A_r, centre A_c per batch
   rescale: false
-  switch: false             # CRPO's reward-or-cost switch (docs/algorithms.md §CRPO)

@@ -1,6 +1,9 @@
 # CRPO (Xu, Liang & Lan 2021; OmniSafe's CRPO): no multiplier. Each update follows the reward advantage while every
 # constraint is within its budget plus a tolerance, else the advantage of the most violated constraint alone;
 # natural-gradient (TRPO) steps as OmniSafe's.
+defaults:
+  - neural_base
+  - _self_
 primal:
   loss: policy_gradient
 actor_optimizer:
@@ -11,18 +14,10 @@ actor_optimizer:
   backtrack_steps: 15
   backtrack_coeff: 0.8
   fisher_subsample: 1
-epochs: 10                  # critic epochs
-minibatch_size: 200
-max_grad_norm: 0.5
-target_kl: null
-kl_check: epoch
 dual:
   rule: crpo
   tolerance: 0.0            # in cost units (OmniSafe: 2.0 on a budget of 25; 0 keeps CartPole's small budgets)
-initial_multiplier: 0.0
 max_multiplier: 1.0         # the switch's weights are 0 or 1
-multiplier_timing: next     # the switch sees this batch's episode costs
 lagrangian:
-  standardize: true         # standardise A_r, centre A_c per batch
   rescale: false
   switch: true              # A = A_r, or -A_c of the selected constraint

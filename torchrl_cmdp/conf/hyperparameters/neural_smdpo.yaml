@@ -3,6 +3,9 @@
 # (benchmarks/results/smdpo_search.md; docs/neural.md §search). Minibatches of 800 at lr 2e-3 (the search's: 250 at
 # 1e-3) take 4x fewer Adam steps, 3x less time per run at the same return (docs/neural.md §speed); 800 divides
 # CartPole's 3200 samples per seed too
+defaults:
+  - neural_base
+  - _self_
 primal:
   loss: smdpo
   eta: 2.45                 # functional step size; 1/eta weighs the KL term (a strong KL term holds the policy's spread)
@@ -13,16 +16,7 @@ actor_optimizer:
   lr: 2.0e-3
 epochs: 20
 minibatch_size: 800
-max_grad_norm: 0.5
 target_kl: 0.05
-kl_check: epoch                    # epoch: the target_kl test after each epoch | minibatch: before each step
 dual:
   rule: gradient
   lr: 0.05
-initial_multiplier: 0.0
-max_multiplier: 100.0
-multiplier_timing: next     # next: the dual step comes first (OmniSafe) | current: lambda_t
-lagrangian:
-  standardize: true         # standardise A_r, centre A_c per batch
-  rescale: true             # divide A_L by 1 + sum(lambda)
-  switch: false             # CRPO's reward-or-cost switch (docs/algorithms.md §CRPO)
