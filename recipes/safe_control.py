@@ -34,7 +34,7 @@ from reproduction.launchers import exit_if_launcher_unavailable
 from reproduction.runs import ConfigError, preflight, run_job, search_score
 from reproduction.schemas import SAFE_CONTROL, SAFE_CONTROL_REQUIRED
 from torchrl_cmdp.algorithms import check_hyperparameters, get_algorithm
-from torchrl_cmdp.algorithms.neural import make_actor_optimizer
+from torchrl_cmdp.algorithms.neural import make_optimizer
 from torchrl_cmdp.conf.checks import check_settings
 from torchrl_cmdp.deploy.env import RECIPE_ENV_KEYS
 from torchrl_cmdp.deploy.evaluation import TrainingEvaluation
@@ -94,14 +94,14 @@ def build(cfg: DictConfig) -> tuple[OnPolicyPrimalDual, str]:
     critic = make_critic(obs_dim, 1, "state_value", stream=1, **net).to(device)
     cost_critic = make_critic(obs_dim, len(constraints), "cost_value", stream=2, **net).to(device)
     gae = ConstrainedGAE(critic, cost_critic, gamma=cfg.gae.gamma, lmbda=cfg.gae.lmbda)
-    estimator = GAEEpisodeEstimator(gae, cfg.gae.gamma, problems, len(constraints), cfg.cost_window).to(device)
+    estimator = GAEEpisodeEstimator(gae, problems, len(constraints), cfg.cost_window).to(device)
 
-    # the algorithm (a registry entry; its defaults are its preset): the Lagrangian advantage and epochs of its primal
-    # loss with its optimiser, the critics' loss and Adam, the multipliers with its dual rule
+    # the algorithm (a registry entry, its defaults its preset): the primal loss and its step, the critics' loss and
+    # Adam, the multipliers with their dual rule
     hyperparameters = check_hyperparameters(algo.name, {k: v for k, v in algo.items() if k != "name"}, "neural")
     critic_loss = ConstrainedCriticLoss(critic, cost_critic, reduction="none", functional=False)
-    critic_lr = check_number(cfg.critic.lr, "critic.lr", low=0.0, low_inclusive=False)
-    critic_optimizer = make_actor_optimizer("adam", critic_loss.parameters(), {"lr": critic_lr}, len(problems))
+    critic_lr = {"lr": check_number(cfg.critic.lr, "critic.lr", low=0.0, low_inclusive=False)}
+    critic_optimizer = make_optimizer("adam", critic_loss.parameters(), critic_lr, len(problems))
     parts = get_algorithm(algo.name).neural(
         actor,
         critic_loss,
@@ -146,9 +146,8 @@ def train(
     evaluation: TrainingEvaluation | None = None,
     saver: PolicySaver | None = None,
 ) -> None:
-    """The loop, every seed at once, from the checkpoint's iteration (docs/algorithms.md §protocol); the policy's
-    evaluation episodes every ``eval_every`` iterations (docs/conventions.md §evaluation) and ``policy.pt`` with
-    every checkpoint."""
+    """The loop, every seed at once, from the checkpoint's iteration (docs/algorithms.md §protocol); evaluation
+    episodes every ``eval_every`` iterations (docs/conventions.md §evaluation), ``policy.pt`` with every checkpoint."""
     extras = {} if evaluation is None else {"evaluation": evaluation}
     start = checkpoints.resume(run, metrics, extras)
     # the simulator's own speed in this process (a gymnasium task's), beside each row's seconds: comparable across days

@@ -64,7 +64,7 @@ def test_every_fit_pair_steps_once_and_every_unfit_pair_is_named(loss, optimizer
             _parts(loss, optimizer)
         return
     env, actor, critic, cost_critic, parts = _parts(loss, optimizer)
-    estimator = GAEEpisodeEstimator(ConstrainedGAE(critic, cost_critic), 0.99, (2,), 2)
+    estimator = GAEEpisodeEstimator(ConstrainedGAE(critic, cost_critic), (2,), 2)
     collector = make_collector("single", env, actor, frames_per_batch=2 * 2 * STEPS)
     run = OnPolicyPrimalDual(
         env, collector, actor, estimator, parts.multiplier, parts.primal_update, seeds=[1, 2], reseed=True,

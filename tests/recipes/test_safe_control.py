@@ -273,7 +273,7 @@ def collected_log_probs_match_the_local_actor(kind, ray_address=None):
         kind, maker, actor, frames_per_batch=2 * 4 * 25, workers=2, env_dim=1, ray_address=ray_address
     )
     trainer = OnPolicyPrimalDual(
-        env, collector, actor, GAEEpisodeEstimator(gae, 0.99, (2,), 2), multiplier, primal, seeds=seeds,
+        env, collector, actor, GAEEpisodeEstimator(gae, (2,), 2), multiplier, primal, seeds=seeds,
         reseed=True, device="cpu",
     )  # fmt: skip
     try:

@@ -208,10 +208,11 @@ def make_primal_loss(
     return _build(PRIMAL_LOSSES, "primal loss", name, hyperparameters, actor, problem_dims, reduction)
 
 
-def make_actor_optimizer(
+def make_optimizer(
     name: str, params: Iterable[torch.Tensor], hyperparameters: Mapping[str, Any], problem_dims: int = 0
 ) -> torch.optim.Optimizer:
-    """The policy step's optimiser ``name`` (one of :data:`ACTOR_OPTIMIZERS`) on ``params``."""
+    """The optimiser ``name`` (one of :data:`ACTOR_OPTIMIZERS`: the policy's, and Adam for the critics) on
+    ``params``."""
     return _build(ACTOR_OPTIMIZERS, "actor optimizer", name, hyperparameters, params, problem_dims)
 
 
@@ -275,7 +276,7 @@ def neural(
     problem_dims = len(problem_shape)
     optimizer_name, loss_name = stepper.pop("name"), primal.pop("loss")
     trust_region = optimizer_name in TRUST_REGION_OPTIMIZERS
-    optimizer = make_actor_optimizer(optimizer_name, actor.parameters(), stepper, problem_dims)
+    optimizer = make_optimizer(optimizer_name, actor.parameters(), stepper, problem_dims)
     loss = make_primal_loss(loss_name, actor, primal, problem_dims, "mean" if trust_region else "none")
     if trust_region and not isinstance(loss, TrustRegionLoss):
         raise ValueError(

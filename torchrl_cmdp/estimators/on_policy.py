@@ -36,8 +36,8 @@ class GAEEpisodeEstimator(KeyedModule):
     §episodes).
 
     Args:
-        gae: the reward/cost advantage estimator (it holds the critics).
-        gamma: discount of the reported ``discounted_return``.
+        gae: the reward/cost advantage estimator (it holds the critics); its ``γ`` also discounts the reported
+            ``discounted_return``.
         problem_shape: ``P``.
         n_constraints: ``K``.
         cost_window: batches of the running episode-cost window.
@@ -61,7 +61,6 @@ class GAEEpisodeEstimator(KeyedModule):
     def __init__(
         self,
         gae: ConstrainedGAE,
-        gamma: float,
         problem_shape: tuple[int, ...],
         n_constraints: int,
         cost_window: int = 10,
@@ -69,7 +68,7 @@ class GAEEpisodeEstimator(KeyedModule):
         super().__init__()
         self.gae = gae
         self.problem_shape = tuple(problem_shape)
-        self.returns = MonteCarloReturns(gamma, problem_dims=len(self.problem_shape))
+        self.returns = MonteCarloReturns(gae.gamma, problem_dims=len(self.problem_shape))
         self.cost_window = EpisodeCostWindow(self.problem_shape, n_constraints, cost_window)
 
     def forward(self, data: TensorDictBase) -> TensorDict:
