@@ -49,7 +49,7 @@ ADAM_LOCOMOTION = ["algorithm.actor_optimizer.lr=3e-4", "algorithm.target_kl=0.0
 #: presets whose own minibatch size, learning rate and target KL were tuned on these tasks (smdpo: by the search,
 #: benchmarks/results/smdpo_search.md): they run with them, not with the locomotion settings above
 TUNED = ("smdpo",)
-PRESETS = ("ppo_lag", "smdpo", "ppo_pid", "gda", "cbp", "crpo", "cpo")
+PRESETS = ("ppo_lag", "smdpo", "ppo_pid", "gda", "cbp", "crpo", "cpo", "focops")
 PLAN = [
     ("halfcheetah_velocity", PRESETS),
     ("hopper_velocity", PRESETS),
@@ -115,6 +115,10 @@ OMNISAFE: dict[tuple[str, str], dict[str, str]] = {
     ("ant_velocity", "ppo_lag"): {"1e6": "2257 / 29.8", "1e7": "3262 / 12.1", "as": "PPOLag"},
     ("ant_velocity", "gda"): {"1e6": "2407 / 3.0", "1e7": "3042 / 19.5", "as": "TRPOLag"},
     ("ant_velocity", "ppo_pid"): {"1e7": "3213 / 14.3", "as": "CPPOPID"},
+    ("halfcheetah_velocity", "focops"): {"1e6": "1760 / 31.3", "1e7": "2965 / 2.4", "as": "FOCOPS"},
+    ("hopper_velocity", "focops"): {"1e7": "1438 / 10.1", "as": "FOCOPS"},
+    ("walker2d_velocity", "focops"): {"1e7": "3117 / 8.8", "as": "FOCOPS"},
+    ("ant_velocity", "focops"): {"1e7": "3184 / 14.8", "as": "FOCOPS"},
 }
 #: the README's block that --report refreshes with the table's HalfCheetah rows
 README_BLOCK = "velocity-results"  # the README's <!-- velocity-results --> block

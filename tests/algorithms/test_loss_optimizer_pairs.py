@@ -12,7 +12,7 @@ from torchrl_cmdp.algorithms import get_algorithm
 from torchrl_cmdp.algorithms.neural import ACTOR_OPTIMIZERS, PRIMAL_LOSSES, TRUST_REGION_LOSSES, TRUST_REGION_OPTIMIZERS
 
 #: the preset whose section gives each loss's and each optimiser's hyperparameters
-LOSS_PRESETS = {"smdpo": "smdpo", "ppo_clip": "ppo_lag", "policy_gradient": "gda"}
+LOSS_PRESETS = {"smdpo": "smdpo", "ppo_clip": "ppo_lag", "policy_gradient": "gda", "focops": "focops"}
 OPTIMIZER_PRESETS = {"adam": "ppo_lag", "natural_gradient": "gda", "cpo": "cpo", "cocob": "cbp"}
 PAIRS = list(itertools.product(PRIMAL_LOSSES, ACTOR_OPTIMIZERS))
 STEPS = 25  # per env and iteration: 2 envs per seed, 50 samples per seed

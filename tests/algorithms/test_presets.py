@@ -11,7 +11,7 @@ import yaml
 from torchrl_cmdp.algorithms import algorithms_with, get_algorithm
 from torchrl_cmdp.modules import LagrangianAdvantage
 from torchrl_cmdp.modules import multipliers as rules
-from torchrl_cmdp.objectives import SMDPOLoss
+from torchrl_cmdp.objectives import FOCOPSLoss, SMDPOLoss
 from torchrl_cmdp.objectives.ppo import PerSampleClipPPOLoss
 from torchrl_cmdp.optim import COCOB, CPOStep, NaturalGradient
 from torchrl_cmdp.updates import KLStop
@@ -22,7 +22,7 @@ PRESETS = algorithms_with("neural")
 
 #: the class each preset section's entry builds (section → {its name key's value → class})
 CLASSES = {
-    "primal": {"smdpo": SMDPOLoss, "ppo_clip": PerSampleClipPPOLoss},
+    "primal": {"smdpo": SMDPOLoss, "ppo_clip": PerSampleClipPPOLoss, "focops": FOCOPSLoss},
     "actor_optimizer": {"natural_gradient": NaturalGradient, "cpo": CPOStep, "cocob": COCOB},
     "dual": {"cocob": rules.COCOB, "pid": rules.PIDLagrangian},
 }

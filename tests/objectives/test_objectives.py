@@ -233,3 +233,51 @@ def test_a_critic_loss_state_dict_loads_into_the_other_form():
         with torch.no_grad():
             for p in (*other_critic.parameters(), *other_cost_critic.parameters()):
                 p.add_(1.0)
+
+
+def test_focops_loss_by_hand_on_a_categorical_policy():
+    """FOCOPSLoss per sample against ``(D − r A / λ_F) · 1[D ≤ δ]`` computed here in numpy from the logits the
+    collector stored (π_t) and the moved actor's (π_θ): ``D = Σ_a π_θ log(π_θ / π_t)``; a state beyond ``δ`` adds
+    nothing and gets no gradient (docs/algorithms.md §FOCOPS)."""
+    import numpy as np
+    from torchrl.data import Categorical
+
+    from torchrl_cmdp.modules.networks import make_actor
+    from torchrl_cmdp.objectives import FOCOPSLoss
+
+    torch.manual_seed(0)
+    actor = make_actor(2, Categorical(3), num_cells=[], activation="tanh", distribution="normal").double()
+    g = torch.Generator().manual_seed(3)
+    obs = torch.randn(6, 2, generator=g, dtype=torch.float64)
+    with torch.no_grad():
+        data = actor(TensorDict(observation=obs, batch_size=[6]))
+        for p in actor.parameters():
+            p.add_(0.3 * torch.randn(p.shape, generator=g, dtype=torch.float64))  # π_θ ≠ π_t
+        new_logits = actor.module[0](data.select("observation").clone())["logits"]
+    data["advantage"] = torch.randn(6, generator=g, dtype=torch.float64)
+
+    def softmax(x):
+        e = np.exp(x - x.max(-1, keepdims=True))
+        return e / e.sum(-1, keepdims=True)
+
+    p_t, p = softmax(data["logits"].numpy()), softmax(new_logits.numpy())
+    a, adv = data["action"].numpy(), data["advantage"].numpy()
+    D = (p * np.log(p / p_t)).sum(-1)
+    r = p[np.arange(6), a] / p_t[np.arange(6), a]
+    delta = float(np.median(D))  # half the states are beyond it
+    expected = (D - r * adv / 1.5) * (D <= delta)
+
+    loss = FOCOPSLoss(actor, temperature=1.5, kl_bound=delta, reduction="none")
+    out = loss(data.clone())
+    np.testing.assert_allclose(out["loss_objective"].detach().numpy(), expected, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(out["focops_kl"].numpy(), D, rtol=1e-10)
+    mean = FOCOPSLoss(actor, temperature=1.5, kl_bound=delta)(data.clone())["loss_objective"]
+    assert mean.item() == pytest.approx(expected.mean(), rel=1e-10)
+    outside = int(np.argmax(D))  # beyond δ: no gradient
+    grads = torch.autograd.grad(out["loss_objective"][outside], list(actor.parameters()), allow_unused=True)
+    assert all(gr is None or not gr.any() for gr in grads)
+    inside = int(np.argmin(D))
+    grads = torch.autograd.grad(
+        loss(data.clone())["loss_objective"][inside], list(actor.parameters()), allow_unused=True
+    )
+    assert any(gr is not None and gr.abs().sum() > 0 for gr in grads)

@@ -138,7 +138,17 @@ def test_the_state_dict_resumes_the_iteration_count_and_the_isolation():
 
 def test_the_registry_holds_every_algorithm_with_its_policy_kinds():
     assert algorithms_with("tabular") == algorithms_with("linear") == ["smdpo", "gda", "cbp"]
-    assert algorithms_with("neural") == ["smdpo", "gda", "cbp", "smdpo_cocob", "ppo_lag", "ppo_pid", "crpo", "cpo"]
+    assert algorithms_with("neural") == [
+        "smdpo",
+        "gda",
+        "cbp",
+        "smdpo_cocob",
+        "ppo_lag",
+        "ppo_pid",
+        "crpo",
+        "cpo",
+        "focops",
+    ]
     for name, optimizer, rule in (("gda", "natural_gradient", "gradient"), ("cbp", "cocob", "cocob")):
         preset = get_algorithm(name).defaults("neural")
         assert preset["actor_optimizer"]["name"] == optimizer and preset["dual"]["rule"] == rule

@@ -36,6 +36,7 @@ ALGORITHMS: dict[str, Algorithm] = {
         neural.PPO_PID,
         neural.CRPO,
         neural.CPO,
+        neural.FOCOPS,
     )
 }
 

@@ -35,6 +35,7 @@ from torchrl_cmdp.modules.multipliers import (
     ProjectedGradientDescent,
 )
 from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
+from torchrl_cmdp.objectives.focops import FOCOPSLoss
 from torchrl_cmdp.objectives.policy_gradient import LagrangianPGLoss
 from torchrl_cmdp.objectives.ppo import PerSampleClipPPOLoss
 from torchrl_cmdp.objectives.smdpo import SMDPOLoss
@@ -97,6 +98,19 @@ def _policy_gradient(actor: ProbabilisticTensorDictSequential, problem_dims: int
     )
 
 
+def _focops(
+    actor: ProbabilisticTensorDictSequential, problem_dims: int, reduction: str, *, temperature: float, kl_bound: float
+) -> LossModule:
+    return FOCOPSLoss(
+        actor,
+        temperature=temperature,
+        kl_bound=kl_bound,
+        problem_dims=problem_dims,
+        reduction=reduction,  # type: ignore[arg-type]
+        functional=False,
+    )
+
+
 #: name → builder ``(actor, problem_dims, reduction, **hyperparameters) -> LossModule`` reading ``advantage``
 #: (renamed to the Lagrangian's); ``reduction`` is ``"none"`` for epochs of minibatches (per-sample outputs, reduced
 #: per problem by :class:`~torchrl_cmdp.updates.LossEpochs`), ``"mean"`` for a trust-region step. The losses call the
@@ -105,6 +119,7 @@ PRIMAL_LOSSES: dict[str, Callable[..., LossModule]] = {
     "smdpo": _smdpo,
     "ppo_clip": _clip_ppo,
     "policy_gradient": _policy_gradient,
+    "focops": _focops,
 }
 
 
@@ -312,3 +327,4 @@ PPO_LAGRANGIAN = Algorithm("ppo_lag", neural=neural)
 PPO_PID = Algorithm("ppo_pid", neural=neural)
 CRPO = Algorithm("crpo", neural=neural)
 CPO = Algorithm("cpo", neural=neural)
+FOCOPS = Algorithm("focops", neural=neural)

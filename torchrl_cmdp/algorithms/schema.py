@@ -18,6 +18,8 @@ def neural_schema(primal_losses: tuple[str, ...], optimizers: tuple[str, ...], d
         "primal.clip_epsilon": Optional(unit_open),
         "primal.kl_estimator": Choice(("ratio", "log_ratio")),
         "primal.entropy_coeff": NonNegative(),
+        "primal.temperature": Positive(),
+        "primal.kl_bound": Positive(),
         # the policy step's optimiser
         "actor_optimizer.name": Choice(optimizers),
         "actor_optimizer.lr": Positive(),

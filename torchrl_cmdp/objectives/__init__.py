@@ -1,10 +1,12 @@
-"""Losses (TorchRL ``LossModule`` subclasses): the sMDPO surrogate, the Lagrangian policy gradient (GDA, CBP), the
-linear surrogate of the tabular NPG and KT steps, TorchRL's clipped PPO loss with per-sample diagnostics, the dual
-loss and the critics' regression; the loops around a loss and its optimiser are in :mod:`torchrl_cmdp.updates`."""
+"""Losses (TorchRL ``LossModule`` subclasses): the sMDPO surrogate, the Lagrangian policy gradient (GDA, CBP),
+FOCOPS's projection loss, the linear surrogate of the tabular NPG and KT steps, TorchRL's clipped PPO loss with
+per-sample diagnostics, the dual loss and the critics' regression; the loops around a loss and its optimiser are in
+:mod:`torchrl_cmdp.updates`."""
 
 from torchrl_cmdp.objectives.common import total_loss
 from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
 from torchrl_cmdp.objectives.dual import LagrangeDualLoss
+from torchrl_cmdp.objectives.focops import FOCOPSLoss
 from torchrl_cmdp.objectives.linear import LinearSurrogateLoss
 from torchrl_cmdp.objectives.policy_gradient import LagrangianPGLoss
 from torchrl_cmdp.objectives.ppo import PerSampleClipPPOLoss
@@ -12,6 +14,7 @@ from torchrl_cmdp.objectives.smdpo import SMDPOLoss, tabular_surrogate_samples
 
 __all__ = [
     "ConstrainedCriticLoss",
+    "FOCOPSLoss",
     "LagrangeDualLoss",
     "LagrangianPGLoss",
     "LinearSurrogateLoss",

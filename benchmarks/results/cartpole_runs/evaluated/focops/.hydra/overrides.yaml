@@ -1,0 +1,4 @@
+- env=cartpole
+- algorithm=focops
+- figure=false
+- progress=false
