@@ -217,3 +217,14 @@ def test_the_observation_normalisation_is_the_policys_first_module(tmp_path):
     x = torch.tensor([[1.0, 1.0, 1.0]])
     expected = (x - torch.tensor([1.0, -2.0, 4.0])) / torch.tensor([2.0, 0.5, 1.5])  # seed 2's statistics
     assert torch.allclose(scaler(x), expected) and not math.isnan(float(scaler(x).sum()))
+
+
+def test_a_run_whose_dual_rule_keeps_an_optimisers_state_saves_and_loads_its_policy(tmp_path):
+    """``dual.rule=optimizer`` (FOCOPS's: Adam on λ) keeps the optimiser's state dict as the rule's extra state —
+    tensors inside dicts; the policy file copies it and loads with ``weights_only=True``."""
+    safe_control_experiment(compose_recipe("safe_control", *SMALL, "algorithm=focops"), tmp_path)
+    record = read_policy(tmp_path / "policy.pt")
+    extra = next(v for k, v in record["state"]["multiplier"].items() if k.endswith("_extra_state"))
+    assert extra["optimizer"]["state"][0]["step"] > 0  # Adam's state on λ, stepped
+    policy = load_policy(tmp_path, seed=2)
+    assert policy(TensorDict(observation=torch.zeros(4), batch_size=[]))["action"].shape == ()

@@ -72,6 +72,18 @@ def spec_from_record(record: Mapping[str, Any], batch: Sequence[int]) -> TensorS
     return Categorical(record["n"], shape=batch)
 
 
+def _copied(value: Any) -> Any:
+    """``value`` with every tensor in it detached and cloned (a rule's extra state may be an optimiser's state
+    dict: tensors in dicts and lists)."""
+    if torch.is_tensor(value):
+        return value.detach().clone()
+    if isinstance(value, Mapping):
+        return {k: _copied(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(_copied(v) for v in value)
+    return value
+
+
 def policy_record(
     actor: ProbabilisticActor,
     observation_norm: nn.Module | None,
@@ -82,7 +94,7 @@ def policy_record(
     action_spec: TensorSpec,
     network: Mapping[str, Any],
     env: Mapping[str, Any],
-    multiplier: Mapping[str, torch.Tensor] | None = None,
+    multiplier: Mapping[str, Any] | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """A live neural policy as the ``(state, config)`` of a policy file (:func:`~torchrl_cmdp.io.policy.save_policy`):
     the actor's parameters (cloned), the normalisation's ``loc``/``scale`` (``None`` without one), the multiplier's
@@ -92,7 +104,7 @@ def policy_record(
         "observation_norm": None
         if observation_norm is None
         else {"loc": observation_norm.loc.detach().clone(), "scale": observation_norm.scale.detach().clone()},
-        "multiplier": {} if multiplier is None else {k: v.detach().clone() for k, v in multiplier.items()},
+        "multiplier": {} if multiplier is None else {k: _copied(v) for k, v in multiplier.items()},
     }
     config = {
         "seeds": [int(s) for s in seeds],
