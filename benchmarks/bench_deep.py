@@ -150,10 +150,11 @@ def evaluated(names: list[str], env: str) -> None:
         " best feasible: return / costs (%) at iterations |",
         "|---|---|---|---|",
     ]
-    for name in names:
+    for name in names:  # the named presets' runs, where missing or unfinished
+        if not (runs / name / "complete.json").is_file():
+            run([f"env={env}", f"algorithm={name}"], runs / name)
+    for name in (p for p in PRESETS if (runs / p / "complete.json").is_file()):  # every kept run
         out = runs / name
-        if not (out / "complete.json").is_file():
-            run([f"env={env}", f"algorithm={name}"], out)
         rows = list(csv.DictReader(open(out / "metrics.csv")))
         lvl = level(rows)
         training = f"{lvl['episode_return']:.1f} / {lvl['episode_cost_0']:.2f}, {lvl['episode_cost_1']:.2f}"
