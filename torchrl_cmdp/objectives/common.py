@@ -11,7 +11,6 @@ from tensordict.nn import ProbabilisticTensorDictSequential
 from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.objectives import LossModule
-from torchrl.objectives.utils import _reduce
 
 
 def total_loss(losses: TensorDictBase) -> torch.Tensor:
@@ -45,8 +44,8 @@ class SampledPolicyLoss(LossModule):
     """Base of the losses on samples ``(s_i, a_i)`` of the current policy ``π_t`` (``SMDPOLoss``,
     ``LagrangianPGLoss``): the keys (``_AcceptedKeys``: ``action``, ``action_log_prob``, ``advantage``,
     ``sample_weight``), the actor (in functional form or as it is, :meth:`_set_actor`), ``log π_θ(a_i|s_i) −
-    log π_t(a_i|s_i)`` and TorchRL's reduction of each independent problem's samples (``_reduce``: ``Σ w x / Σ w``
-    for ``"mean"``)."""
+    log π_t(a_i|s_i)`` and TorchRL's reduction of each independent problem's samples (``Σ w x / Σ w`` for
+    ``"mean"``: :func:`reduce_per_problem`)."""
 
     @dataclass
     class _AcceptedKeys:
@@ -107,13 +106,19 @@ class SampledPolicyLoss(LossModule):
 def reduce_per_problem(
     per_sample: torch.Tensor, reduction: str, weight: torch.Tensor | None, problem_dims: int
 ) -> torch.Tensor:
-    """TorchRL's ``_reduce`` over each problem's samples: ``[*P, ...] → [*P]`` (the leading ``problem_dims``)."""
+    """Each problem's samples reduced: ``[*P, ...] → [*P]`` (the leading ``problem_dims``), TorchRL's convention —
+    ``"mean"`` is ``Σ w x / Σ w`` (``Σ x / N`` without weights), ``"sum"`` is ``Σ w x``."""
     problems = per_sample.shape[:problem_dims]
     flat = per_sample.reshape(-1, per_sample.shape[problem_dims:].numel())  # [problems, samples]
+    if reduction not in ("mean", "sum"):
+        raise ValueError(f"reduction must be 'mean' or 'sum' here, got {reduction!r}.")
     if weight is None:
-        reduced = torch.vmap(lambda x: _reduce(x, reduction))(flat)
+        reduced = flat.mean(-1) if reduction == "mean" else flat.sum(-1)
     else:
-        reduced = torch.vmap(lambda x, w: _reduce(x, reduction, weights=w))(flat, weight.reshape(flat.shape))
+        w = weight.reshape(flat.shape)
+        reduced = (flat * w).sum(-1)
+        if reduction == "mean":
+            reduced = reduced / w.sum(-1)
     return reduced.reshape(problems)
 
 

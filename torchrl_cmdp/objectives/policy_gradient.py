@@ -24,7 +24,7 @@ class LagrangianPGLoss(SampledPolicyLoss):
     it by natural gradient (:class:`~torchrl_cmdp.optim.NaturalGradient`), CBP by coin betting
     (:class:`~torchrl_cmdp.optim.COCOB`).
 
-    The reduction over a problem's samples is TorchRL's (``torchrl.objectives.utils._reduce``): ``"mean"`` is
+    The reduction over a problem's samples is TorchRL's convention (``reduce_per_problem``): ``"mean"`` is
     ``Σ w x / Σ w`` (``Σ x / N`` without a ``sample_weight`` entry), ``"sum"`` is ``Σ w x``. The leading
     ``problem_dims`` dims of the input are independent problems (stacked per-seed networks), reduced separately
     and averaged (TorchRL's scalar-loss convention: a step on ``ℓ × n_problems``, as

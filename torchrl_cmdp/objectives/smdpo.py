@@ -39,7 +39,7 @@ class SMDPOLoss(SampledPolicyLoss):
     Args:
         actor_network: a probabilistic actor (``get_dist``) for ``π_ω``: Categorical, Normal, TanhNormal, ...
         eta: the functional step size ``η > 0`` (float or ``[*B]``, one per independent problem).
-        reduction: over the samples of a problem, TorchRL's (``torchrl.objectives.utils._reduce``): ``"mean"``
+        reduction: over the samples of a problem, TorchRL's convention (``reduce_per_problem``): ``"mean"``
             (``Σ_i w_i x_i / Σ_i w_i``; ``(1/N) Σ_i x_i`` without a ``sample_weight`` entry), ``"sum"``
             (``Σ_i w_i x_i``: use it when the weights are the measure, as in the tabular expectation form) or
             ``"none"`` (the per-sample terms ``−w_i x_i``).
