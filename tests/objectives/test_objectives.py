@@ -100,6 +100,13 @@ def test_smdpo_clip_epsilon_stops_the_unbounded_push_and_pulls_back_from_outside
     active = torch.tensor([1.0, 0.0, pulls_back, 0.0], dtype=torch.float64)
     expected = -sum(active[a] * slope[a] * (torch.eye(4, dtype=torch.float64)[a] - current) for a in range(4))
     assert torch.allclose(grad.view(4), expected, atol=1e-12)
+    # the bound is a buffer (as TorchRL's ClipPPOLoss's): annealed in place to ε = 0.6, r = 0.7 and 1.5 are inside
+    # [0.4, 1.6] and every sample pulls, as a loss built with 0.6
+    loss.clip_epsilon.fill_(0.6)
+    wide = SMDPOLoss(make_tabular_actor(policy), eta, reduction="sum", kl_estimator=kl_estimator, clip_epsilon=0.6)
+    (annealed,) = torch.autograd.grad(loss(samples)["loss_objective"], policy.logits)
+    (built,) = torch.autograd.grad(wide(samples)["loss_objective"], policy.logits)
+    assert torch.equal(annealed, built) and not torch.equal(annealed, grad)
     with pytest.raises(ValueError, match="clip_epsilon must be in \\(0, 1\\)"):
         SMDPOLoss(make_tabular_actor(policy), eta, clip_epsilon=1.5)
 

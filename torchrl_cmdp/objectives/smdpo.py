@@ -44,7 +44,8 @@ class SMDPOLoss(SampledPolicyLoss):
             (``Σ_i w_i x_i``: use it when the weights are the measure, as in the tabular expectation form) or
             ``"none"`` (the per-sample terms ``−w_i x_i``).
         kl_estimator: ``"log_ratio"`` (default, the paper) or ``"ratio"``.
-        clip_epsilon: ``ε ∈ (0, 1)``: the trust region above; ``None`` (default) the unclipped surrogate.
+        clip_epsilon: ``ε ∈ (0, 1)``: the trust region above, kept as a buffer (annealed in place, as TorchRL's
+            ``ClipPPOLoss``'s); ``None`` (default) the unclipped surrogate.
         functional: TorchRL's option (``ClipPPOLoss``'s): ``True`` (default) holds the actor's parameters apart,
             ``False`` calls the actor as it is (the same numbers, less per-call work).
 
@@ -72,7 +73,10 @@ class SMDPOLoss(SampledPolicyLoss):
             raise ValueError(f"clip_epsilon must be in (0, 1) or None, got {clip_epsilon}.")
         self.reduction = reduction
         self.kl_estimator = kl_estimator
-        self.clip_epsilon = clip_epsilon
+        # a buffer, as TorchRL's ClipPPOLoss keeps it: annealed in place (loss.clip_epsilon.fill_(0.1)); None: no bound
+        self.register_buffer(
+            "clip_epsilon", None if clip_epsilon is None else torch.tensor(float(clip_epsilon), dtype=torch.float64)
+        )
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         log_ratio = self.log_ratio(tensordict)
@@ -80,7 +84,8 @@ class SMDPOLoss(SampledPolicyLoss):
         eta = expand_right(self.eta.to(advantage), advantage.ndim)
         per_sample = self._per_sample(log_ratio, advantage, eta)
         if self.clip_epsilon is not None:  # PPO's pessimistic bound on the trust region [1 − ε, 1 + ε]
-            low, high = math.log1p(-self.clip_epsilon), math.log1p(self.clip_epsilon)
+            epsilon = float(self.clip_epsilon)
+            low, high = math.log1p(-epsilon), math.log1p(epsilon)
             per_sample = torch.minimum(per_sample, self._per_sample(log_ratio.clamp(low, high), advantage, eta))
         weight = self.weights(tensordict, per_sample)
         with torch.no_grad():
