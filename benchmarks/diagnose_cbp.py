@@ -35,42 +35,53 @@ def seed_rows(task: str) -> dict[str, list[dict[str, str]]]:
 CANDIDATES = ROOT / "benchmarks" / "results" / "cbp_candidates"
 
 
-def summary(rows: list[dict[str, str]], iterations: int) -> tuple[float, float, float, int]:
-    """Over the seeds' first ``iterations`` iterations: the mean return and cost of the last 5, the largest λ and
-    the iterations over budget."""
+def summary(rows: list[dict[str, str]], iterations: int) -> tuple[float, float, float, float, int]:
+    """Over the seeds' first ``iterations`` iterations: the mean return and cost of the last 5, the mean cost of the
+    last 25, the largest λ and the seed-iterations over budget."""
     first = [r for r in rows if int(r["iteration"]) < iterations]
     tail = [r for r in first if int(r["iteration"]) >= iterations - 5]
+    tail25 = [r for r in first if int(r["iteration"]) >= iterations - 25]
     ret = sum(float(r["episode_return"]) for r in tail) / len(tail)
     cost = sum(float(r["episode_cost_0"]) for r in tail) / len(tail)
+    cost25 = sum(float(r["episode_cost_0"]) for r in tail25) / len(tail25)
     over = sum(float(r["cost_estimate_0"]) > BUDGET for r in first)
-    return ret, cost, max(float(r["lam_0"]) for r in first), over
+    return ret, cost, cost25, max(float(r["lam_0"]) for r in first), over
 
 
 def candidates() -> None:
-    """Each candidate run in ``cbp_candidates/<task>/<name>`` (3 seeds, 37 iterations = 296 000 steps) beside the
-    preset's cell over its first as many iterations (the same computation up to there)."""
+    """Each candidate run in ``cbp_candidates/<task>/<name>`` (3 seeds, the bench's locomotion settings, 37 or 125
+    iterations) beside the preset's cell over its first as many iterations (the same computation up to there)."""
     lines = [
-        "`python benchmarks/diagnose_cbp.py --candidates` — CBP's dual forms on 3 seeds × 37 iterations (296 000 steps"
-        " per seed), the bench's locomotion settings; the preset's numbers are its 10⁶-step cell's first 37 iterations;"
-        " return / cost = mean of the last 5 iterations over the seeds; over = seed-iterations with Ĉ > 25 (of 111).",
+        "`python benchmarks/diagnose_cbp.py --candidates` — CBP's dual forms, 3 seeds, the bench's locomotion settings,"
+        " 37 iterations (296 000 steps per seed) or 125 (10⁶); the preset's numbers are its 10⁶-step cell's first as"
+        " many iterations; return / cost = mean of the last 5 iterations over the seeds, last 25 = the mean cost of the"
+        " last 25; over = seed-iterations with Ĉ > 25; PPO-Lag's cell over the same iterations beside.",
         "",
-        "| task | dual form | return / cost | λ max | over budget |",
-        "|---|---|---|---|---|",
+        "| task | dual form | iterations | return / cost | last 25 cost | λ max | over budget |"
+        " PPO-Lag return / cost |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for task_dir in sorted(CANDIDATES.glob("*")):
         task = task_dir.name
-        with open(RUNS / task / "cbp" / "seeds" / "metrics.csv") as f:
-            preset = list(csv.DictReader(f))
-        forms = [("preset (one bettor)", preset)]
+        preset, ppo = (_rows(RUNS / task / name / "seeds" / "metrics.csv") for name in ("cbp", "ppo_lag"))
         for run in sorted(task_dir.glob("*/metrics.csv")):
-            with open(run) as f:
-                forms.append((run.parent.name, list(csv.DictReader(f))))
-        for name, rows in forms:
-            ret, cost, lam, over = summary(rows, 37)
-            lines.append(f"| {task} | {name} | {ret:.0f} / {cost:.1f} | {lam:.3f} | {over} |")
-    text = "\n".join(lines)
+            rows = _rows(run)
+            n = max(int(r["iteration"]) for r in rows) + 1
+            p_ret, p_cost, *_ = summary(ppo, n)
+            for name, values in (("preset (one bettor)", preset), (run.parent.name, rows)):
+                ret, cost, cost25, lam, over = summary(values, n)
+                lines.append(
+                    f"| {task} | {name} | {n} | {ret:.0f} / {cost:.1f} | {cost25:.1f} | {lam:.3f} | {over} of {3 * n} |"
+                    f" {p_ret:.0f} / {p_cost:.1f} |"
+                )
+    text = "\n".join(dict.fromkeys(lines))  # the preset's row once per task and length
     print(text)
     write_block(ROOT / "benchmarks" / "results" / "cbp_candidates.md", "cbp_candidates", text)
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with open(path) as f:
+        return list(csv.DictReader(f))
 
 
 def main() -> None:
