@@ -69,8 +69,14 @@ class SampledPolicyLoss(LossModule):
     def out_keys(self) -> list[NestedKey]:
         return ["loss_objective", "surrogate", "kl_approx"]
 
-    def _set_actor(self, actor_network: ProbabilisticTensorDictSequential, functional: bool) -> None:
+    def _set_actor(
+        self, actor_network: ProbabilisticTensorDictSequential, functional: bool, reduction: str = "mean"
+    ) -> None:
+        """Hold the actor (:func:`hold_networks`) and the ``reduction`` (``"mean"``, ``"sum"`` or ``"none"``)."""
+        if reduction not in ("mean", "sum", "none"):
+            raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}.")
         hold_networks(self, functional, actor_network=actor_network)
+        self.reduction = reduction
 
     @property
     def functional(self) -> bool:  # LossModule's: whether the networks are held in functional form

@@ -53,12 +53,9 @@ class FOCOPSLoss(SampledPolicyLoss):
         functional: bool = True,
     ) -> None:
         super().__init__()
-        if reduction not in ("mean", "sum", "none"):
-            raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}.")
-        self._set_actor(actor_network, functional)
+        self._set_actor(actor_network, functional, reduction)
         self.temperature = float(as_hyperparameter(temperature, "primal.temperature (FOCOPS lambda)"))
         self.kl_bound = float(as_hyperparameter(kl_bound, "primal.kl_bound (FOCOPS delta)"))
-        self.reduction = reduction
         self.problem_dims = check_count(problem_dims, "problem_dims", minimum=0)
 
     @property

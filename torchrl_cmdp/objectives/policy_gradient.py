@@ -46,10 +46,7 @@ class LagrangianPGLoss(SampledPolicyLoss):
         functional: bool = True,
     ) -> None:
         super().__init__()
-        if reduction not in ("mean", "sum", "none"):
-            raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}.")
-        self._set_actor(actor_network, functional)
-        self.reduction = reduction
+        self._set_actor(actor_network, functional, reduction)
         self.problem_dims = check_count(problem_dims, "problem_dims", minimum=0)
 
     def _per_problem(self, per_sample: torch.Tensor, weight: torch.Tensor | None) -> torch.Tensor:

@@ -63,15 +63,12 @@ class SMDPOLoss(SampledPolicyLoss):
         functional: bool = True,
     ) -> None:
         super().__init__()
-        if reduction not in ("mean", "sum", "none"):
-            raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}.")
         if kl_estimator not in ("log_ratio", "ratio"):
             raise ValueError(f"kl_estimator must be 'log_ratio' or 'ratio', got {kl_estimator!r}.")
-        self._set_actor(actor_network, functional)
+        self._set_actor(actor_network, functional, reduction)
         self.register_buffer("eta", as_hyperparameter(eta, "eta"))
         if clip_epsilon is not None and not 0.0 < clip_epsilon < 1.0:
             raise ValueError(f"clip_epsilon must be in (0, 1) or None, got {clip_epsilon}.")
-        self.reduction = reduction
         self.kl_estimator = kl_estimator
         # a buffer, as TorchRL's ClipPPOLoss keeps it: annealed in place (loss.clip_epsilon.fill_(0.1)); None: no bound
         self.register_buffer(

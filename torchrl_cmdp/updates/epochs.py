@@ -29,23 +29,13 @@ class LossEpochs(KeyedModule):
     :class:`~torchrl_cmdp.optim.per_seed.PerSeedStep` (docs/neural.md §trainer) — or, with ``trust_region``, one
     trust-region step of the actor on the whole batch, the epochs then training the critics.
 
-    The loop, as ``recipes/safe_control.py`` writes it out::
-
-        state = update.begin(batch, estimates, multiplier, dead)   # A_L with λ; every live seed on
-        if update.trust_region is not None:                        # GDA, CRPO, CPO
-            state.diagnostics = update.trust_region.step(state.batch, state.estimates, state.steps, state.masks.healthy)
-        for _ in state.epochs():                                 # the per-seed KL stop between epochs
-            for minibatch in state.minibatches():                # [*P, minibatch_size]
-                critic_loss = update.critic_loss(minibatch)
-                actor_loss = update.primal_loss(minibatch) if state.masks.actor.any() else None
-                actor, critic = state.per_seed(actor_loss, critic_loss)
-                if actor is not None:
-                    update.actor_step.step(actor, state.masks.actor)
-                update.critic_step.step(critic, state.masks.critic)
-        diagnostics = state.finish()
+    :meth:`forward` is the loop, and ``recipes/safe_control.py`` (``train``) writes the same loop out of these
+    parts: :meth:`begin` (``A_L``, the update's :class:`EpochsState`), the trust-region step as the one alternative,
+    then :meth:`EpochsState.epochs` × :meth:`EpochsState.minibatches` of ``loss(minibatch)``,
+    :meth:`EpochsState.per_seed` and the two :class:`~torchrl_cmdp.optim.per_seed.PerSeedStep` steps.
 
     A :class:`~torchrl_cmdp.updates.base.PrimalStep` of the on-policy trainer (input keys:
-    :class:`~torchrl_cmdp.updates.base.SampledStepKeys`): ``forward`` runs that loop. The seeds never mix
+    :class:`~torchrl_cmdp.updates.base.SampledStepKeys`). The seeds never mix
     (docs/conventions.md §seeds): every minibatch keeps every seed (:class:`PerSeedMinibatches`), the losses run with
     ``reduction="none"`` and each seed's ``loss_*`` and ``kl_approx`` are the means over its own samples, so the
     step on their sum gives each seed the gradient of its own mean loss; a seed's actor stops on its own KL
