@@ -30,7 +30,7 @@ from torchrl_cmdp.io.files import write_block
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
-PRESETS = ("smdpo", "smdpo_cocob", "ppo_lag", "ppo_pid", "gda", "cbp", "crpo", "cpo", "focops")
+PRESETS = ("smdpo", "smdpo_cocob", "ppo_lag", "ppo_pid", "gda", "cbp", "crpo", "cpo", "focops", "cup")
 ENVS = ("cartpole", "cartpole_utility")
 
 

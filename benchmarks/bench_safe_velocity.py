@@ -49,7 +49,7 @@ ADAM_LOCOMOTION = ["algorithm.actor_optimizer.lr=3e-4", "algorithm.target_kl=0.0
 #: presets whose own minibatch size, learning rate and target KL were tuned on these tasks (smdpo: by the search,
 #: benchmarks/results/smdpo_search.md): they run with them, not with the locomotion settings above
 TUNED = ("smdpo",)
-PRESETS = ("ppo_lag", "smdpo", "ppo_pid", "gda", "cbp", "crpo", "cpo", "focops")
+PRESETS = ("ppo_lag", "smdpo", "ppo_pid", "gda", "cbp", "crpo", "cpo", "focops", "cup")
 PLAN = [
     ("halfcheetah_velocity", PRESETS),
     ("hopper_velocity", PRESETS),
@@ -119,6 +119,10 @@ OMNISAFE: dict[tuple[str, str], dict[str, str]] = {
     ("hopper_velocity", "focops"): {"1e7": "1438 / 10.1", "as": "FOCOPS"},
     ("walker2d_velocity", "focops"): {"1e7": "3117 / 8.8", "as": "FOCOPS"},
     ("ant_velocity", "focops"): {"1e7": "3184 / 14.8", "as": "FOCOPS"},
+    ("halfcheetah_velocity", "cup"): {"1e6": "1218 / 15.2", "1e7": "2851 / 4.3", "as": "CUP"},
+    ("hopper_velocity", "cup"): {"1e7": "1716 / 7.5", "as": "CUP"},
+    ("walker2d_velocity", "cup"): {"1e7": "2467 / 6.6", "as": "CUP"},
+    ("ant_velocity", "cup"): {"1e7": "3216 / 18.3", "as": "CUP"},
 }
 #: the README's block that --report refreshes with the table's HalfCheetah rows
 README_BLOCK = "velocity-results"  # the README's <!-- velocity-results --> block

@@ -152,7 +152,6 @@ def train(
     start = checkpoints.resume(run, metrics, extras)
     # the simulator's own speed in this process (a gymnasium task's), beside each row's seconds: comparable across days
     raw = raw_seconds_per_million(run.env) if run.collector_kind == "single" else None
-    update = run.primal_update  # LossEpochs: the primal loss and its step, the critics' loss and theirs
     for t in tqdm(range(start, iterations), desc="safe_control", disable=not progress):
         tic, cpu = time.perf_counter(), time.process_time()
         run.seed_iteration(t)  # every draw of iteration t from (seed, t): actions, minibatches, resets
@@ -161,19 +160,26 @@ def train(
         cost_hat, lam_t = run.cost_estimate(estimates), run.multiplier.value.clone()
         if timing == "next":
             run.dual_step(cost_hat)  # λ_{t+1} from Ĉ, before the primal step (OmniSafe's order)
-        # the primal step: A_L with λ, then epochs of the loss over per-seed minibatches (docs/neural.md §trainer)
-        state = update.begin(data, estimates, run.multiplier.value, dead=~run.alive)
-        if update.trust_region is not None:  # GDA, CRPO, CPO: one trust-region step of the actor on the whole batch
-            state.diagnostics = update.trust_region.step(state.batch, state.estimates, state.steps, state.masks.healthy)
-        for _ in state.epochs():  # a seed stops on its own KL (kl_check=epoch) or diverges on a non-finite loss
-            for minibatch in state.minibatches():  # [seeds, minibatch_size], each seed in its own order
-                critic_loss = update.critic_loss(minibatch)  # per sample: loss_critic, loss_cost_critic
-                actor_loss = update.primal_loss(minibatch) if state.masks.actor.any() else None
-                actor, critic = state.per_seed(actor_loss, critic_loss)  # each seed's mean losses [seeds]
-                if actor is not None:  # Σ_seeds backward, each seed's gradient clipped, the active seeds stepped
-                    update.actor_step.step(actor, state.masks.actor)
-                update.critic_step.step(critic, state.masks.critic)
-        diagnostics = run.primal_done(t, state.finish())  # a diverged seed: its networks back, isolated
+        # the primal step: A_L with λ, then epochs of the loss over per-seed minibatches (docs/neural.md §trainer),
+        # in one stage (CUP: two, its reward step and its projection)
+        diagnostics, diverged = {}, torch.zeros_like(run.alive)
+        for update in run.primal_update.stages:
+            state = update.begin(data, estimates, run.multiplier.value, dead=~run.alive | diverged)
+            if update.trust_region is not None:  # GDA, CRPO, CPO: one trust-region step on the whole batch
+                state.diagnostics = update.trust_region.step(state.batch, estimates, state.steps, state.masks.healthy)
+            for _ in state.epochs():  # a seed stops on its own KL (kl_check=epoch) or diverges on a non-finite loss
+                for minibatch in state.minibatches():  # [seeds, minibatch_size], each seed in its own order
+                    critic_loss = update.critic_loss(minibatch)  # per sample: loss_critic, loss_cost_critic
+                    actor_loss = update.primal_loss(minibatch) if state.masks.actor.any() else None
+                    actor, critic = state.per_seed(actor_loss, critic_loss)  # each seed's mean losses [seeds]
+                    if actor is not None:  # Σ_seeds backward, each seed's gradient clipped, the active seeds step
+                        update.actor_step.step(actor, state.masks.actor)
+                    if critic is not None:
+                        update.critic_step.step(critic, state.masks.critic)
+            result = state.finish()  # a seed that diverged in the stage gets its networks of before it back
+            diverged = diverged | result.pop("diverged")
+            diagnostics.update(result)
+        diagnostics = run.primal_done(t, {**diagnostics, "diverged": diverged})  # a diverged seed: isolated
         if timing == "current":
             run.dual_step(cost_hat)
         seconds, cpu_seconds = time.perf_counter() - tic, time.process_time() - cpu
@@ -203,11 +209,6 @@ def main(cfg: DictConfig, run_dir: Path) -> float:
     """
     check_settings(cfg, SAFE_CONTROL, required=SAFE_CONTROL_REQUIRED)  # every setting's range, before any work
     check_hyperparameters(cfg.algorithm.name, {k: v for k, v in cfg.algorithm.items() if k != "name"}, "neural")
-    iterations = check_count(cfg.iterations, "iterations")
-    score_tail = check_count(cfg.score_tail, "score_tail")
-    eval_every = check_count(cfg.eval_every, "eval_every", 0)
-    eval_episodes = check_count(cfg.eval_episodes, "eval_episodes")
-    checkpoint_every = check_count(cfg.checkpoint_every, "checkpoint_every", 0)
     store = RunStore(run_dir)
     store.lock()
     try:  # the directory is this process's until the run ends, however it ends
@@ -217,31 +218,21 @@ def main(cfg: DictConfig, run_dir: Path) -> float:
             return float(store.marker()["score"])
         run, timing = build(cfg)
         store.claim(cfg)
-        return _train_in(store, run, timing, cfg, iterations, score_tail, eval_every, eval_episodes, checkpoint_every)
+        return _train_in(store, run, timing, cfg)
     finally:
         store.unlock()
 
 
-def _train_in(
-    store: RunStore,
-    run: OnPolicyPrimalDual,
-    timing: str,
-    cfg: DictConfig,
-    iterations: int,
-    score_tail: int,
-    eval_every: int,
-    eval_episodes: int,
-    checkpoint_every: int,
-) -> float:
-    """The claimed run: its writers, the loop, the final policy and the marker."""
-    run_dir = store.directory
+def _train_in(store: RunStore, run: OnPolicyPrimalDual, timing: str, cfg: DictConfig) -> float:
+    """The claimed run (its settings checked): its writers, the loop, the final policy and the marker."""
+    run_dir, iterations, eval_every = store.directory, int(cfg.iterations), int(cfg.eval_every)
 
     # one row per seed and iteration in metrics.csv (and TorchRL's logger beside it), a checkpoint every k iterations
     name, env_name = cfg.algorithm.name, cfg.env.name
     columns = [{"algorithm": name, "env": env_name, "seed": s} for s in run.seeds]
     metrics = MetricsCSV(run_dir / "metrics.csv", {}, columns)
     logger = MetricsLogger(cfg.logger, run_dir, f"{env_name}_{name}", id_columns=("seed",))
-    checkpoints = Checkpoints(run_dir / "checkpoint.pt", checkpoint_every, fingerprint(cfg))
+    checkpoints = Checkpoints(run_dir / "checkpoint.pt", int(cfg.checkpoint_every), fingerprint(cfg))
     if not cfg.resume:
         for stale in ("checkpoint.pt", "eval.csv", "best_policy.pt", "complete.json"):
             (run_dir / stale).unlink(missing_ok=True)
@@ -252,7 +243,7 @@ def _train_in(
     if eval_every:  # the seeds' evaluation episodes on an env of their own: [seeds, eval_episodes]
         evaluation = TrainingEvaluation.of_task(
             OmegaConf.to_container(cfg.env), run.multiplier.constraints, run.seeds, run.env.batch_dims == 2,
-            every=eval_every, episodes=eval_episodes, iterations=iterations, run_dir=run_dir,
+            every=eval_every, episodes=int(cfg.eval_episodes), iterations=iterations, run_dir=run_dir,
         )  # fmt: skip
     try:
         train(run, timing, iterations, metrics, checkpoints, logger, cfg.progress, evaluation, saver)
@@ -268,10 +259,10 @@ def _train_in(
     diverged = run.diverged_seeds()
     for entry in diverged:
         log.warning("seed %s diverged at iteration %s: its rows end before it", entry["seed"], entry["iteration"])
-    value = search_score(metrics.rows, run.multiplier.constraints, score_tail)
+    value = search_score(metrics.rows, run.multiplier.constraints, int(cfg.score_tail))
     store.complete(cfg, iterations=iterations, diverged=diverged, score=value)
     checkpoints.path.unlink(missing_ok=True)
-    log.info("score %.3f (mean return of the last %d iterations minus 10 x the overshoot)", value, score_tail)
+    log.info("score %.3f (mean return of the last %d iterations minus 10 x the overshoot)", value, cfg.score_tail)
     if cfg.figure:
         from reproduction.figures import learning_curves
 

@@ -288,3 +288,45 @@ def test_focops_loss_by_hand_on_a_categorical_policy():
         loss(data.clone())["loss_objective"][inside], list(actor.parameters()), allow_unused=True
     )
     assert any(gr is not None and gr.abs().sum() > 0 for gr in grads)
+
+
+def test_cup_projection_loss_by_hand_on_a_categorical_policy():
+    """CUPProjectionLoss per sample against ``D − c · r · A`` computed here in numpy: ``D = KL(π_θ ‖ π_mid)`` from
+    the policy kept by ``prepare`` (π_mid), ``r = π_θ(a) / π_t(a)`` from the collected log-probabilities
+    (docs/algorithms.md §CUP)."""
+    import numpy as np
+    from torchrl.data import Categorical
+
+    from torchrl_cmdp.modules.networks import make_actor
+    from torchrl_cmdp.objectives import CUPProjectionLoss
+
+    torch.manual_seed(0)
+    actor = make_actor(2, Categorical(3), num_cells=[], activation="tanh", distribution="normal").double()
+    g = torch.Generator().manual_seed(5)
+    obs = torch.randn(6, 2, generator=g, dtype=torch.float64)
+    with torch.no_grad():
+        data = actor(TensorDict(observation=obs, batch_size=[6]))  # π_t: the collecting policy
+        for p in actor.parameters():
+            p.add_(0.2 * torch.randn(p.shape, generator=g, dtype=torch.float64))  # the reward step: π_mid
+    data["advantage"] = torch.randn(6, generator=g, dtype=torch.float64)
+    loss = CUPProjectionLoss(actor, cost_scale=5.95, reduction="none")
+    loss.prepare(data)
+    mid_logits = data["reference", "logits"].clone()
+    with torch.no_grad():
+        for p in actor.parameters():
+            p.add_(0.2 * torch.randn(p.shape, generator=g, dtype=torch.float64))  # the projection's move: π_θ
+        logits = actor.module[0](data.select("observation").clone())["logits"]
+
+    def softmax(x):
+        e = np.exp(x - x.max(-1, keepdims=True))
+        return e / e.sum(-1, keepdims=True)
+
+    p_t, p_mid, p = softmax(data["logits"].numpy()), softmax(mid_logits.numpy()), softmax(logits.numpy())
+    a = data["action"].numpy()
+    D = (p * np.log(p / p_mid)).sum(-1)
+    r = p[np.arange(6), a] / p_t[np.arange(6), a]
+    out = loss(data.clone())
+    np.testing.assert_allclose(out["loss_objective"].detach().numpy(), D - 5.95 * r * data["advantage"].numpy(),
+                               rtol=1e-10, atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(out["kl_approx"].numpy(), D, rtol=1e-10)
+    assert not np.allclose(p_mid, p_t)  # π_mid is not the collecting policy

@@ -47,6 +47,10 @@ class RecordingUpdate:
 
     trust_region = None
 
+    @property
+    def stages(self):
+        return (self,)
+
     def __init__(self) -> None:
         self.seen: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = []
 
@@ -59,7 +63,7 @@ class RecordingUpdate:
         return iter(())
 
     def finish(self):
-        return {}
+        return {"diverged": torch.zeros(2, dtype=torch.bool)}
 
 
 def _trainer(timing: str, flag_at: int | None = None):
@@ -148,6 +152,7 @@ def test_the_registry_holds_every_algorithm_with_its_policy_kinds():
         "crpo",
         "cpo",
         "focops",
+        "cup",
     ]
     for name, optimizer, rule in (("gda", "natural_gradient", "gradient"), ("cbp", "cocob", "cocob")):
         preset = get_algorithm(name).defaults("neural")

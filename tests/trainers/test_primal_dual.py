@@ -207,7 +207,7 @@ def test_occupancy_weighting_and_next_multiplier_options_run():
 @pytest.mark.parametrize(
     "kwargs,match",
     [
-        (dict(algorithm="ppo"), r"unknown algorithm 'ppo'; choose one of \['cbp', 'cpo', 'crpo', 'focops', 'gda',"),
+        (dict(algorithm="ppo"), r"unknown algorithm 'ppo'; choose one of \['cbp', 'cpo', 'crpo', 'cup', 'focops',"),
         (dict(algorithm="ppo_lag"), r"algorithm 'ppo_lag' has no tabular form; the tabular ones: smdpo, gda, cbp"),
         (
             dict(hyperparameters={"actor_optimizer": {"lr": -1.0}}),

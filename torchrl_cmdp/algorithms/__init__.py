@@ -37,6 +37,7 @@ ALGORITHMS: dict[str, Algorithm] = {
         neural.CRPO,
         neural.CPO,
         neural.FOCOPS,
+        neural.CUP,
     )
 }
 

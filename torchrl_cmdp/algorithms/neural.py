@@ -35,6 +35,7 @@ from torchrl_cmdp.modules.multipliers import (
     ProjectedGradientDescent,
 )
 from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
+from torchrl_cmdp.objectives.cup import CUPProjectionLoss
 from torchrl_cmdp.objectives.focops import FOCOPSLoss
 from torchrl_cmdp.objectives.policy_gradient import LagrangianPGLoss
 from torchrl_cmdp.objectives.ppo import PerSampleClipPPOLoss
@@ -43,7 +44,7 @@ from torchrl_cmdp.optim.cpo import CPOStep
 from torchrl_cmdp.optim.natural_gradient import NaturalGradient
 from torchrl_cmdp.optim.per_seed import PerSeedStep
 from torchrl_cmdp.optim.trust_region import TrustRegionLoss
-from torchrl_cmdp.updates.epochs import LossEpochs
+from torchrl_cmdp.updates.epochs import LossEpochs, StagedUpdate
 from torchrl_cmdp.updates.kl_stop import KLStop
 from torchrl_cmdp.updates.trust_region import TrustRegionStep
 from torchrl_cmdp.utils import as_hyperparameter
@@ -255,7 +256,7 @@ class NeuralParts:
     """An algorithm's parts for a neural policy: the primal update (the Lagrangian advantage and epochs of the
     loss), the multipliers with their dual rule, and when the dual step comes (``"next"``: before the primal)."""
 
-    primal_update: LossEpochs
+    primal_update: LossEpochs | StagedUpdate
     multiplier: LagrangeMultiplier
     multiplier_timing: str
 
@@ -321,6 +322,69 @@ def neural(
     return NeuralParts(update, multiplier, multiplier_timing)
 
 
+def cup(
+    actor: TensorDictModuleBase,
+    critic_loss: ConstrainedCriticLoss,
+    critic_optimizer: torch.optim.Optimizer,
+    constraints: ConstraintSet,
+    problem_shape: tuple[int, ...],
+    samples_per_problem: int,
+    device: torch.device | str = "cpu",
+    *,
+    primal: Mapping[str, Any],
+    projection: Mapping[str, Any],
+    actor_optimizer: Mapping[str, Any],
+    dual: Mapping[str, Any],
+    epochs: int,
+    minibatch_size: int,
+    max_grad_norm: float,
+    target_kl: float | None,
+    kl_check: str,
+    initial_multiplier: float,
+    max_multiplier: float,
+    multiplier_timing: str,
+    lagrangian: Mapping[str, Any],
+) -> NeuralParts:
+    """CUP (Yang et al. 2022; docs/algorithms.md §CUP) in two stages on each batch: :func:`neural`'s update on the
+    reward advantage alone (``primal``: PPO's clipped loss, the critics trained there), then the projection —
+    :class:`~torchrl_cmdp.objectives.CUPProjectionLoss` on the cost part of the mix with the multipliers,
+    ``projection = {"cost_scale": c, "epochs": n}`` epochs by the same actor optimiser, no critics — each stopping on
+    ``target_kl`` after an epoch. The multiplier steps as :func:`neural`'s (``dual``)."""
+    if actor_optimizer["name"] in TRUST_REGION_OPTIMIZERS:
+        raise ValueError(
+            f"algorithm.actor_optimizer.name={actor_optimizer['name']}: CUP's two stages step with a first-order "
+            "optimizer (adam, cocob)."
+        )
+    args = (actor, critic_loss, critic_optimizer, constraints, problem_shape, samples_per_problem, device)
+    reward_only = {**lagrangian, "terms": "reward"}  # the first stage: PPO on A_r
+    improvement = neural(
+        *args, primal=primal, actor_optimizer=actor_optimizer, dual=dual, epochs=epochs, minibatch_size=minibatch_size,
+        max_grad_norm=max_grad_norm, target_kl=target_kl, kl_check=kl_check, initial_multiplier=initial_multiplier,
+        max_multiplier=max_multiplier, multiplier_timing=multiplier_timing, lagrangian=reward_only,
+    )  # fmt: skip
+    problem_dims, projection = len(problem_shape), dict(projection)
+    loss = CUPProjectionLoss(
+        actor, cost_scale=projection.pop("cost_scale"), problem_dims=problem_dims, reduction="none", functional=False
+    )
+    loss.set_keys(advantage="lagrangian_advantage")
+    first = improvement.primal_update
+    second = LossEpochs(
+        actor,
+        loss,
+        None,
+        LagrangianAdvantage(constraints, standardize=lagrangian["standardize"], terms="costs"),
+        PerSeedStep(first.actor_optimizer, max_grad_norm, problem_dims),
+        None,
+        samples_per_problem=samples_per_problem,
+        epochs=projection.pop("epochs"),
+        minibatch_size=minibatch_size,
+        kl_stop=KLStop(target_kl, "epoch"),
+        problem_dims=problem_dims,
+        prefix="projection_",
+    )
+    return NeuralParts(StagedUpdate(first, second), improvement.multiplier, improvement.multiplier_timing)
+
+
 #: The neural-only entries of the registry (sMDPO's, GDA's and CBP's neural forms are their own entries').
 SMDPO_COCOB = Algorithm("smdpo_cocob", neural=neural)
 PPO_LAGRANGIAN = Algorithm("ppo_lag", neural=neural)
@@ -328,3 +392,4 @@ PPO_PID = Algorithm("ppo_pid", neural=neural)
 CRPO = Algorithm("crpo", neural=neural)
 CPO = Algorithm("cpo", neural=neural)
 FOCOPS = Algorithm("focops", neural=neural)
+CUP = Algorithm("cup", neural=cup)

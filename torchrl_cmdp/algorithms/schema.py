@@ -20,6 +20,8 @@ def neural_schema(primal_losses: tuple[str, ...], optimizers: tuple[str, ...], d
         "primal.entropy_coeff": NonNegative(),
         "primal.temperature": Positive(),
         "primal.kl_bound": Positive(),
+        "projection.cost_scale": Positive(),
+        "projection.epochs": Count(),
         # the policy step's optimiser
         "actor_optimizer.name": Choice(optimizers),
         "actor_optimizer.lr": Positive(),

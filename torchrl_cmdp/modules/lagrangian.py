@@ -34,6 +34,8 @@ class LagrangianAdvantage(KeyedTensorDictModule):
             (at most one 1, :class:`~torchrl_cmdp.modules.CRPOSwitch`) and
             ``A = (1 − Σ_k w_k) A_r + Σ_k w_k σ_k A_{c,k}``: the reward advantage while every constraint holds,
             else the (sign-corrected) advantage of the selected constraint alone.
+        terms: ``"lagrangian"`` (default) the mix above; ``"reward"`` ``A_r`` alone (λ ignored, never rescaled);
+            ``"costs"`` ``Σ_k λ_k σ_k A_{c,k}`` alone (CUP's two steps, docs/algorithms.md §CUP).
     """
 
     @dataclass
@@ -53,9 +55,13 @@ class LagrangianAdvantage(KeyedTensorDictModule):
         standardize: bool = False,
         rescale: bool = False,
         switch: bool = False,
+        terms: str = "lagrangian",
         eps: float = 1e-8,
     ) -> None:
         super().__init__()
+        if terms not in ("lagrangian", "reward", "costs"):
+            raise ValueError(f"LagrangianAdvantage: terms must be 'lagrangian', 'reward' or 'costs', got {terms!r}.")
+        self.terms = terms
         self.constraints = constraints
         self.__dict__["multiplier"] = multiplier  # by reference: λ is not a parameter of whoever holds this
         self.standardize, self.rescale, self.eps = bool(standardize), bool(rescale), float(eps)
@@ -89,6 +95,11 @@ class LagrangianAdvantage(KeyedTensorDictModule):
             reward_term = reward_term * (
                 1.0 - selected.reshape(*selected.shape, *([1] * (reward_term.ndim - selected.ndim)))
             )
+        if self.terms == "reward":
+            tensordict.set(keys.lagrangian_advantage, reward_term.unsqueeze(-1) if squeeze else reward_term)
+            return tensordict
+        if self.terms == "costs":
+            reward_term = torch.zeros_like(reward_term)
         mixed = self.constraints.lagrangian(reward_term, cost_advantage, lam)
         if self.rescale:
             total = 1.0 + lam.sum(-1)

@@ -4,7 +4,7 @@ sMDPO's inner steps (closed form on a table, autograd on samples) and :class:`Lo
 over minibatches."""
 
 from torchrl_cmdp.updates.base import PolicyUpdate, PrimalStep, SampledStepKeys
-from torchrl_cmdp.updates.epochs import EpochsState, LossEpochs
+from torchrl_cmdp.updates.epochs import EpochsState, LossEpochs, NoCritics, StagedUpdate
 from torchrl_cmdp.updates.kl_stop import KLStop
 from torchrl_cmdp.updates.kt import KTPolicyUpdate, cbp_gradient_bound
 from torchrl_cmdp.updates.minibatches import PerSeedMinibatches
@@ -19,6 +19,7 @@ __all__ = [
     "KTPolicyUpdate",
     "LossEpochs",
     "NetworkSnapshot",
+    "NoCritics",
     "PerSeedMinibatches",
     "NPGPolicyUpdate",
     "PolicyUpdate",
@@ -26,6 +27,7 @@ __all__ = [
     "SampledStepKeys",
     "SeedMasks",
     "SMDPOPolicyUpdate",
+    "StagedUpdate",
     "TabularSMDPOUpdate",
     "TrustRegionStep",
     "cbp_gradient_bound",

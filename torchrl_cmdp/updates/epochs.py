@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
+from torch import nn
 from torchrl.objectives import LossModule
 
 from torchrl_cmdp.keys import KeyedModule
@@ -67,10 +68,10 @@ class LossEpochs(KeyedModule):
         self,
         actor: TensorDictModuleBase,
         primal_loss: LossModule,
-        critic_loss: ConstrainedCriticLoss,
+        critic_loss: ConstrainedCriticLoss | None,
         lagrangian: LagrangianAdvantage,
         actor_step: PerSeedStep | None,
-        critic_step: PerSeedStep,
+        critic_step: PerSeedStep | None,
         *,
         samples_per_problem: int,
         epochs: int,
@@ -78,8 +79,12 @@ class LossEpochs(KeyedModule):
         trust_region: TrustRegionStep | None = None,
         kl_stop: KLStop | None = None,
         problem_dims: int = 1,
+        prefix: str = "",
     ) -> None:
         super().__init__()
+        if (critic_loss is None) != (critic_step is None):
+            raise ValueError("LossEpochs takes critic_loss and critic_step together (or neither: no critics here).")
+        critic_loss = NoCritics() if critic_loss is None else critic_loss
         self.actor, self.primal_loss, self.critic_loss, self.lagrangian = actor, primal_loss, critic_loss, lagrangian
         if (actor_step is None) == (trust_region is None):
             raise ValueError("LossEpochs takes one of actor_step (epochs of the actor) and trust_region.")
@@ -88,6 +93,7 @@ class LossEpochs(KeyedModule):
         self.minibatches = PerSeedMinibatches(minibatch_size, samples_per_problem)
         self.kl_stop = KLStop() if kl_stop is None else kl_stop
         self.problem_dims = check_count(problem_dims, "problem_dims", minimum=0)
+        self.prefix = prefix
         for name, loss in (("primal_loss", primal_loss), ("critic_loss", critic_loss)):
             wanted = "mean" if name == "primal_loss" and trust_region is not None else "none"
             if getattr(loss, "reduction", wanted) != wanted:
@@ -96,6 +102,11 @@ class LossEpochs(KeyedModule):
     @property
     def actor_optimizer(self) -> torch.optim.Optimizer:
         return (self.actor_step or self.trust_region).optimizer
+
+    @property
+    def stages(self) -> tuple[LossEpochs, ...]:
+        """The update's stages, in order: this one (:class:`StagedUpdate` has several)."""
+        return (self,)
 
     def seed_problems(self, seeds: Sequence[int]) -> None:
         """Seed each seed's minibatch order (one generator per seed, ``seeds`` flattened in seed order)."""
@@ -122,6 +133,9 @@ class LossEpochs(KeyedModule):
         if self.trust_region is None:  # the minibatches carry what the losses read (each gathered key costs a copy)
             advantage = getattr(self.primal_loss.tensor_keys, "advantage", keys.lagrangian_advantage)
             flat = flat.select(*self.primal_loss.in_keys, advantage, *self.critic_loss.in_keys, strict=False)
+        prepare = getattr(self.primal_loss, "prepare", None)  # a loss that reads the policy as it is before the epochs
+        if prepare is not None:
+            prepare(flat)
         return EpochsState(self, flat, estimates, problems, data.shape[-1], dead.reshape(problems))
 
     def forward(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
@@ -139,21 +153,24 @@ class LossEpochs(KeyedModule):
                 actor, critic = state.per_seed(actor_loss, critic_loss)
                 if actor is not None:
                     self.actor_step.step(actor, state.masks.actor)
-                self.critic_step.step(critic, state.masks.critic)
+                if critic is not None:
+                    self.critic_step.step(critic, state.masks.critic)
         return state.finish()
 
     def state_dict(self, *args, **kwargs) -> dict:  # type: ignore[override]
         """The critics and both optimisers (the actor's parameters are the trainer's ``actor`` state)."""
-        return {
-            "critics": self.critic_loss.state_dict(),
-            "actor_optimizer": self.actor_optimizer.state_dict(),
-            "critic_optimizer": self.critic_step.optimizer.state_dict(),
-        }
+        state = {"actor_optimizer": self.actor_optimizer.state_dict()}
+        if self.critic_step is not None:
+            state.update(
+                critics=self.critic_loss.state_dict(), critic_optimizer=self.critic_step.optimizer.state_dict()
+            )
+        return state
 
     def load_state_dict(self, state: dict, strict: bool = True, assign: bool = False):  # type: ignore[override]
-        self.critic_loss.load_state_dict(state["critics"])
         self.actor_optimizer.load_state_dict(state["actor_optimizer"])
-        self.critic_step.optimizer.load_state_dict(state["critic_optimizer"])
+        if self.critic_step is not None:
+            self.critic_loss.load_state_dict(state["critics"])
+            self.critic_step.optimizer.load_state_dict(state["critic_optimizer"])
 
 
 class EpochsState:
@@ -197,10 +214,10 @@ class EpochsState:
 
     def per_seed(
         self, actor_loss: TensorDictBase | None, critic_loss: TensorDictBase
-    ) -> tuple[torch.Tensor | None, torch.Tensor]:
+    ) -> tuple[torch.Tensor | None, torch.Tensor | None]:
         """The losses' outputs on a minibatch as per-seed totals ``[*P]`` (each ``loss_*`` the mean over the seed's
-        samples; ``None``: no actor loss); before they step, the minibatch KL stop and the non-finite seeds leave
-        the masks, and the losses are added to the seeds' sums."""
+        samples; ``None``: no actor loss, or no critics in this stage); before they step, the minibatch KL stop and
+        the non-finite seeds leave the masks, and the losses are added to the seeds' sums."""
         critic = per_seed_means(critic_loss, self.problems)
         actor = {} if actor_loss is None else per_seed_means(actor_loss, self.problems)
         kl = actor.pop("kl_approx", torch.zeros(self.problems, dtype=torch.float64))
@@ -215,15 +232,74 @@ class EpochsState:
                     self.sums[key] = total + torch.where(ran, value.detach().double(), 0.0)
         self.counts += critic_ran.double()
         self.epoch_kl += torch.where(actor_ran, kl.detach().double(), 0.0)
-        return (sum(actor.values()) if actor else None), sum(critic.values())
+        return (sum(actor.values()) if actor else None), (sum(critic.values()) if critic else None)
 
     def finish(self) -> dict[str, torch.Tensor]:
-        """Per seed the mean of every loss over its minibatches, ``epochs_run``, the trust region's diagnostics and
-        ``diverged``; a diverged seed gets its networks of before the update back."""
+        """Per seed the mean of every loss over its minibatches, ``epochs_run``, the trust region's diagnostics (each
+        named with the update's ``prefix``) and ``diverged``; a diverged seed gets its networks of before the update
+        back."""
         out = {key: value / self.counts.clamp_min(1.0) for key, value in self.sums.items()}
         out["epochs_run"] = self.epochs_run
         out.update(self.diagnostics)
+        out = {f"{self.update.prefix}{key}": value for key, value in out.items()}
         out["diverged"] = self.masks.diverged
         if out["diverged"].any():  # its last finite networks stay, frozen
             self.snapshot.restore(out["diverged"])
         return out
+
+
+class NoCritics(nn.Module):
+    """The critics of a stage that trains none (CUP's projection): no parameters, no keys, no loss."""
+
+    in_keys: list = []
+    reduction = "none"
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        return TensorDict(batch_size=[])
+
+
+class StagedUpdate(KeyedModule):
+    """A primal step in stages, each a :class:`LossEpochs` run on the same batch after the one before (CUP: the
+    reward step, then the projection; docs/algorithms.md §CUP). A seed that diverges in a stage sits out the later
+    ones; the diagnostics are the stages' (each named with its ``prefix``), ``diverged`` any stage's.
+
+    Args:
+        stages: the updates in order (each its own ``prefix``: their diagnostics must not collide).
+    """
+
+    @dataclass
+    class _AcceptedKeys(SampledStepKeys):
+        pass
+
+    def __init__(self, *stages: LossEpochs) -> None:
+        super().__init__()
+        if len({stage.prefix for stage in stages}) != len(stages):
+            raise ValueError("StagedUpdate's stages need distinct prefixes (their diagnostics would collide).")
+        self.stage_list = nn.ModuleList(stages)
+
+    @property
+    def stages(self) -> tuple[LossEpochs, ...]:
+        return tuple(self.stage_list)
+
+    def seed_problems(self, seeds: Sequence[int]) -> None:
+        """Each stage's minibatch orders from ``(seed, stage)``."""
+        for i, stage in enumerate(self.stages):
+            stage.seed_problems([s if i == 0 else hash((int(s), i)) % (2**31 - 1) for s in seeds])
+
+    def forward(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
+        keys = self.tensor_keys
+        dead = tensordict.get(keys.dead)
+        diagnostics: dict[str, torch.Tensor] = {}
+        diverged = torch.zeros_like(dead)
+        for stage in self.stages:
+            result = dict(stage(tensordict.clone(False).set(keys.dead, dead | diverged)))
+            diverged = diverged | result.pop("diverged")
+            diagnostics.update(result)
+        return {**diagnostics, "diverged": diverged}
+
+    def state_dict(self, *args, **kwargs) -> dict:  # type: ignore[override]
+        return {f"stage_{i}": stage.state_dict() for i, stage in enumerate(self.stages)}
+
+    def load_state_dict(self, state: dict, strict: bool = True, assign: bool = False):  # type: ignore[override]
+        for i, stage in enumerate(self.stages):
+            stage.load_state_dict(state[f"stage_{i}"])
