@@ -14,8 +14,7 @@ from safe_control import experiment as safe_control_experiment
 from reproduction.runs import ConfigError
 from reproduction.schemas import SAFE_CONTROL, SAFE_CONTROL_REQUIRED
 from tests.conftest import compose_recipe
-from torchrl_cmdp.algorithms import algorithms_with, flatten_sections, get_algorithm, neural
-from torchrl_cmdp.algorithms.schema import neural_schema
+from torchrl_cmdp.algorithms import algorithms_with, flatten_sections, get_algorithm, neural_hyperparameter_schema
 
 BAD = {"negative": -1, "zero": 0, "nan": math.nan, "inf": math.inf, "-inf": -math.inf, "string": "abc", "list": [1, 2]}
 MISSING = object()
@@ -23,7 +22,7 @@ BASE = (
     *("env.envs_per_seed=2", "env.steps_per_env=20", "algorithm.minibatch_size=20", "seeds=[1]", "iterations=1"),
     *("progress=false", "figure=false", "eval_every=0"),
 )
-ALGORITHM_SCHEMA = neural_schema(tuple(neural.PRIMAL_LOSSES), tuple(neural.ACTOR_OPTIMIZERS), tuple(neural.DUAL_RULES))
+ALGORITHM_SCHEMA = neural_hyperparameter_schema()
 
 
 def _cases() -> list[tuple[str, str, str, object]]:

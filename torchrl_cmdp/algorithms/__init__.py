@@ -47,6 +47,12 @@ def algorithms_with(kind: str) -> list[str]:
     return [name for name, a in ALGORITHMS.items() if getattr(a, kind) is not None]
 
 
+def neural_hyperparameter_schema() -> dict:
+    """Every neural preset setting's rule (``algorithms/schema.py``), with the registry's names as the choices."""
+    names = (neural.PRIMAL_LOSSES, neural.ACTOR_OPTIMIZERS, neural.DUAL_RULES, neural.DUAL_OPTIMIZERS)
+    return neural_schema(*(tuple(n) for n in names))
+
+
 def get_algorithm(name: str) -> Algorithm:
     """Look up an algorithm by name, with a clear error for unknown names."""
     if name not in ALGORITHMS:
@@ -73,7 +79,12 @@ def check_hyperparameters(
         both = isinstance(value, Mapping) and isinstance(defaults[key], Mapping)
         merged[key] = {**defaults[key], **value} if both else value
     if setting == "neural":  # every setting's allowed values (algorithms/schema.py), before any part is built
-        schema = neural_schema(tuple(neural.PRIMAL_LOSSES), tuple(neural.ACTOR_OPTIMIZERS), tuple(neural.DUAL_RULES))
+        schema = neural_schema(
+            tuple(neural.PRIMAL_LOSSES),
+            tuple(neural.ACTOR_OPTIMIZERS),
+            tuple(neural.DUAL_RULES),
+            tuple(neural.DUAL_OPTIMIZERS),
+        )
         check_settings(merged, schema, prefix="algorithm.")
     return merged
 
@@ -124,5 +135,6 @@ __all__ = [
     "flatten_sections",
     "get_algorithm",
     "nest_sections",
+    "neural_hyperparameter_schema",
     "preset_loss",
 ]

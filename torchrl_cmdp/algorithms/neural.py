@@ -193,8 +193,12 @@ def _crpo(*, tolerance: float) -> MultiplierUpdateRule:
     return CRPOSwitch(tolerance)
 
 
+#: the torch optimisers the ``optimizer`` dual rule steps λ with (``dual.optimizer``)
+DUAL_OPTIMIZERS = {"adam": torch.optim.Adam, "sgd": torch.optim.SGD, "rmsprop": torch.optim.RMSprop}
+
+
 def _optimizer(*, optimizer: str, lr: float) -> MultiplierUpdateRule:
-    classes = {"adam": torch.optim.Adam, "sgd": torch.optim.SGD, "rmsprop": torch.optim.RMSprop}
+    classes = DUAL_OPTIMIZERS
     if optimizer not in classes:
         raise ValueError(f"dual optimizer must be one of {sorted(classes)}, got {optimizer!r}.")
     if not lr > 0:

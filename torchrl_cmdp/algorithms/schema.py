@@ -8,8 +8,14 @@ from torchrl_cmdp.conf.checks import Choice, Count, Flag, NonNegative, Number, O
 from torchrl_cmdp.optim.cpo import COST_HORIZONS
 
 
-def neural_schema(primal_losses: tuple[str, ...], optimizers: tuple[str, ...], dual_rules: tuple[str, ...]) -> dict:
-    """The rules, given the registry's names of the primal losses, actor optimisers and dual rules."""
+def neural_schema(
+    primal_losses: tuple[str, ...],
+    optimizers: tuple[str, ...],
+    dual_rules: tuple[str, ...],
+    dual_optimizers: tuple[str, ...],
+) -> dict:
+    """The rules, given the registry's names of the primal losses, actor optimisers, dual rules and the dual rule's
+    optimisers."""
     unit_open = Number(0.0, 1.0, low_open=True, high_open=True)
     schema: dict[str, Rule] = {
         # the primal loss
@@ -44,6 +50,7 @@ def neural_schema(primal_losses: tuple[str, ...], optimizers: tuple[str, ...], d
         # the dual step
         "dual.rule": Choice(dual_rules),
         "dual.lr": Positive(),
+        "dual.optimizer": Choice(dual_optimizers),
         "dual.alpha": Positive(),
         "dual.faithful": Flag(),
         "dual.restart": Flag(),
