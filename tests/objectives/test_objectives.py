@@ -330,3 +330,46 @@ def test_cup_projection_loss_by_hand_on_a_categorical_policy():
                                rtol=1e-10, atol=1e-12)  # fmt: skip
     np.testing.assert_allclose(out["kl_approx"].numpy(), D, rtol=1e-10)
     assert not np.allclose(p_mid, p_t)  # π_mid is not the collecting policy
+
+
+def test_every_reduced_loss_sums_its_seeds_own_losses():
+    """docs/conventions.md §seeds: with stacked seeds, a reduced loss is the sum over the seeds of each seed's loss
+    on its own samples — the number a run of that seed alone gives (so a step on it is each seed's own step)."""
+    from torchrl.data import Bounded
+
+    from torchrl_cmdp.modules.networks import make_actor, make_critic
+    from torchrl_cmdp.objectives import ConstrainedCriticLoss, CUPProjectionLoss, FOCOPSLoss, LagrangianPGLoss
+
+    spec, net = Bounded(-1.0, 1.0, shape=(2,)), {"num_cells": [8], "activation": "tanh"}
+
+    def batch(actor, seeds):
+        g = torch.Generator().manual_seed(0)
+        obs = torch.randn(2, 7, 3, generator=g)[[s - 1 for s in seeds]]
+        with torch.no_grad():
+            data = actor(TensorDict(observation=obs, batch_size=[len(seeds), 7]))
+        data["advantage"] = torch.randn(2, 7, generator=g)[[s - 1 for s in seeds]]
+        data["value_target"] = torch.randn(2, 7, 1, generator=g)[[s - 1 for s in seeds]]
+        data["cost_value_target"] = torch.randn(2, 7, 2, generator=g)[[s - 1 for s in seeds]]
+        with torch.no_grad():  # a step away from π_t, so that every term is non-trivial
+            for p in actor.parameters():
+                p.add_(0.1)
+        return data
+
+    def losses(seeds):
+        actor = make_actor(3, spec, distribution="tanh_normal", seeds=seeds, **net)
+        critics = [make_critic(3, n, k, seeds=seeds, stream=i + 1, **net)
+                   for i, (n, k) in enumerate(((1, "state_value"), (2, "cost_value")))]  # fmt: skip
+        data = batch(actor, seeds)
+        cup = CUPProjectionLoss(actor, cost_scale=5.95, problem_dims=1)
+        cup.prepare(data)
+        out = [
+            LagrangianPGLoss(actor, problem_dims=1)(data.clone())["loss_objective"],
+            FOCOPSLoss(actor, problem_dims=1)(data.clone())["loss_objective"],
+            cup(data.clone())["loss_objective"],
+            ConstrainedCriticLoss(*critics, problem_dims=1)(data.clone())["loss_critic"],
+        ]
+        return torch.stack([x.detach() for x in out])
+
+    both, first, second = losses([1, 2]), losses([1]), losses([2])
+    torch.testing.assert_close(both, first + second, rtol=1e-5, atol=1e-6)
+    assert not torch.allclose(first, second)

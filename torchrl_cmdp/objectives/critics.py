@@ -9,14 +9,16 @@ from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule
 
-from torchrl_cmdp.objectives.common import hold_networks, parameters_in
+from torchrl_cmdp.objectives.common import hold_networks, parameters_in, reduce_per_problem
+from torchrl_cmdp.utils import check_count
 
 
 class ConstrainedCriticLoss(LossModule):
     """``loss_critic = mean_i (V(s_i) − V̂_i)²`` and ``loss_cost_critic = Σ_k mean_i (V_{c,k}(s_i) − V̂_{c,k,i})²``
     against the targets :class:`~torchrl_cmdp.estimators.ConstrainedGAE` wrote (``value_target``,
-    ``cost_value_target``). Each cost head weighs as much as the reward head. ``reduction="none"``: both per sample
-    (``(V − V̂)²`` and ``Σ_k (V_{c,k} − V̂_{c,k})²``). ``functional``: TorchRL's option (``ClipPPOLoss``'s):
+    ``cost_value_target``). Each cost head weighs as much as the reward head. ``reduction="mean"``: each problem's
+    mean (the leading ``problem_dims``), the problems summed (docs/conventions.md §seeds); ``"none"``: both per
+    sample (``(V − V̂)²`` and ``Σ_k (V_{c,k} − V̂_{c,k})²``). ``functional``: TorchRL's option (``ClipPPOLoss``'s):
     ``True`` holds the critics' parameters apart and puts them in for each call, ``False`` calls the critics as
     they are (the same parameters and numbers, less per-call work; docs/neural.md §speed). A state dict from either
     form loads into the other.
@@ -45,11 +47,13 @@ class ConstrainedCriticLoss(LossModule):
         *,
         reduction: str = "mean",
         functional: bool = True,
+        problem_dims: int = 0,
     ) -> None:
         super().__init__()
         if reduction not in ("mean", "none"):
             raise ValueError(f"reduction must be 'mean' or 'none', got {reduction!r}.")
         self.reduction = reduction
+        self.problem_dims = check_count(problem_dims, "problem_dims", minimum=0)
         hold_networks(self, functional, critic_network=critic, cost_critic_network=cost_critic)
         self._register_load_state_dict_pre_hook(self._keys_of_this_form)
 
@@ -87,6 +91,9 @@ class ConstrainedCriticLoss(LossModule):
         cost_target = tensordict.get(self.tensor_keys.cost_value_target).to(cost_value)
         loss = (value - target).pow(2)[..., 0]
         cost_loss = (cost_value - cost_target).pow(2).sum(-1)
-        if self.reduction == "mean":
+        if self.reduction == "mean" and self.problem_dims == 0:
             loss, cost_loss = loss.mean(), cost_loss.mean()
+        elif self.reduction == "mean":
+            n = self.problem_dims
+            loss, cost_loss = (reduce_per_problem(x, "mean", None, n).sum() for x in (loss, cost_loss))
         return TensorDict(loss_critic=loss, loss_cost_critic=cost_loss, batch_size=[])

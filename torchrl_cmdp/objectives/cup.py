@@ -33,7 +33,8 @@ class CUPProjectionLoss(SampledPolicyLoss):
         actor_network: the policy (a ``ProbabilisticTensorDictSequential`` whose last module builds the
             distribution from its parameters).
         cost_scale: ``c > 0`` (OmniSafe: ``(1 − 0.99 · 0.95)/(1 − 0.99) = 5.95``).
-        reduction: ``"mean"``, ``"sum"`` or ``"none"`` (per sample).
+        reduction: ``"mean"`` or ``"sum"`` over each problem's samples, the problems summed (docs/conventions.md
+            §seeds), or ``"none"`` (per sample).
         problem_dims: the leading independent problems (stacked per-seed networks).
         functional: TorchRL's option, as :class:`~torchrl_cmdp.objectives.LagrangianPGLoss`'s.
     """
@@ -93,4 +94,4 @@ class CUPProjectionLoss(SampledPolicyLoss):
             return TensorDict(loss_objective=per_sample, kl_approx=divergence.detach(), batch_size=[])
         weight = self.weights(tensordict, per_sample)
         loss = reduce_per_problem(per_sample, self.reduction, weight, self.problem_dims)
-        return TensorDict(loss_objective=loss.mean(), kl_approx=divergence.detach().mean(), batch_size=[])
+        return TensorDict(loss_objective=loss.sum(), kl_approx=divergence.detach().mean(), batch_size=[])

@@ -34,7 +34,8 @@ class FOCOPSLoss(SampledPolicyLoss):
             distribution from its parameters).
         temperature: ``λ_F > 0`` (FOCOPS's λ, OmniSafe's ``focops_lam``: 1.5).
         kl_bound: ``δ > 0``, the per-state bound (OmniSafe's ``focops_eta``: 0.02).
-        reduction: ``"mean"`` (each problem's mean, then their mean), ``"sum"`` or ``"none"`` (per sample).
+        reduction: ``"mean"`` or ``"sum"`` over each problem's samples, the problems summed (docs/conventions.md
+            §seeds), or ``"none"`` (per sample).
         problem_dims: the leading independent problems (stacked per-seed networks).
         functional: TorchRL's option, as :class:`~torchrl_cmdp.objectives.LagrangianPGLoss`'s.
 
@@ -96,6 +97,6 @@ class FOCOPSLoss(SampledPolicyLoss):
         loss = reduce_per_problem(per_sample, self.reduction, weight, self.problem_dims)
         surrogate = reduce_per_problem(ratio * advantage, self.reduction, weight, self.problem_dims)
         return TensorDict(
-            loss_objective=loss.mean(), surrogate=surrogate, focops_kl=divergence.detach().mean(), kl_approx=kl.mean(),
+            loss_objective=loss.sum(), surrogate=surrogate, focops_kl=divergence.detach().mean(), kl_approx=kl.mean(),
             batch_size=[],
         )  # fmt: skip

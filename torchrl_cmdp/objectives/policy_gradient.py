@@ -17,7 +17,7 @@ Reduction = Literal["mean", "sum"]
 
 
 class LagrangianPGLoss(SampledPolicyLoss):
-    """``ℓ(θ) = −mean_p L_p(θ)``, ``L_p(θ) = reduce_i(w_i · r_i(θ) · A_L,i)``, ``r_i = π_θ(a_i|s_i) / π_t(a_i|s_i)``.
+    """``ℓ(θ) = −Σ_p L_p(θ)``, ``L_p(θ) = reduce_i(w_i · r_i(θ) · A_L,i)``, ``r_i = π_θ(a_i|s_i) / π_t(a_i|s_i)``.
 
     The importance-weighted surrogate of the Lagrangian ``J_r − Σ_k λ_k J_{c,k}`` (cost form): at ``θ = θ_t`` its
     gradient is the policy gradient of the Lagrangian, ``E[∇ log π · A_L]`` (docs/algorithms.md §GDA). GDA steps on
@@ -27,8 +27,8 @@ class LagrangianPGLoss(SampledPolicyLoss):
     The reduction over a problem's samples is TorchRL's convention (``reduce_per_problem``): ``"mean"`` is
     ``Σ w x / Σ w`` (``Σ x / N`` without a ``sample_weight`` entry), ``"sum"`` is ``Σ w x``. The leading
     ``problem_dims`` dims of the input are independent problems (stacked per-seed networks), reduced separately
-    and averaged (TorchRL's scalar-loss convention: a step on ``ℓ × n_problems``, as
-    :class:`~torchrl_cmdp.updates.LossEpochs` takes, gives each problem the gradient of its own surrogate).
+    and summed (every loss's convention here, docs/conventions.md §seeds: a step on ``ℓ`` gives each problem the
+    gradient of its own surrogate).
 
     Outputs: ``loss_objective`` (scalar), ``surrogate`` (``[*P]``, differentiable: the per-problem objective a
     trust-region step line-searches) and ``kl_approx`` (the mean of ``(r − 1) − log r``, detached); with
@@ -63,7 +63,7 @@ class LagrangianPGLoss(SampledPolicyLoss):
             weighted = ratio * advantage if weight is None else weight * ratio * advantage
             return TensorDict(loss_objective=-weighted, surrogate=weighted, kl_approx=kl, batch_size=[])
         surrogate = self._per_problem(ratio * advantage, weight)
-        return TensorDict(loss_objective=-surrogate.mean(), surrogate=surrogate, kl_approx=kl.mean(), batch_size=[])
+        return TensorDict(loss_objective=-surrogate.sum(), surrogate=surrogate, kl_approx=kl.mean(), batch_size=[])
 
     def ratio_weighted_mean(self, tensordict: TensorDictBase, values: torch.Tensor) -> torch.Tensor:
         """``reduce_i(w_i r_i(θ) v_{i,k})`` per problem and column of ``values [*P, ..., K]`` → ``[*P, K]``: the
