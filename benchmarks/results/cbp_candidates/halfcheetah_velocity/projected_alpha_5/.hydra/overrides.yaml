@@ -1,0 +1,10 @@
+- env=halfcheetah_velocity
+- algorithm=cbp
+- seeds=[1,2,3]
+- iterations=125
+- algorithm.minibatch_size=100
+- checkpoint_every=5
+- +algorithm.dual.projected=true
+- algorithm.dual.alpha=5.0
+- figure=false
+- progress=false
