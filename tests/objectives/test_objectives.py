@@ -373,3 +373,28 @@ def test_every_reduced_loss_sums_its_seeds_own_losses():
     both, first, second = losses([1, 2]), losses([1]), losses([2])
     torch.testing.assert_close(both, first + second, rtol=1e-5, atol=1e-6)
     assert not torch.allclose(first, second)
+
+
+def test_the_optional_entropy_term_is_torchrls_loss_entropy():
+    """``entropy_coeff = β`` adds ``loss_entropy = −β H(π_θ(·|s))`` (a categorical's entropy by hand) to the sampled
+    losses, per sample and reduced; β = 0 (the default) adds nothing and leaves the other outputs as they were."""
+    from torchrl.data import Categorical
+
+    from torchrl_cmdp.modules.networks import make_actor
+    from torchrl_cmdp.objectives import FOCOPSLoss, LagrangianPGLoss
+
+    torch.manual_seed(0)
+    actor = make_actor(2, Categorical(3), num_cells=[], activation="tanh", distribution="normal").double()
+    obs = torch.randn(5, 2, generator=torch.Generator().manual_seed(2), dtype=torch.float64)
+    with torch.no_grad():
+        data = actor(TensorDict(observation=obs, batch_size=[5]))
+    data["advantage"] = torch.linspace(-1.0, 1.0, 5, dtype=torch.float64)
+    probs = torch.softmax(data["logits"], -1)
+    entropy = -(probs * probs.log()).sum(-1)  # at θ = θ_t
+    loss = SMDPOLoss(actor, 0.5, reduction="none", entropy_coeff=0.1)
+    torch.testing.assert_close(loss(data.clone())["loss_entropy"], -0.1 * entropy, rtol=1e-12, atol=1e-14)
+    for cls in (LagrangianPGLoss, FOCOPSLoss):
+        out = cls(actor, entropy_coeff=0.1)(data.clone())
+        assert out["loss_entropy"].item() == pytest.approx((-0.1 * entropy).mean().item(), rel=1e-12)
+        plain = cls(actor)(data.clone())
+        assert "loss_entropy" not in plain.keys() and plain["loss_objective"].item() == out["loss_objective"].item()

@@ -12,6 +12,8 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.objectives import LossModule
 
+from torchrl_cmdp.utils import as_hyperparameter
+
 
 def total_loss(losses: TensorDictBase) -> torch.Tensor:
     """The sum of a loss TensorDict's ``loss_*`` entries (TorchRL's convention for what to back-propagate)."""
@@ -70,13 +72,36 @@ class SampledPolicyLoss(LossModule):
         return ["loss_objective", "surrogate", "kl_approx"]
 
     def _set_actor(
-        self, actor_network: ProbabilisticTensorDictSequential, functional: bool, reduction: str = "mean"
+        self,
+        actor_network: ProbabilisticTensorDictSequential,
+        functional: bool,
+        reduction: str = "mean",
+        entropy_coeff: float = 0.0,
     ) -> None:
-        """Hold the actor (:func:`hold_networks`) and the ``reduction`` (``"mean"``, ``"sum"`` or ``"none"``)."""
+        """Hold the actor (:func:`hold_networks`), the ``reduction`` (``"mean"``, ``"sum"`` or ``"none"``) and the
+        entropy term's coefficient (:meth:`entropy_loss`)."""
         if reduction not in ("mean", "sum", "none"):
             raise ValueError(f"reduction must be 'mean', 'sum' or 'none', got {reduction!r}.")
         hold_networks(self, functional, actor_network=actor_network)
         self.reduction = reduction
+        self.entropy_coeff = float(as_hyperparameter(entropy_coeff, "entropy_coeff", low_inclusive=True))
+
+    def entropy_loss(
+        self, distribution: torch.distributions.Distribution, like: torch.Tensor, problem_dims: int
+    ) -> dict[str, torch.Tensor]:
+        """``{"loss_entropy": −β · H(π_θ(·|s_i))}`` (TorchRL's name; per sample with ``reduction="none"``, else each
+        problem's reduction, the problems summed), ``{}`` while ``entropy_coeff`` ``β`` is 0. ``H`` is the
+        distribution's entropy where torch has it, else ``−log π_θ(ã|s)`` at a reparameterised draw ``ã``."""
+        if self.entropy_coeff == 0.0:
+            return {}
+        try:
+            entropy = distribution.entropy()
+        except NotImplementedError:
+            entropy = -distribution.log_prob(distribution.rsample())
+        per_sample = -self.entropy_coeff * entropy.reshape(like.shape)
+        if self.reduction == "none":
+            return {"loss_entropy": per_sample}
+        return {"loss_entropy": reduce_per_problem(per_sample, self.reduction, None, problem_dims).sum()}
 
     @property
     def functional(self) -> bool:  # LossModule's: whether the networks are held in functional form
@@ -99,9 +124,12 @@ class SampledPolicyLoss(LossModule):
         with parameters_in(self, "actor_network"):
             return self.actor_network.get_dist(tensordict)
 
-    def log_ratio(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """``ℓ_i = log π_θ(a_i|s_i) − log π_t(a_i|s_i)``."""
-        log_prob = self.distribution(tensordict).log_prob(self._get(tensordict, "action"))
+    def log_ratio(
+        self, tensordict: TensorDictBase, distribution: torch.distributions.Distribution | None = None
+    ) -> torch.Tensor:
+        """``ℓ_i = log π_θ(a_i|s_i) − log π_t(a_i|s_i)`` (``distribution``: ``π_θ`` at the samples, if made)."""
+        distribution = self.distribution(tensordict) if distribution is None else distribution
+        log_prob = distribution.log_prob(self._get(tensordict, "action"))
         return log_prob - self._get(tensordict, "sample_log_prob").reshape(log_prob.shape)
 
     def weights(self, tensordict: TensorDictBase, like: torch.Tensor) -> torch.Tensor | None:

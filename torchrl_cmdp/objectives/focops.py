@@ -38,6 +38,7 @@ class FOCOPSLoss(SampledPolicyLoss):
             §seeds), or ``"none"`` (per sample).
         problem_dims: the leading independent problems (stacked per-seed networks).
         functional: TorchRL's option, as :class:`~torchrl_cmdp.objectives.LagrangianPGLoss`'s.
+        entropy_coeff: ``β ≥ 0``: adds ``loss_entropy = −β H(π_θ)`` (OmniSafe's ``entropy_coef``; 0: none).
 
     Outputs: ``loss_objective``, ``surrogate`` (``r · A_L``), ``focops_kl`` (``D``, detached) and ``kl_approx``
     (``(r − 1) − log r``, detached: the estimator the other losses' ``target_kl`` reads).
@@ -52,9 +53,10 @@ class FOCOPSLoss(SampledPolicyLoss):
         reduction: Literal["mean", "sum", "none"] = "mean",
         problem_dims: int = 0,
         functional: bool = True,
+        entropy_coeff: float = 0.0,
     ) -> None:
         super().__init__()
-        self._set_actor(actor_network, functional, reduction)
+        self._set_actor(actor_network, functional, reduction, entropy_coeff)
         self.temperature = float(as_hyperparameter(temperature, "primal.temperature (FOCOPS lambda)"))
         self.kl_bound = float(as_hyperparameter(kl_bound, "primal.kl_bound (FOCOPS delta)"))
         self.problem_dims = check_count(problem_dims, "problem_dims", minimum=0)
@@ -86,17 +88,18 @@ class FOCOPSLoss(SampledPolicyLoss):
         divergence = divergence.reshape(log_ratio.shape)
         inside = (divergence.detach() <= self.kl_bound).to(log_ratio.dtype)
         per_sample = (divergence - ratio * advantage / self.temperature) * inside
+        entropy = self.entropy_loss(current, log_ratio, self.problem_dims)
         with torch.no_grad():
             kl = (ratio - 1.0) - log_ratio
         if self.reduction == "none":
             return TensorDict(
                 loss_objective=per_sample, surrogate=ratio * advantage, focops_kl=divergence.detach(), kl_approx=kl,
-                batch_size=[],
+                **entropy, batch_size=[],
             )  # fmt: skip
         weight = self.weights(tensordict, ratio)
         loss = reduce_per_problem(per_sample, self.reduction, weight, self.problem_dims)
         surrogate = reduce_per_problem(ratio * advantage, self.reduction, weight, self.problem_dims)
         return TensorDict(
             loss_objective=loss.sum(), surrogate=surrogate, focops_kl=divergence.detach().mean(), kl_approx=kl.mean(),
-            batch_size=[],
+            **entropy, batch_size=[],
         )  # fmt: skip

@@ -35,6 +35,7 @@ class LagrangianPGLoss(SampledPolicyLoss):
     ``reduction="none"`` each of them per sample (``w r A_L`` and its negative), as
     :class:`~torchrl_cmdp.updates.LossEpochs` reads them. ``functional``: TorchRL's option (``ClipPPOLoss``'s):
     ``True`` (default) holds the actor's parameters apart, ``False`` calls the actor as it is (the same numbers).
+    ``entropy_coeff`` ``β ≥ 0`` adds ``loss_entropy = −β H(π_θ)`` (TorchRL's term; 0, the default: none).
     """
 
     def __init__(
@@ -44,26 +45,31 @@ class LagrangianPGLoss(SampledPolicyLoss):
         reduction: Reduction = "mean",
         problem_dims: int = 0,
         functional: bool = True,
+        entropy_coeff: float = 0.0,
     ) -> None:
         super().__init__()
-        self._set_actor(actor_network, functional, reduction)
+        self._set_actor(actor_network, functional, reduction, entropy_coeff)
         self.problem_dims = check_count(problem_dims, "problem_dims", minimum=0)
 
     def _per_problem(self, per_sample: torch.Tensor, weight: torch.Tensor | None) -> torch.Tensor:
         return reduce_per_problem(per_sample, self.reduction, weight, self.problem_dims)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
-        log_ratio = self.log_ratio(tensordict)
+        distribution = self.distribution(tensordict)
+        log_ratio = self.log_ratio(tensordict, distribution)
         advantage = match_advantage(self._get(tensordict, "advantage"), log_ratio)
         ratio = log_ratio.exp()
         weight = self.weights(tensordict, ratio)
+        entropy = self.entropy_loss(distribution, log_ratio, self.problem_dims)
         with torch.no_grad():
             kl = (ratio - 1.0) - log_ratio
         if self.reduction == "none":  # every output per sample (TorchRL's convention), kl_approx included
             weighted = ratio * advantage if weight is None else weight * ratio * advantage
-            return TensorDict(loss_objective=-weighted, surrogate=weighted, kl_approx=kl, batch_size=[])
+            return TensorDict(loss_objective=-weighted, surrogate=weighted, kl_approx=kl, **entropy, batch_size=[])
         surrogate = self._per_problem(ratio * advantage, weight)
-        return TensorDict(loss_objective=-surrogate.sum(), surrogate=surrogate, kl_approx=kl.mean(), batch_size=[])
+        return TensorDict(
+            loss_objective=-surrogate.sum(), surrogate=surrogate, kl_approx=kl.mean(), **entropy, batch_size=[]
+        )
 
     def ratio_weighted_mean(self, tensordict: TensorDictBase, values: torch.Tensor) -> torch.Tensor:
         """``reduce_i(w_i r_i(θ) v_{i,k})`` per problem and column of ``values [*P, ..., K]`` → ``[*P, K]``: the

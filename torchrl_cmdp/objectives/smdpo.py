@@ -48,6 +48,7 @@ class SMDPOLoss(SampledPolicyLoss):
             ``ClipPPOLoss``'s); ``None`` (default) the unclipped surrogate.
         functional: TorchRL's option (``ClipPPOLoss``'s): ``True`` (default) holds the actor's parameters apart,
             ``False`` calls the actor as it is (the same numbers, less per-call work).
+        entropy_coeff: ``β ≥ 0``: adds ``loss_entropy = −β H(π_ω)`` (TorchRL's term; 0, the default: none).
 
     The advantage may be ``[...]`` or TorchRL's ``[..., 1]`` (what ``GAE`` writes): both give the same loss.
     """
@@ -61,11 +62,12 @@ class SMDPOLoss(SampledPolicyLoss):
         kl_estimator: KLEstimator = "log_ratio",
         clip_epsilon: float | None = None,
         functional: bool = True,
+        entropy_coeff: float = 0.0,
     ) -> None:
         super().__init__()
         if kl_estimator not in ("log_ratio", "ratio"):
             raise ValueError(f"kl_estimator must be 'log_ratio' or 'ratio', got {kl_estimator!r}.")
-        self._set_actor(actor_network, functional, reduction)
+        self._set_actor(actor_network, functional, reduction, entropy_coeff)
         self.register_buffer("eta", as_hyperparameter(eta, "eta"))
         if clip_epsilon is not None and not 0.0 < clip_epsilon < 1.0:
             raise ValueError(f"clip_epsilon must be in (0, 1) or None, got {clip_epsilon}.")
@@ -76,7 +78,8 @@ class SMDPOLoss(SampledPolicyLoss):
         )
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
-        log_ratio = self.log_ratio(tensordict)
+        distribution = self.distribution(tensordict)
+        log_ratio = self.log_ratio(tensordict, distribution)
         advantage = match_advantage(self._get(tensordict, "advantage"), log_ratio)
         eta = expand_right(self.eta.to(advantage), advantage.ndim)
         per_sample = self._per_sample(log_ratio, advantage, eta)
@@ -89,10 +92,16 @@ class SMDPOLoss(SampledPolicyLoss):
             kl = (log_ratio.exp() - 1.0) - log_ratio
         if self.reduction == "none":  # every output per sample (TorchRL's convention), kl_approx included
             weighted = per_sample if weight is None else weight * per_sample
-            return TensorDict(loss_objective=-weighted, surrogate=weighted.detach(), kl_approx=kl, batch_size=[])
+            entropy = self.entropy_loss(distribution, log_ratio, self.eta.ndim)
+            return TensorDict(
+                loss_objective=-weighted, surrogate=weighted.detach(), kl_approx=kl, **entropy, batch_size=[]
+            )
         kl = kl.mean()
         surrogate = reduce_per_problem(per_sample, self.reduction, weight, self.eta.ndim)  # problems: eta's shape
-        return TensorDict(loss_objective=-surrogate.sum(), surrogate=surrogate.detach(), kl_approx=kl, batch_size=[])
+        entropy = self.entropy_loss(distribution, log_ratio, self.eta.ndim)
+        return TensorDict(
+            loss_objective=-surrogate.sum(), surrogate=surrogate.detach(), kl_approx=kl, **entropy, batch_size=[]
+        )
 
     def _per_sample(self, log_ratio: torch.Tensor, advantage: torch.Tensor, eta: torch.Tensor) -> torch.Tensor:
         """``f(ℓ) = A_L ℓ − k(ℓ)/η`` with ``k`` the chosen KL estimator."""
