@@ -339,3 +339,25 @@ def test_init_std_is_the_gaussians_initial_scale(distribution):
         make_actor(
             3, Bounded(-1.0, 1.0, shape=(2,)), num_cells=[8], activation="tanh", distribution="normal", init_std=0
         )
+
+
+def test_the_cost_advantage_standardised_for_cups_projection():
+    """``standardize_costs``: each centred ``A_{c,k}`` divided by its per-seed standard deviation (unit variance per
+    seed and column); ``terms`` picks the reward alone or the costs alone (docs/algorithms.md §CUP)."""
+    from torchrl_cmdp.constraints import Constraint, ConstraintSet
+
+    costs = ConstraintSet([Constraint(1.0, "cost"), Constraint(2.0, "cost")])
+    g = torch.Generator().manual_seed(0)
+    td = TensorDict(
+        advantage=torch.randn(2, 50, 1, generator=g), cost_advantage=3.0 * torch.randn(2, 50, 2, generator=g) + 1.0,
+        lagrange_multiplier=torch.tensor([[0.5, 2.0], [1.0, 0.0]]), batch_size=[2],
+    )  # fmt: skip
+    mix = LagrangianAdvantage(costs, standardize=True, standardize_costs=True, terms="costs")
+    out = mix(td.clone())["lagrangian_advantage"].squeeze(-1)
+    centred = td["cost_advantage"] - td["cost_advantage"].mean(1, keepdim=True)
+    unit = centred / (centred.std(1, keepdim=True) + 1e-8)
+    expected = -(td["lagrange_multiplier"].unsqueeze(1) * unit).sum(-1)  # σ = −1 for a cost
+    torch.testing.assert_close(out, expected, rtol=1e-5, atol=1e-6)
+    reward = LagrangianAdvantage(costs, standardize=True, terms="reward")(td.clone())["lagrangian_advantage"]
+    a = td["advantage"]
+    torch.testing.assert_close(reward, (a - a.mean(1, keepdim=True)) / (a.std(1, keepdim=True) + 1e-8))

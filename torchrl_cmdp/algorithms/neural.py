@@ -376,7 +376,12 @@ def cup(
         actor,
         loss,
         None,
-        LagrangianAdvantage(constraints, standardize=lagrangian["standardize"], terms="costs"),
+        LagrangianAdvantage(
+            constraints,
+            standardize=lagrangian["standardize"],
+            standardize_costs=lagrangian["standardize"],
+            terms="costs",
+        ),
         PerSeedStep(first.actor_optimizer, max_grad_norm, problem_dims),
         None,
         samples_per_problem=samples_per_problem,

@@ -34,6 +34,8 @@ class LagrangianAdvantage(KeyedTensorDictModule):
             (at most one 1, :class:`~torchrl_cmdp.modules.CRPOSwitch`) and
             ``A = (1 − Σ_k w_k) A_r + Σ_k w_k σ_k A_{c,k}``: the reward advantage while every constraint holds,
             else the (sign-corrected) advantage of the selected constraint alone.
+        standardize_costs: with ``standardize``, divide each centred ``A_{c,k}`` by its standard deviation too
+            (OmniSafe's ``standardized_cost_adv``; CUP's projection, docs/algorithms.md §CUP).
         terms: ``"lagrangian"`` (default) the mix above; ``"reward"`` ``A_r`` alone (λ ignored, never rescaled);
             ``"costs"`` ``Σ_k λ_k σ_k A_{c,k}`` alone (CUP's two steps, docs/algorithms.md §CUP).
     """
@@ -55,6 +57,7 @@ class LagrangianAdvantage(KeyedTensorDictModule):
         standardize: bool = False,
         rescale: bool = False,
         switch: bool = False,
+        standardize_costs: bool = False,
         terms: str = "lagrangian",
         eps: float = 1e-8,
     ) -> None:
@@ -62,6 +65,7 @@ class LagrangianAdvantage(KeyedTensorDictModule):
         if terms not in ("lagrangian", "reward", "costs"):
             raise ValueError(f"LagrangianAdvantage: terms must be 'lagrangian', 'reward' or 'costs', got {terms!r}.")
         self.terms = terms
+        self.standardize_costs = bool(standardize_costs)
         self.constraints = constraints
         self.__dict__["multiplier"] = multiplier  # by reference: λ is not a parameter of whoever holds this
         self.standardize, self.rescale, self.eps = bool(standardize), bool(rescale), float(eps)
@@ -90,6 +94,8 @@ class LagrangianAdvantage(KeyedTensorDictModule):
             n = lam.ndim - 1
             reward_term = (reward_term - _problem_mean(reward_term, n)) / (_problem_std(reward_term, n) + self.eps)
             cost_advantage = cost_advantage - _problem_mean(cost_advantage, n, columns=True)
+            if self.standardize_costs:
+                cost_advantage = cost_advantage / (_problem_std(cost_advantage, n, columns=True) + self.eps)
         if self.switch:  # CRPO: A_r while nothing is selected, else the selected constraint's advantage
             selected = lam.sum(-1)
             reward_term = reward_term * (
@@ -122,11 +128,14 @@ def _problem_mean(x: torch.Tensor, problem_dims: int, columns: bool = False) -> 
     )
 
 
-def _problem_std(x: torch.Tensor, problem_dims: int) -> torch.Tensor:
-    """The sample standard deviation over each problem's samples, as ``√(Σ (x − x̄)² / (n − 1))`` (``torch.std``'s
-    float64 kernel gives a row different bits depending on the other rows of the batch)."""
+def _problem_std(x: torch.Tensor, problem_dims: int, columns: bool = False) -> torch.Tensor:
+    """The sample standard deviation over each problem's samples (with ``columns``, of each column of the last dim),
+    as ``√(Σ (x − x̄)² / (n − 1))`` (``torch.std``'s float64 kernel gives a row different bits depending on the other
+    rows of the batch), shaped to broadcast against ``x``."""
     lead = x.shape[:problem_dims]
-    flat = x.reshape(*lead, -1)
+    flat = x.movedim(-1, problem_dims).reshape(*lead, x.shape[-1], -1) if columns else x.reshape(*lead, -1)
     centred = flat - flat.mean(-1, keepdim=True)
     std = (centred.pow(2).sum(-1) / max(flat.shape[-1] - 1, 1)).sqrt()
+    if columns:
+        return std.reshape(*lead, *([1] * (x.ndim - problem_dims - 1)), x.shape[-1])
     return std.reshape(*lead, *([1] * (x.ndim - problem_dims)))
