@@ -1,0 +1,4 @@
+- env=cartpole
+- algorithm=cup
+- figure=false
+- progress=false
