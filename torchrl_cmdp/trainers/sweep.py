@@ -84,7 +84,9 @@ def run_tabular_sweep(
     progress: bool = True,
     checkpoints: Checkpoints | None = None,
 ) -> SweepResult:
-    """Run ``algorithm`` on ``model`` for every configuration of ``grid`` and every seed, batched.
+    """Run ``algorithm`` on ``model`` for every configuration of ``grid`` and every seed, batched: the
+    configurations that differ only in batchable values share one trainer (:func:`_build_groups`), each group run
+    (or loaded, when a checkpoint holds it finished) by :func:`_run_group`.
 
     Args:
         model: the CMDP.
@@ -120,12 +122,30 @@ def run_tabular_sweep(
     trainers = _build_groups(model, algorithm, configs, seeds, estimator, solution.value, lam_max,
                              initial_multiplier=initial_multiplier, multiplier_timing=multiplier_timing,
                              progress=progress)  # fmt: skip
+    checkpoints = checkpoints or Checkpoints(None, 0)
+    return _run_groups(model, algorithm, trainers, configs, seeds, iterations, estimator, grid, log_every, checkpoints)
+
+
+def _run_groups(
+    model: TabularCMDP,
+    algorithm: str,
+    trainers: list[tuple[list[int], TabularPrimalDualTrainer]],
+    configs: list[dict[str, Any]],
+    seeds: list[int],
+    iterations: int,
+    estimator: EstimatorConfig,
+    grid: Mapping[str, Sequence[Any]] | None,
+    log_every: int,
+    checkpoints: Checkpoints,
+) -> SweepResult:
+    """Every group run in turn (:func:`_run_group`, its finished state checkpointed), its tidy table, diverged
+    entries and final policies and multipliers gathered in the configurations' order; a failure carries the
+    tables so far (``partial_table``)."""
     n_seeds = len(seeds)
     final_probs = torch.zeros(len(configs), n_seeds, model.n_states, model.n_actions, dtype=torch.float64)
     final_lam = torch.zeros(len(configs), n_seeds, model.n_constraints, dtype=torch.float64)
     tables: list[Table] = []
     diverged: list[dict[str, Any]] = []
-    checkpoints = checkpoints or Checkpoints(None, 0)
     identity = repr((algorithm, configs, seeds, iterations))
     saved = checkpoints.load(identity) or {"done": {}, "current": None}
     for g, (members, trainer) in enumerate(trainers):
@@ -136,16 +156,25 @@ def run_tabular_sweep(
             partial = _tidy(trainer.log_so_far(), algorithm, model, group_configs, seeds, 1, estimator, None)
             err.partial_table = Table.concat([*tables, partial])  # type: ignore[attr-defined]
             raise
-        diverged_at = trainer.diverged_at
-        tables.append(_tidy(log, algorithm, model, group_configs, seeds, log_every, estimator, diverged_at))
-        for entry in torch.nonzero(diverged_at >= 0).flatten().tolist():
-            config = group_configs[entry // n_seeds]
-            axes = {k: config[k] for k in flatten_sections(grid or {})} or config
-            diverged.append({"config": axes, "seed": seeds[entry % n_seeds], "iteration": int(diverged_at[entry])})
+        tables.append(_tidy(log, algorithm, model, group_configs, seeds, log_every, estimator, trainer.diverged_at))
+        diverged += _diverged_entries(trainer.diverged_at, group_configs, seeds, flatten_sections(grid or {}))
         idx = torch.tensor(members)
         final_probs[idx] = trainer.policy.probs().reshape(len(members), n_seeds, model.n_states, model.n_actions)
         final_lam[idx] = trainer.multiplier.value.reshape(len(members), n_seeds, -1)
     return SweepResult(Table.concat(tables), configs, seeds, final_probs, final_lam, diverged)
+
+
+def _diverged_entries(
+    diverged_at: torch.Tensor, configs: list[dict[str, Any]], seeds: list[int], axes: Mapping[str, Any]
+) -> list[dict[str, Any]]:
+    """``{"config", "seed", "iteration"}`` of each diverged entry of a group's batch ``[configs × seeds]`` (the
+    config by its grid axes, or whole without a grid)."""
+    out = []
+    for entry in torch.nonzero(diverged_at >= 0).flatten().tolist():
+        config = configs[entry // len(seeds)]
+        named = {k: config[k] for k in axes} or config
+        out.append({"config": named, "seed": seeds[entry % len(seeds)], "iteration": int(diverged_at[entry])})
+    return out
 
 
 def _build_groups(
