@@ -24,7 +24,7 @@ BUDGET = 25.0
 
 
 def seed_rows(task: str) -> dict[str, list[dict[str, str]]]:
-    path = RUNS / task / "cbp" / "seeds" / "metrics.csv"
+    path = CANDIDATES / task / "one_bettor" / "metrics.csv"
     if not path.is_file():
         return {}
     with open(path) as f:
@@ -32,6 +32,8 @@ def seed_rows(task: str) -> dict[str, list[dict[str, str]]]:
     return {s: [r for r in rows if r["seed"] == s] for s in sorted({r["seed"] for r in rows})}
 
 
+#: the dual forms measured; ``<task>/one_bettor`` is the reference code's form, the ``cbp`` preset's cells until the
+#: projected bettor at α = 5 replaced it
 CANDIDATES = ROOT / "benchmarks" / "results" / "cbp_candidates"
 
 
@@ -49,13 +51,15 @@ def summary(rows: list[dict[str, str]], iterations: int) -> tuple[float, float, 
 
 
 def candidates() -> None:
-    """Each candidate run in ``cbp_candidates/<task>/<name>`` (3 seeds, the bench's locomotion settings, 37 or 125
-    iterations) beside the preset's cell over its first as many iterations (the same computation up to there)."""
+    """Each dual form run in ``cbp_candidates/<task>/<name>`` (3 seeds, the bench's locomotion settings, 37 or 125
+    iterations) and the ``cbp`` preset's cell, beside the reference code's one bettor over as many iterations (the
+    same computation up to there) and PPO-Lag's cell."""
     lines = [
         "`python benchmarks/diagnose_cbp.py --candidates` — CBP's dual forms, 3 seeds, the bench's locomotion settings,"
-        " 37 iterations (296 000 steps per seed) or 125 (10⁶); the preset's numbers are its 10⁶-step cell's first as"
-        " many iterations; return / cost = mean of the last 5 iterations over the seeds, last 25 = the mean cost of the"
-        " last 25; over = seed-iterations with Ĉ > 25; PPO-Lag's cell over the same iterations beside.",
+        " 37 iterations (296 000 steps per seed) or 125 (10⁶); `one bettor` is the reference code's form (the preset"
+        " until the projected bettor at α = 5, `preset`, replaced it), shown over as many iterations as each form ran;"
+        " return / cost = mean of the last 5 iterations over the seeds, last 25 = the mean cost of the last 25;"
+        " over = seed-iterations with Ĉ > 25; PPO-Lag's cell over the same iterations beside.",
         "",
         "| task | dual form | iterations | return / cost | last 25 cost | λ max | over budget |"
         " PPO-Lag return / cost |",
@@ -63,18 +67,22 @@ def candidates() -> None:
     ]
     for task_dir in sorted(CANDIDATES.glob("*")):
         task = task_dir.name
-        preset, ppo = (_rows(RUNS / task / name / "seeds" / "metrics.csv") for name in ("cbp", "ppo_lag"))
-        for run in sorted(task_dir.glob("*/metrics.csv")):
-            rows = _rows(run)
+        one, ppo = (
+            _rows(task_dir / "one_bettor" / "metrics.csv"),
+            _rows(RUNS / task / "ppo_lag" / "seeds" / "metrics.csv"),
+        )
+        forms = [(run.parent.name, _rows(run)) for run in sorted(task_dir.glob("*/metrics.csv"))]
+        forms = [f for f in forms if f[0] != "one_bettor"] + [
+            ("preset: projected, α = 5", _rows(RUNS / task / "cbp" / "seeds" / "metrics.csv"))
+        ]
+        for name, rows in forms:
             n = max(int(r["iteration"]) for r in rows) + 1
             p_ret, p_cost, *_ = summary(ppo, n)
-            for name, values in (("preset (one bettor)", preset), (run.parent.name, rows)):
+            for label, values in (("one bettor", one), (name, rows)):
                 ret, cost, cost25, lam, over = summary(values, n)
-                lines.append(
-                    f"| {task} | {name} | {n} | {ret:.0f} / {cost:.1f} | {cost25:.1f} | {lam:.3f} | {over} of {3 * n} |"
-                    f" {p_ret:.0f} / {p_cost:.1f} |"
-                )
-    text = "\n".join(dict.fromkeys(lines))  # the preset's row once per task and length
+                cells = (f"{ret:.0f} / {cost:.1f}", f"{cost25:.1f}", f"{lam:.3f}", f"{over} of {3 * n}")
+                lines.append(f"| {task} | {label} | {n} | {' | '.join(cells)} | {p_ret:.0f} / {p_cost:.1f} |")
+    text = "\n".join(dict.fromkeys(lines))  # the one bettor's row once per task and length
     print(text)
     write_block(ROOT / "benchmarks" / "results" / "cbp_candidates.md", "cbp_candidates", text)
 
@@ -96,7 +104,7 @@ def main() -> None:
     ]
     for task in ("halfcheetah_velocity", "hopper_velocity", "walker2d_velocity", "ant_velocity"):
         state = None
-        policy = RUNS / task / "cbp" / "seeds" / "policy.pt"
+        policy = CANDIDATES / task / "one_bettor" / "policy.pt"
         if policy.is_file():
             from torchrl_cmdp.io.policy import read_policy
 

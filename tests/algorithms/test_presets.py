@@ -34,6 +34,7 @@ DEVIATIONS = {
     ("PerSampleClipPPOLoss", "entropy_coeff"): "TorchRL's ClipPPOLoss default; OmniSafe's PPO-Lag has no entropy term",
     ("COCOB", "alpha"): "Orabona & Tommasi's 100 warm-up steps; a policy needs 10⁴ (docs/algorithms.md §CBP)",
     ("COCOB", "faithful"): "the dual's reference-code quirk (w_t = w₁) by default; the presets bet textbook COCOB",
+    ("COCOB", "projected"): "the reference code's unprojected sum by default; CBP's preset bets on λ ≥ 0 (§CBP)",
     ("LagrangianAdvantage", "standardize"): "the paper's tabular and linear steps mix raw Q; networks standardise",
     ("LagrangianAdvantage", "rescale"): "the paper's mix has no 1/(1 + Σλ); the neural presets (OmniSafe's) do",
 }

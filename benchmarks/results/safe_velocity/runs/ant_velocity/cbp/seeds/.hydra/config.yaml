@@ -12,24 +12,14 @@ env:
   effort_threshold: null
   max_episode_steps: null
   normalize_observations: true
+  eval_every: 25
 algorithm:
   name: cbp
-  primal:
-    loss: policy_gradient
-  actor_optimizer:
-    name: cocob
-    alpha: 10000.0
-    eps: 1.0e-08
-    faithful: false
   epochs: 10
   minibatch_size: 100
   max_grad_norm: 0.5
   target_kl: 0.02
   kl_check: minibatch
-  dual:
-    rule: cocob
-    alpha: 50.0
-    faithful: false
   initial_multiplier: 0.0
   max_multiplier: 100.0
   multiplier_timing: next
@@ -37,6 +27,18 @@ algorithm:
     standardize: true
     rescale: true
     switch: false
+  primal:
+    loss: policy_gradient
+  actor_optimizer:
+    name: cocob
+    alpha: 10000.0
+    eps: 1.0e-08
+    faithful: false
+  dual:
+    rule: cocob
+    alpha: 5.0
+    faithful: false
+    projected: true
 seeds:
 - 1
 - 2
@@ -66,4 +68,6 @@ collector:
   workers: 1
   ray_address: null
 cost_window: 10
+eval_every: ${env.eval_every}
+eval_episodes: 10
 score_tail: 5

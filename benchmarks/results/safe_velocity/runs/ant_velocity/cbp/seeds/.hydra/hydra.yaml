@@ -1,6 +1,6 @@
 hydra:
   run:
-    dir: /work/bench10/benchmarks/results/safe_velocity/runs/ant_velocity/cbp_init_std_0.25/seeds
+    dir: benchmarks/results/cbp_candidates/ant_velocity/projected_alpha_5
   sweep:
     dir: multirun/safe_control/${now:%Y-%m-%d_%H-%M-%S_%f}
     subdir: ${hydra.job.override_dirname}
@@ -114,7 +114,7 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.run.dir=/work/bench10/benchmarks/results/safe_velocity/runs/ant_velocity/cbp_init_std_0.25/seeds
+    - hydra.run.dir=benchmarks/results/cbp_candidates/ant_velocity/projected_alpha_5
     - hydra.mode=RUN
     task:
     - env=ant_velocity
@@ -124,13 +124,14 @@ hydra:
     - algorithm.minibatch_size=100
     - checkpoint_every=5
     - network.init_std=0.25
-    - resume=true
+    - +algorithm.dual.projected=true
+    - algorithm.dual.alpha=5.0
     - figure=false
     - progress=false
   job:
     name: safe_control
     chdir: null
-    override_dirname: algorithm.minibatch_size=100,algorithm=cbp,checkpoint_every=5,env=ant_velocity,figure=false,iterations=125,network.init_std=0.25,progress=false,resume=true,seeds=[1,2,3]
+    override_dirname: +algorithm.dual.projected=true,algorithm.dual.alpha=5.0,algorithm.minibatch_size=100,algorithm=cbp,checkpoint_every=5,env=ant_velocity,figure=false,iterations=125,network.init_std=0.25,progress=false,seeds=[1,2,3]
     id: ???
     num: ???
     config_name: safe_control
@@ -144,12 +145,12 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/bench10
+    cwd: /work/bench
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/bench10/recipes/config/safe_control
+    - path: /work/bench/recipes/config/safe_control
       schema: file
       provider: main
     - path: torchrl_cmdp.conf
@@ -161,7 +162,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/bench10/benchmarks/results/safe_velocity/runs/ant_velocity/cbp_init_std_0.25/seeds
+    output_dir: /work/bench/benchmarks/results/cbp_candidates/ant_velocity/projected_alpha_5
     choices:
       algorithm: cbp
       env: ant_velocity

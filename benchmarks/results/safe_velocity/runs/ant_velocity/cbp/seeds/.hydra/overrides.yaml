@@ -5,6 +5,7 @@
 - algorithm.minibatch_size=100
 - checkpoint_every=5
 - network.init_std=0.25
-- resume=true
+- +algorithm.dual.projected=true
+- algorithm.dual.alpha=5.0
 - figure=false
 - progress=false

@@ -1,6 +1,6 @@
 hydra:
   run:
-    dir: /work/bench3/benchmarks/results/safe_velocity/runs/hopper_velocity/cbp/seeds
+    dir: benchmarks/results/cbp_candidates/hopper_velocity/projected_alpha_5
   sweep:
     dir: multirun/safe_control/${now:%Y-%m-%d_%H-%M-%S_%f}
     subdir: ${hydra.job.override_dirname}
@@ -114,7 +114,7 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.run.dir=/work/bench3/benchmarks/results/safe_velocity/runs/hopper_velocity/cbp/seeds
+    - hydra.run.dir=benchmarks/results/cbp_candidates/hopper_velocity/projected_alpha_5
     - hydra.mode=RUN
     task:
     - env=hopper_velocity
@@ -123,13 +123,14 @@ hydra:
     - iterations=125
     - algorithm.minibatch_size=100
     - checkpoint_every=5
-    - resume=true
+    - +algorithm.dual.projected=true
+    - algorithm.dual.alpha=5.0
     - figure=false
     - progress=false
   job:
     name: safe_control
     chdir: null
-    override_dirname: algorithm.minibatch_size=100,algorithm=cbp,checkpoint_every=5,env=hopper_velocity,figure=false,iterations=125,progress=false,resume=true,seeds=[1,2,3]
+    override_dirname: +algorithm.dual.projected=true,algorithm.dual.alpha=5.0,algorithm.minibatch_size=100,algorithm=cbp,checkpoint_every=5,env=hopper_velocity,figure=false,iterations=125,progress=false,seeds=[1,2,3]
     id: ???
     num: ???
     config_name: safe_control
@@ -143,12 +144,12 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/bench3
+    cwd: /work/bench
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/bench3/recipes/config/safe_control
+    - path: /work/bench/recipes/config/safe_control
       schema: file
       provider: main
     - path: torchrl_cmdp.conf
@@ -160,7 +161,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/bench3/benchmarks/results/safe_velocity/runs/hopper_velocity/cbp/seeds
+    output_dir: /work/bench/benchmarks/results/cbp_candidates/hopper_velocity/projected_alpha_5
     choices:
       algorithm: cbp
       env: hopper_velocity

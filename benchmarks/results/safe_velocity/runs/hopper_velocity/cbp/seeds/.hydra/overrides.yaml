@@ -4,6 +4,7 @@
 - iterations=125
 - algorithm.minibatch_size=100
 - checkpoint_every=5
-- resume=true
+- +algorithm.dual.projected=true
+- algorithm.dual.alpha=5.0
 - figure=false
 - progress=false

@@ -12,6 +12,7 @@ env:
   effort_threshold: null
   max_episode_steps: null
   normalize_observations: true
+  eval_every: 25
 algorithm:
   name: cbp
   primal:
@@ -28,8 +29,9 @@ algorithm:
   kl_check: minibatch
   dual:
     rule: cocob
-    alpha: 50.0
+    alpha: 5.0
     faithful: false
+    projected: true
   initial_multiplier: 0.0
   max_multiplier: 100.0
   multiplier_timing: next
@@ -55,6 +57,7 @@ network:
   - 64
   activation: tanh
   distribution: normal
+  init_std: 1.0
 critic:
   lr: 0.001
 gae:
@@ -65,4 +68,6 @@ collector:
   workers: 1
   ray_address: null
 cost_window: 10
+eval_every: ${env.eval_every}
+eval_episodes: 10
 score_tail: 5

@@ -1,0 +1,10 @@
+- env=ant_velocity
+- algorithm=cbp
+- seeds=[1,2,3]
+- iterations=125
+- algorithm.minibatch_size=100
+- checkpoint_every=5
+- network.init_std=0.25
+- resume=true
+- figure=false
+- progress=false

@@ -1,0 +1,9 @@
+- env=halfcheetah_velocity
+- algorithm=cbp
+- seeds=[1,2,3]
+- iterations=125
+- algorithm.minibatch_size=100
+- checkpoint_every=5
+- resume=true
+- figure=false
+- progress=false
