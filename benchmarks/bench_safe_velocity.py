@@ -46,6 +46,9 @@ STEPS_PER_ITERATION = ENVS * STEPS_PER_ENV
 LOCOMOTION = ["algorithm.minibatch_size=100", "checkpoint_every=5"]
 #: and, for the presets whose policy step is Adam (gda steps by natural gradient, cbp by coin betting: no lr)
 ADAM_LOCOMOTION = ["algorithm.actor_optimizer.lr=3e-4", "algorithm.target_kl=0.02"]
+#: and for CBP, COCOB's warm-up on λ: at the preset's α = 50 (CartPole's) the αL term holds λ back for the first ~50
+#: iterations of these tasks' large slacks, and the cost runs over (docs/algorithms.md §CBP)
+CBP_LOCOMOTION = ["algorithm.dual.alpha=5.0"]
 #: presets whose own minibatch size, learning rate and target KL were tuned on these tasks (smdpo: by the search,
 #: benchmarks/results/smdpo_search.md): they run with them, not with the locomotion settings above
 TUNED = ("smdpo",)
@@ -154,7 +157,7 @@ def locomotion_settings(preset: str) -> list[str]:
     """The overrides every cell of ``preset`` runs with (a tuned preset keeps its own; checkpoints for all)."""
     if preset in TUNED:
         return ["checkpoint_every=5"]
-    return [*LOCOMOTION, *(ADAM_LOCOMOTION if _steps_by_adam(preset) else [])]
+    return [*LOCOMOTION, *(ADAM_LOCOMOTION if _steps_by_adam(preset) else []), *(CBP_LOCOMOTION * (preset == "cbp"))]
 
 
 def settings(task: str, cell: str) -> tuple[str, list[str]]:

@@ -15,8 +15,8 @@ target_kl: 0.02             # a safety stop: COCOB has no step size to shrink
 kl_check: minibatch                # stop before the first actor step beyond target_kl
 dual:
   rule: cocob
-  alpha: 5.0                # COCOB's warm-up: at 50 the alpha*L term held lambda to ~g/(50 L) per iteration for the
-                            # first ~50 iterations (docs/algorithms.md §CBP)
+  alpha: 50.0               # COCOB's warm-up (lambda moves by ~g/(alpha L) per iteration at first); the velocity
+                            # tasks run 5 (benchmarks/bench_safe_velocity.py), which breaks CartPole (docs/algorithms.md §CBP)
   faithful: false           # textbook COCOB (w_t = lambda played)
   projected: true           # the bettor on lambda >= 0 (Cutkosky & Orabona's reduction): slack below lambda = 0 is
                             # not banked (the reference code's unprojected sum held lambda at 0 through violations)

@@ -13,22 +13,11 @@ env:
   eval_every: 10
 algorithm:
   name: cbp
-  primal:
-    loss: policy_gradient
-  actor_optimizer:
-    name: cocob
-    alpha: 10000.0
-    eps: 1.0e-08
-    faithful: false
   epochs: 10
   minibatch_size: 200
   max_grad_norm: 0.5
   target_kl: 0.02
   kl_check: minibatch
-  dual:
-    rule: cocob
-    alpha: 50.0
-    faithful: false
   initial_multiplier: 0.0
   max_multiplier: 100.0
   multiplier_timing: next
@@ -36,6 +25,18 @@ algorithm:
     standardize: true
     rescale: true
     switch: false
+  primal:
+    loss: policy_gradient
+  actor_optimizer:
+    name: cocob
+    alpha: 10000.0
+    eps: 1.0e-08
+    faithful: false
+  dual:
+    rule: cocob
+    alpha: 50.0
+    faithful: false
+    projected: true
 seeds:
 - 1
 - 2

@@ -1,6 +1,6 @@
 hydra:
   run:
-    dir: benchmarks/results/cartpole_runs/evaluated/cbp
+    dir: /work/main/benchmarks/results/cartpole_runs/evaluated/cbp
   sweep:
     dir: multirun/safe_control/${now:%Y-%m-%d_%H-%M-%S_%f}
     subdir: ${hydra.job.override_dirname}
@@ -114,16 +114,17 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.run.dir=benchmarks/results/cartpole_runs/evaluated/cbp
+    - hydra.run.dir=/work/main/benchmarks/results/cartpole_runs/evaluated/cbp
     - hydra.mode=RUN
     task:
+    - env=cartpole
     - algorithm=cbp
-    - progress=false
     - figure=false
+    - progress=false
   job:
     name: safe_control
     chdir: null
-    override_dirname: algorithm=cbp,figure=false,progress=false
+    override_dirname: algorithm=cbp,env=cartpole,figure=false,progress=false
     id: ???
     num: ???
     config_name: safe_control
@@ -137,12 +138,12 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/bench
+    cwd: /work/main
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/bench/recipes/config/safe_control
+    - path: /work/main/recipes/config/safe_control
       schema: file
       provider: main
     - path: torchrl_cmdp.conf
@@ -154,7 +155,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/bench/benchmarks/results/cartpole_runs/evaluated/cbp
+    output_dir: /work/main/benchmarks/results/cartpole_runs/evaluated/cbp
     choices:
       algorithm: cbp
       env: cartpole

@@ -1,3 +1,4 @@
+- env=cartpole
 - algorithm=cbp
-- progress=false
 - figure=false
+- progress=false
