@@ -59,7 +59,7 @@ def test_the_committed_evaluations_name_a_final_and_a_feasible_best_policy_per_s
     with open(path) as f:
         rows = list(csv.DictReader(f))
     by = {(r["algorithm"], r["seed"], r["policy"]): r for r in rows if r["task"] == "halfcheetah_velocity"}
-    presets = {"smdpo", "gda", "cbp", "ppo_lag", "ppo_pid", "crpo", "cpo"}
+    presets = {"smdpo", "gda", "cbp", "ppo_lag", "ppo_pid", "crpo", "cpo", "focops", "cup"}
     assert {(a, s) for a, s, _ in by} == {(a, s) for a in presets for s in ("1", "2", "3")}
     for (algorithm, seed, policy), row in by.items():
         assert int(row["episodes"]) == 10 and 0.0 <= float(row["within_budget"]) <= 1.0
