@@ -7,7 +7,7 @@ import itertools
 import pytest
 import torch
 
-from tests.conftest import CARTPOLE, CRITIC, NET
+from tests.algorithms.cartpole_runs import STEPS, cartpole_run
 from torchrl_cmdp.algorithms import get_algorithm
 from torchrl_cmdp.algorithms.neural import ACTOR_OPTIMIZERS, PRIMAL_LOSSES, TRUST_REGION_LOSSES, TRUST_REGION_OPTIMIZERS
 
@@ -15,30 +15,14 @@ from torchrl_cmdp.algorithms.neural import ACTOR_OPTIMIZERS, PRIMAL_LOSSES, TRUS
 LOSS_PRESETS = {"smdpo": "smdpo", "ppo_clip": "ppo_lag", "policy_gradient": "gda", "focops": "focops"}
 OPTIMIZER_PRESETS = {"adam": "ppo_lag", "natural_gradient": "gda", "cpo": "cpo", "cocob": "cbp"}
 PAIRS = list(itertools.product(PRIMAL_LOSSES, ACTOR_OPTIMIZERS))
-STEPS = 25  # per env and iteration: 2 envs per seed, 50 samples per seed
 
 
-def _parts(loss: str, optimizer: str):
-    from torchrl_cmdp.envs.safe import constraints_of, make_cartpole
-    from torchrl_cmdp.modules.networks import make_actor, make_critic
-    from torchrl_cmdp.objectives import ConstrainedCriticLoss
-    from torchrl_cmdp.optim import ProblemAdam
-
-    env = make_cartpole(problems=2, envs_per_seed=2, **CARTPOLE)
-    actor = make_actor(4, env.action_spec, seeds=[1, 2], **{**NET, "num_cells": [8]})
-    critic, cost_critic = (
-        make_critic(4, 1, "state_value", seeds=[1, 2], **{**CRITIC, "num_cells": [8]}),
-        make_critic(4, 2, "cost_value", seeds=[1, 2], **{**CRITIC, "num_cells": [8]}),
-    )
-    critic_loss = ConstrainedCriticLoss(critic, cost_critic, reduction="none", functional=False)
+def _preset(loss: str, optimizer: str) -> dict:
+    """The optimiser's preset with the loss's section, one epoch of one minibatch."""
     preset = get_algorithm(OPTIMIZER_PRESETS[optimizer]).defaults("neural")
     preset["primal"] = get_algorithm(LOSS_PRESETS[loss]).defaults("neural")["primal"]
     preset["epochs"], preset["minibatch_size"] = 1, 2 * STEPS
-    parts = get_algorithm("ppo_lag").neural(
-        actor, critic_loss, ProblemAdam(critic_loss.parameters(), lr=1e-3), constraints_of(env), (2,),
-        2 * STEPS, "cpu", **preset,
-    )  # fmt: skip
-    return env, actor, critic, cost_critic, parts
+    return preset
 
 
 def test_the_trust_region_losses_are_the_losses_that_make_a_trust_region_problem():
@@ -46,30 +30,22 @@ def test_the_trust_region_losses_are_the_losses_that_make_a_trust_region_problem
 
     fit = []
     for loss in PRIMAL_LOSSES:
-        _, _, _, _, parts = _parts(loss, "adam")
-        if isinstance(parts.primal_update.primal_loss, TrustRegionLoss):
+        run = cartpole_run("ppo_lag", _preset(loss, "adam"))
+        run.shutdown()
+        if isinstance(run.primal_update.primal_loss, TrustRegionLoss):
             fit.append(loss)
     assert tuple(fit) == TRUST_REGION_LOSSES
 
 
 @pytest.mark.parametrize(("loss", "optimizer"), PAIRS)
 def test_every_fit_pair_steps_once_and_every_unfit_pair_is_named(loss, optimizer):
-    from torchrl_cmdp.estimators.advantages import ConstrainedGAE
-    from torchrl_cmdp.estimators.on_policy import GAEEpisodeEstimator
-    from torchrl_cmdp.trainers import OnPolicyPrimalDual, make_collector
-
     if optimizer in TRUST_REGION_OPTIMIZERS and loss not in TRUST_REGION_LOSSES:
         with pytest.raises(ValueError, match=rf"^algorithm.actor_optimizer.name={optimizer} needs a primal loss .*"
                            rf"algorithm.primal.loss=policy_gradient, got '{loss}'"):  # fmt: skip
-            _parts(loss, optimizer)
+            cartpole_run("ppo_lag", _preset(loss, optimizer))
         return
-    env, actor, critic, cost_critic, parts = _parts(loss, optimizer)
-    estimator = GAEEpisodeEstimator(ConstrainedGAE(critic, cost_critic), (2,), 2)
-    collector = make_collector("single", env, actor, frames_per_batch=2 * 2 * STEPS)
-    run = OnPolicyPrimalDual(
-        env, collector, actor, estimator, parts.multiplier, parts.primal_update, seeds=[1, 2], reseed=True,
-        device="cpu",
-    )  # fmt: skip
+    run = cartpole_run("ppo_lag", _preset(loss, optimizer))
+    actor = run.actor.actor
     before = [p.detach().clone() for p in actor.parameters()]
     run.seed_iteration(0)
     data = run.collect()
