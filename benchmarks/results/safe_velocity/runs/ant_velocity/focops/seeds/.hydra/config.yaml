@@ -1,0 +1,72 @@
+env:
+  name: ant_velocity
+  maker: gym
+  _target_: null
+  id: Ant-v4
+  cost: velocity
+  envs_per_seed: 8
+  steps_per_env: 1000
+  budgets:
+  - 25.0
+  v_max: null
+  effort_threshold: null
+  max_episode_steps: null
+  normalize_observations: true
+  eval_every: 25
+algorithm:
+  name: focops
+  epochs: 10
+  minibatch_size: 100
+  max_grad_norm: 0.5
+  target_kl: 0.02
+  kl_check: epoch
+  initial_multiplier: 0.001
+  max_multiplier: 2.0
+  multiplier_timing: next
+  lagrangian:
+    standardize: true
+    rescale: true
+    switch: false
+  primal:
+    loss: focops
+    temperature: 1.5
+    kl_bound: 0.02
+  actor_optimizer:
+    name: adam
+    lr: 0.0003
+  dual:
+    rule: optimizer
+    optimizer: adam
+    lr: 0.035
+seeds:
+- 1
+- 2
+- 3
+iterations: 125
+device: cpu
+threads: 1
+checkpoint_every: 5
+resume: true
+progress: false
+logger: csv
+figure: false
+network:
+  num_cells:
+  - 64
+  - 64
+  activation: tanh
+  distribution: normal
+  init_std: 0.25
+critic:
+  lr: 0.001
+gae:
+  gamma: 0.99
+  lmbda: 0.95
+collector:
+  kind: single
+  workers: 1
+  ray_address: null
+cost_window: 10
+eval_every: ${env.eval_every}
+eval_episodes: 10
+score_tail: 5

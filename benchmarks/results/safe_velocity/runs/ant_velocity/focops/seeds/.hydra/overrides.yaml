@@ -1,0 +1,12 @@
+- env=ant_velocity
+- algorithm=focops
+- seeds=[1,2,3]
+- iterations=125
+- algorithm.minibatch_size=100
+- checkpoint_every=5
+- algorithm.actor_optimizer.lr=3e-4
+- algorithm.target_kl=0.02
+- network.init_std=0.25
+- resume=true
+- figure=false
+- progress=false
