@@ -3,9 +3,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 
 import torch
+from tensordict import TensorDictBase
 
 
 class SeedMasks:
@@ -67,7 +68,7 @@ def parameters_finite(params: Iterable[torch.Tensor], problem_dims: int) -> torc
     return torch.ones((), dtype=torch.bool) if out is None else out
 
 
-def per_seed_means(losses: Sequence | dict, problems: torch.Size) -> dict[str, torch.Tensor]:
+def per_seed_means(losses: TensorDictBase, problems: torch.Size) -> dict[str, torch.Tensor]:
     """Each ``loss_*`` and ``kl_approx`` entry of a loss's output (per sample, led by the seeds) as its mean per
     seed (an entry already per seed as it is)."""
     n = len(problems)
