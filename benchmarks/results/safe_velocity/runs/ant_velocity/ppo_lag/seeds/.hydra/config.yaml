@@ -12,23 +12,14 @@ env:
   effort_threshold: null
   max_episode_steps: null
   normalize_observations: true
+  eval_every: 25
 algorithm:
   name: ppo_lag
-  primal:
-    loss: ppo_clip
-    clip_epsilon: 0.2
-    entropy_coeff: 0.0
-  actor_optimizer:
-    name: adam
-    lr: 0.0003
   epochs: 10
   minibatch_size: 100
   max_grad_norm: 0.5
   target_kl: 0.02
   kl_check: epoch
-  dual:
-    rule: gradient
-    lr: 0.05
   initial_multiplier: 0.0
   max_multiplier: 100.0
   multiplier_timing: next
@@ -36,6 +27,16 @@ algorithm:
     standardize: true
     rescale: true
     switch: false
+  primal:
+    loss: ppo_clip
+    clip_epsilon: 0.2
+    entropy_coeff: 0.0
+  actor_optimizer:
+    name: adam
+    lr: 0.0003
+  dual:
+    rule: gradient
+    lr: 0.05
 seeds:
 - 1
 - 2
@@ -65,4 +66,6 @@ collector:
   workers: 1
   ray_address: null
 cost_window: 10
+eval_every: ${env.eval_every}
+eval_episodes: 10
 score_tail: 5
