@@ -1,6 +1,6 @@
 hydra:
   run:
-    dir: /work/bench2/benchmarks/results/safe_velocity/runs/walker2d_velocity/gda/seeds
+    dir: /work/bench/benchmarks/results/safe_velocity/runs/walker2d_velocity/gda/seeds
   sweep:
     dir: multirun/safe_control/${now:%Y-%m-%d_%H-%M-%S_%f}
     subdir: ${hydra.job.override_dirname}
@@ -114,7 +114,7 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.run.dir=/work/bench2/benchmarks/results/safe_velocity/runs/walker2d_velocity/gda/seeds
+    - hydra.run.dir=/work/bench/benchmarks/results/safe_velocity/runs/walker2d_velocity/gda/seeds
     - hydra.mode=RUN
     task:
     - env=walker2d_velocity
@@ -143,12 +143,12 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/bench2
+    cwd: /work/bench
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/bench2/recipes/config/safe_control
+    - path: /work/bench/recipes/config/safe_control
       schema: file
       provider: main
     - path: torchrl_cmdp.conf
@@ -160,7 +160,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/bench2/benchmarks/results/safe_velocity/runs/walker2d_velocity/gda/seeds
+    output_dir: /work/bench/benchmarks/results/safe_velocity/runs/walker2d_velocity/gda/seeds
     choices:
       algorithm: gda
       env: walker2d_velocity
