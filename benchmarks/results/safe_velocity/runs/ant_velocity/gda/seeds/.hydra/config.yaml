@@ -12,8 +12,21 @@ env:
   effort_threshold: null
   max_episode_steps: null
   normalize_observations: true
+  eval_every: 25
 algorithm:
   name: gda
+  epochs: 10
+  minibatch_size: 100
+  max_grad_norm: 0.5
+  target_kl: null
+  kl_check: epoch
+  initial_multiplier: 0.0
+  max_multiplier: 100.0
+  multiplier_timing: next
+  lagrangian:
+    standardize: true
+    rescale: true
+    switch: false
   primal:
     loss: policy_gradient
   actor_optimizer:
@@ -24,21 +37,9 @@ algorithm:
     backtrack_steps: 15
     backtrack_coeff: 0.8
     fisher_subsample: 1
-  epochs: 10
-  minibatch_size: 100
-  max_grad_norm: 0.5
-  target_kl: null
-  kl_check: epoch
   dual:
     rule: gradient
     lr: 0.05
-  initial_multiplier: 0.0
-  max_multiplier: 100.0
-  multiplier_timing: next
-  lagrangian:
-    standardize: true
-    rescale: true
-    switch: false
 seeds:
 - 1
 - 2
@@ -68,4 +69,6 @@ collector:
   workers: 1
   ray_address: null
 cost_window: 10
+eval_every: ${env.eval_every}
+eval_episodes: 10
 score_tail: 5

@@ -1,6 +1,6 @@
 hydra:
   run:
-    dir: /work/bench10/benchmarks/results/safe_velocity/runs/ant_velocity/gda_init_std_0.25/seeds
+    dir: /work/bench2/benchmarks/results/safe_velocity/runs/ant_velocity/gda/seeds
   sweep:
     dir: multirun/safe_control/${now:%Y-%m-%d_%H-%M-%S_%f}
     subdir: ${hydra.job.override_dirname}
@@ -114,7 +114,7 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.run.dir=/work/bench10/benchmarks/results/safe_velocity/runs/ant_velocity/gda_init_std_0.25/seeds
+    - hydra.run.dir=/work/bench2/benchmarks/results/safe_velocity/runs/ant_velocity/gda/seeds
     - hydra.mode=RUN
     task:
     - env=ant_velocity
@@ -144,12 +144,12 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/bench10
+    cwd: /work/bench2
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/bench10/recipes/config/safe_control
+    - path: /work/bench2/recipes/config/safe_control
       schema: file
       provider: main
     - path: torchrl_cmdp.conf
@@ -161,7 +161,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/bench10/benchmarks/results/safe_velocity/runs/ant_velocity/gda_init_std_0.25/seeds
+    output_dir: /work/bench2/benchmarks/results/safe_velocity/runs/ant_velocity/gda/seeds
     choices:
       algorithm: gda
       env: ant_velocity
