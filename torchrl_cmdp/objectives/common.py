@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -131,6 +132,29 @@ class SampledPolicyLoss(LossModule):
         distribution = self.distribution(tensordict) if distribution is None else distribution
         log_prob = distribution.log_prob(self._get(tensordict, "action"))
         return log_prob - self._get(tensordict, "sample_log_prob").reshape(log_prob.shape)
+
+    @property
+    def distribution_module(self) -> nn.Module:
+        """The actor's last module: it builds the distribution from parameters in a tensordict (``loc``/``scale``,
+        ``logits``), so a stored policy's distribution is rebuilt without the network."""
+        return self.actor_network.module[-1]
+
+    @staticmethod
+    def divergence(
+        current: torch.distributions.Distribution,
+        reference: torch.distributions.Distribution,
+        log_ratio: Callable[[], torch.Tensor],
+        like: torch.Tensor,
+    ) -> torch.Tensor:
+        """``KL(π_θ ‖ π_ref)`` per sample, shaped as ``like``: torch's analytic KL where it has one for the pair, else
+        the non-negative ``r log r − (r − 1)`` with ``log r = log_ratio()`` (``log π_θ − log π_ref`` at the
+        samples' actions, computed only then)."""
+        try:
+            value = torch.distributions.kl_divergence(current, reference)
+        except NotImplementedError:
+            moved = log_ratio()
+            value = moved.exp() * moved - (moved.exp() - 1.0)
+        return value.reshape(like.shape)
 
     def weights(self, tensordict: TensorDictBase, like: torch.Tensor) -> torch.Tensor | None:
         weight = tensordict.get(self.tensor_keys.sample_weight, None)

@@ -73,22 +73,18 @@ class CUPProjectionLoss(SampledPolicyLoss):
         """Keep the policy as it is now as ``π_mid``: its distribution parameters at the batch's states, under
         ``reference`` (called before the projection's epochs)."""
         params = self.actor_network.get_dist_params(batch.select(*self.actor_network.in_keys).clone())
-        keys = self.actor_network.module[-1].in_keys
+        keys = self.distribution_module.in_keys
         batch.set(self.tensor_keys.reference, params.select(*keys))
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
-        reference = self.actor_network.module[-1].get_dist(self._get(tensordict, "reference"))
+        reference = self.distribution_module.get_dist(self._get(tensordict, "reference"))
         current = self.distribution(tensordict)
-        log_ratio = current.log_prob(self._get(tensordict, "action")) - self._get(tensordict, "sample_log_prob")
+        log_ratio = self.log_ratio(tensordict, current)
         advantage = match_advantage(self._get(tensordict, "advantage"), log_ratio)
-        try:
-            divergence = torch.distributions.kl_divergence(current, reference)
-        except NotImplementedError:
-            moved = current.log_prob(self._get(tensordict, "action")) - reference.log_prob(
-                self._get(tensordict, "action")
-            )
-            divergence = moved.exp() * moved - (moved.exp() - 1.0)
-        divergence = divergence.reshape(log_ratio.shape)
+        action = self._get(tensordict, "action")
+        divergence = self.divergence(
+            current, reference, lambda: current.log_prob(action) - reference.log_prob(action), log_ratio
+        )
         per_sample = divergence - self.cost_scale * log_ratio.exp() * advantage
         if self.reduction == "none":
             return TensorDict(loss_objective=per_sample, kl_approx=divergence.detach(), batch_size=[])

@@ -62,13 +62,9 @@ class FOCOPSLoss(SampledPolicyLoss):
         self.problem_dims = check_count(problem_dims, "problem_dims", minimum=0)
 
     @property
-    def _distribution_module(self):
-        return self.actor_network.module[-1]
-
-    @property
     def in_keys(self) -> list[NestedKey]:
         keys = super().in_keys
-        return [*keys, *(k for k in self._distribution_module.in_keys if k not in keys)]
+        return [*keys, *(k for k in self.distribution_module.in_keys if k not in keys)]
 
     @property
     def out_keys(self) -> list[NestedKey]:
@@ -76,16 +72,12 @@ class FOCOPSLoss(SampledPolicyLoss):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         with torch.no_grad():  # π_t from the parameters stored with the samples, before the actor writes its own
-            reference = self._distribution_module.get_dist(tensordict.copy())
+            reference = self.distribution_module.get_dist(tensordict.copy())
         current = self.distribution(tensordict)
-        log_ratio = current.log_prob(self._get(tensordict, "action")) - self._get(tensordict, "sample_log_prob")
+        log_ratio = self.log_ratio(tensordict, current)
         advantage = match_advantage(self._get(tensordict, "advantage"), log_ratio)
         ratio = log_ratio.exp()
-        try:
-            divergence = torch.distributions.kl_divergence(current, reference)
-        except NotImplementedError:
-            divergence = ratio * log_ratio - (ratio - 1.0)
-        divergence = divergence.reshape(log_ratio.shape)
+        divergence = self.divergence(current, reference, lambda: log_ratio, log_ratio)
         inside = (divergence.detach() <= self.kl_bound).to(log_ratio.dtype)
         per_sample = (divergence - ratio * advantage / self.temperature) * inside
         entropy = self.entropy_loss(current, log_ratio, self.problem_dims)
