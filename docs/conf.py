@@ -29,7 +29,7 @@ html_theme = "alabaster"
 
 #: the subpackages whose ``__all__`` is the public API, in the library's layer order
 PACKAGES = (
-    "constraints", "envs", "transforms", "modules", "objectives", "optim", "estimators", "exact", "updates",
+    "constraints", "envs", "transforms", "modules", "objectives", "optim", "data", "estimators", "exact", "updates",
     "algorithms", "trainers", "io", "deploy",
 )  # fmt: skip
 

@@ -22,7 +22,9 @@ import functools
 import logging
 import math
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import hydra
 import torch
@@ -209,6 +211,12 @@ def main(cfg: DictConfig, run_dir: Path) -> float:
     """
     check_settings(cfg, SAFE_CONTROL, required=SAFE_CONTROL_REQUIRED)  # every setting's range, before any work
     check_hyperparameters(cfg.algorithm.name, {k: v for k, v in cfg.algorithm.items() if k != "name"}, "neural")
+    return run_in(cfg, run_dir, build, train)
+
+
+def run_in(cfg: DictConfig, run_dir: Path, build: Callable, train: Callable) -> float:
+    """``build(cfg) → (run, plan)`` and ``train(run, plan, …)`` in the claimed run directory (the neural recipes'
+    shared frame: this one's and ``recipes/off_policy.py``'s); the score."""
     store = RunStore(run_dir)
     store.lock()
     try:  # the directory is this process's until the run ends, however it ends
@@ -216,14 +224,14 @@ def main(cfg: DictConfig, run_dir: Path) -> float:
         if cfg.resume and store.is_complete(cfg):
             log.info("%s is complete for this configuration: skipped (resume=false reruns it)", run_dir)
             return float(store.marker()["score"])
-        run, timing = build(cfg)
+        run, plan = build(cfg)
         store.claim(cfg)
-        return _train_in(store, run, timing, cfg)
+        return _train_in(store, run, plan, cfg, train)
     finally:
         store.unlock()
 
 
-def _train_in(store: RunStore, run: OnPolicyPrimalDual, timing: str, cfg: DictConfig) -> float:
+def _train_in(store: RunStore, run: OnPolicyPrimalDual, plan: Any, cfg: DictConfig, train: Callable) -> float:
     """The claimed run (its settings checked): its writers, the loop, the final policy and the marker."""
     run_dir, iterations, eval_every = store.directory, int(cfg.iterations), int(cfg.eval_every)
 
@@ -246,7 +254,7 @@ def _train_in(store: RunStore, run: OnPolicyPrimalDual, timing: str, cfg: DictCo
             every=eval_every, episodes=int(cfg.eval_episodes), iterations=iterations, run_dir=run_dir,
         )  # fmt: skip
     try:
-        train(run, timing, iterations, metrics, checkpoints, logger, cfg.progress, evaluation, saver)
+        train(run, plan, iterations, metrics, checkpoints, logger, cfg.progress, evaluation, saver)
     except TrainingDivergedError as error:
         message = f"{error} The {len(metrics.rows)} rows so far are in {metrics.path}."
         raise TrainingDivergedError(message) from error

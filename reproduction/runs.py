@@ -107,6 +107,10 @@ def preflight(name: str, argv: list[str] | None = None) -> None:
         sys.exit(f"{name}: invalid configuration: {err}")
 
 
+#: a recipe whose primary config lives in another recipe's config directory (sharing its env configs)
+CONFIG_DIRS = {"off_policy": "safe_control"}
+
+
 def composed_config(name: str, overrides: list[str]) -> dict[str, Any] | None:
     """The recipe's resolved job configuration for ``overrides`` as its job will see it, e.g. to compute the
     fingerprint a run would have (``None``: it cannot be composed outside Hydra's run, e.g. an interpolation of
@@ -115,7 +119,7 @@ def composed_config(name: str, overrides: list[str]) -> dict[str, Any] | None:
     from hydra.core.global_hydra import GlobalHydra
     from omegaconf import OmegaConf
 
-    config_dir = Path(__file__).resolve().parents[1] / "recipes" / "config" / name
+    config_dir = Path(__file__).resolve().parents[1] / "recipes" / "config" / CONFIG_DIRS.get(name, name)
     try:
         with initialize_config_dir(str(config_dir), version_base=None):
             return OmegaConf.to_container(compose(name, overrides=overrides), resolve=True)

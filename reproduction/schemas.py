@@ -39,6 +39,36 @@ SAFE_CONTROL: dict[str, Rule] = {
     "env.v_max": Optional(Positive()),
     "env.effort_threshold": Optional(NonNegative()),
 }
+#: ``recipes/off_policy.py``: the run and env settings it shares with safe_control, the networks and SAC-Lagrangian's
+#: hyperparameters (the dual rule's are checked where it is built)
+OFF_POLICY: dict[str, Rule] = {
+    **{k: v for k, v in SAFE_CONTROL.items() if not k.startswith(("gae.", "critic.", "collector."))},
+    "algorithm.gamma": Number(0.0, 1.0, low_open=True, high_open=True),
+    "algorithm.cost_gamma": Number(0.0, 1.0, low_open=True),
+    "algorithm.alpha": Positive(),
+    "algorithm.auto_alpha": Flag(),
+    "algorithm.alpha_lr": Positive(),
+    "algorithm.actor_lr": Positive(),
+    "algorithm.critic_lr": Positive(),
+    "algorithm.max_grad_norm": Positive(),
+    "algorithm.tau": Number(0.0, 1.0, low_open=True),
+    "algorithm.policy_delay": Count(),
+    "algorithm.critic_members": Count(),
+    "algorithm.batch_size": Count(),
+    "algorithm.buffer_size": Count(),
+    "algorithm.utd_ratio": Positive(),
+    "algorithm.init_random_frames": Count(0),
+    "algorithm.rescale": Flag(),
+    "algorithm.initial_multiplier": NonNegative(),
+    "algorithm.max_multiplier": Positive(),
+    "algorithm.dual_signal": Choice(("episode_cost", "q_cost")),
+    "algorithm.dual_steps": Choice(("per_update", "per_iteration")),
+}
+OFF_POLICY_REQUIRED = tuple(
+    name
+    for name, rule in OFF_POLICY.items()
+    if not isinstance(rule, Optional) and name not in ("env.sense", "env.eval_every")
+)
 #: the settings a safe_control run cannot do without: all but the env settings of one env config only
 SAFE_CONTROL_REQUIRED = tuple(
     name

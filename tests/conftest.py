@@ -93,11 +93,15 @@ EXACT = {"estimator": EstimatorConfig("exact"), **DUAL}
 
 
 def compose_recipe(recipe: str, *overrides: str) -> dict:
-    """``recipes/config/<recipe>/<recipe>.yaml`` composed with Hydra ``overrides``, as a resolved plain dict."""
+    """``recipes/config/<dir>/<recipe>.yaml`` composed with Hydra ``overrides``, as a resolved plain dict (``<dir>``:
+    the recipe's, or the one it shares, ``reproduction.runs.CONFIG_DIRS``)."""
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    with initialize_config_dir(config_dir=str(ROOT / "recipes" / "config" / recipe), version_base=None):
+    from reproduction.runs import CONFIG_DIRS
+
+    config_dir = ROOT / "recipes" / "config" / CONFIG_DIRS.get(recipe, recipe)
+    with initialize_config_dir(config_dir=str(config_dir), version_base=None):
         return OmegaConf.to_container(compose(config_name=recipe, overrides=list(overrides)), resolve=True)
 
 

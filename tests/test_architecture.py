@@ -9,13 +9,14 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "torchrl_cmdp"
 LAYERS = [
-    {"utils", "keys", "constraints", "io", "conf"},
+    {"utils", "keys", "constraints", "io", "conf", "streams"},
     {"optim"},
     {"objectives"},
     {"transforms"},
     {"envs"},
     {"exact"},
     {"modules"},
+    {"data"},
     {"estimators"},
     {"updates"},
     {"algorithms"},

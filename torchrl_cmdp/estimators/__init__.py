@@ -6,7 +6,7 @@ from torchrl_cmdp.estimators.config import ESTIMATORS, EstimatorConfig
 from torchrl_cmdp.estimators.episodes import EpisodeCostWindow, FirstEpisodeReturns, MonteCarloReturns
 from torchrl_cmdp.estimators.exact import ExactEstimator, TabularEstimator
 from torchrl_cmdp.estimators.lstdq import LSTDQEstimator
-from torchrl_cmdp.estimators.on_policy import GAEEpisodeEstimator, LSTDQTrajectoryEstimator
+from torchrl_cmdp.estimators.on_policy import EpisodeEstimator, GAEEpisodeEstimator, LSTDQTrajectoryEstimator
 from torchrl_cmdp.estimators.samplers import CollectorSampler, GenerativeSampler, InverseCDFTable
 from torchrl_cmdp.estimators.td import TDEstimator, TransitionSampler
 
@@ -18,6 +18,7 @@ __all__ = [
     "EstimatorConfig",
     "ExactEstimator",
     "FirstEpisodeReturns",
+    "EpisodeEstimator",
     "GAEEpisodeEstimator",
     "GenerativeSampler",
     "InverseCDFTable",

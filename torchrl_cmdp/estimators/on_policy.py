@@ -7,8 +7,9 @@ trainer) and whatever its primal update reads. Optionally ``finite`` ``[*P]``: `
 estimates stopped being finite (the trainer isolates it; docs/conventions.md §divergence). Both keys are
 ``_AcceptedKeys`` of the estimator (``set_keys``), which the trainer reads them under.
 
-* :class:`GAEEpisodeEstimator` (neural policies): Monte-Carlo statistics of the episodes that ended, the
-  windowed episode cost, and GAE advantages written into the batch for the losses;
+* :class:`EpisodeEstimator` (off-policy methods): Monte-Carlo statistics of the episodes that ended and the windowed
+  episode cost; :class:`GAEEpisodeEstimator` (on-policy neural policies): the same, and GAE advantages written into
+  the batch for the losses;
 * :class:`LSTDQTrajectoryEstimator` (CartPole's linear policies): the reference code's first episode per
   trajectory, its Monte-Carlo returns, and LSTDQ weights of ``Q̂_r, Q̂_c``.
 """
@@ -29,15 +30,14 @@ from torchrl_cmdp.keys import KeyedModule
 from torchrl_cmdp.transforms.tile_coding import TileCoder
 
 
-class GAEEpisodeEstimator(KeyedModule):
+class EpisodeEstimator(KeyedModule):
     """Per problem: :class:`MonteCarloReturns` of the episodes that ended in the batch, the dual step's
     ``cost_estimate`` ``Ĉ`` (:class:`EpisodeCostWindow`) and ``entropy`` (``−mean log π(a|s)`` of the collected
-    actions); ``gae`` writes the reward and cost advantages and value targets into the batch (docs/neural.md
-    §episodes).
+    actions; docs/neural.md §episodes). What an off-policy run estimates from its batch (its critics learn from the
+    replay buffer, docs/off_policy.md §protocol).
 
     Args:
-        gae: the reward/cost advantage estimator (it holds the critics); its ``γ`` also discounts the reported
-            ``discounted_return``.
+        gamma: discounts the reported ``discounted_return``.
         problem_shape: ``P``.
         n_constraints: ``K``.
         cost_window: batches of the running episode-cost window.
@@ -50,7 +50,6 @@ class GAEEpisodeEstimator(KeyedModule):
         entropy: NestedKey = "entropy"
 
     _output_fields = ("cost_estimate", "entropy")
-
     #: the Monte-Carlo statistics it passes on (:class:`MonteCarloReturns`' names)
     statistics = ("discounted_return", "episode_return", "episode_cost", "episode_length", "episodes")
 
@@ -58,23 +57,15 @@ class GAEEpisodeEstimator(KeyedModule):
     def metric_keys(self) -> tuple[NestedKey, ...]:
         return (*self.statistics, self.tensor_keys.cost_estimate, self.tensor_keys.entropy)
 
-    def __init__(
-        self,
-        gae: ConstrainedGAE,
-        problem_shape: tuple[int, ...],
-        n_constraints: int,
-        cost_window: int = 10,
-    ) -> None:
+    def __init__(self, gamma: float, problem_shape: tuple[int, ...], n_constraints: int, cost_window: int = 10) -> None:
         super().__init__()
-        self.gae = gae
         self.problem_shape = tuple(problem_shape)
-        self.returns = MonteCarloReturns(gae.gamma, problem_dims=len(self.problem_shape))
+        self.returns = MonteCarloReturns(gamma, problem_dims=len(self.problem_shape))
         self.cost_window = EpisodeCostWindow(self.problem_shape, n_constraints, cost_window)
 
     def forward(self, data: TensorDictBase) -> TensorDict:
         statistics = self.returns(data)
         cost_hat = self.cost_window(statistics)
-        self.gae(data)
         keys = self.tensor_keys
         entropy = -data.get(keys.action_log_prob).reshape(*self.problem_shape, -1).mean(-1)
         out = statistics.select(*self.statistics)
@@ -83,11 +74,39 @@ class GAEEpisodeEstimator(KeyedModule):
         return out
 
     def state_dict(self, *args, **kwargs) -> dict:  # type: ignore[override]
-        """The cost window (the critics are the primal update's)."""
+        """The cost window."""
         return self.cost_window.state_dict()
 
     def load_state_dict(self, state: dict, strict: bool = True, assign: bool = False):  # type: ignore[override]
         self.cost_window.load_state_dict(state)
+
+
+class GAEEpisodeEstimator(EpisodeEstimator):
+    """:class:`EpisodeEstimator`'s statistics, and ``gae`` writes the reward and cost advantages and value targets
+    into the batch (docs/neural.md §episodes).
+
+    Args:
+        gae: the reward/cost advantage estimator (it holds the critics); its ``γ`` also discounts the reported
+            ``discounted_return``.
+        problem_shape: ``P``.
+        n_constraints: ``K``.
+        cost_window: batches of the running episode-cost window.
+    """
+
+    def __init__(
+        self,
+        gae: ConstrainedGAE,
+        problem_shape: tuple[int, ...],
+        n_constraints: int,
+        cost_window: int = 10,
+    ) -> None:
+        super().__init__(gae.gamma, problem_shape, n_constraints, cost_window)
+        self.gae = gae
+
+    def forward(self, data: TensorDictBase) -> TensorDict:
+        out = super().forward(data)
+        self.gae(data)  # the critics are the primal update's: its state, not the estimator's
+        return out
 
 
 class LSTDQTrajectoryEstimator(KeyedModule):

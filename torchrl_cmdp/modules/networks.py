@@ -27,27 +27,33 @@ _ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}
 class ProblemLinear(nn.Module):
     """``P`` independent affine maps: ``y[p] = x[p] @ W[p] + b[p]`` for ``x[P, ..., in]``.
 
-    Initialised as ``nn.Linear`` (uniform in ``±1/√in``), each problem from its own generator.
+    Initialised as ``nn.Linear`` (uniform in ``±1/√in``), each problem from its own generator. With ``members > 1``
+    the problems are ``seeds × members`` (seed-major) and the parameters are kept as ``weight[seeds, members, in,
+    out]``: an optimiser's per-seed step and clipping see one seed's members together (a twin critic).
     """
 
-    def __init__(self, in_features: int, out_features: int, generators: Sequence[torch.Generator]) -> None:
+    def __init__(
+        self, in_features: int, out_features: int, generators: Sequence[torch.Generator], members: int = 1
+    ) -> None:
         super().__init__()
         bound = 1.0 / math.sqrt(in_features)
         weight = torch.stack([torch.rand(in_features, out_features, generator=g) for g in generators])
         bias = torch.stack([torch.rand(out_features, generator=g) for g in generators])
+        if members > 1:
+            weight, bias = weight.unflatten(0, (-1, members)), bias.unflatten(0, (-1, members))
         self.weight = nn.Parameter(weight.mul_(2 * bound).sub_(bound))
         self.bias = nn.Parameter(bias.mul_(2 * bound).sub_(bound))
 
     @property
     def n_problems(self) -> int:
-        return self.weight.shape[0]
+        return self.weight.shape[:-2].numel()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         P = self.n_problems
         if x.shape[0] != P:
             raise ValueError(f"ProblemLinear expects inputs led by its {P} problems, got shape {tuple(x.shape)}.")
         flat = x.reshape(P, -1, x.shape[-1])
-        weight, bias = self.weight, self.bias
+        weight, bias = self.weight.reshape(P, *self.weight.shape[-2:]), self.bias.reshape(P, self.bias.shape[-1])
         if weight.shape[-1] == 1:  # one output: torch's kernel for a batch of one differs in the last bits from the
             # batched one, so a seed alone would not match itself in a batch; two columns take the batched kernel
             weight, bias = nn.functional.pad(weight, (0, 1)), nn.functional.pad(bias, (0, 1))
@@ -62,20 +68,30 @@ def make_mlp(
     activation: str = "tanh",
     seeds: Sequence[int] | None = None,
     stream: int = 0,
+    members: int = 1,
 ) -> nn.Sequential:
     """An MLP; with ``seeds`` one stacked network per seed (inputs ``[P, ..., in]``), else a plain one.
 
     A stacked network draws seed ``s``'s parameters from a generator seeded by ``(s, stream)`` (give each
     network of a run its own ``stream``); a plain one from ``torch``'s global generator (seed it first).
+    ``members > 1`` (with ``seeds``): ``members`` independent networks per seed stacked seed-major (``P·members``
+    problems, inputs ``[P·members, ..., in]``, parameters ``[P, members, ...]``), member ``j`` of seed ``s`` from
+    ``(s, stream + 1000·j)``.
     """
     if activation not in _ACTIVATIONS:
         raise ValueError(f"activation must be one of {sorted(_ACTIVATIONS)}, got {activation!r}.")
     sizes = [check_count(in_features, "in_features"), *(check_count(c, "num_cells") for c in num_cells)]
     sizes.append(check_count(out_features, "out_features"))
-    generators = None if seeds is None else [torch.Generator().manual_seed(_stream_seed(s, stream)) for s in seeds]
+    if members > 1 and seeds is None:
+        raise ValueError("make_mlp: members > 1 needs seeds (the members are stacked like the seeds).")
+    generators = None
+    if seeds is not None:
+        generators = [
+            torch.Generator().manual_seed(_stream_seed(s, stream + 1000 * j)) for s in seeds for j in range(members)
+        ]
     layers: list[nn.Module] = []
     for i, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
-        layers.append(nn.Linear(n_in, n_out) if generators is None else ProblemLinear(n_in, n_out, generators))
+        layers.append(nn.Linear(n_in, n_out) if generators is None else ProblemLinear(n_in, n_out, generators, members))
         if i < len(sizes) - 2:
             layers.append(_ACTIVATIONS[activation]())
     return nn.Sequential(*layers)
@@ -191,3 +207,57 @@ def make_critic(
     """A value network writing ``out_key[..., n_outputs]`` (1 for the reward critic, ``K`` for the cost critic)."""
     net = make_mlp(observation_dim, n_outputs, num_cells, activation, seeds, stream)
     return TensorOutputModule(net, in_keys=[observation_key], out_keys=[out_key])
+
+
+class StateActionValue(nn.Module):
+    """``Q_j(s, a)[..., n_outputs]`` for ``j < members`` independent networks per seed, all seeds and members in one
+    batched matmul per layer: inputs ``observation[P, *B, d_s]``, ``action[P, *B, d_a]`` → ``[P, *B, members,
+    n_outputs]`` (a twin critic: ``members = 2``; the cost critic: ``n_outputs = K``; docs/off_policy.md §critics).
+    """
+
+    def __init__(
+        self,
+        observation_dim: int,
+        action_dim: int,
+        n_outputs: int,
+        *,
+        members: int,
+        num_cells: Sequence[int],
+        activation: str,
+        seeds: Sequence[int],
+        stream: int,
+    ) -> None:
+        super().__init__()
+        self.members, self.n_problems = check_count(members, "members"), len(seeds)
+        self.net = make_mlp(observation_dim + action_dim, n_outputs, num_cells, activation, seeds, stream, members)
+
+    def forward(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        x = torch.cat([observation, action.to(observation.dtype)], -1)
+        P, n = self.n_problems, self.members
+        if x.shape[0] != P:
+            raise ValueError(f"StateActionValue expects inputs led by its {P} seeds, got shape {tuple(x.shape)}.")
+        stacked = x.unsqueeze(1).expand(P, n, *x.shape[1:]).reshape(P * n, *x.shape[1:])
+        out = self.net(stacked)
+        return out.reshape(P, n, *out.shape[1:]).movedim(1, -2)
+
+
+def make_qvalue(
+    observation_dim: int,
+    action_dim: int,
+    n_outputs: int,
+    out_key: str,
+    *,
+    members: int,
+    num_cells: Sequence[int],
+    activation: str,
+    seeds: Sequence[int],
+    stream: int,
+    observation_key: str = "observation",
+) -> TensorOutputModule:
+    """A :class:`StateActionValue` reading ``observation_key`` and ``action``, writing ``out_key[P, *B, members,
+    n_outputs]``."""
+    net = StateActionValue(
+        observation_dim, action_dim, n_outputs, members=members, num_cells=num_cells, activation=activation,
+        seeds=seeds, stream=stream,
+    )  # fmt: skip
+    return TensorOutputModule(net, in_keys=[observation_key, "action"], out_keys=[out_key])

@@ -9,6 +9,9 @@ from tensordict import TensorDictBase
 from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModuleBase
 from torch import nn
 
+from torchrl_cmdp.objectives.common import gaussian_base, reparameterized
+from torchrl_cmdp.streams import ProblemNoise
+
 
 class PerProblemCategorical(nn.Module):
     """``action ~ Categorical(logits)`` where problem ``b`` (the leading dim) draws from its own generator.
@@ -71,7 +74,8 @@ def sample_per_problem(
     ``None`` for a family not listed here.
 
     * Gaussian (``Normal``, or ``Independent`` over it): ``torch.normal``'s own steps, ``ε ~ N(0, 1)`` per problem
-      (one ``normal_`` of the problem's shape), then ``ε·σ + μ`` for the whole batch;
+      (one ``normal_`` of the problem's shape), then ``ε·σ + μ`` for the whole batch; a transformed Gaussian (TorchRL's
+      ``TanhNormal``) the same, then its transforms (:func:`reparameterized`);
     * ``Categorical``: ``multinomial(probs_p, 1, replacement=True)`` per problem, as ``Categorical.sample`` draws.
 
     The bits are those of ``dist_p.sample()`` from each problem's generator state, ``dist_p`` built on the
@@ -82,12 +86,12 @@ def sample_per_problem(
     def per_problem(x: torch.Tensor) -> Sequence[torch.Tensor]:
         return x.unbind(0) if problem_dim else (x,)
 
-    base = dist.base_dist if isinstance(dist, torch.distributions.Independent) else dist
-    if type(base) is torch.distributions.Normal:
-        noise = torch.empty(base.loc.shape, dtype=base.loc.dtype)  # drawn on the CPU generators, then moved
+    normal = gaussian_base(dist)
+    if normal is not None:
+        noise = torch.empty(normal.loc.shape, dtype=normal.loc.dtype)  # drawn on the CPU generators, then moved
         for rows, g in zip(per_problem(noise), generators, strict=True):
             rows.normal_(generator=g)
-        return noise.to(base.loc.device).mul_(base.scale).add_(base.loc)
+        return reparameterized(dist, noise.to(normal.loc.device)).detach()
     if type(dist) is torch.distributions.Categorical:
         probs = dist.probs.cpu()
         actions = torch.empty(probs.shape[:-1], dtype=torch.long)
@@ -173,4 +177,52 @@ class PerProblemSampler(TensorDictModuleBase):
         stack = (lambda xs: xs[0]) if self.n_problems is None else (lambda xs: torch.stack(xs))
         tensordict.set("action", stack(actions))
         tensordict.set(self.log_prob_key, stack(log_probs))
+        return tensordict
+
+
+class UniformWarmup(TensorDictModuleBase):
+    """``policy``, or — while :attr:`warm` is set — actions uniform in the Bounded ``action_spec``, each problem from
+    its own stream (:class:`ProblemNoise`), with their log-density ``−Σ log(high − low)``: an off-policy run's first
+    ``init_random_frames`` (TorchRL's collector draws those from the global generator, so the seeds of a batch would
+    share one stream; docs/off_policy.md §warm-up). :meth:`seed_problems` reseeds both.
+
+    Args:
+        policy: the per-problem sampler of the actor (its ``actor`` is what is saved and evaluated).
+        action_spec: the env's Bounded action spec.
+        n_problems: the number of problems.
+    """
+
+    def __init__(self, policy: PerProblemSampler, action_spec, n_problems: int) -> None:
+        super().__init__()
+        self.policy = policy
+        self.in_keys, self.out_keys = list(policy.in_keys), list(policy.out_keys)
+        low, high = action_spec.space.low, action_spec.space.high
+        self.register_buffer("low", low.reshape(-1, low.shape[-1])[0].clone())
+        self.register_buffer("high", high.reshape(-1, high.shape[-1])[0].clone())
+        self.noise = ProblemNoise(n_problems)
+        self.warm = True
+
+    @property
+    def actor(self):  # the trained actor (what the policy file and the evaluation read)
+        return self.policy.actor
+
+    @property
+    def spec(self):
+        return self.policy.spec
+
+    def seed_problems(self, seeds: Sequence[int]) -> None:
+        self.policy.seed_problems(seeds)
+        self.noise.seed_problems([hash((int(s), 2)) % (2**31 - 1) for s in seeds])
+
+    @torch.no_grad()
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        tensordict = self.policy(tensordict)  # every key the policy writes, so that the batches keep one layout
+        if not self.warm:
+            return tensordict
+        width = self.high - self.low
+        shape = (*tensordict.batch_size[1:], width.shape[-1])
+        action = self.low + width * self.noise.uniform(shape, width.dtype)
+        tensordict.set("action", action)
+        log_prob = torch.full(action.shape[:-1], -float(width.log().sum()), dtype=width.dtype)
+        tensordict.set(self.policy.log_prob_key, log_prob)
         return tensordict

@@ -1,0 +1,123 @@
+"""Off-policy cells on the velocity tasks: SAC-Lagrangian's dual rules × tasks, 3 seeds batched, resumable, beside
+OmniSafe's published SACLag (issue #44).
+
+python benchmarks/bench_off_policy.py --tasks halfcheetah_velocity --presets sac_lag --frames 300000
+python benchmarks/bench_off_policy.py --report   # the table of the cells (benchmarks/results/off_policy.md)
+
+Each cell is one ``recipes/off_policy.py`` run of every seed (``resume=true``: a killed cell continues from its
+checkpoint, a finished one is skipped) in ``benchmarks/results/off_policy/runs/<task>/<cell>/<frames>/``. The table:
+the final policy's deterministic evaluation (10 episodes per seed, the off-policy convention), each seed's best
+feasible policy, the training episodes of the last 5 iterations, and training seconds per seed per 10⁶ steps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from bench_safe_velocity import _mean_se, evaluations, rows_of, rows_of_json  # noqa: E402
+
+RESULTS = ROOT / "benchmarks" / "results"
+RUNS = RESULTS / "off_policy" / "runs"
+STEPS_PER_ITERATION = 1000  # one env per seed, one 1000-step episode per iteration
+#: the settings every cell runs with: networks of 64 × 64 (the update's cost: benchmarks/results/sac_update.md)
+SETTINGS = ["network.num_cells=[64,64]", "checkpoint_every=10"]
+PRESETS = ("sac_lag", "sac_lag_cocob", "sac_lag_pid")
+TASKS = ("halfcheetah_velocity", "walker2d_velocity", "ant_velocity", "hopper_velocity")
+#: OmniSafe's SACLag at 1e6 steps, cost limit 25 (benchmarks/off-policy/README.md)
+OMNISAFE = {
+    "halfcheetah_velocity": "2834 ± 4 / 0.0",
+    "hopper_velocity": "963 ± 292 / 20.2",
+    "walker2d_velocity": "2676 ± 300 / 30.7",
+    "ant_velocity": "1897 ± 1214 / 5.7",
+}
+
+
+def cell_dir(task: str, preset: str, frames: int) -> Path:
+    return RUNS / task / preset / f"{frames}_steps"
+
+
+def command(task: str, preset: str, seeds: list[int], frames: int) -> list[str]:
+    return [
+        sys.executable, str(ROOT / "recipes" / "off_policy.py"), f"env={task}", f"sac={preset}",
+        f"seeds=[{','.join(map(str, seeds))}]", f"iterations={max(1, frames // STEPS_PER_ITERATION)}", *SETTINGS,
+        "resume=true", "figure=false", "progress=false", f"hydra.run.dir={cell_dir(task, preset, frames)}",
+    ]  # fmt: skip
+
+
+def run(task: str, preset: str, seeds: list[int], frames: int) -> None:
+    out = cell_dir(task, preset, frames)
+    if rows_of_json(out / "complete.json") is not None:
+        print(f"{task} {preset} {frames}: complete", flush=True)
+        return
+    start = time.perf_counter()
+    proc = subprocess.run(command(task, preset, seeds, frames), capture_output=True, text=True)
+    if proc.returncode:
+        raise SystemExit(f"{task} {preset} failed:\n{proc.stderr[-3000:]}")
+    print(f"{task} {preset} {frames}: {time.perf_counter() - start:.0f} s", flush=True)
+
+
+def report() -> None:
+    lines = [
+        "`python benchmarks/bench_off_policy.py --report` — SAC-Lagrangian, seeds 1–3 batched in one process, one "
+        "thread, networks 64 × 64 (the update's cost decides: `benchmarks/results/sac_update.md`); evaluation = the "
+        "final policy's 10 deterministic episodes per seed, return / cost (share of episodes within the budget of "
+        "25), mean ± s.e. over the seeds; best feasible = each seed's best evaluated policy within the budget; "
+        "training = the stochastic training episodes of the last 5 iterations; s / seed / 10⁶ = training seconds "
+        "(evaluation excluded) per seed per 10⁶ steps. OmniSafe's SACLag is at 10⁶ steps, [256, 256] networks.\n",
+        "| task | cell | steps | evaluation (final) | best feasible | training (last 5) | s / seed / 10⁶ "
+        "| OmniSafe SACLag (1e6) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for task in TASKS:
+        for preset_dir in sorted((RUNS / task).glob("*")) if (RUNS / task).is_dir() else []:
+            for out in sorted(preset_dir.glob("*_steps")):
+                marker = rows_of_json(out / "complete.json")
+                rows = rows_of(out / "metrics.csv")
+                if not rows:
+                    continue
+                final, best = evaluations(out)
+                last = max(int(r["iteration"]) for r in rows)
+                seeds = sorted({int(r["seed"]) for r in rows})
+                tail = [r for r in rows if int(r["iteration"]) > last - 5]
+                ret = np.array([[float(r["episode_return"]) for r in tail if int(r["seed"]) == s] for s in seeds])
+                cost = np.array([[float(r["episode_cost_0"]) for r in tail if int(r["seed"]) == s] for s in seeds])
+                seconds = {int(r["iteration"]): float(r["seconds"]) for r in rows}
+                steps = (last + 1) * STEPS_PER_ITERATION
+                per_million = sum(seconds.values()) / len(seeds) * 1e6 / steps
+                state = "" if marker is not None else " (running)"
+                lines.append(
+                    f"| {task} | {preset_dir.name}{state} | {steps:,} | {final} | {best} | {_mean_se(ret, 0)} / "
+                    f"{_mean_se(cost, 1)} | {per_million:,.0f} | {OMNISAFE[task]} |"
+                )
+    text = "# Off-policy cells (SAC-Lagrangian)\n\n" + "\n".join(lines) + "\n"
+    (RESULTS / "off_policy.md").write_text(text)
+    print(text)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--report", action="store_true", help="only the table from finished work")
+    parser.add_argument("--tasks", nargs="+", default=["halfcheetah_velocity"], choices=TASKS)
+    parser.add_argument("--presets", nargs="+", default=["sac_lag"], choices=PRESETS)
+    parser.add_argument("--seeds", nargs="+", type=int, default=[1, 2, 3])
+    parser.add_argument("--frames", type=int, default=1_000_000)
+    args = parser.parse_args()
+    if not args.report:
+        for task in args.tasks:
+            for preset in args.presets:
+                run(task, preset, args.seeds, args.frames)
+                report()
+    report()
+
+
+if __name__ == "__main__":
+    main()

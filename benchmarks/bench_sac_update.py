@@ -1,0 +1,127 @@
+"""Milliseconds per SAC-Lagrangian gradient step, per seed, for 1, 3 and 8 seeds batched and several network sizes
+(issue #44's compute target: ≤ 40 min of training per seed per 10⁶ steps at one update per step).
+
+python benchmarks/bench_sac_update.py                         # HalfCheetah's sizes (17 / 6, one cost), batch 256
+python benchmarks/bench_sac_update.py --seeds 3 --cells 256   # one configuration
+
+Each configuration fills the buffer with random transitions, warms up, then times ``--steps`` updates of
+``ReplayUpdate`` (critics, actor every ``policy_delay`` steps, SoftUpdate), one thread. Prints ms per update (all
+seeds), ms per update per seed, and the minutes per seed per 10⁶ updates; writes ``benchmarks/results/sac_update.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+from torchrl.data import Bounded
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from torchrl_cmdp.algorithms.neural import make_optimizer  # noqa: E402
+from torchrl_cmdp.constraints import Constraint, ConstraintSet  # noqa: E402
+from torchrl_cmdp.data import make_replay_buffer  # noqa: E402
+from torchrl_cmdp.modules.networks import make_actor, make_qvalue  # noqa: E402
+from torchrl_cmdp.modules.sampling import ProblemNoise  # noqa: E402
+from torchrl_cmdp.objectives.sac_lagrangian import SACLagrangianLoss  # noqa: E402
+from torchrl_cmdp.optim.per_seed import PerSeedStep  # noqa: E402
+from torchrl_cmdp.updates.off_policy import ReplayUpdate  # noqa: E402
+
+
+def make_update(
+    n_seeds: int, cells: int, obs_dim: int, act_dim: int, batch: int, compiled: bool = False
+) -> ReplayUpdate:
+    seeds = list(range(1, n_seeds + 1))
+    spec = Bounded(-torch.ones(n_seeds, 1, act_dim), torch.ones(n_seeds, 1, act_dim), shape=(n_seeds, 1, act_dim))
+    net = {"num_cells": [cells, cells], "activation": "relu", "seeds": seeds}
+    actor = make_actor(obs_dim, spec, distribution="tanh_normal", init_std=1.0, **net)
+    q = make_qvalue(obs_dim, act_dim, 1, "state_action_value", members=2, stream=1, **net)
+    qc = make_qvalue(obs_dim, act_dim, 1, "cost_action_value", members=2, stream=2, **net)
+    if compiled:  # inductor on the networks' MLPs (the loss's glue stays eager)
+        for critic in (q, qc):
+            critic.module.net = torch.compile(critic.module.net, dynamic=False)
+        mlp = actor.module[0].module[0]
+        actor.module[0].module[0] = torch.compile(mlp, dynamic=False)
+    constraints = ConstraintSet([Constraint(25.0, "cost", "velocity")])
+    loss = SACLagrangianLoss(actor, q, qc, constraints, gamma=0.99, noise=ProblemNoise(n_seeds))
+    replay = make_replay_buffer(100_000, n_seeds, batch)
+
+    def step(params, lr):
+        return PerSeedStep(make_optimizer("adam", params, {"lr": lr}, 1), 40.0, 1)
+
+    update = ReplayUpdate(
+        loss, replay, step(loss.actor_parameters(), 3e-4), step(loss.critic_parameters(), 3e-4), None, tau=0.005,
+        policy_delay=2,
+    )  # fmt: skip
+    n = 20_000
+    g = torch.Generator().manual_seed(0)
+    elements = TensorDict(
+        observation=torch.randn(n, n_seeds, obs_dim, generator=g),
+        action=torch.rand(n, n_seeds, act_dim, generator=g) * 2 - 1,
+        next=TensorDict(
+            observation=torch.randn(n, n_seeds, obs_dim, generator=g),
+            reward=torch.randn(n, n_seeds, 1, generator=g),
+            cost=torch.rand(n, n_seeds, 1, generator=g),
+            terminated=torch.zeros(n, n_seeds, 1, dtype=torch.bool),
+            batch_size=[n, n_seeds],
+        ),
+        batch_size=[n, n_seeds],
+    )
+    replay.extend(elements)
+    update.seed_problems(seeds)
+    return update
+
+
+def time_updates(update: ReplayUpdate, n_seeds: int, steps: int) -> float:
+    """Seconds per update (all seeds)."""
+    lam = torch.full((n_seeds, 1), 0.5, dtype=torch.float64)
+    update.start(torch.zeros(n_seeds, dtype=torch.bool))
+    update.step(20, lam)  # warm-up
+    tic = time.perf_counter()
+    update.step(steps, lam)
+    return (time.perf_counter() - tic) / steps
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", nargs="+", type=int, default=[1, 3, 8])
+    parser.add_argument("--cells", nargs="+", type=int, default=[64, 128, 256])
+    parser.add_argument("--steps", type=int, default=200)
+    parser.add_argument("--batch", type=int, default=256)
+    parser.add_argument("--compile", action="store_true", help="torch.compile the networks (compile time excluded)")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    lines = [
+        f"`python benchmarks/bench_sac_update.py --seeds {' '.join(map(str, args.seeds))} --cells "
+        f"{' '.join(map(str, args.cells))} --steps {args.steps}{' --compile' * args.compile}` (one thread; obs 17, "
+        f"action 6, one cost, batch {args.batch} per seed, twin critics of reward and cost, actor every 2nd step; "
+        "set-up = building the parts and the first update, compilation included):\n",
+        "| cells | seeds | ms / update (all seeds) | ms / update / seed | min / seed / 10⁶ updates | set-up s |",
+        "|---|---|---|---|---|---|",
+    ]
+    for cells in args.cells:
+        for n in args.seeds:
+            tic = time.perf_counter()
+            update = make_update(n, cells, 17, 6, args.batch, args.compile)
+            time_updates(update, n, 1)  # the first call compiles (with --compile)
+            build = time.perf_counter() - tic
+            seconds = time_updates(update, n, args.steps)
+            per_seed = seconds / n
+            line = (
+                f"| {cells}×{cells} | {n} | {1e3 * seconds:.2f} | {1e3 * per_seed:.2f} | {per_seed * 1e6 / 60:.1f} "
+                f"| {build:.1f} |"
+            )
+            print(line, flush=True)
+            lines.append(line)
+    out = ROOT / "benchmarks" / "results" / f"sac_update{'_compiled' * args.compile}.md"
+    out.write_text("# SAC-Lagrangian update cost\n\n" + "\n".join(lines) + "\n")
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,114 @@
+"""The off-policy recipe end to end: each dual rule's step by hand, exact resume with the replay buffer after
+SIGKILL, bad input (docs/off_policy.md)."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+from off_policy import experiment as off_policy_experiment
+
+from reproduction.runs import ConfigError
+from tests.conftest import ROOT, compose_recipe
+from torchrl_cmdp.io.checkpoint import TIMING_COLUMNS
+
+pytestmark = pytest.mark.slow  # end-to-end recipe runs
+
+#: 2 seeds × 1 env × 50 steps per iteration, the first iteration uniform (no updates); no episode of HalfCheetah's
+#: 1000 steps ends, so the dual step reads Ĉ = 0 against the budget of 25: a slack of 25
+SMALL = (
+    "seeds=[1,2]", "env.steps_per_env=50", "algorithm.init_random_frames=50", "algorithm.batch_size=16",
+    "network.num_cells=[16,16]", "algorithm.initial_multiplier=0.5", "figure=false", "progress=false",
+)  # fmt: skip
+
+
+def _rows(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.parametrize(
+    "overrides,expected",
+    [
+        # Adam (lr 1e-3) after each of the 50 updates on one gradient: m̂ / √v̂ = 1, so λ = 0.5 − 50 · 1e-3
+        (("sac=sac_lag",), 0.45),
+        (("sac=sac_lag", "algorithm.dual_steps=per_iteration"), 0.499),
+        # PID: I = 0.5 + 0.01 · (−25) = 0.25, P = 0.05 · (−25), D = 0: λ = 0.1 · (−1.25) + 0.25
+        (("sac=sac_lag_pid",), 0.125),
+        # COCOB, α 5: L = G = 25, θ = −25, β = −25 / (25 · max(50, 125)), λ = 0.5 + β · 25
+        (("sac=sac_lag_cocob",), 0.3),
+    ],
+)
+def test_each_dual_rule_steps_lambda_as_by_hand(tmp_path, overrides, expected):
+    out = tmp_path / "run"
+    off_policy_experiment(compose_recipe("off_policy", *SMALL, "iterations=3", "eval_every=0", *overrides), out)
+    rows = _rows(out / "metrics.csv")
+    lam = {(int(r["iteration"]), int(r["seed"])): float(r["lam_0"]) for r in rows}
+    for seed in (1, 2):
+        assert lam[0, seed] == lam[1, seed] == 0.5  # the warm-up iteration neither updates nor steps λ
+        assert lam[2, seed] == pytest.approx(expected, abs=1e-6)
+    trained = [r for r in rows if r["iteration"] != "0"]
+    assert all(float(r["loss_qvalue"]) >= 0 and r["loss_actor"] != "" for r in trained)
+    assert {"policy.pt", "complete.json"} <= {p.name for p in out.iterdir()}
+
+
+def test_the_q_cost_signal_steps_on_the_critics_estimate(tmp_path):
+    out = tmp_path / "run"
+    args = (
+        *SMALL,
+        "iterations=3",
+        "eval_every=0",
+        "algorithm.dual_signal=q_cost",
+        "algorithm.dual_steps=per_iteration",
+    )
+    off_policy_experiment(compose_recipe("off_policy", *args), out)
+    rows = [r for r in _rows(out / "metrics.csv") if r["iteration"] == "2"]
+    # Q_c of a barely trained critic is far below the budget in episode units: one Adam step down
+    assert all(abs(float(r["cost_action_value_0"])) < 1.0 for r in rows)
+    assert all(float(r["lam_0"]) == pytest.approx(0.499, abs=1e-6) for r in rows)
+
+
+def test_a_killed_run_resumes_with_its_replay_buffer_to_the_same_rows_and_policies(tmp_path):
+    args = (*SMALL, "iterations=4", "checkpoint_every=1", "eval_every=2", "eval_episodes=2")
+    straight = tmp_path / "straight"
+    off_policy_experiment(compose_recipe("off_policy", *args), straight)
+    killed = tmp_path / "killed"
+    cmd = [sys.executable, str(ROOT / "recipes" / "off_policy.py"), *args, f"hydra.run.dir={killed}"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None:
+        if (killed / "metrics.csv").is_file() and len(_rows(killed / "metrics.csv")) >= 2 * 2:
+            break
+        time.sleep(0.005)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert len(_rows(killed / "metrics.csv")) < 2 * 4
+    off_policy_experiment(compose_recipe("off_policy", *args), killed)  # resume=true is the default
+    strip = lambda rows: [{k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in rows]  # noqa: E731
+    assert strip(_rows(killed / "metrics.csv")) == strip(_rows(straight / "metrics.csv"))
+    assert (killed / "eval.csv").read_bytes() == (straight / "eval.csv").read_bytes()
+    for name in ("policy.pt", "best_policy.pt"):
+        a, b = (torch.load(d / name, weights_only=True)["state"]["actor"] for d in (killed, straight))
+        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+@pytest.mark.parametrize(
+    "override,message",
+    [
+        ("algorithm.tau=-0.1", "algorithm.tau must be"),
+        ("algorithm.utd_ratio=0", "algorithm.utd_ratio must be"),
+        ("algorithm.buffer_size=8", "algorithm.batch_size (16) must be at most algorithm.buffer_size (8)"),
+        ("algorithm.dual_signal=foo", "algorithm.dual_signal must be one of"),
+        ("env=cartpole", "off_policy needs an env of batch [seeds, envs] with continuous (Bounded) actions"),
+    ],
+)
+def test_bad_input_is_one_line_naming_it(tmp_path, override, message):
+    with pytest.raises(ConfigError) as error:
+        off_policy_experiment(compose_recipe("off_policy", *SMALL, "iterations=1", override), tmp_path / "run")
+    assert message in str(error.value) and "\n" not in str(error.value)

@@ -1,0 +1,76 @@
+"""TorchRL's replay buffer over transitions of every seed at once, sampled per seed (docs/off_policy.md §replay).
+
+A stored element is one time step of one env of **every** seed: a TensorDict of batch ``[P]``. The collector's
+``[P, N, T]`` batch goes in as ``N·T`` elements (:func:`as_elements`), so the seeds share one ``LazyTensorStorage``
+and one write cursor, and seed ``p``'s transitions are column ``p`` of it. :class:`PerSeedSampler` draws each seed's
+``B`` row indices from that seed's own stream and returns a ``[P, B]`` batch: a seed's replay never depends on the
+other seeds of the batch (docs/conventions.md §seeds).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data.replay_buffers.samplers import Sampler
+from torchrl.data.replay_buffers.storages import Storage
+
+from torchrl_cmdp.streams import ProblemNoise
+from torchrl_cmdp.utils import check_count
+
+
+class PerSeedSampler(Sampler):
+    """Uniform indices with replacement, ``B`` per seed, each seed's from its own stream: ``(rows[P, B], seeds[P,
+    B])`` into a storage whose elements are ``[P]``-batched. The streams are reseeded by :meth:`seed_problems` and
+    are in :meth:`state_dict`."""
+
+    def __init__(self, n_seeds: int) -> None:
+        self.streams = ProblemNoise(check_count(n_seeds, "n_seeds"))
+
+    def seed_problems(self, seeds: Sequence[int]) -> None:
+        self.streams.seed_problems(seeds)
+
+    def sample(self, storage: Storage, batch_size: int) -> tuple[tuple[torch.Tensor, torch.Tensor], dict]:
+        if len(storage) == 0:
+            raise RuntimeError("cannot sample from an empty replay buffer.")
+        rows = self.streams.randint(len(storage), (batch_size,))
+        columns = torch.arange(rows.shape[0]).unsqueeze(-1).expand_as(rows)
+        return (rows, columns), {}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"rng_states": self.streams.rng_states.clone()}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self.streams.rng_states.copy_(state_dict["rng_states"])
+
+    def _empty(self) -> None:
+        return
+
+    def dumps(self, path) -> None:  # the streams travel in state_dict (the run's checkpoint)
+        return
+
+    def loads(self, path) -> None:
+        return
+
+
+def make_replay_buffer(capacity: int, n_seeds: int, batch_size: int) -> TensorDictReplayBuffer:
+    """TorchRL's ``TensorDictReplayBuffer`` on a ``LazyTensorStorage`` of ``capacity`` time steps (of every seed),
+    sampled ``batch_size`` transitions per seed by :class:`PerSeedSampler`."""
+    capacity = check_count(capacity, "replay.capacity")
+    batch_size = check_count(batch_size, "replay.batch_size")
+    if batch_size > capacity:
+        raise ValueError(f"replay.batch_size ({batch_size}) must be at most replay.capacity ({capacity}).")
+    return TensorDictReplayBuffer(
+        storage=LazyTensorStorage(capacity), sampler=PerSeedSampler(n_seeds), batch_size=batch_size
+    )
+
+
+def as_elements(batch: TensorDictBase, problem_dims: int = 1) -> TensorDictBase:
+    """A collector batch ``[P, N, T]`` as ``N·T`` storage elements of batch ``[P]`` (time-major within each env)."""
+    if problem_dims != 1:
+        raise ValueError(f"the replay buffer stores one seed dim, got problem_dims={problem_dims}.")
+    flat = batch.reshape(batch.shape[0], -1)
+    return flat.transpose(0, 1)
