@@ -18,10 +18,10 @@ from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule
 from tensordict.utils import NestedKey
 from torch import nn
+from torchrl.modules import TanhNormal
 from torchrl.objectives import LossModule
 
 from torchrl_cmdp.constraints import ConstraintSet
-from torchrl_cmdp.objectives.common import gaussian_base, reparameterized
 from torchrl_cmdp.streams import ProblemNoise
 from torchrl_cmdp.utils import as_hyperparameter
 
@@ -85,7 +85,13 @@ class SACLagrangianLoss(LossModule):
         noise: ProblemNoise,
     ) -> None:
         super().__init__()
+        build = actor.module[-1]  # the probabilistic module: its distribution and the action box
+        if getattr(build, "distribution_class", None) is not TanhNormal:
+            raise ValueError("SACLagrangianLoss needs a tanh-Gaussian actor (network.distribution=tanh_normal).")
         self.actor_network = actor
+        kwargs = build.distribution_kwargs
+        self.register_buffer("_low", torch.as_tensor(kwargs["low"]).clone())
+        self.register_buffer("_high", torch.as_tensor(kwargs["high"]).clone())
         self.constraints = constraints
         self.gamma = float(as_hyperparameter(gamma, "gamma", high=1.0))
         self.cost_gamma = self.gamma if cost_gamma is None else float(as_hyperparameter(cost_gamma, "cost_gamma"))
@@ -115,12 +121,20 @@ class SACLagrangianLoss(LossModule):
         return [*self.qvalue_network.parameters(), *self.cost_qvalue_network.parameters()]
 
     def _sample(self, observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``a ~ π(·|s)`` reparameterised from each seed's stream, and ``log π(a|s)``."""
-        td = TensorDict({self.tensor_keys.observation: observation}, batch_size=observation.shape[:-1])
-        dist = self.actor_network.get_dist(td)
-        loc = gaussian_base(dist).loc  # [P, *B, A]
-        action = reparameterized(dist, self.noise.normal(loc.shape[1:], loc.dtype))
-        return action, dist.log_prob(action)
+        """``a ~ π(·|s)`` reparameterised from each seed's stream, and ``log π(a|s)``: with ``(μ, σ)`` the actor's
+        network, ``u = μ + σ ε``, ``a = m + h tanh(u)`` (``m``, ``h``: the action box's centre and half-width) and
+        ``log π(a|s) = Σ_i [log N(u_i; μ_i, σ_i) − log(1 − tanh² u_i) − log h_i]``, the squash's correction in its
+        stable form ``log(1 − tanh² u) = 2 (log 2 − u − softplus(−2u))``. This is the density of TorchRL's
+        ``TanhNormal`` (what the actor samples when it collects), computed from ``u`` rather than by inverting the
+        action with ``atanh``, which loses precision where ``|a|`` nears the bounds."""
+        loc, scale = self.actor_network.module[0].module(observation)  # the actor's (μ, σ) network, on tensors
+        noise = self.noise.normal(loc.shape[1:], loc.dtype)
+        u = loc + scale * noise
+        low, half = self._low, (self._high - self._low) / 2
+        action = low + half * (torch.tanh(u) + 1)
+        squash = 2 * (math.log(2.0) - u - nn.functional.softplus(-2 * u))
+        log_normal = -0.5 * noise.pow(2) - scale.log() - 0.5 * math.log(2 * math.pi)
+        return action, (log_normal - squash - half.log()).sum(-1)
 
     def _values(self, network: TensorDictModule, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """``[P, *B, members, n]``: the critic's network on tensors (the loss's inputs are read by its own keys)."""
