@@ -285,3 +285,20 @@ def test_the_schedule_and_the_q_cost_scale():
     )
     with pytest.raises(ValueError, match="algorithm.dual_signal must be one of"):
         OffPolicySchedule(updates=1, warmup_iterations=0, dual_signal="x", dual_steps="per_update", q_cost_scale=1.0)
+
+
+def test_a_seed_whose_loss_stops_being_finite_diverges_alone():
+    update = _update(tau=0.1, policy_delay=1)
+    update.replay.empty()
+    elements = _batch(2, seed=3).unsqueeze(-1).expand(2, B, 2).clone().exclude("lagrange_multiplier")
+    elements["next", "reward"][1] = float("nan")  # seed 2's transitions only
+    update.extend(elements)
+    update.seed_problems(SEEDS)
+    update.start(torch.zeros(2, dtype=torch.bool))
+    before = [p.clone() for p in update.loss.critic_parameters()]
+    update.step(2, torch.zeros(2, 1))
+    result = update.finish()
+    assert result["diverged"].tolist() == [False, True]
+    for old, now in zip(before, update.loss.critic_parameters(), strict=True):
+        assert torch.equal(old[1], now[1]) and not torch.equal(old[0], now[0])
+        assert torch.isfinite(now).all()

@@ -14,6 +14,7 @@ from off_policy import experiment as off_policy_experiment
 
 from reproduction.runs import ConfigError
 from tests.conftest import ROOT, compose_recipe
+from torchrl_cmdp.deploy import export_policy, load_env, load_policy
 from torchrl_cmdp.io.checkpoint import TIMING_COLUMNS
 
 pytestmark = pytest.mark.slow  # end-to-end recipe runs
@@ -96,6 +97,11 @@ def test_a_killed_run_resumes_with_its_replay_buffer_to_the_same_rows_and_polici
     for name in ("policy.pt", "best_policy.pt"):
         a, b = (torch.load(d / name, weights_only=True)["state"]["actor"] for d in (killed, straight))
         assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    # the run's policy is taken away as an on-policy run's is: loaded, rolled out, exported
+    policy, env = load_policy(straight, seed=1), load_env(straight, seed=1, envs_per_seed=2)
+    rollout = env.rollout(5, policy)
+    program = torch.export.load(export_policy(straight, seed=1)).module()
+    assert torch.allclose(program(rollout["observation"][:, 0]), rollout["action"][:, 0], atol=1e-5)
 
 
 @pytest.mark.parametrize(
