@@ -9,7 +9,8 @@ Reads top to bottom like TorchRL's sota ``sac.py``: :func:`build` makes the env 
 tanh-Gaussian actor and the twin critics of the reward and of the costs (stacked per seed), the loss, the replay
 buffer, the optimisers, the multiplier with its dual rule and TorchRL's collector; :func:`train` is the loop —
 collect, estimate, the batch into the buffer, then gradient steps on replayed minibatches with λ's dual steps
-between them; the run directory, checkpoints, evaluation and ``policy.pt`` are ``safe_control``'s.
+between them; the run directory, checkpoints, evaluation and ``policy.pt`` are ``safe_control``'s
+(``reproduction.neural_runs``).
 """
 
 from __future__ import annotations
@@ -23,24 +24,19 @@ import hydra
 import torch
 from hydra.utils import get_method
 from omegaconf import DictConfig, OmegaConf
-from safe_control import run_in
 from torchrl.data import Bounded
 from tqdm.auto import tqdm
 
 from reproduction.launchers import exit_if_launcher_unavailable
+from reproduction.neural_runs import RunRecords, run_in
 from reproduction.runs import ConfigError, preflight, run_job
 from reproduction.schemas import OFF_POLICY, OFF_POLICY_REQUIRED
 from torchrl_cmdp.algorithms.neural import make_dual_rule, make_optimizer
 from torchrl_cmdp.conf.checks import check_settings
 from torchrl_cmdp.data import make_replay_buffer
 from torchrl_cmdp.deploy.env import RECIPE_ENV_KEYS
-from torchrl_cmdp.deploy.evaluation import TrainingEvaluation
-from torchrl_cmdp.deploy.policy import PolicySaver
-from torchrl_cmdp.envs.gym import raw_seconds_per_million
 from torchrl_cmdp.envs.safe import constraints_of, make_safe_env
 from torchrl_cmdp.estimators import EpisodeEstimator
-from torchrl_cmdp.io.checkpoint import Checkpoints, MetricsCSV
-from torchrl_cmdp.io.loggers import MetricsLogger
 from torchrl_cmdp.modules.multipliers import LagrangeMultiplier
 from torchrl_cmdp.modules.networks import make_actor, make_qvalue
 from torchrl_cmdp.modules.sampling import PerProblemSampler, UniformWarmup
@@ -50,7 +46,7 @@ from torchrl_cmdp.streams import ProblemNoise
 from torchrl_cmdp.trainers.collectors import make_collector
 from torchrl_cmdp.trainers.off_policy import OffPolicyPrimalDual, OffPolicySchedule, q_cost_scale
 from torchrl_cmdp.updates.off_policy import ReplayUpdate, updates_per_batch
-from torchrl_cmdp.utils import TrainingDivergedError, check_count, check_seeds
+from torchrl_cmdp.utils import check_count, check_seeds
 
 
 def build(cfg: DictConfig) -> tuple[OffPolicyPrimalDual, OffPolicySchedule]:
@@ -133,20 +129,11 @@ def build(cfg: DictConfig) -> tuple[OffPolicyPrimalDual, OffPolicySchedule]:
 
 
 def train(
-    run: OffPolicyPrimalDual,
-    schedule: OffPolicySchedule,
-    iterations: int,
-    metrics: MetricsCSV,
-    checkpoints: Checkpoints,
-    logger: MetricsLogger | None = None,
-    progress: bool = False,
-    evaluation: TrainingEvaluation | None = None,
-    saver: PolicySaver | None = None,
+    run: OffPolicyPrimalDual, schedule: OffPolicySchedule, iterations: int, records: RunRecords, progress: bool = False
 ) -> None:
-    """The loop, every seed at once, from the checkpoint's iteration (docs/off_policy.md §protocol)."""
-    extras = {} if evaluation is None else {"evaluation": evaluation}
-    start = checkpoints.resume(run, metrics, extras)
-    raw = raw_seconds_per_million(run.env)
+    """The loop, every seed at once, from the checkpoint's iteration (docs/off_policy.md §protocol); ``records``
+    writes each iteration's row, evaluation, checkpoint and ``policy.pt``."""
+    start = records.resume(run)
     update = run.primal_update
     for t in tqdm(range(start, iterations), desc="off_policy", disable=not progress):
         tic, cpu = time.perf_counter(), time.process_time()
@@ -166,21 +153,7 @@ def train(
                     run.dual_step(signal)
             diagnostics = update.finish()  # each seed's mean losses, and the seeds that diverged
         diagnostics = run.primal_done(t, diagnostics)
-        seconds, cpu_seconds = time.perf_counter() - tic, time.process_time() - cpu
-        tic = time.perf_counter()
-        if evaluation is not None and evaluation.due(t + 1):  # deterministic episodes of π_{t+1}
-            evaluation(t + 1, saver.record())
-        row = run.metrics(estimates, lam_t, seconds, diagnostics)
-        times = {"cpu_seconds": cpu_seconds, "eval_seconds": time.perf_counter() - tic, "raw_seconds_per_1e6": raw}
-        for key, value in ((k, v) for k, v in times.items() if v is not None):
-            row.set(key, torch.full(run.problem_shape, value, dtype=torch.float64))
-        rows = metrics.append(t, row, keep=run.alive)
-        if logger is not None:
-            logger.log(rows)
-        if checkpoints.after(t + 1, run, metrics, extras) and saver is not None:
-            saver.save(t + 1)
-        if not run.alive.any():
-            raise TrainingDivergedError(f"every seed diverged (a non-finite loss or parameter) by iteration {t}.")
+        records.end_iteration(t, run, estimates, lam_t, diagnostics, tic, cpu)  # the row, evaluation, checkpoint
 
 
 def main(cfg: DictConfig, run_dir: Path) -> float:

@@ -19,12 +19,9 @@ primal step written out: ``A_L``, epochs of ``loss(minibatch)``, backward and st
 from __future__ import annotations
 
 import functools
-import logging
 import math
 import time
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import hydra
 import torch
@@ -33,29 +30,22 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
 from reproduction.launchers import exit_if_launcher_unavailable
-from reproduction.runs import ConfigError, preflight, run_job, search_score
+from reproduction.neural_runs import RunRecords, run_in
+from reproduction.runs import ConfigError, preflight, run_job
 from reproduction.schemas import SAFE_CONTROL, SAFE_CONTROL_REQUIRED
 from torchrl_cmdp.algorithms import check_hyperparameters, get_algorithm
 from torchrl_cmdp.algorithms.neural import make_optimizer
 from torchrl_cmdp.conf.checks import check_settings
 from torchrl_cmdp.deploy.env import RECIPE_ENV_KEYS
-from torchrl_cmdp.deploy.evaluation import TrainingEvaluation
-from torchrl_cmdp.deploy.policy import PolicySaver
-from torchrl_cmdp.envs.gym import raw_seconds_per_million
 from torchrl_cmdp.envs.safe import constraints_of, make_safe_env
 from torchrl_cmdp.estimators.advantages import ConstrainedGAE
 from torchrl_cmdp.estimators.on_policy import GAEEpisodeEstimator
-from torchrl_cmdp.io.checkpoint import Checkpoints, MetricsCSV
-from torchrl_cmdp.io.loggers import MetricsLogger
-from torchrl_cmdp.io.store import RunStore, fingerprint
 from torchrl_cmdp.modules.networks import make_actor, make_critic
 from torchrl_cmdp.modules.sampling import PerProblemSampler
 from torchrl_cmdp.objectives.critics import ConstrainedCriticLoss
 from torchrl_cmdp.trainers.collectors import make_collector
 from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDual
-from torchrl_cmdp.utils import TrainingDivergedError, check_count, check_number, check_seeds
-
-log = logging.getLogger(__name__)
+from torchrl_cmdp.utils import check_count, check_number, check_seeds
 
 
 def build(cfg: DictConfig) -> tuple[OnPolicyPrimalDual, str]:
@@ -137,23 +127,10 @@ def build(cfg: DictConfig) -> tuple[OnPolicyPrimalDual, str]:
     return run, parts.multiplier_timing
 
 
-def train(
-    run: OnPolicyPrimalDual,
-    timing: str,
-    iterations: int,
-    metrics: MetricsCSV,
-    checkpoints: Checkpoints,
-    logger: MetricsLogger | None = None,
-    progress: bool = False,
-    evaluation: TrainingEvaluation | None = None,
-    saver: PolicySaver | None = None,
-) -> None:
-    """The loop, every seed at once, from the checkpoint's iteration (docs/algorithms.md §protocol); evaluation
-    episodes every ``eval_every`` iterations (docs/conventions.md §evaluation), ``policy.pt`` with every checkpoint."""
-    extras = {} if evaluation is None else {"evaluation": evaluation}
-    start = checkpoints.resume(run, metrics, extras)
-    # the simulator's own speed in this process (a gymnasium task's), beside each row's seconds: comparable across days
-    raw = raw_seconds_per_million(run.env) if run.collector_kind == "single" else None
+def train(run: OnPolicyPrimalDual, timing: str, iterations: int, records: RunRecords, progress: bool = False) -> None:
+    """The loop, every seed at once, from the checkpoint's iteration (docs/algorithms.md §protocol); ``records``
+    writes each iteration's row, evaluation (every ``eval_every``), checkpoint and ``policy.pt``."""
+    start = records.resume(run)
     for t in tqdm(range(start, iterations), desc="safe_control", disable=not progress):
         tic, cpu = time.perf_counter(), time.process_time()
         run.seed_iteration(t)  # every draw of iteration t from (seed, t): actions, minibatches, resets
@@ -184,21 +161,7 @@ def train(
         diagnostics = run.primal_done(t, {**diagnostics, "diverged": diverged})  # a diverged seed: isolated
         if timing == "current":
             run.dual_step(cost_hat)
-        seconds, cpu_seconds = time.perf_counter() - tic, time.process_time() - cpu
-        tic = time.perf_counter()
-        if evaluation is not None and evaluation.due(t + 1):  # π_{t+1}'s evaluation episodes, apart from training
-            evaluation(t + 1, saver.record())
-        row = run.metrics(estimates, lam_t, seconds, diagnostics)
-        times = {"cpu_seconds": cpu_seconds, "eval_seconds": time.perf_counter() - tic, "raw_seconds_per_1e6": raw}
-        for key, value in ((k, v) for k, v in times.items() if v is not None):
-            row.set(key, torch.full(run.problem_shape, value, dtype=torch.float64))
-        rows = metrics.append(t, row, keep=run.alive)
-        if logger is not None:
-            logger.log(rows)
-        if checkpoints.after(t + 1, run, metrics, extras) and saver is not None:
-            saver.save(t + 1)
-        if not run.alive.any():
-            raise TrainingDivergedError(f"every seed diverged (a non-finite loss or parameter) by iteration {t}.")
+        records.end_iteration(t, run, estimates, lam_t, diagnostics, tic, cpu)  # the row, evaluation, checkpoint
 
 
 def main(cfg: DictConfig, run_dir: Path) -> float:
@@ -212,70 +175,6 @@ def main(cfg: DictConfig, run_dir: Path) -> float:
     check_settings(cfg, SAFE_CONTROL, required=SAFE_CONTROL_REQUIRED)  # every setting's range, before any work
     check_hyperparameters(cfg.algorithm.name, {k: v for k, v in cfg.algorithm.items() if k != "name"}, "neural")
     return run_in(cfg, run_dir, build, train)
-
-
-def run_in(cfg: DictConfig, run_dir: Path, build: Callable, train: Callable) -> float:
-    """``build(cfg) → (run, plan)`` and ``train(run, plan, …)`` in the claimed run directory (the neural recipes'
-    shared frame: this one's and ``recipes/off_policy.py``'s); the score."""
-    store = RunStore(run_dir)
-    store.lock()
-    try:  # the directory is this process's until the run ends, however it ends
-        store.check(cfg)  # a directory of another fingerprint: refused before any work
-        if cfg.resume and store.is_complete(cfg):
-            log.info("%s is complete for this configuration: skipped (resume=false reruns it)", run_dir)
-            return float(store.marker()["score"])
-        run, plan = build(cfg)
-        store.claim(cfg)
-        return _train_in(store, run, plan, cfg, train)
-    finally:
-        store.unlock()
-
-
-def _train_in(store: RunStore, run: OnPolicyPrimalDual, plan: Any, cfg: DictConfig, train: Callable) -> float:
-    """The claimed run (its settings checked): its writers, the loop, the final policy and the marker."""
-    run_dir, iterations, eval_every = store.directory, int(cfg.iterations), int(cfg.eval_every)
-
-    # one row per seed and iteration in metrics.csv (and TorchRL's logger beside it), a checkpoint every k iterations
-    name, env_name = cfg.algorithm.name, cfg.env.name
-    columns = [{"algorithm": name, "env": env_name, "seed": s} for s in run.seeds]
-    metrics = MetricsCSV(run_dir / "metrics.csv", {}, columns)
-    logger = MetricsLogger(cfg.logger, run_dir, f"{env_name}_{name}", id_columns=("seed",))
-    checkpoints = Checkpoints(run_dir / "checkpoint.pt", int(cfg.checkpoint_every), fingerprint(cfg))
-    if not cfg.resume:
-        for stale in ("checkpoint.pt", "eval.csv", "best_policy.pt", "complete.json"):
-            (run_dir / stale).unlink(missing_ok=True)
-    saver = PolicySaver(
-        run, OmegaConf.to_container(cfg.network), OmegaConf.to_container(cfg.env), fingerprint(cfg), run_dir
-    )
-    evaluation = None
-    if eval_every:  # the seeds' evaluation episodes on an env of their own: [seeds, eval_episodes]
-        evaluation = TrainingEvaluation.of_task(
-            OmegaConf.to_container(cfg.env), run.multiplier.constraints, run.seeds, run.env.batch_dims == 2,
-            every=eval_every, episodes=int(cfg.eval_episodes), iterations=iterations, run_dir=run_dir,
-        )  # fmt: skip
-    try:
-        train(run, plan, iterations, metrics, checkpoints, logger, cfg.progress, evaluation, saver)
-    except TrainingDivergedError as error:
-        message = f"{error} The {len(metrics.rows)} rows so far are in {metrics.path}."
-        raise TrainingDivergedError(message) from error
-    finally:
-        run.shutdown()
-        if evaluation is not None:
-            evaluation.env.close()
-        logger.flush()
-    saver.save(iterations)
-    diverged = run.diverged_seeds()
-    for entry in diverged:
-        log.warning("seed %s diverged at iteration %s: its rows end before it", entry["seed"], entry["iteration"])
-    value = search_score(metrics.rows, run.multiplier.constraints, int(cfg.score_tail))
-    store.complete(cfg, iterations=iterations, diverged=diverged, score=value)
-    checkpoints.path.unlink(missing_ok=True)
-    log.info("score %.3f (mean return of the last %d iterations minus 10 x the overshoot)", value, cfg.score_tail)
-    if cfg.figure:
-        from reproduction.figures import learning_curves
-
-        learning_curves(metrics.path, run_dir / "figure.png", budgets=list(cfg.env.budgets))
-    return value
 
 
 def experiment(cfg: dict, run_dir: Path) -> float:

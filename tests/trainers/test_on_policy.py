@@ -86,8 +86,10 @@ def _iterate(trainer, timing: str, iterations: int) -> list[dict]:
     """``iterations`` iterations of the recipe's loop; the rows (λ_t as ``lam_k``, the violation as ``cv_k``)."""
     from safe_control import train
 
+    from reproduction.neural_runs import RunRecords
+
     metrics = MetricsCSV(None, {}, [{"seed": s} for s in trainer.seeds])
-    train(trainer, timing, iterations, metrics, Checkpoints(None, 0))
+    train(trainer, timing, iterations, RunRecords(metrics, Checkpoints(None, 0)))
     return metrics.rows
 
 
