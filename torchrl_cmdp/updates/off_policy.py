@@ -18,10 +18,6 @@ from torchrl_cmdp.optim.per_seed import PerSeedStep
 from torchrl_cmdp.updates.seeds import SeedMasks
 from torchrl_cmdp.utils import as_hyperparameter, check_count
 
-#: what a stored transition keeps (the loss's inputs)
-TRANSITION_KEYS = ("observation", "action", ("next", "observation"), ("next", "reward"), ("next", "cost"),
-                   ("next", "terminated"))  # fmt: skip
-
 
 class ReplayUpdate(nn.Module):
     """``extend`` a collected batch into TorchRL's replay buffer; between :meth:`start` and :meth:`finish` of an
@@ -67,7 +63,7 @@ class ReplayUpdate(nn.Module):
 
     def extend(self, batch: TensorDictBase) -> None:
         """The transitions of ``batch [P, N, T]`` into the buffer (``N·T`` elements of batch ``[P]``)."""
-        self.replay.extend(as_elements(batch.select(*TRANSITION_KEYS)))
+        self.replay.extend(as_elements(batch.select(*self.loss.in_keys)))  # what a transition keeps: the loss's inputs
 
     def start(self, dead: torch.Tensor) -> None:
         """A new iteration's steps: the seeds ``dead [P]`` are never stepped; the diagnostics start afresh."""
@@ -120,7 +116,7 @@ class ReplayUpdate(nn.Module):
             "optimizers": {name: step.optimizer.state_dict() for name, step in self._steps().items()},
             "steps": self.steps,
             "replay": {
-                "elements": self.replay.storage[:n].select(*TRANSITION_KEYS).clone() if n else None,
+                "elements": self.replay.storage[:n].select(*self.loss.in_keys).clone() if n else None,
                 "writer": self.replay.writer.state_dict(),
                 "sampler": self.replay.sampler.state_dict(),
             },
