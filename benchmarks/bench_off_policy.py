@@ -98,7 +98,16 @@ def report() -> None:
                     f"| {task} | {preset_dir.name}{state} | {steps:,} | {final} | {best} | {_mean_se(ret, 0)} / "
                     f"{_mean_se(cost, 1)} | {per_million:,.0f} | {OMNISAFE[task]} |"
                 )
-    text = "# Off-policy cells (SAC-Lagrangian)\n\n" + "\n".join(lines) + "\n"
+    figures = []
+    for out in sorted(RUNS.glob("*/*/*_steps")) if RUNS.is_dir() else []:
+        if (out / "complete.json").is_file():  # each finished cell's learning curves (the recipe's figure)
+            from reproduction.figures import learning_curves
+
+            task, cell, steps = out.relative_to(RUNS).parts
+            png = RESULTS / f"off_policy_{task}_{cell}_{steps}.png"
+            learning_curves(out / "metrics.csv", png, budgets=[25.0])
+            figures.append(f"![{task} {cell}, {steps}]({png.name})")
+    text = "# Off-policy cells (SAC-Lagrangian)\n\n" + "\n".join(lines) + "\n\n" + "\n\n".join(figures) + "\n"
     (RESULTS / "off_policy.md").write_text(text)
     print(text)
 

@@ -39,6 +39,12 @@ _METRIC_PREFIXES = (
     "kl_approx",
     "epochs_run",
     "env",
+    "cpu_seconds",
+    "eval_seconds",
+    "raw_seconds_per_1e6",
+    "alpha",
+    "actor_entropy",
+    "cost_action_value",
 )
 _COLORS = {"smdpo": "tab:blue", "gda": "tab:orange", "cbp": "tab:green"}
 
@@ -74,6 +80,7 @@ def mean_confidence_interval(values: np.ndarray, confidence: float = 0.95) -> tu
 
 
 def hyperparameter_columns(table: Table) -> list[str]:
+    """The columns that tell configurations apart: every column but the reserved and the metric ones."""
     return [
         n
         for n in table.names

@@ -68,3 +68,31 @@ def test_the_committed_evaluations_name_a_final_and_a_feasible_best_policy_per_s
             final = by[algorithm, seed, "final"]
             if float(final["eval_cost_0"]) <= 25.0:
                 assert float(row["eval_return"]) >= float(final["eval_return"])
+
+
+def test_the_committed_off_policy_cell_is_tidy_and_its_best_policy_is_feasible():
+    """The HalfCheetah SAC-Lagrangian cell (``benchmarks/bench_off_policy.py``): one row per seed and iteration, every
+    iteration after the warm-up trained (its losses finite), and each seed's best policy within the budget."""
+    import csv
+    import math
+
+    from torchrl_cmdp.io.policy import read_policy
+
+    cell = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "off_policy" / "runs"
+    cell = cell / "halfcheetah_velocity" / "sac_lag" / "300000_steps"
+    with open(cell / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    keys = [(r["seed"], int(r["iteration"])) for r in rows]
+    assert len(keys) == len(set(keys)) == 3 * 300
+    trained = [r for r in rows if int(r["iteration"]) >= 10]  # 10⁴ uniform warm-up steps: 10 iterations
+    assert all(math.isfinite(float(r["loss_qvalue"])) and math.isfinite(float(r["loss_actor"])) for r in trained)
+    record = read_policy(cell / "best_policy.pt")
+    with open(cell / "eval.csv") as f:
+        evaluations = list(csv.DictReader(f))
+    for seed, iteration in zip(record["seeds"], record["iteration"], strict=True):
+        costs = [
+            float(r["episode_cost_0"])
+            for r in evaluations
+            if int(r["seed"]) == seed and int(r["iteration"]) == iteration
+        ]
+        assert len(costs) == 10 and sum(costs) / len(costs) <= 25.0
