@@ -160,3 +160,26 @@ def cartpole_table(run, iterations: int):
 def linear_policy(trainer):
     """The linear policy inside a CartPole trainer's actor (``make_linear_actor``: features → logits → action)."""
     return trainer.actor[0][1].module
+
+
+def kill_after_rows(recipe: str, args: tuple[str, ...], run_dir: Path, rows: int, cwd: Path) -> None:
+    """Run ``recipes/<recipe>.py`` with ``args`` into ``run_dir`` in a process of its own (one torch thread) and
+    SIGKILL it once its ``metrics.csv`` holds ``rows`` rows; fails if it ended first."""
+    import csv
+    import signal
+    import subprocess
+    import time
+
+    cmd = [sys.executable, str(ROOT / "recipes" / f"{recipe}.py"), *args, f"hydra.run.dir={run_dir}"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline, metrics = time.time() + 300, run_dir / "metrics.csv"
+    while time.time() < deadline and proc.poll() is None:
+        if metrics.is_file():
+            with open(metrics) as f:
+                if len(list(csv.DictReader(f))) >= rows:
+                    break
+        time.sleep(0.005)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()

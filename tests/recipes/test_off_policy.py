@@ -2,18 +2,13 @@
 SIGKILL, bad input (docs/off_policy.md)."""
 
 import csv
-import os
-import signal
-import subprocess
-import sys
-import time
 
 import pytest
 import torch
 from off_policy import experiment as off_policy_experiment
 
 from reproduction.runs import ConfigError
-from tests.conftest import ROOT, compose_recipe
+from tests.conftest import compose_recipe, kill_after_rows
 from torchrl_cmdp.deploy import export_policy, load_env, load_policy
 from torchrl_cmdp.io.checkpoint import TIMING_COLUMNS
 
@@ -78,17 +73,7 @@ def test_a_killed_run_resumes_with_its_replay_buffer_to_the_same_rows_and_polici
     straight = tmp_path / "straight"
     off_policy_experiment(compose_recipe("off_policy", *args), straight)
     killed = tmp_path / "killed"
-    cmd = [sys.executable, str(ROOT / "recipes" / "off_policy.py"), *args, f"hydra.run.dir={killed}"]
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 300
-    while time.time() < deadline and proc.poll() is None:
-        if (killed / "metrics.csv").is_file() and len(_rows(killed / "metrics.csv")) >= 2 * 2:
-            break
-        time.sleep(0.005)
-    assert proc.poll() is None, "the run ended before it could be killed"
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
+    kill_after_rows("off_policy", args, killed, rows=2 * 2, cwd=tmp_path)
     assert len(_rows(killed / "metrics.csv")) < 2 * 4
     off_policy_experiment(compose_recipe("off_policy", *args), killed)  # resume=true is the default
     strip = lambda rows: [{k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in rows]  # noqa: E731

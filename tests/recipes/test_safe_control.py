@@ -1,13 +1,8 @@
 """The neural-network recipe end to end: every preset, exact resume after SIGKILL, bad input, levels."""
 
 import csv
-import os
 import random
 import re
-import signal
-import subprocess
-import sys
-import time
 
 import pytest
 import torch
@@ -15,7 +10,7 @@ from hydra.errors import HydraException
 from safe_control import experiment as safe_control_experiment
 
 from reproduction.runs import ConfigError
-from tests.conftest import CARTPOLE, CRITIC, NET, ROOT, compose_recipe, run_recipe
+from tests.conftest import CARTPOLE, CRITIC, NET, compose_recipe, kill_after_rows, run_recipe
 from torchrl_cmdp.io.checkpoint import TIMING_COLUMNS
 
 pytestmark = pytest.mark.slow  # end-to-end recipe runs (CI runs them: pytest -m 'not slow' skips them)
@@ -85,23 +80,8 @@ def test_a_killed_run_resumes_to_the_same_metrics(tmp_path):
     straight = tmp_path / "straight"
     safe_control_experiment(compose_recipe("safe_control", *args), straight)
     killed = tmp_path / "killed"
-    cmd = [sys.executable, str(ROOT / "recipes" / "safe_control.py"), *args, f"hydra.run.dir={killed}"]
-    proc = subprocess.Popen(
-        cmd,
-        cwd=tmp_path,
-        env={**os.environ, "OMP_NUM_THREADS": "1"},
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
     kill_after = random.Random("safe_control resume").choice([5, 6])  # seeded; iterations 4, 5 follow the checkpoint
-    deadline = time.time() + 300
-    while time.time() < deadline:
-        if (killed / "metrics.csv").is_file() and len(_rows(killed / "metrics.csv")) >= 2 * kill_after:
-            break
-        time.sleep(0.01)
-    assert proc.poll() is None, "the run ended before it could be killed"
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
+    kill_after_rows("safe_control", args, killed, rows=2 * kill_after, cwd=tmp_path)
     before = _rows(killed / "metrics.csv")
     assert len(before) < 2 * 8
     safe_control_experiment(compose_recipe("safe_control", *args, "resume=true"), killed)
@@ -122,17 +102,7 @@ def test_a_killed_gymnasium_task_resumes_to_the_same_rows_evaluations_and_polici
     straight = tmp_path / "straight"
     safe_control_experiment(compose_recipe("safe_control", *args), straight)
     killed = tmp_path / "killed"
-    cmd = [sys.executable, str(ROOT / "recipes" / "safe_control.py"), *args, f"hydra.run.dir={killed}"]
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 300
-    while time.time() < deadline and proc.poll() is None:
-        if (killed / "metrics.csv").is_file() and len(_rows(killed / "metrics.csv")) >= 3 * 2:
-            break
-        time.sleep(0.005)
-    assert proc.poll() is None, "the run ended before it could be killed"
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
+    kill_after_rows("safe_control", args, killed, rows=3 * 2, cwd=tmp_path)
     assert len(_rows(killed / "metrics.csv")) < 3 * 4
     safe_control_experiment(compose_recipe("safe_control", *args), killed)  # resume=true is the default
     assert _without_time(_rows(killed / "metrics.csv")) == _without_time(_rows(straight / "metrics.csv"))
