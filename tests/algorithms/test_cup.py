@@ -17,9 +17,11 @@ def _run():
 def test_the_recipes_loop_and_the_staged_update_give_the_same_networks():
     from safe_control import train
 
+    from reproduction.neural_runs import RunRecords
+
     written, called = _run(), _run()
     metrics = MetricsCSV(None, {}, [{"seed": s} for s in written.seeds])
-    train(written, "next", 2, metrics, Checkpoints(None, 0))
+    train(written, "next", 2, RunRecords(metrics, Checkpoints(None, 0)))
     for t in range(2):  # the same stages through StagedUpdate.forward (OnPolicyPrimalDual.primal_step)
         called.seed_iteration(t)
         data = called.collect()
