@@ -28,7 +28,7 @@ from torchrl_cmdp.utils import as_hyperparameter
 
 class SACLagrangianLoss(LossModule):
     """Per seed ``p`` (the leading dim of every input, ``[P, B]`` transitions), with ``a' ~ π(·|s')`` and ``a ~
-    π(·|s)`` reparameterised from the seed's own noise stream (:class:`~torchrl_cmdp.modules.sampling.ProblemNoise`):
+    π(·|s)`` reparameterised from the seed's own noise stream (:class:`~torchrl_cmdp.streams.ProblemNoise`):
 
     * ``loss_qvalue = Σ_j mean_i (Q_j(s, a) − y)²``, ``y = r + γ (1 − terminated) (min_j Q'_j(s', a') − α log
       π(a'|s'))``;
@@ -44,7 +44,8 @@ class SACLagrangianLoss(LossModule):
     (docs/conventions.md §seeds), so one seed's gradient is that of a run of its own.
 
     Args:
-        actor: a ``ProbabilisticActor`` with a (tanh-)Gaussian distribution over stacked per-seed networks.
+        actor: a ``ProbabilisticActor`` with TorchRL's ``TanhNormal`` over stacked per-seed networks
+            (:func:`~torchrl_cmdp.modules.networks.make_actor` with ``distribution="tanh_normal"``).
         qvalue: a :func:`~torchrl_cmdp.modules.networks.make_qvalue` critic of the reward (``[P, B, members, 1]``).
         cost_qvalue: the same on the ``K`` costs (``[P, B, members, K]``).
         constraints: the constraints (their senses give ``σ``).
