@@ -9,7 +9,6 @@ from tensordict import TensorDictBase
 from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModuleBase
 from torch import nn
 
-from torchrl_cmdp.objectives.common import gaussian_base, reparameterized
 from torchrl_cmdp.streams import ProblemNoise
 
 
@@ -66,6 +65,15 @@ class PerProblemCategorical(nn.Module):
             g.set_state(value)
 
 
+def _gaussian_base(dist: torch.distributions.Distribution) -> torch.distributions.Normal | None:
+    """The ``Normal`` under ``dist`` — itself, an ``Independent`` over it, or a ``TransformedDistribution`` of either
+    (TorchRL's ``TanhNormal``) — else ``None``."""
+    if isinstance(dist, torch.distributions.TransformedDistribution):
+        dist = dist.base_dist
+    base = dist.base_dist if isinstance(dist, torch.distributions.Independent) else dist
+    return base if type(base) is torch.distributions.Normal else None
+
+
 def sample_per_problem(
     dist: torch.distributions.Distribution, generators: Sequence[torch.Generator], problem_dim: bool = True
 ) -> torch.Tensor | None:
@@ -75,7 +83,7 @@ def sample_per_problem(
 
     * Gaussian (``Normal``, or ``Independent`` over it): ``torch.normal``'s own steps, ``ε ~ N(0, 1)`` per problem
       (one ``normal_`` of the problem's shape), then ``ε·σ + μ`` for the whole batch; a transformed Gaussian (TorchRL's
-      ``TanhNormal``) the same, then its transforms (:func:`reparameterized`);
+      ``TanhNormal``) the same, then its transforms;
     * ``Categorical``: ``multinomial(probs_p, 1, replacement=True)`` per problem, as ``Categorical.sample`` draws.
 
     The bits are those of ``dist_p.sample()`` from each problem's generator state, ``dist_p`` built on the
@@ -86,12 +94,15 @@ def sample_per_problem(
     def per_problem(x: torch.Tensor) -> Sequence[torch.Tensor]:
         return x.unbind(0) if problem_dim else (x,)
 
-    normal = gaussian_base(dist)
+    normal = _gaussian_base(dist)
     if normal is not None:
         noise = torch.empty(normal.loc.shape, dtype=normal.loc.dtype)  # drawn on the CPU generators, then moved
         for rows, g in zip(per_problem(noise), generators, strict=True):
             rows.normal_(generator=g)
-        return reparameterized(dist, noise.to(normal.loc.device)).detach()
+        sample = noise.to(normal.loc.device).mul_(normal.scale).add_(normal.loc)
+        for transform in getattr(dist, "transforms", ()):  # TanhNormal's squash onto the bounds
+            sample = transform(sample)
+        return sample
     if type(dist) is torch.distributions.Categorical:
         probs = dist.probs.cpu()
         actions = torch.empty(probs.shape[:-1], dtype=torch.long)

@@ -191,27 +191,3 @@ def match_advantage(advantage: torch.Tensor, log_ratio: torch.Tensor) -> torch.T
         f"advantage of shape {tuple(advantage.shape)} does not match the log-probabilities "
         f"{tuple(log_ratio.shape)} (expected that shape, or that shape with a trailing 1)."
     )
-
-
-def gaussian_base(dist: torch.distributions.Distribution) -> torch.distributions.Normal | None:
-    """The ``Normal`` under ``dist`` — itself, an ``Independent`` over it, or a ``TransformedDistribution`` of either
-    (TorchRL's ``TanhNormal``) — else ``None``."""
-    if isinstance(dist, torch.distributions.TransformedDistribution):
-        dist = dist.base_dist
-    base = dist.base_dist if isinstance(dist, torch.distributions.Independent) else dist
-    return base if type(base) is torch.distributions.Normal else None
-
-
-def reparameterized(dist: torch.distributions.Distribution, noise: torch.Tensor) -> torch.Tensor:
-    """``dist.rsample()`` with the standard-normal draws ``noise`` given: ``u = μ + σ·ε``, then the distribution's
-    transforms (``a = tanh(u)`` mapped onto the bounds for ``TanhNormal``); differentiable in ``μ, σ``. The noise of
-    problem ``p`` comes from its own stream (:class:`~torchrl_cmdp.streams.ProblemNoise`), so a seed's action does
-    not depend on the batch."""
-    normal = gaussian_base(dist)
-    if normal is None:
-        raise ValueError(f"reparameterized needs a Gaussian (or a transformed one), got {type(dist).__name__}.")
-    sample = noise * normal.scale + normal.loc
-    for transform in getattr(dist, "transforms", ()):
-        sample = transform(sample)
-    return sample
-
