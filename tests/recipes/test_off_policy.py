@@ -69,12 +69,12 @@ def test_the_q_cost_signal_steps_on_the_critics_estimate(tmp_path):
 
 
 def test_a_killed_run_resumes_with_its_replay_buffer_to_the_same_rows_and_policies(tmp_path):
-    args = (*SMALL, "iterations=4", "checkpoint_every=1", "eval_every=2", "eval_episodes=2")
+    args = (*SMALL, "iterations=6", "checkpoint_every=1", "eval_every=2", "eval_episodes=2")
     straight = tmp_path / "straight"
     off_policy_experiment(compose_recipe("off_policy", *args), straight)
     killed = tmp_path / "killed"
     kill_after_rows("off_policy", args, killed, rows=2 * 2, cwd=tmp_path)
-    assert len(_rows(killed / "metrics.csv")) < 2 * 4
+    assert len(_rows(killed / "metrics.csv")) < 2 * 6
     off_policy_experiment(compose_recipe("off_policy", *args), killed)  # resume=true is the default
     strip = lambda rows: [{k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in rows]  # noqa: E731
     assert strip(_rows(killed / "metrics.csv")) == strip(_rows(straight / "metrics.csv"))
