@@ -44,4 +44,3 @@ class ProblemNoise(nn.Module):
     def randint(self, high: int, shape: Sequence[int]) -> torch.Tensor:
         """``[P, *shape]`` uniform integers in ``[0, high)``, row ``p`` from problem ``p``'s stream."""
         return torch.stack(self._draw(lambda g: torch.randint(high, tuple(shape), generator=g)))
-

@@ -81,3 +81,13 @@ def test_rows_with_a_new_column_after_a_resume_rewrite_the_file_with_it(tmp_path
     metrics.restore([{"seed": 1, "iteration": 0, "a": 1.0}])
     metrics.append(1, TensorDict(a=torch.tensor([2.0]), b=torch.tensor([3.0]), batch_size=[1]))
     assert (tmp_path / "metrics.csv").read_text().splitlines() == ["seed,iteration,a,b", "1,0,1.0,", "1,1,2.0,3.0"]
+
+
+def test_restored_rows_whose_columns_grow_are_written_under_every_column(tmp_path):
+    """A checkpoint's rows need not share their columns (an off-policy run's warm-up rows have no losses, the rows
+    after it have): the restored file has every column, in first-seen order, the missing cells empty."""
+    from torchrl_cmdp.io.checkpoint import MetricsCSV
+
+    metrics = MetricsCSV(tmp_path / "metrics.csv", {}, [{"seed": 1}])
+    metrics.restore([{"seed": 1, "iteration": 0, "a": 1.0}, {"seed": 1, "iteration": 1, "a": 2.0, "loss": 0.5}])
+    assert (tmp_path / "metrics.csv").read_text().splitlines() == ["seed,iteration,a,loss", "1,0,1.0,", "1,1,2.0,0.5"]

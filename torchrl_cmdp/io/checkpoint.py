@@ -84,12 +84,12 @@ class MetricsCSV:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self.path.write_text("")
             return
-        if self._fields is None:
-            self._fields = list(rows[0])
-        new_fields = [k for row in rows for k in row if k not in self._fields]
-        if append and new_fields:  # rows with more columns than the file's (resumed from an older checkpoint)
-            self._fields = list(dict.fromkeys([*self._fields, *new_fields]))
-            rows, append = self.rows, False  # the whole file again, the older rows' new cells empty
+        fields = self._fields or []
+        new_fields = [k for row in rows for k in row if k not in fields]
+        if new_fields:  # rows with columns the file has not (a later row's losses, an older checkpoint's rows)
+            self._fields = list(dict.fromkeys([*fields, *new_fields]))
+            if append:
+                rows, append = self.rows, False  # the whole file again, the older rows' new cells empty
         self.path.parent.mkdir(parents=True, exist_ok=True)
         buffer = io.StringIO(newline="")
         writer = csv.DictWriter(buffer, fieldnames=self._fields, lineterminator="\r\n", restval="")
