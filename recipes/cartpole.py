@@ -110,10 +110,10 @@ def train(
         tic = time.perf_counter()
         data = run.collect()  # [seeds, trajectories, horizon] from fresh resets
         estimates = run.estimate(t, data)  # Monte-Carlo V̂_r, V̂_c (the reported Return, CV) and LSTDQ's weights
-        lam_t = run.multiplier.value.clone()
+        lam = run.multiplier.value.clone()
         diagnostics = run.primal_step(t, data, estimates)  # sMDPO's m steps, NPG or KT on Q_L with λ_t
         run.dual_step(run.cost_estimate(estimates))  # λ_{t+1}
-        row = run.metrics(estimates, lam_t, time.perf_counter() - tic, diagnostics)
+        row = run.metrics(estimates, lam, time.perf_counter() - tic, diagnostics)
         rows = metrics.append(t, row.select(*CARTPOLE_METRICS), keep=run.alive)  # a diverged seed's rows end
         if logger is not None:
             logger.log(rows)  # TorchRL's logger beside metrics.csv (logger=tensorboard|wandb|mlflow)

@@ -141,7 +141,7 @@ def train(
         run.actor.warm = t < schedule.warmup_iterations  # uniform actions, no updates
         data = run.collect()  # [seeds, envs, steps]
         estimates = run.estimate(t, data)  # episode returns and costs, the windowed Ĉ
-        cost_hat, lam_t = run.cost_estimate(estimates), run.multiplier.value.clone()
+        cost_hat, lam = run.cost_estimate(estimates), run.multiplier.value.clone()
         update.extend(data)  # the transitions into the replay buffer
         diagnostics = {"diverged": torch.zeros_like(run.alive)}
         if not run.actor.warm:  # gradient steps on replayed minibatches, λ's dual steps between them
@@ -153,7 +153,7 @@ def train(
                     run.dual_step(signal)
             diagnostics = update.finish()  # each seed's mean losses, and the seeds that diverged
         diagnostics = run.primal_done(t, diagnostics)
-        records.end_iteration(t, run, estimates, lam_t, diagnostics, tic, cpu)  # the row, evaluation, checkpoint
+        records.end_iteration(t, run, estimates, lam, diagnostics, tic, cpu)  # the row, evaluation, checkpoint
 
 
 def main(cfg: DictConfig, run_dir: Path) -> float:

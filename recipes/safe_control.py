@@ -136,7 +136,7 @@ def train(run: OnPolicyPrimalDual, timing: str, iterations: int, records: RunRec
         run.seed_iteration(t)  # every draw of iteration t from (seed, t): actions, minibatches, resets
         data = run.collect()  # [seeds, envs, steps] of π_t
         estimates = run.estimate(t, data)  # episode returns and costs, Ĉ, GAE advantages of reward and costs
-        cost_hat, lam_t = run.cost_estimate(estimates), run.multiplier.value.clone()
+        cost_hat, lam = run.cost_estimate(estimates), run.multiplier.value.clone()
         if timing == "next":
             run.dual_step(cost_hat)  # λ_{t+1} from Ĉ, before the primal step (OmniSafe's order)
         # the primal step: A_L with λ, then epochs of the loss over per-seed minibatches (docs/neural.md §trainer),
@@ -161,7 +161,7 @@ def train(run: OnPolicyPrimalDual, timing: str, iterations: int, records: RunRec
         diagnostics = run.primal_done(t, {**diagnostics, "diverged": diverged})  # a diverged seed: isolated
         if timing == "current":
             run.dual_step(cost_hat)
-        records.end_iteration(t, run, estimates, lam_t, diagnostics, tic, cpu)  # the row, evaluation, checkpoint
+        records.end_iteration(t, run, estimates, lam, diagnostics, tic, cpu)  # the row, evaluation, checkpoint
 
 
 def main(cfg: DictConfig, run_dir: Path) -> float:

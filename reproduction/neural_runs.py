@@ -117,7 +117,7 @@ class RunRecords:
         return self.checkpoints.resume(run, self.metrics, self.extras)
 
     def end_iteration(
-        self, t: int, run: OnPolicyPrimalDual, estimates: TensorDictBase, lam_t: torch.Tensor,
+        self, t: int, run: OnPolicyPrimalDual, estimates: TensorDictBase, lam: torch.Tensor,
         diagnostics: dict[str, Any], tic: float, cpu: float,
     ) -> None:  # fmt: skip
         """Iteration ``t``'s records, its training timed from ``tic`` (wall) and ``cpu`` (process time)."""
@@ -125,7 +125,7 @@ class RunRecords:
         tic = time.perf_counter()
         if self.evaluation is not None and self.evaluation.due(t + 1):
             self.evaluation(t + 1, self.saver.record())
-        row = run.metrics(estimates, lam_t, seconds, diagnostics)
+        row = run.metrics(estimates, lam, seconds, diagnostics)
         times = {"cpu_seconds": cpu_seconds, "eval_seconds": time.perf_counter() - tic, "raw_seconds_per_1e6": self.raw}
         for key, value in ((k, v) for k, v in times.items() if v is not None):
             row.set(key, torch.full(run.problem_shape, value, dtype=torch.float64))

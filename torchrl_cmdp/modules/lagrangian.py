@@ -44,7 +44,7 @@ class LagrangianAdvantage(KeyedTensorDictModule):
     class _AcceptedKeys:
         advantage: NestedKey = "advantage"
         cost_advantage: NestedKey = "cost_advantage"
-        multiplier: NestedKey = "lagrange_multiplier"
+        lagrange_multiplier: NestedKey = "lagrange_multiplier"
         lagrangian_advantage: NestedKey = "lagrangian_advantage"
 
     _output_fields = ("lagrangian_advantage",)
@@ -76,12 +76,12 @@ class LagrangianAdvantage(KeyedTensorDictModule):
     @property
     def in_keys(self) -> list[NestedKey]:
         keys = super().in_keys
-        return keys if self.multiplier is None else [k for k in keys if k != self.tensor_keys.multiplier]
+        return keys if self.multiplier is None else [k for k in keys if k != self.tensor_keys.lagrange_multiplier]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         keys = self.tensor_keys
         advantage, cost_advantage = tensordict.get(keys.advantage), tensordict.get(keys.cost_advantage)
-        lam = self.multiplier.value if self.multiplier is not None else tensordict.get(keys.multiplier)
+        lam = self.multiplier.value if self.multiplier is not None else tensordict.get(keys.lagrange_multiplier)
         lam = lam.to(cost_advantage)
         squeeze = advantage.shape == (*cost_advantage.shape[:-1], 1)
         reward_term = advantage.squeeze(-1) if squeeze else advantage

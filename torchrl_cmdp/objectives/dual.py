@@ -22,7 +22,7 @@ class LagrangeDualLoss(LossModule):
 
     @dataclass
     class _AcceptedKeys:
-        multiplier: NestedKey = "lagrange_multiplier"
+        lagrange_multiplier: NestedKey = "lagrange_multiplier"
         slack: NestedKey = "slack"
 
     default_keys = _AcceptedKeys
@@ -30,14 +30,14 @@ class LagrangeDualLoss(LossModule):
 
     @property
     def in_keys(self) -> list[NestedKey]:
-        return [self.tensor_keys.multiplier, self.tensor_keys.slack]
+        return [self.tensor_keys.lagrange_multiplier, self.tensor_keys.slack]
 
     @property
     def out_keys(self) -> list[NestedKey]:
         return ["loss_multiplier"]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
-        multiplier = tensordict.get(self.tensor_keys.multiplier)
+        multiplier = tensordict.get(self.tensor_keys.lagrange_multiplier)
         slack = tensordict.get(self.tensor_keys.slack).detach().to(multiplier)
         if slack.shape != multiplier.shape:
             raise ValueError(f"slack {tuple(slack.shape)} must have the multiplier's shape {tuple(multiplier.shape)}.")
@@ -50,7 +50,9 @@ def dual_loss_gradient_step(
     """One optimiser step of ``parameter`` (``λ``) on ``loss`` at ``slack``."""
     optimizer.zero_grad(set_to_none=True)
     with torch.enable_grad():
-        out = loss(TensorDict({loss.tensor_keys.multiplier: parameter, loss.tensor_keys.slack: slack}, batch_size=[]))
+        out = loss(
+            TensorDict({loss.tensor_keys.lagrange_multiplier: parameter, loss.tensor_keys.slack: slack}, batch_size=[])
+        )
         out["loss_multiplier"].backward()
     optimizer.step()
     parameter.grad = None

@@ -87,9 +87,7 @@ class TabularPrimalDualTrainer(KeyedModule):
         self.progress = progress
         #: Q_L = Q_r + Σ_k λ_k σ_k Q_{c,k}: the Lagrangian-advantage module on Q-values (docs/algorithms.md §protocol)
         self.lagrangian = LagrangianAdvantage(model.constraints)
-        self.lagrangian.set_keys(
-            advantage="q_reward", cost_advantage="q_cost", multiplier="multiplier", lagrangian_advantage="q_value"
-        )
+        self.lagrangian.set_keys(advantage="q_reward", cost_advantage="q_cost", lagrangian_advantage="q_value")
         #: per batch entry, the iteration at which it diverged (−1: healthy)
         self.register_buffer("diverged_at", torch.full(tuple(policy.batch_shape), -1, dtype=torch.long))
 
@@ -132,14 +130,14 @@ class TabularPrimalDualTrainer(KeyedModule):
             probs, estimates, truth = self._estimate(t)
             j_reward, j_cost = truth.get(tkeys.j_reward), truth.get(tkeys.j_cost)
             j_cost_hat = estimates.get(ekeys.j_cost)
-            lam_t = self.multiplier.value.clone()
-            logged = (j_reward, j_cost, self.optimal_value - j_reward, constraints.violation(j_cost), lam_t,
+            lam = self.multiplier.value.clone()
+            logged = (j_reward, j_cost, self.optimal_value - j_reward, constraints.violation(j_cost), lam,
                       estimates.get(ekeys.j_reward), j_cost_hat)  # fmt: skip
             for name, value in zip(_LOG_KEYS, logged, strict=True):
                 records[name].append(value)
             if t < iterations:
                 self.multiplier.step(j_cost_hat)
-                self._primal_step(probs, estimates, lam_t if self.multiplier_timing == "current" else None)
+                self._primal_step(probs, estimates, lam if self.multiplier_timing == "current" else None)
                 if checkpoint is not None and checkpoints is not None and checkpoints.due(t + 1):
                     checkpoint(self.snapshot(t + 1))
         return _stack(records)
@@ -163,7 +161,7 @@ class TabularPrimalDualTrainer(KeyedModule):
         ekeys = self.estimator.tensor_keys
         lam = self.multiplier.value if lam is None else lam
         mixed = TensorDict(
-            q_reward=estimates.get(ekeys.q_reward), q_cost=estimates.get(ekeys.q_cost), multiplier=lam,
+            q_reward=estimates.get(ekeys.q_reward), q_cost=estimates.get(ekeys.q_cost), lagrange_multiplier=lam,
             batch_size=probs.shape[:-2],
         )  # fmt: skip
         q_value = self.lagrangian(mixed).get("q_value")

@@ -124,7 +124,7 @@ class LossEpochs(KeyedModule):
             {
                 keys.advantage: data.get(keys.advantage),
                 keys.cost_advantage: data.get(keys.cost_advantage),
-                keys.multiplier: multiplier,
+                keys.lagrange_multiplier: multiplier,
             },
             batch_size=problems,
         )
