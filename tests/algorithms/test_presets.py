@@ -41,8 +41,13 @@ DEVIATIONS = {
 
 
 def _defaults(cls) -> dict:
-    signature = inspect.signature(cls.__init__)
-    return {k: p.default for k, p in signature.parameters.items() if p.default is not inspect.Parameter.empty}
+    """The keyword defaults of ``cls.__init__`` and of the bases it passes ``**kwargs`` on to (TorchRL's)."""
+    defaults: dict = {}
+    for klass in reversed(cls.__mro__):
+        if "__init__" in vars(klass) and klass is not object:
+            parameters = inspect.signature(vars(klass)["__init__"]).parameters.items()
+            defaults.update({k: p.default for k, p in parameters if p.default is not inspect.Parameter.empty})
+    return defaults
 
 
 @pytest.mark.parametrize("name", PRESETS)

@@ -58,11 +58,13 @@ def _smdpo(
     eta: float,
     kl_estimator: str,
     clip_epsilon: float | None,
+    kl_approx: str = "ratio",
 ) -> LossModule:
     return SMDPOLoss(
         actor,
         eta=eta,
         kl_estimator=kl_estimator,
+        kl_approx=kl_approx,
         clip_epsilon=clip_epsilon,
         reduction=reduction,  # type: ignore[arg-type]
         functional=False,
@@ -76,10 +78,12 @@ def _clip_ppo(
     *,
     clip_epsilon: float,
     entropy_coeff: float,
+    kl_approx: str = "log_ratio",
 ) -> LossModule:
     return PerSampleClipPPOLoss(
         actor,
         None,
+        kl_approx=kl_approx,
         clip_epsilon=clip_epsilon,
         entropy_bonus=entropy_coeff > 0,
         entropy_coeff=entropy_coeff if entropy_coeff > 0 else None,
@@ -90,9 +94,12 @@ def _clip_ppo(
     )
 
 
-def _policy_gradient(actor: ProbabilisticTensorDictSequential, problem_dims: int, reduction: str) -> LossModule:
+def _policy_gradient(
+    actor: ProbabilisticTensorDictSequential, problem_dims: int, reduction: str, *, kl_approx: str = "ratio"
+) -> LossModule:
     return LagrangianPGLoss(
         actor,
+        kl_approx=kl_approx,
         problem_dims=problem_dims,
         reduction=reduction,  # type: ignore[arg-type]
         functional=False,

@@ -5,6 +5,7 @@ naming ``algorithm.<setting>``, what is allowed and the value (docs/conventions.
 from __future__ import annotations
 
 from torchrl_cmdp.conf.checks import Choice, Count, Flag, NonNegative, Number, Optional, Positive, Rule
+from torchrl_cmdp.objectives.common import KL_ESTIMATORS
 from torchrl_cmdp.optim.cpo import COST_HORIZONS
 
 
@@ -22,7 +23,8 @@ def neural_schema(
         "primal.loss": Choice(primal_losses),
         "primal.eta": Positive(),
         "primal.clip_epsilon": Optional(unit_open),
-        "primal.kl_estimator": Choice(("ratio", "log_ratio")),
+        "primal.kl_estimator": Choice(KL_ESTIMATORS),
+        "primal.kl_approx": Choice(KL_ESTIMATORS),
         "primal.entropy_coeff": NonNegative(),
         "primal.temperature": Positive(),
         "primal.kl_bound": Positive(),

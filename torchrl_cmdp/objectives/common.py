@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal
 
 import torch
 from tensordict import TensorDictBase, TensorDictParams
@@ -14,6 +15,26 @@ from torch import nn
 from torchrl.objectives import LossModule
 
 from torchrl_cmdp.utils import as_hyperparameter
+
+#: the estimators of ``KL(π_t ‖ π_θ)`` from ``ℓ = log π_θ(a|s) − log π_t(a|s)`` at ``π_t``'s samples
+KLEstimator = Literal["log_ratio", "ratio"]
+KL_ESTIMATORS: tuple[str, ...] = ("log_ratio", "ratio")
+
+
+def check_kl_estimator(value: str, name: str) -> str:
+    """``value`` if it names one of :data:`KL_ESTIMATORS`, else a one-line error naming ``name``."""
+    if value not in KL_ESTIMATORS:
+        raise ValueError(f"{name} must be one of {list(KL_ESTIMATORS)}, got {value!r}.")
+    return value
+
+
+def approximate_kl(log_ratio: torch.Tensor, estimator: str) -> torch.Tensor:
+    """Per sample, an estimate of ``KL(π_t ‖ π_θ)`` from ``ℓ = log π_θ − log π_t`` at ``π_t``'s actions
+    (docs/neural.md §KL): ``"log_ratio"`` ``−ℓ`` (unbiased, of either sign: TorchRL's ``ClipPPOLoss`` ``kl_approx``)
+    or ``"ratio"`` ``(e^ℓ − 1) − ℓ`` (unbiased, non-negative, of lower variance)."""
+    if estimator == "log_ratio":
+        return -log_ratio
+    return (log_ratio.exp() - 1.0) - log_ratio
 
 
 def total_loss(losses: TensorDictBase) -> torch.Tensor:

@@ -8,7 +8,14 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import ProbabilisticTensorDictSequential
 
-from torchrl_cmdp.objectives.common import SampledPolicyLoss, match_advantage, reduce_per_problem
+from torchrl_cmdp.objectives.common import (
+    KLEstimator,
+    SampledPolicyLoss,
+    approximate_kl,
+    check_kl_estimator,
+    match_advantage,
+    reduce_per_problem,
+)
 from torchrl_cmdp.optim.natural_gradient import mean_kl
 from torchrl_cmdp.optim.trust_region import TrustRegionProblem
 from torchrl_cmdp.utils import check_count
@@ -31,7 +38,8 @@ class LagrangianPGLoss(SampledPolicyLoss):
     gradient of its own surrogate).
 
     Outputs: ``loss_objective`` (scalar), ``surrogate`` (``[*P]``, differentiable: the per-problem objective a
-    trust-region step line-searches) and ``kl_approx`` (the mean of ``(r − 1) − log r``, detached); with
+    trust-region step line-searches) and ``kl_approx`` (the mean of ``(r − 1) − log r``, detached; ``kl_approx=
+    "log_ratio"``: of ``−log r``, :func:`~torchrl_cmdp.objectives.common.approximate_kl`); with
     ``reduction="none"`` each of them per sample (``w r A_L`` and its negative), as
     :class:`~torchrl_cmdp.updates.LossEpochs` reads them. ``functional``: TorchRL's option (``ClipPPOLoss``'s):
     ``True`` (default) holds the actor's parameters apart, ``False`` calls the actor as it is (the same numbers).
@@ -46,10 +54,12 @@ class LagrangianPGLoss(SampledPolicyLoss):
         problem_dims: int = 0,
         functional: bool = True,
         entropy_coeff: float = 0.0,
+        kl_approx: KLEstimator = "ratio",
     ) -> None:
         super().__init__()
         self._set_actor(actor_network, functional, reduction, entropy_coeff)
         self.problem_dims = check_count(problem_dims, "problem_dims", minimum=0)
+        self.kl_approx = check_kl_estimator(kl_approx, "kl_approx")
 
     def _per_problem(self, per_sample: torch.Tensor, weight: torch.Tensor | None) -> torch.Tensor:
         return reduce_per_problem(per_sample, self.reduction, weight, self.problem_dims)
@@ -62,7 +72,7 @@ class LagrangianPGLoss(SampledPolicyLoss):
         weight = self.weights(tensordict, ratio)
         entropy = self.entropy_loss(distribution, log_ratio, self.problem_dims)
         with torch.no_grad():
-            kl = (ratio - 1.0) - log_ratio
+            kl = approximate_kl(log_ratio, self.kl_approx)
         if self.reduction == "none":  # every output per sample (TorchRL's convention), kl_approx included
             weighted = ratio * advantage if weight is None else weight * ratio * advantage
             return TensorDict(loss_objective=-weighted, surrogate=weighted, kl_approx=kl, **entropy, batch_size=[])

@@ -9,11 +9,17 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import ProbabilisticTensorDictSequential
 
-from torchrl_cmdp.objectives.common import SampledPolicyLoss, match_advantage, reduce_per_problem
+from torchrl_cmdp.objectives.common import (
+    KLEstimator,
+    SampledPolicyLoss,
+    approximate_kl,
+    check_kl_estimator,
+    match_advantage,
+    reduce_per_problem,
+)
 from torchrl_cmdp.utils import as_hyperparameter, expand_right
 
 Reduction = Literal["mean", "sum", "none"]
-KLEstimator = Literal["log_ratio", "ratio"]
 
 
 class SMDPOLoss(SampledPolicyLoss):
@@ -43,7 +49,9 @@ class SMDPOLoss(SampledPolicyLoss):
             (``Σ_i w_i x_i / Σ_i w_i``; ``(1/N) Σ_i x_i`` without a ``sample_weight`` entry), ``"sum"``
             (``Σ_i w_i x_i``: use it when the weights are the measure, as in the tabular expectation form) or
             ``"none"`` (the per-sample terms ``−w_i x_i``).
-        kl_estimator: ``"log_ratio"`` (default, the paper) or ``"ratio"``.
+        kl_estimator: ``"log_ratio"`` (default, the paper) or ``"ratio"``: ``k_i`` in the surrogate.
+        kl_approx: the estimator of the ``kl_approx`` output (what a target KL stops on): ``"ratio"`` (default,
+            ``(r − 1) − ℓ``) or ``"log_ratio"`` (``−ℓ``, TorchRL's ``ClipPPOLoss``'s); :func:`approximate_kl`.
         clip_epsilon: ``ε ∈ (0, 1)``: the trust region above, kept as a buffer (annealed in place, as TorchRL's
             ``ClipPPOLoss``'s); ``None`` (default) the unclipped surrogate.
         functional: TorchRL's option (``ClipPPOLoss``'s): ``True`` (default) holds the actor's parameters apart,
@@ -60,18 +68,18 @@ class SMDPOLoss(SampledPolicyLoss):
         *,
         reduction: Reduction = "mean",
         kl_estimator: KLEstimator = "log_ratio",
+        kl_approx: KLEstimator = "ratio",
         clip_epsilon: float | None = None,
         functional: bool = True,
         entropy_coeff: float = 0.0,
     ) -> None:
         super().__init__()
-        if kl_estimator not in ("log_ratio", "ratio"):
-            raise ValueError(f"kl_estimator must be 'log_ratio' or 'ratio', got {kl_estimator!r}.")
+        self.kl_estimator = check_kl_estimator(kl_estimator, "kl_estimator")
+        self.kl_approx = check_kl_estimator(kl_approx, "kl_approx")
         self._set_actor(actor_network, functional, reduction, entropy_coeff)
         self.register_buffer("eta", as_hyperparameter(eta, "eta"))
         if clip_epsilon is not None and not 0.0 < clip_epsilon < 1.0:
             raise ValueError(f"clip_epsilon must be in (0, 1) or None, got {clip_epsilon}.")
-        self.kl_estimator = kl_estimator
         # a buffer, as TorchRL's ClipPPOLoss keeps it: annealed in place (loss.clip_epsilon.fill_(0.1)); None: no bound
         self.register_buffer(
             "clip_epsilon", None if clip_epsilon is None else torch.tensor(float(clip_epsilon), dtype=torch.float64)
@@ -89,7 +97,7 @@ class SMDPOLoss(SampledPolicyLoss):
             per_sample = torch.minimum(per_sample, self._per_sample(log_ratio.clamp(low, high), advantage, eta))
         weight = self.weights(tensordict, per_sample)
         with torch.no_grad():
-            kl = (log_ratio.exp() - 1.0) - log_ratio
+            kl = approximate_kl(log_ratio, self.kl_approx)
         if self.reduction == "none":  # every output per sample (TorchRL's convention), kl_approx included
             weighted = per_sample if weight is None else weight * per_sample
             entropy = self.entropy_loss(distribution, log_ratio, self.eta.ndim)
