@@ -6,20 +6,22 @@ python recipes/gridworld.py estimator=td n_samples=1000      # model-free: TD es
 python recipes/gridworld.py grid='{eta:[0.1,1,10],inner_steps:[1,10]}'   # one batched sweep
 python recipes/gridworld.py -m algorithm=smdpo,gda,cbp       # Hydra multirun, one job per algorithm
 
-Reads top to bottom: the run directory → the CMDP and its LP check → the estimator → the batched sweep (every
-configuration × seed; one tabular primal-dual trainer per structural group, docs/reference.md §5) → metrics,
+Reads top to bottom: the loop of one batched group (``train``: evaluate π_t → dual step → primal step, every
+configuration × seed of the group at once, docs/reference.md §5) → the run directory → the CMDP and its LP check →
+the estimator → the sweep (one tabular primal-dual trainer per structural group, each run by ``train``) → metrics,
 policies and the figure.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 import hydra
 from omegaconf import DictConfig
+from tqdm.auto import tqdm
 
 from reproduction.launchers import exit_if_launcher_unavailable
 from reproduction.runs import ConfigError, already_complete, finish_run, preflight, run_job, start_run, write_partial
@@ -28,8 +30,24 @@ from torchrl_cmdp.estimators.config import EstimatorConfig
 from torchrl_cmdp.exact.lp import check_strictly_feasible
 from torchrl_cmdp.io.loggers import MetricsLogger
 from torchrl_cmdp.io.store import RunStore
+from torchrl_cmdp.trainers.primal_dual import TabularPrimalDualTrainer
 from torchrl_cmdp.trainers.sweep import SweepResult, run_tabular_sweep
 from torchrl_cmdp.utils import check_count, check_number, check_seeds
+
+
+def train(
+    trainer: TabularPrimalDualTrainer, start: int, iterations: int, save: Callable[[int], None], description: str
+) -> None:
+    """One group's iterations ``start … T``, every configuration × seed of the group at once (docs/reference.md §5;
+    the library's ``trainers.primal_dual.iterate``); ``save(t)`` writes the checkpoint of iteration ``t`` when due."""
+    for t in tqdm(range(start, iterations + 1), desc=description, disable=not trainer.progress):
+        probs, estimates, truth = trainer.estimate(t)  # π_t; Q̂ and Ĵ (exact or TD); the true J from the model
+        lam = trainer.multiplier.value.clone()  # λ_t
+        trainer.record(estimates, truth, lam)  # row t: J_r, J_c, OG, CV, λ_t, Ĵ_r, Ĵ_c
+        if t < iterations:  # π_T is evaluated, not updated
+            trainer.dual_step(estimates)  # λ_{t+1} from Ĵ_c by the multiplier's rule, projected onto [0, λ_max]
+            trainer.primal_step(probs, estimates, lam)  # Q_L with λ_t (the reference code) or λ_{t+1}; the update
+            save(t + 1)
 
 
 def experiment(cfg: Mapping[str, Any], run_dir: str | Path) -> SweepResult | None:
@@ -86,7 +104,7 @@ def experiment(cfg: Mapping[str, Any], run_dir: str | Path) -> SweepResult | Non
 
     # the sweep: estimate → dual step → Lagrangian Q → primal step, every configuration × seed batched
     try:
-        result = run_tabular_sweep(model, name, **settings, checkpoints=checkpoints)
+        result = run_tabular_sweep(model, name, **settings, checkpoints=checkpoints, loop=train)
     except BaseException as err:
         write_partial(store, getattr(err, "partial_table", None))
         if isinstance(err, ValueError) and not hasattr(err, "partial_table"):  # validation before any iteration

@@ -224,7 +224,7 @@ def test_occupancy_weighting_and_next_multiplier_options_run():
 )
 def test_invalid_input_fails_before_any_work(monkeypatch, kwargs, match):
     calls = []
-    monkeypatch.setattr(TabularPrimalDualTrainer, "train", lambda self, *a, **k: calls.append(1))
+    monkeypatch.setattr(TabularPrimalDualTrainer, "estimate", lambda self, *a, **k: calls.append(1))
     settings = dict(seeds=[1, 2, 3, 4, 5], iterations=1500, **EXACT)
     kwargs = {"algorithm": "smdpo", **settings, **kwargs}
     with pytest.raises(ValueError, match=match):
@@ -234,7 +234,7 @@ def test_invalid_input_fails_before_any_work(monkeypatch, kwargs, match):
 
 def test_a_bad_structural_value_in_a_later_group_fails_before_the_first_group_runs(monkeypatch):
     calls = []
-    monkeypatch.setattr(TabularPrimalDualTrainer, "train", lambda self, *a, **k: calls.append(1))
+    monkeypatch.setattr(TabularPrimalDualTrainer, "estimate", lambda self, *a, **k: calls.append(1))
     with pytest.raises(ValueError, match="inner_steps"):
         run_tabular_sweep(
             MODEL,

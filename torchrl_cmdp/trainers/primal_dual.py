@@ -100,7 +100,8 @@ class TabularPrimalDualTrainer(KeyedModule):
         checkpoint: Callable[[dict[str, Any]], None] | None = None,
         checkpoints: Checkpoints | None = None,
     ) -> TensorDict:
-        """Run ``iterations`` updates; returns the log, a TensorDict of batch ``[iterations + 1, *B]``.
+        """Run ``iterations`` updates (:func:`iterate`); returns the log, a TensorDict of batch ``[iterations + 1,
+        *B]``.
 
         A batch entry whose policy or estimates stop being finite is **isolated** (docs/conventions.md
         §divergence): :attr:`diverged_at` records the iteration, its inputs are replaced by harmless values
@@ -116,33 +117,25 @@ class TabularPrimalDualTrainer(KeyedModule):
             checkpoints: the period (:meth:`Checkpoints.due`); ``None``: never.
         """
         iterations = check_count(iterations, "iterations", minimum=0)
-        constraints = self.model.constraints
-        ekeys, tkeys = self.estimator.tensor_keys, self.evaluator.tensor_keys
-        records: dict[str, list[torch.Tensor]] = {name: [] for name in _LOG_KEYS}
-        first = 0
-        if resume is not None:
-            self.load_state_dict(resume["modules"])
-            records = {name: list(resume["log"][name].unbind(0)) for name in _LOG_KEYS} if resume["t"] else records
-            first = int(resume["t"])
-        self._records = records
-        bar = tqdm(range(first, iterations + 1), desc=description or "primal-dual", disable=not self.progress)
-        for t in bar:
-            probs, estimates, truth = self._estimate(t)
-            j_reward, j_cost = truth.get(tkeys.j_reward), truth.get(tkeys.j_cost)
-            j_cost_hat = estimates.get(ekeys.j_cost)
-            lam = self.multiplier.value.clone()
-            logged = (j_reward, j_cost, self.optimal_value - j_reward, constraints.violation(j_cost), lam,
-                      estimates.get(ekeys.j_reward), j_cost_hat)  # fmt: skip
-            for name, value in zip(_LOG_KEYS, logged, strict=True):
-                records[name].append(value)
-            if t < iterations:
-                self.multiplier.step(j_cost_hat)
-                self._primal_step(probs, estimates, lam if self.multiplier_timing == "current" else None)
-                if checkpoint is not None and checkpoints is not None and checkpoints.due(t + 1):
-                    checkpoint(self.snapshot(t + 1))
-        return _stack(records)
 
-    def _estimate(self, t: int) -> tuple[torch.Tensor, TensorDict, TensorDict]:
+        def save(t: int) -> None:
+            if checkpoint is not None and checkpoints is not None and checkpoints.due(t):
+                checkpoint(self.snapshot(t))
+
+        iterate(self, self.resume(resume), iterations, save, description)
+        return self.log()
+
+    def resume(self, state: dict[str, Any] | None) -> int:
+        """Load a :meth:`snapshot` (``None``: start afresh, an empty log); the iteration to continue at."""
+        self._records = {name: [] for name in _LOG_KEYS}
+        if state is None:
+            return 0
+        self.load_state_dict(state["modules"])
+        if state["t"]:
+            self._records = {name: list(state["log"][name].unbind(0)) for name in _LOG_KEYS}
+        return int(state["t"])
+
+    def estimate(self, t: int) -> tuple[torch.Tensor, TensorDict, TensorDict]:
         """``π_t``, its estimates and its true values (the estimates where they are exact); an entry whose policy or
         estimates are not finite is isolated at ``t`` first."""
         ekeys, tkeys = self.estimator.tensor_keys, self.evaluator.tensor_keys
@@ -156,10 +149,25 @@ class TabularPrimalDualTrainer(KeyedModule):
         truth = estimates if self.estimator.is_exact else self._isolate(t, None, truth)
         return probs, estimates, truth
 
-    def _primal_step(self, probs: torch.Tensor, estimates: TensorDict, lam: torch.Tensor | None) -> None:
-        """The policy update on ``Q_L`` (and ``A_L``) mixed with ``lam`` (``None``: the multiplier's value now)."""
+    def record(self, estimates: TensorDict, truth: TensorDict, lam: torch.Tensor) -> None:
+        """The log's entry of ``π_t``: the true ``J_r``, ``J_c``, ``OG``, ``CV``, the ``λ_t`` in force and the
+        estimates ``Ĵ_r``, ``Ĵ_c`` the step uses."""
+        ekeys, tkeys = self.estimator.tensor_keys, self.evaluator.tensor_keys
+        j_reward, j_cost = truth.get(tkeys.j_reward), truth.get(tkeys.j_cost)
+        logged = (j_reward, j_cost, self.optimal_value - j_reward, self.model.constraints.violation(j_cost), lam,
+                  estimates.get(ekeys.j_reward), estimates.get(ekeys.j_cost))  # fmt: skip
+        for name, value in zip(_LOG_KEYS, logged, strict=True):
+            self._records[name].append(value)
+
+    def dual_step(self, estimates: TensorDict) -> None:
+        """``λ_{t+1}`` from the estimated ``Ĵ_c`` (the multiplier's rule and projection)."""
+        self.multiplier.step(estimates.get(self.estimator.tensor_keys.j_cost))
+
+    def primal_step(self, probs: torch.Tensor, estimates: TensorDict, lam: torch.Tensor) -> None:
+        """The policy update on ``Q_L`` mixed with ``λ_t = lam`` (``multiplier_timing="current"``) or with the
+        multiplier's value after the dual step, ``λ_{t+1}`` (``"next"``)."""
         ekeys = self.estimator.tensor_keys
-        lam = self.multiplier.value if lam is None else lam
+        lam = lam if self.multiplier_timing == "current" else self.multiplier.value
         mixed = TensorDict(
             q_reward=estimates.get(ekeys.q_reward), q_cost=estimates.get(ekeys.q_cost), lagrange_multiplier=lam,
             batch_size=probs.shape[:-2],
@@ -176,8 +184,9 @@ class TabularPrimalDualTrainer(KeyedModule):
     def batch_shape(self) -> torch.Size:
         return self.policy.batch_shape
 
-    def log_so_far(self) -> TensorDict:
-        """The log of the iterations recorded so far (for partial metrics after a failure)."""
+    def log(self) -> TensorDict:
+        """The log of the iterations recorded so far, a TensorDict of batch ``[iterations, *B]`` (also the partial
+        metrics after a failure)."""
         return _stack(getattr(self, "_records", {name: [] for name in _LOG_KEYS}))
 
     def snapshot(self, t: int) -> dict[str, Any]:
@@ -208,6 +217,23 @@ class TabularPrimalDualTrainer(KeyedModule):
                 "(ExactEstimator(model, occupancy=True))."
             )
         return estimates.get(key)
+
+
+def iterate(
+    trainer: TabularPrimalDualTrainer, start: int, iterations: int, save: Callable[[int], None], description: str = ""
+) -> None:
+    """The loop, every batch entry at once, from iteration ``start`` (docs/reference.md §5): evaluate ``π_t``, log
+    it with ``λ_t``, then (before ``T``) the dual step and the primal step; ``save(t + 1)`` after each (it saves
+    when a checkpoint is due). ``recipes/gridworld.py`` writes the same loop out."""
+    bar = tqdm(range(start, iterations + 1), desc=description or "primal-dual", disable=not trainer.progress)
+    for t in bar:
+        probs, estimates, truth = trainer.estimate(t)
+        lam = trainer.multiplier.value.clone()
+        trainer.record(estimates, truth, lam)
+        if t < iterations:
+            trainer.dual_step(estimates)
+            trainer.primal_step(probs, estimates, lam)
+            save(t + 1)
 
 
 _LOG_KEYS = ("j_reward", "j_cost", "optimality_gap", "violation", "multiplier", "j_reward_hat", "j_cost_hat")

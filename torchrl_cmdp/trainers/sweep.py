@@ -9,7 +9,7 @@ one configuration.
 from __future__ import annotations
 
 import itertools
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -29,8 +29,12 @@ from torchrl_cmdp.estimators.config import EstimatorConfig
 from torchrl_cmdp.exact.lp import dual_bound, solve_cmdp
 from torchrl_cmdp.io.checkpoint import Checkpoints
 from torchrl_cmdp.io.tables import Table
-from torchrl_cmdp.trainers.primal_dual import TabularPrimalDualTrainer
+from torchrl_cmdp.trainers.primal_dual import TabularPrimalDualTrainer, iterate
 from torchrl_cmdp.utils import check_count, check_seeds
+
+#: a group's loop: ``(trainer, start, iterations, save, description)``, as :func:`~torchrl_cmdp.trainers.primal_dual.
+#: iterate` (``recipes/gridworld.py`` passes its own, written out)
+Loop = Callable[[TabularPrimalDualTrainer, int, int, Callable[[int], None], str], None]
 
 
 @dataclass
@@ -83,6 +87,7 @@ def run_tabular_sweep(
     log_every: int = 1,
     progress: bool = True,
     checkpoints: Checkpoints | None = None,
+    loop: Loop = iterate,
 ) -> SweepResult:
     """Run ``algorithm`` on ``model`` for every configuration of ``grid`` and every seed, batched: the
     configurations that differ only in batchable values share one trainer (:func:`_build_groups`), each group run
@@ -105,6 +110,8 @@ def run_tabular_sweep(
         checkpoints: where and how often the whole state is saved (and after each structural group); a run
             started with its checkpoint present continues from it and gives the same numbers as one uninterrupted
             run (docs/conventions.md §resume). ``None``: no checkpoints.
+        loop: each group's iterations (:func:`~torchrl_cmdp.trainers.primal_dual.iterate`, or a loop of the same
+            signature and stages, as ``recipes/gridworld.py``'s).
 
     Every configuration is validated (and the LP solved) before any iteration runs. A diverging
     (configuration, seed) entry ends its rows at its last finite iteration and is listed in ``diverged``; the
@@ -123,7 +130,9 @@ def run_tabular_sweep(
                              initial_multiplier=initial_multiplier, multiplier_timing=multiplier_timing,
                              progress=progress)  # fmt: skip
     checkpoints = checkpoints or Checkpoints(None, 0)
-    return _run_groups(model, algorithm, trainers, configs, seeds, iterations, estimator, grid, log_every, checkpoints)
+    return _run_groups(
+        model, algorithm, trainers, configs, seeds, iterations, estimator, grid, log_every, checkpoints, loop
+    )
 
 
 def _run_groups(
@@ -137,6 +146,7 @@ def _run_groups(
     grid: Mapping[str, Sequence[Any]] | None,
     log_every: int,
     checkpoints: Checkpoints,
+    loop: Loop,
 ) -> SweepResult:
     """Every group run in turn (:func:`_run_group`, its finished state checkpointed), its tidy table, diverged
     entries and final policies and multipliers gathered in the configurations' order; a failure carries the
@@ -151,9 +161,9 @@ def _run_groups(
     for g, (members, trainer) in enumerate(trainers):
         group_configs = [configs[i] for i in members]
         try:
-            log = _run_group(trainer, g, len(trainers), algorithm, iterations, saved, checkpoints, identity)
+            log = _run_group(trainer, g, len(trainers), algorithm, iterations, saved, checkpoints, identity, loop)
         except BaseException as err:  # keep what was computed: the caller writes it as partial metrics
-            partial = _tidy(trainer.log_so_far(), algorithm, model, group_configs, seeds, 1, estimator, None)
+            partial = _tidy(trainer.log(), algorithm, model, group_configs, seeds, 1, estimator, None)
             err.partial_table = Table.concat([*tables, partial])  # type: ignore[attr-defined]
             raise
         tables.append(_tidy(log, algorithm, model, group_configs, seeds, log_every, estimator, trainer.diverged_at))
@@ -230,20 +240,23 @@ def _run_group(
     saved: dict[str, Any],
     checkpoints: Checkpoints,
     identity: str,
+    loop: Loop,
 ) -> TensorDict:
-    """Group ``g``'s log: loaded where the checkpoint ``saved`` holds it finished, else trained (from the
+    """Group ``g``'s log: loaded where the checkpoint ``saved`` holds it finished, else run by ``loop`` (from the
     checkpoint's state of it, if any) and then recorded as finished in ``saved``."""
     if g in saved["done"]:
         trainer.load_state_dict(saved["done"][g]["modules"])
         return saved["done"][g]["log"]
 
-    def save(state: dict[str, Any]) -> None:
-        saved["current"] = {"group": g, "state": state}
-        checkpoints.save(saved, identity)
+    def save(t: int) -> None:  # the state to continue at iteration t, when a checkpoint is due
+        if checkpoints.due(t):
+            saved["current"] = {"group": g, "state": trainer.snapshot(t)}
+            checkpoints.save(saved, identity)
 
     resume = saved["current"]["state"] if saved["current"] and saved["current"]["group"] == g else None
     desc = f"{algorithm} [{g + 1}/{n_groups}]" if n_groups > 1 else algorithm
-    log = trainer.train(iterations, description=desc, resume=resume, checkpoint=save, checkpoints=checkpoints)
+    loop(trainer, trainer.resume(resume), iterations, save, desc)
+    log = trainer.log()
     if checkpoints.enabled:
         saved["done"][g] = {"modules": trainer.state_dict(), "log": log}
         saved["current"] = None
