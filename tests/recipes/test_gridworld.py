@@ -199,3 +199,51 @@ def test_figure_two_is_faceted_by_n_samples(tmp_path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(SystemExit):
         figure_main([*paths, "--facet", "nope"])
+
+
+def test_the_recipes_written_out_loop_is_the_librarys(tmp_path):
+    """``recipes/gridworld.py``'s ``train`` (the loop a reader copies) and ``trainers.primal_dual.iterate`` (the
+    library's) run the same stages: a grid × seeds sweep through each gives the same table, bit for bit, and a
+    checkpointed run through the recipe's loop resumes to it."""
+    from gridworld import train
+
+    from torchrl_cmdp.envs.gridworld import gridworld_model
+    from torchrl_cmdp.estimators.config import EstimatorConfig
+    from torchrl_cmdp.io.checkpoint import Checkpoints
+    from torchrl_cmdp.trainers.sweep import run_tabular_sweep
+
+    settings = dict(
+        seeds=[1, 2], iterations=12, estimator=EstimatorConfig("exact"), multiplier_timing="current",
+        max_multiplier=None, initial_multiplier=1.0, grid={"eta": [0.1, 1.0]}, progress=False,
+    )  # fmt: skip
+    model = gridworld_model(0.9)
+    library = run_tabular_sweep(model, "smdpo", **settings).table
+    recipe = run_tabular_sweep(model, "smdpo", **settings, loop=train).table
+    assert library.names == recipe.names and len(library) == 2 * 2 * 13
+    for name in library.names:
+        assert np.array_equal(library[name], recipe[name]), name
+
+    def killed_after_10(trainer, start, iterations, save, description):
+        def save_then_stop(t):
+            save(t)
+            if t == 10:
+                raise KeyboardInterrupt
+
+        train(trainer, start, iterations, save_then_stop, description)
+
+    with pytest.raises(KeyboardInterrupt):
+        run_tabular_sweep(
+            model, "smdpo", **settings, checkpoints=Checkpoints(tmp_path / "c.pt", 5), loop=killed_after_10
+        )
+    starts = []
+
+    def recorded(trainer, start, *args):
+        starts.append(start)
+        train(trainer, start, *args)
+
+    resumed = run_tabular_sweep(
+        model, "smdpo", **settings, checkpoints=Checkpoints(tmp_path / "c.pt", 5), loop=recorded
+    )
+    assert starts == [10]  # from the checkpoint of iteration 10
+    for name in library.names:
+        assert np.array_equal(library[name], resumed.table[name]), name
