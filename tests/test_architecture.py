@@ -67,3 +67,17 @@ def test_importing_the_library_loads_no_hydra():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT).stdout
     assert out.strip() == "[]"
+
+
+def test_no_function_of_the_update_and_trainer_layers_is_over_60_lines():
+    """Small pieces with one job (issue #41): every function or method in ``updates/`` and ``trainers/`` fits on a
+    screen, docstring included."""
+    long = []
+    for folder in ("updates", "trainers"):
+        for path in sorted((PACKAGE / folder).glob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    length = node.end_lineno - node.lineno + 1
+                    if length > 60:
+                        long.append(f"{path.relative_to(PACKAGE)}:{node.lineno} {node.name} ({length} lines)")
+    assert long == []

@@ -110,8 +110,7 @@ def run_tabular_sweep(
         checkpoints: where and how often the whole state is saved (and after each structural group); a run
             started with its checkpoint present continues from it and gives the same numbers as one uninterrupted
             run (docs/conventions.md §resume). ``None``: no checkpoints.
-        loop: each group's iterations (:func:`~torchrl_cmdp.trainers.primal_dual.iterate`, or a loop of the same
-            signature and stages, as ``recipes/gridworld.py``'s).
+        loop: each group's iterations (:data:`Loop`; ``recipes/gridworld.py`` passes its own).
 
     Every configuration is validated (and the LP solved) before any iteration runs. A diverging
     (configuration, seed) entry ends its rows at its last finite iteration and is listed in ``diverged``; the
