@@ -34,6 +34,10 @@ class TabularPrimalDualTrainer(KeyedModule):
     3. dual step ``λ_{t+1} = multiplier.step(Ĵ_c)``;
     4. primal step ``policy_update(td)``.
 
+    The stages are methods — :meth:`estimate` (1), :meth:`record` (the log's entry), :meth:`dual_step` (3),
+    :meth:`primal_step` (2 and 4) — that :func:`iterate` runs in that order; ``recipes/gridworld.py`` writes the
+    same loop out and hands it to :func:`~torchrl_cmdp.trainers.run_tabular_sweep`.
+
     The log has one entry per policy ``π_0 … π_T`` (iteration 0 is the initial policy): the true ``J_r``,
     ``J_c``, ``OG = J_r(π*) − J_r`` and ``CV`` from the model (docs/reference.md §1), the multiplier ``λ_t`` in force
     when ``π_t`` was evaluated, and the estimates ``Ĵ_r``, ``Ĵ_c`` the updates used.
