@@ -5,7 +5,7 @@ a replay buffer); the algorithms they run are entries of :mod:`torchrl_cmdp.algo
 from torchrl_cmdp.trainers.collectors import make_collector
 from torchrl_cmdp.trainers.off_policy import OffPolicyPrimalDual, OffPolicySchedule, q_cost_scale
 from torchrl_cmdp.trainers.on_policy import OnPolicyPrimalDual
-from torchrl_cmdp.trainers.primal_dual import TabularPrimalDualTrainer
+from torchrl_cmdp.trainers.primal_dual import TabularPrimalDualTrainer, iterate
 from torchrl_cmdp.trainers.sweep import SweepResult, expand_grid, run_tabular_sweep
 from torchrl_cmdp.utils import TrainingDivergedError
 
@@ -17,6 +17,7 @@ __all__ = [
     "TabularPrimalDualTrainer",
     "TrainingDivergedError",
     "expand_grid",
+    "iterate",
     "make_collector",
     "q_cost_scale",
     "run_tabular_sweep",
