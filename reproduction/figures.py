@@ -215,7 +215,7 @@ def learning_curves(paths: str | Path | Sequence[str | Path], out: str | Path, b
         if metric.startswith("episode_cost_"):
             ax.axhline(budgets[int(metric.rsplit("_", 1)[1])], color="black", linewidth=0.8, linestyle="--")
         ax.set_title(title)
-        ax.set_xlabel("env steps (all seeds)")
+        ax.set_xlabel("env steps per seed")  # the rows' frames: a seed's own steps
         ax.grid(alpha=0.3)
     return _save(fig, axes, out)
 
