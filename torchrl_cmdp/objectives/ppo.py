@@ -21,7 +21,7 @@ class PerSampleClipPPOLoss(ClipPPOLoss):
     ``"log_ratio"`` (default) ``log π_t(a|s) − log π_θ(a|s)``, TorchRL's own, or ``"ratio"`` ``(r − 1) − log r``,
     the other losses' (``SMDPOLoss``, ``LagrangianPGLoss``), so a target KL means the same for every preset. The
     log-ratio is taken from ``_log_weight``, the method TorchRL's own ``ClipPPOLoss`` subclasses override (its
-    ``GRPOLoss``): a second pass of the actor would cost as much as the loss."""
+    ``GRPOLoss``); reading it otherwise costs another pass of the actor per minibatch."""
 
     def __init__(self, *args: Any, kl_approx: KLEstimator = "log_ratio", **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
