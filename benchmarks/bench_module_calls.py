@@ -12,6 +12,8 @@
 * a step of ``ProblemAdam`` (a step count per seed, masked steps) against ``torch.optim.Adam``;
 * a collector batch of 3 seeds × 8 HalfCheetah envs: the vector env's flat batch unflattened by TorchRL's
   ``BatchSizeTransform`` vs declared ``[seeds, envs]`` by its wrapper (``GymVectorEnv(problems=3)``);
+* a collector batch of the same: TorchRL's trajectory ids written at every step (its default) vs none
+  (``make_collector``'s ``track_traj_ids=False``);
 * for scale, not a change: torch's activations on a minibatch's hidden layer (``tanh``, the networks', vs
   ``sigmoid`` and ``relu``).
 
@@ -238,7 +240,8 @@ def main(rounds: int, calls: int) -> str:
         "|---|---|---|---|---|",
         f"| ms per step | {a:.3f} | {b:.3f} | {b - a:+.3f} | {b / a:.2f}× |",
     ]
-    return "\n".join([*lines, *seeds_batch(rounds, steps=1000), *activations(rounds, calls)]) + "\n"
+    tables = [*seeds_batch(rounds, steps=1000), *trajectory_ids(rounds, steps=1000), *activations(rounds, calls)]
+    return "\n".join([*lines, *tables]) + "\n"
 
 
 def activations(rounds: int, calls: int) -> list[str]:
@@ -290,7 +293,20 @@ def seeds_batch(rounds: int, steps: int) -> list[str]:
     collectors = {
         name: make_collector("single", env, sampler, frames_per_batch=24 * steps) for name, env in envs.items()
     }
-    times = {name: [] for name in envs}
+    a, b = per_step_ms(collectors, rounds, steps).values()
+    return [
+        "",
+        f"| a collector step of 3 seeds × 8 HalfCheetah envs (batches of {steps} steps) | BatchSizeTransform |"
+        " GymVectorEnv(problems=3) | saved per step | ratio |",
+        "|---|---|---|---|---|",
+        f"| ms per step, actor and transforms included | {a:.3f} | {b:.3f} | {a - b:.3f} | {a / b:.2f}× |",
+    ]
+
+
+def per_step_ms(collectors: dict, rounds: int, steps: int) -> dict[str, float]:
+    """Median ms per env step of each collector's batches of ``steps`` steps, the collectors in alternating rounds
+    after a warm-up batch each; shuts them down."""
+    times = {name: [] for name in collectors}
     try:
         for collector in collectors.values():
             collector.next()  # warm-up
@@ -302,11 +318,40 @@ def seeds_batch(rounds: int, steps: int) -> list[str]:
     finally:
         for collector in collectors.values():
             collector.shutdown()
-    a, b = (statistics.median(times[name]) for name in envs)
+    return {name: statistics.median(values) for name, values in times.items()}
+
+
+def trajectory_ids(rounds: int, steps: int) -> list[str]:
+    """ms per collector step of 3 seeds × 8 HalfCheetah envs (``make_gym_cmdp``'s env, Gaussian actor): TorchRL's
+    collector writing its trajectory ids (its default) vs ``make_collector``'s, which does not (nothing reads them)."""
+    from torchrl.collectors import Collector
+
+    from torchrl_cmdp.envs.gym import make_gym_cmdp, velocity_signals
+    from torchrl_cmdp.modules.networks import make_actor
+    from torchrl_cmdp.modules.sampling import PerProblemSampler
+    from torchrl_cmdp.trainers.collectors import make_collector
+
+    signals, keys = velocity_signals("HalfCheetah-v4", [25.0])
+    envs = [
+        make_gym_cmdp("HalfCheetah-v4", signals, envs=8, problems=3, normalize_observations=True, info_keys=keys)
+        for _ in range(2)
+    ]
+    actor = make_actor(
+        17, envs[0].action_spec, num_cells=[64, 64], activation="tanh", distribution="normal", seeds=[1, 2, 3]
+    )
+    sampler = PerProblemSampler(actor, 3)
+    collectors = {
+        "track_traj_ids=True": Collector(
+            envs[0], sampler, frames_per_batch=24 * steps, total_frames=-1, reset_at_each_iter=True,
+            auto_register_policy_transforms=False,
+        ),
+        "make_collector": make_collector("single", envs[1], sampler, frames_per_batch=24 * steps),
+    }  # fmt: skip
+    a, b = per_step_ms(collectors, rounds, steps).values()
     return [
         "",
-        f"| a collector step of 3 seeds × 8 HalfCheetah envs (batches of {steps} steps) | BatchSizeTransform |"
-        " GymVectorEnv(problems=3) | saved per step | ratio |",
+        f"| a collector step of 3 seeds × 8 HalfCheetah envs (batches of {steps} steps) | TorchRL's trajectory ids |"
+        " none (`make_collector`) | saved per step | ratio |",
         "|---|---|---|---|---|",
         f"| ms per step, actor and transforms included | {a:.3f} | {b:.3f} | {a - b:.3f} | {a / b:.2f}× |",
     ]

@@ -170,3 +170,36 @@ def test_the_registry_holds_every_algorithm_with_its_policy_kinds():
     assert hp["epochs"] == 3
     with pytest.raises(ValueError, match=r"unknown hyperparameter\(s\) \['eta'\] for algorithm 'ppo_lag'"):
         check_hyperparameters("ppo_lag", {"eta": 1.0}, setting="neural")
+
+
+def test_the_collectors_batches_are_torchrls_without_its_trajectory_ids():
+    """``make_collector`` turns off TorchRL's per-step trajectory ids (nothing here reads them): the same seeded
+    batch as TorchRL's default collector, every key and value, less ``("collector", "traj_ids")``."""
+    from torchrl.collectors import Collector
+
+    batches = []
+    for collector_of in (
+        lambda env, actor: make_collector("single", env, actor, frames_per_batch=2 * 2 * 30),
+        lambda env, actor: Collector(
+            env,
+            actor,
+            frames_per_batch=2 * 2 * 30,
+            total_frames=-1,
+            reset_at_each_iter=True,
+            auto_register_policy_transforms=False,
+        ),
+    ):
+        env = make_cartpole(problems=2, envs_per_seed=2, **CARTPOLE)
+        actor = make_actor(4, env.action_spec, seeds=[1, 2], **{**NET, "num_cells": [8]})
+        env.set_seed(7)
+        torch.manual_seed(7)
+        collector = collector_of(env, actor)
+        batches.append(collector.next())
+        collector.shutdown()
+    ours, torchrls = batches
+    assert ("collector", "traj_ids") in torchrls.keys(True) and ("collector", "traj_ids") not in ours.keys(True)
+    assert bool(ours["next", "done"].any())  # episodes ended inside the batch: the ids would have moved on
+    torchrls = torchrls.exclude(("collector", "traj_ids"))
+    assert set(ours.keys(True, True)) == set(torchrls.keys(True, True))
+    for key in ours.keys(True, True):
+        assert torch.equal(ours[key], torchrls[key]), key

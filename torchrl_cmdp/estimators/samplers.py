@@ -152,7 +152,12 @@ class CollectorSampler:
             if self._collector is not None:
                 self._collector.shutdown()
             self._collector = Collector(
-                self.env, self.actor, frames_per_batch=B * n, total_frames=-1, auto_register_policy_transforms=False
+                self.env,
+                self.actor,
+                frames_per_batch=B * n,
+                total_frames=-1,
+                auto_register_policy_transforms=False,
+                track_traj_ids=False,
             )
             self._iterator, self._frames = iter(self._collector), n
         with torch.no_grad():

@@ -15,8 +15,10 @@ from torchrl.envs import EnvBase
 from torchrl_cmdp.utils import check_count, unreachable_ray_address
 
 CollectorKind = Literal["single", "multi", "ray"]
-#: what every collector here shares: endless, on-policy batches (the envs reset at each batch)
-_ON_POLICY = {"total_frames": -1, "reset_at_each_iter": True}
+#: what every collector here shares: endless batches, the envs reset at each batch, and no trajectory ids — nothing
+#: here reads TorchRL's ``("collector", "traj_ids")``, whose update at every env step was ~8 % of a HalfCheetah
+#: collection (docs/neural.md §speed)
+_ON_POLICY = {"total_frames": -1, "reset_at_each_iter": True, "track_traj_ids": False}
 
 
 def make_collector(
@@ -91,7 +93,7 @@ def _ray_collector(
         num_collectors=workers,
         sync=True,
         collector_class=Collector,
-        collector_kwargs={"auto_register_policy_transforms": False},
+        collector_kwargs={"auto_register_policy_transforms": False, "track_traj_ids": False},
         # no address: a local Ray instance on the loopback interface
         ray_init_config={"address": ray_address}
         if ray_address
