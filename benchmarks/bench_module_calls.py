@@ -8,14 +8,15 @@
 * the actor's and the critics' losses of a minibatch: a backward pass each (``LossEpochs``) vs one over their sum
   (a candidate: the parameters are disjoint, so the gradients are the same);
 * an epoch's minibatches: a gather per minibatch vs one gather per epoch and its slices
-  (``LossEpochs._minibatches``);
+  (``updates.PerSeedMinibatches``);
 * a step of ``ProblemAdam`` (a step count per seed, masked steps) against ``torch.optim.Adam``;
 * a collector batch of 3 seeds × 8 HalfCheetah envs: the vector env's flat batch unflattened by TorchRL's
   ``BatchSizeTransform`` vs declared ``[seeds, envs]`` by its wrapper (``GymVectorEnv(problems=3)``);
 * a collector batch of the same: TorchRL's trajectory ids written at every step (its default) vs none
   (``make_collector``'s ``track_traj_ids=False``);
 * for scale, not a change: torch's activations on a minibatch's hidden layer (``tanh``, the networks', vs
-  ``sigmoid`` and ``relu``).
+  ``sigmoid`` and ``relu``), and two candidates left: the actor's tanh layers as ``2σ(2x) − 1``, and the actor
+  network under ``torch.compile``.
 
     python benchmarks/bench_module_calls.py              # HalfCheetah's networks, 3 seeds
     python benchmarks/bench_module_calls.py --rounds 9
@@ -36,7 +37,6 @@ import statistics
 import sys
 import time
 from pathlib import Path
-from types import SimpleNamespace
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes"))
@@ -69,7 +69,7 @@ def main(rounds: int, calls: int) -> str:
     from torchrl_cmdp.objectives import ConstrainedCriticLoss
     from torchrl_cmdp.objectives.ppo import PerSampleClipPPOLoss
     from torchrl_cmdp.optim import ProblemAdam
-    from torchrl_cmdp.updates.epochs import LossEpochs
+    from torchrl_cmdp.updates.minibatches import PerSeedMinibatches
 
     torch.set_num_threads(1)
     seeds = [1, 2, 3]
@@ -208,7 +208,8 @@ def main(rounds: int, calls: int) -> str:
     ]
     batch = minibatch.expand(80, 3, 100).clone().permute(1, 0, 2).reshape(3, 8000)  # [seeds, samples]
     batch = batch.select("observation", "action", "action_log_prob", "advantage", "value_target", "cost_value_target")
-    epochs = SimpleNamespace(minibatch_size=100, generators=[torch.Generator().manual_seed(s) for s in seeds])
+    minibatches = PerSeedMinibatches(100, 8000)
+    minibatches.seed(seeds)
     rows, order = torch.arange(3).unsqueeze(-1), torch.stack([torch.randperm(8000) for _ in seeds])
 
     def per_minibatch(samples):
@@ -216,7 +217,7 @@ def main(rounds: int, calls: int) -> str:
             samples[rows, order[:, start : start + 100]].reshape(3, -1)
 
     def per_epoch(samples):
-        for _ in LossEpochs._minibatches(epochs, samples, torch.Size([3])):
+        for _ in minibatches(samples, torch.Size([3])):
             pass
 
     times = {"per minibatch": [], "per epoch": []}
@@ -241,6 +242,7 @@ def main(rounds: int, calls: int) -> str:
         f"| ms per step | {a:.3f} | {b:.3f} | {b - a:+.3f} | {b / a:.2f}× |",
     ]
     tables = [*seeds_batch(rounds, steps=1000), *trajectory_ids(rounds, steps=1000), *activations(rounds, calls)]
+    tables.extend(hidden_layers(rounds, calls))
     return "\n".join([*lines, *tables]) + "\n"
 
 
@@ -261,6 +263,52 @@ def activations(rounds: int, calls: int) -> list[str]:
         "| an activation on [3, 800, 64] float32 (for scale) | tanh | sigmoid | relu | tanh / sigmoid |",
         "|---|---|---|---|---|",
         f"| ms per call | {a:.3f} | {b:.3f} | {c:.3f} | {a / b:.2f}× |",
+    ]
+
+
+def hidden_layers(rounds: int, calls: int) -> list[str]:
+    """ms per forward and backward pass of sMDPO's actor network (3 seeds, ``[64, 64]`` tanh, a minibatch of 800
+    per seed): torch's ``tanh`` layers vs two candidates left (docs/neural.md §speed) — ``tanh(x) = 2σ(2x) − 1``
+    through torch's cheaper ``sigmoid`` (equal to ~3·10⁻⁷, not bit for bit), and the network under ``torch.compile``
+    (inductor; its compile time printed apart), alternating."""
+    import torch
+    from torch import nn
+
+    from torchrl_cmdp.modules.networks import make_mlp
+
+    class SigmoidTanh(nn.Module):
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            return torch.sigmoid(x * 2) * 2 - 1
+
+    def network(kind: str) -> nn.Module:
+        mlp = make_mlp(17, 6, (64, 64), "tanh", seeds=[1, 2, 3])
+        if kind == "2σ(2x) − 1":
+            for i, layer in enumerate(mlp):
+                if isinstance(layer, nn.Tanh):
+                    mlp[i] = SigmoidTanh()
+        return torch.compile(mlp) if kind == "torch.compile" else mlp
+
+    x = torch.randn(3, 800, 17)
+    networks = {kind: network(kind) for kind in ("tanh", "2σ(2x) − 1", "torch.compile")}
+
+    def step(mlp: nn.Module) -> None:
+        mlp(x).sum().backward()
+
+    start = time.perf_counter()
+    step(networks["torch.compile"])
+    compile_seconds = time.perf_counter() - start
+    times = {kind: [] for kind in networks}
+    for _ in range(rounds):
+        for kind, mlp in networks.items():
+            times[kind].append(per_call_ms(step, mlp, calls))
+    a, b, c = (statistics.median(times[kind]) for kind in networks)
+    return [
+        "",
+        "| the actor network, 3 seeds × 800, forward + backward | tanh | 2σ(2x) − 1 | torch.compile "
+        "| tanh / 2σ(2x) − 1 | tanh / compiled |",
+        "|---|---|---|---|---|---|",
+        f"| ms per call (compiling: {compile_seconds:.1f} s) | {a:.3f} | {b:.3f} | {c:.3f} | {a / b:.2f}× "
+        f"| {a / c:.2f}× |",
     ]
 
 
