@@ -86,11 +86,8 @@ def build(cfg: DictConfig) -> tuple[OffPolicyPrimalDual, OffPolicySchedule]:
         actor, qvalue, cost_qvalue, constraints, gamma=algo.gamma, cost_gamma=algo.cost_gamma, alpha=algo.alpha,
         auto_alpha=algo.auto_alpha, rescale=algo.rescale, noise=ProblemNoise(len(seeds)),
     ).to(device)  # fmt: skip
-    if check_count(algo.batch_size, "algorithm.batch_size") > algo.buffer_size:
-        raise ValueError(
-            f"algorithm.batch_size ({algo.batch_size}) must be at most algorithm.buffer_size ({algo.buffer_size})."
-        )
-    replay = make_replay_buffer(algo.buffer_size, len(seeds), algo.batch_size)
+    names = ("algorithm.buffer_size", "algorithm.batch_size")
+    replay = make_replay_buffer(algo.buffer_size, len(seeds), algo.batch_size, names=names)
 
     def per_seed_step(params: list[torch.Tensor], lr: float, clip: float) -> PerSeedStep:
         return PerSeedStep(make_optimizer("adam", params, {"lr": lr}, 1), clip, 1)

@@ -56,13 +56,17 @@ class PerSeedSampler(Sampler):
         return
 
 
-def make_replay_buffer(capacity: int, n_seeds: int, batch_size: int) -> TensorDictReplayBuffer:
+def make_replay_buffer(
+    capacity: int, n_seeds: int, batch_size: int, *, names: tuple[str, str] = ("replay.capacity", "replay.batch_size")
+) -> TensorDictReplayBuffer:
     """TorchRL's ``TensorDictReplayBuffer`` on a ``LazyTensorStorage`` of ``capacity`` time steps (of every seed),
-    sampled ``batch_size`` transitions per seed by :class:`PerSeedSampler`."""
-    capacity = check_count(capacity, "replay.capacity")
-    batch_size = check_count(batch_size, "replay.batch_size")
+    sampled ``batch_size`` transitions per seed by :class:`PerSeedSampler`. ``names``: what a bad ``capacity`` or
+    ``batch_size`` is called in the error (a recipe's setting names)."""
+    capacity_name, batch_name = names
+    capacity = check_count(capacity, capacity_name)
+    batch_size = check_count(batch_size, batch_name)
     if batch_size > capacity:
-        raise ValueError(f"replay.batch_size ({batch_size}) must be at most replay.capacity ({capacity}).")
+        raise ValueError(f"{batch_name} ({batch_size}) must be at most {capacity_name} ({capacity}).")
     return TensorDictReplayBuffer(
         storage=LazyTensorStorage(capacity), sampler=PerSeedSampler(n_seeds), batch_size=batch_size
     )

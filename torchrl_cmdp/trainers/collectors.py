@@ -15,10 +15,12 @@ from torchrl.envs import EnvBase
 from torchrl_cmdp.utils import check_count, unreachable_ray_address
 
 CollectorKind = Literal["single", "multi", "ray"]
-#: what every collector here shares: endless batches, the envs reset at each batch, and no trajectory ids — nothing
-#: here reads TorchRL's ``("collector", "traj_ids")``, whose update at every env step was ~8 % of a HalfCheetah
-#: collection (docs/neural.md §speed)
-_ON_POLICY = {"total_frames": -1, "reset_at_each_iter": True, "track_traj_ids": False}
+#: what every collector here shares: endless batches, the envs reset at each batch
+_ON_POLICY = {"total_frames": -1, "reset_at_each_iter": True}
+#: a one-process collector's: no trajectory ids — nothing here reads TorchRL's ``("collector", "traj_ids")``, whose
+#: update at every env step costs ~7 % of a HalfCheetah collector step (docs/neural.md §speed; TorchRL 0.14.1's
+#: ``MultiSyncCollector`` has no such option)
+_NO_TRAJ_IDS = {"track_traj_ids": False}
 
 
 def make_collector(
@@ -49,7 +51,7 @@ def make_collector(
     if kind == "single":
         return Collector(
             env, actor, frames_per_batch=frames_per_batch, policy_device=device, storing_device=device,
-            auto_register_policy_transforms=False, **_ON_POLICY,
+            auto_register_policy_transforms=False, **_ON_POLICY, **_NO_TRAJ_IDS,
         )  # fmt: skip
     if kind not in ("multi", "ray"):
         raise ValueError(f"collector.kind must be 'single', 'multi' or 'ray', got {kind!r}.")
@@ -93,7 +95,7 @@ def _ray_collector(
         num_collectors=workers,
         sync=True,
         collector_class=Collector,
-        collector_kwargs={"auto_register_policy_transforms": False, "track_traj_ids": False},
+        collector_kwargs={"auto_register_policy_transforms": False, **_NO_TRAJ_IDS},
         # no address: a local Ray instance on the loopback interface
         ray_init_config={"address": ray_address}
         if ray_address
