@@ -51,6 +51,13 @@ def per_call_ms(module, tensordict, calls: int) -> float:
     return (time.perf_counter() - start) / calls * 1e3
 
 
+def alternating_medians(calls_of: list[tuple], rounds: int, calls: int) -> list[float]:
+    """Median ms per call of each ``(function, argument)`` over ``rounds`` rounds of ``calls`` calls, the functions
+    in turn within each round."""
+    times = [[per_call_ms(function, argument, calls) for function, argument in calls_of] for _ in range(rounds)]
+    return [statistics.median(column) for column in zip(*times, strict=True)]
+
+
 def main(rounds: int, calls: int) -> str:
     import safe_control  # noqa: F401  (the recipe's imports and sys.path, as in a run)
     import torch
@@ -252,12 +259,7 @@ def activations(rounds: int, calls: int) -> list[str]:
     import torch
 
     x = torch.randn(3, 800, 64)
-    functions = {"tanh": torch.tanh, "sigmoid": torch.sigmoid, "relu": torch.relu}
-    times = {name: [] for name in functions}
-    for _ in range(rounds):
-        for name, function in functions.items():
-            times[name].append(per_call_ms(function, x, calls))
-    a, b, c = (statistics.median(times[name]) for name in functions)
+    a, b, c = alternating_medians([(torch.tanh, x), (torch.sigmoid, x), (torch.relu, x)], rounds, calls)
     return [
         "",
         "| an activation on [3, 800, 64] float32 (for scale) | tanh | sigmoid | relu | tanh / sigmoid |",
@@ -297,11 +299,7 @@ def hidden_layers(rounds: int, calls: int) -> list[str]:
     start = time.perf_counter()
     step(networks["torch.compile"])
     compile_seconds = time.perf_counter() - start
-    times = {kind: [] for kind in networks}
-    for _ in range(rounds):
-        for kind, mlp in networks.items():
-            times[kind].append(per_call_ms(step, mlp, calls))
-    a, b, c = (statistics.median(times[kind]) for kind in networks)
+    a, b, c = alternating_medians([(step, mlp) for mlp in networks.values()], rounds, calls)
     return [
         "",
         "| the actor network, 3 seeds × 800, forward + backward | tanh | 2σ(2x) − 1 | torch.compile "
@@ -341,14 +339,7 @@ def seeds_batch(rounds: int, steps: int) -> list[str]:
     collectors = {
         name: make_collector("single", env, sampler, frames_per_batch=24 * steps) for name, env in envs.items()
     }
-    a, b = per_step_ms(collectors, rounds, steps).values()
-    return [
-        "",
-        f"| a collector step of 3 seeds × 8 HalfCheetah envs (batches of {steps} steps) | BatchSizeTransform |"
-        " GymVectorEnv(problems=3) | saved per step | ratio |",
-        "|---|---|---|---|---|",
-        f"| ms per step, actor and transforms included | {a:.3f} | {b:.3f} | {a - b:.3f} | {a / b:.2f}× |",
-    ]
+    return collector_table(per_step_ms(collectors, rounds, steps), steps)
 
 
 def per_step_ms(collectors: dict, rounds: int, steps: int) -> dict[str, float]:
@@ -367,6 +358,18 @@ def per_step_ms(collectors: dict, rounds: int, steps: int) -> dict[str, float]:
         for collector in collectors.values():
             collector.shutdown()
     return {name: statistics.median(values) for name, values in times.items()}
+
+
+def collector_table(ms_per_step: dict[str, float], steps: int) -> list[str]:
+    """A table of two collectors' ms per step (before, after), what the second saves and their ratio."""
+    (before, a), (after, b) = ms_per_step.items()
+    return [
+        "",
+        f"| a collector step of 3 seeds × 8 HalfCheetah envs (batches of {steps} steps) | {before} | {after} "
+        "| saved per step | ratio |",
+        "|---|---|---|---|---|",
+        f"| ms per step, actor and transforms included | {a:.3f} | {b:.3f} | {a - b:.3f} | {a / b:.2f}× |",
+    ]
 
 
 def trajectory_ids(rounds: int, steps: int) -> list[str]:
@@ -389,20 +392,13 @@ def trajectory_ids(rounds: int, steps: int) -> list[str]:
     )
     sampler = PerProblemSampler(actor, 3)
     collectors = {
-        "track_traj_ids=True": Collector(
+        "TorchRL's trajectory ids": Collector(
             envs[0], sampler, frames_per_batch=24 * steps, total_frames=-1, reset_at_each_iter=True,
             auto_register_policy_transforms=False,
         ),
-        "make_collector": make_collector("single", envs[1], sampler, frames_per_batch=24 * steps),
+        "none (`make_collector`)": make_collector("single", envs[1], sampler, frames_per_batch=24 * steps),
     }  # fmt: skip
-    a, b = per_step_ms(collectors, rounds, steps).values()
-    return [
-        "",
-        f"| a collector step of 3 seeds × 8 HalfCheetah envs (batches of {steps} steps) | TorchRL's trajectory ids |"
-        " none (`make_collector`) | saved per step | ratio |",
-        "|---|---|---|---|---|",
-        f"| ms per step, actor and transforms included | {a:.3f} | {b:.3f} | {a - b:.3f} | {a / b:.2f}× |",
-    ]
+    return collector_table(per_step_ms(collectors, rounds, steps), steps)
 
 
 if __name__ == "__main__":
