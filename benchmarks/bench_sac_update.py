@@ -87,6 +87,71 @@ def time_updates(update: ReplayUpdate, n_seeds: int, steps: int) -> float:
     return (time.perf_counter() - tic) / steps
 
 
+def stacked_critics(rounds: int, calls: int, cells: int, n_seeds: int, batch: int) -> list[str]:
+    """A candidate left (docs/off_policy.md §compute): the reward and cost critics' forward and backward as one stack
+    of their ``2 × 2`` members per seed (one batched matmul per layer for both) against a call each, as
+    ``SACLagrangianLoss.critic_losses`` makes them. Checks that the two give the same outputs and gradients bit for
+    bit, then times them in alternating rounds (medians)."""
+    import statistics
+
+    from torch.nn.functional import pad
+
+    from torchrl_cmdp.modules.networks import ProblemLinear
+
+    seeds = list(range(1, n_seeds + 1))
+    net = {"num_cells": [cells, cells], "activation": "relu", "seeds": seeds}
+    critics = [make_qvalue(17, 6, 1, key, members=2, stream=i + 1, **net).module for i, key in enumerate("qc")]
+    g = torch.Generator().manual_seed(0)
+    obs, act = torch.randn(n_seeds, batch, 17, generator=g), torch.rand(n_seeds, batch, 6, generator=g)
+    target = torch.randn(n_seeds, batch, 1, 1, generator=g)
+    parameters = [p for critic in critics for p in critic.parameters()]
+
+    def apart() -> list[torch.Tensor]:
+        return [critic(obs, act) for critic in critics]
+
+    def stacked() -> list[torch.Tensor]:
+        members = 2 * len(critics)  # the seeds' members of both critics, seed-major: [P · 2 · 2, B, in]
+        x = torch.cat([obs, act], -1)
+        h = x.unsqueeze(1).expand(n_seeds, members, *x.shape[1:]).reshape(n_seeds * members, *x.shape[1:])
+        for layers in zip(*(critic.net for critic in critics), strict=True):
+            if not isinstance(layers[0], ProblemLinear):
+                h = layers[0](h)
+                continue
+            shape = layers[0].weight.shape[-2:]
+            w = torch.cat([la.weight.reshape(n_seeds, 2, *shape) for la in layers], 1).reshape(-1, *shape)
+            b = torch.cat([la.bias.reshape(n_seeds, 2, -1) for la in layers], 1).reshape(n_seeds * members, -1)
+            if shape[-1] == 1:  # ProblemLinear's two-column kernel for one output
+                w, b = pad(w, (0, 1)), pad(b, (0, 1))
+            h = torch.baddbmm(b.unsqueeze(1), h, w)[..., : shape[-1]]
+        out = h.reshape(n_seeds, len(critics), 2, batch, -1)
+        return [out[:, i].movedim(1, -2) for i in range(len(critics))]
+
+    def step(forward) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+        values = forward()
+        for p in parameters:
+            p.grad = None
+        sum((v - target).pow(2).sum() for v in values).backward()
+        return [v.detach() for v in values], [p.grad.clone() for p in parameters]
+
+    (v1, g1), (v2, g2) = step(apart), step(stacked)
+    same = all(torch.equal(a, b) for a, b in zip(v1 + g1, v2 + g2, strict=True))
+    times = {"apart": [], "stacked": []}
+    for _ in range(rounds):
+        for name, forward in (("apart", apart), ("stacked", stacked)):
+            tic = time.perf_counter()
+            for _ in range(calls):
+                step(forward)
+            times[name].append((time.perf_counter() - tic) / calls * 1e3)
+    a, b = statistics.median(times["apart"]), statistics.median(times["stacked"])
+    return [
+        f"`python benchmarks/bench_sac_update.py --stacked-critics` (one thread; {n_seeds} seeds, {cells}×{cells} "
+        f"critics, batch {batch} per seed; medians of {rounds} alternating rounds of {calls} calls):\n",
+        "| the reward and cost critics' forward + backward | a call each | one stacked call | ratio | bit for bit |",
+        "|---|---|---|---|---|",
+        f"| ms per call | {a:.3f} | {b:.3f} | {a / b:.2f}× | {'yes' if same else 'no'} |",
+    ]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", nargs="+", type=int, default=[1, 3, 8])
@@ -94,8 +159,15 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--compile", action="store_true", help="torch.compile the networks (compile time excluded)")
+    parser.add_argument("--stacked-critics", action="store_true", help="the critics apart vs stacked (a candidate)")
     args = parser.parse_args()
     torch.set_num_threads(1)
+    if args.stacked_critics:
+        text = "\n".join(stacked_critics(9, 100, args.cells[0] if len(args.cells) == 1 else 64, 3, args.batch))
+        print(text)
+        out = ROOT / "benchmarks" / "results" / "sac_update_stacked_critics.md"
+        out.write_text("# SAC-Lagrangian critics: a call each or one stacked call\n\n" + text + "\n")
+        return
     lines = [
         f"`python benchmarks/bench_sac_update.py --seeds {' '.join(map(str, args.seeds))} --cells "
         f"{' '.join(map(str, args.cells))} --steps {args.steps}{' --compile' * args.compile}` (one thread; obs 17, "
