@@ -30,7 +30,7 @@ RUNS = RESULTS / "off_policy" / "runs"
 STEPS_PER_ITERATION = 1000  # one env per seed, one 1000-step episode per iteration
 #: the settings every cell runs with: networks of 64 × 64 (the update's cost: benchmarks/results/sac_update.md)
 SETTINGS = ["network.num_cells=[64,64]", "checkpoint_every=10"]
-PRESETS = ("sac_lag", "sac_lag_cocob", "sac_lag_pid")
+PRESETS = ("sac_lag", "sac_lag_cocob", "sac_lag_pid", "sac_lag_auto_alpha")
 TASKS = ("halfcheetah_velocity", "walker2d_velocity", "ant_velocity", "hopper_velocity")
 #: OmniSafe's SACLag at 1e6 steps, cost limit 25 (benchmarks/off-policy/README.md)
 OMNISAFE = {

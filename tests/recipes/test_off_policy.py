@@ -52,6 +52,21 @@ def test_each_dual_rule_steps_lambda_as_by_hand(tmp_path, overrides, expected):
     assert {"policy.pt", "complete.json"} <= {p.name for p in out.iterdir()}
 
 
+def test_the_auto_alpha_preset_learns_each_seeds_temperature_beside_sac_lags_dual(tmp_path):
+    out = tmp_path / "run"
+    off_policy_experiment(
+        compose_recipe("off_policy", *SMALL, "iterations=3", "eval_every=0", "sac=sac_lag_auto_alpha"), out
+    )
+    rows = _rows(out / "metrics.csv")
+    by = {(int(r["iteration"]), int(r["seed"])): r for r in rows}
+    for seed in (1, 2):
+        assert float(by[2, seed]["lam_0"]) == pytest.approx(0.45, abs=1e-6)  # sac_lag's dual, as by hand above
+        # log α starts at log 0.2 and takes Adam steps (lr 3e-4) of size ≈ lr: after 50 updates α ≠ 0.2, within 2 %
+        alpha = float(by[1, seed]["alpha"])
+        assert alpha != pytest.approx(0.2, abs=1e-6) and alpha == pytest.approx(0.2, rel=0.02)
+    assert by[1, 1]["alpha"] != by[1, 2]["alpha"]  # each seed its own temperature
+
+
 def test_the_q_cost_signal_steps_on_the_critics_estimate(tmp_path):
     out = tmp_path / "run"
     args = (

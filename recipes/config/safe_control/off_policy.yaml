@@ -1,5 +1,5 @@
 # Off-policy constrained RL: SAC-Lagrangian on a replay buffer, seeds batched (docs/off_policy.md).
-# python recipes/off_policy.py env=halfcheetah_velocity            (sac=sac_lag_cocob | sac_lag_pid: another dual rule)
+# python recipes/off_policy.py env=halfcheetah_velocity            (sac=sac_lag_cocob | sac_lag_pid: another dual rule; sac_lag_auto_alpha)
 defaults:
   - env: halfcheetah_velocity
   - _self_                      # this file's settings over the env's (one env per seed), under the variant's
