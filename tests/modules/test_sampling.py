@@ -50,7 +50,9 @@ def test_each_problem_draws_its_own_distributions_sample_from_its_own_stream(dis
         out = sampler(td.clone())
         action, log_prob = _reference(actor, td, states)
         assert torch.equal(out["action"], action)
-        assert torch.equal(out["action_log_prob"], log_prob)
+        # the log-probability of those actions is the batch's arithmetic: a transcendental function (log, atanh,
+        # softplus) on [3, 5, 2] and on [5, 2] may take different SIMD paths (AVX2's vector tail), one ulp apart
+        torch.testing.assert_close(out["action_log_prob"], log_prob, rtol=1e-6, atol=1e-6)
     assert all(torch.equal(sampler.rng_states[p], states[p]) for p in range(len(SEEDS)))
 
 
