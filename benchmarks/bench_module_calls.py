@@ -104,11 +104,7 @@ def main(rounds: int, calls: int) -> str:
         plain = TensorDictModule(net, in_keys=["observation"], out_keys=out_keys)
         direct = TensorOutputModule(net, in_keys=["observation"], out_keys=out_keys)
         with torch.no_grad():
-            times = {"plain": [], "direct": []}
-            for _ in range(rounds):
-                times["plain"].append(per_call_ms(plain, td, calls))
-                times["direct"].append(per_call_ms(direct, td, calls))
-        a, b = statistics.median(times["plain"]), statistics.median(times["direct"])
+            a, b = alternating_medians([(plain, td), (direct, td)], rounds, calls)
         lines.append(f"| {name} | {a:.3f} | {b:.3f} | {a - b:.3f} | {a / b:.2f}× |")
     actor = make_actor(  # the recipe's Gaussian actor, a collector step of 3 seeds × 8 envs
         17,
@@ -166,8 +162,6 @@ def main(rounds: int, calls: int) -> str:
         return sum(v.sum() for k, v in loss(td).items() if k.startswith("loss_"))
 
     for name, build in losses.items():
-        forms = {"functional": build(True), "as it is": build(False)}
-        times = {form: [] for form in forms}
 
         def step(loss):
             def call(td):
@@ -176,10 +170,8 @@ def main(rounds: int, calls: int) -> str:
 
             return call
 
-        for _ in range(rounds):
-            for form, loss in forms.items():
-                times[form].append(per_call_ms(step(loss), minibatch, calls))
-        a, b = statistics.median(times["functional"]), statistics.median(times["as it is"])
+        forms = [build(True), build(False)]  # functional, as it is
+        a, b = alternating_medians([(step(loss), minibatch) for loss in forms], rounds, calls)
         lines.append(f"| {name} | {a:.3f} | {b:.3f} | {a - b:.3f} | {a / b:.2f}× |")
     actor_loss, critics_loss = (build(False) for build in losses.values())
 
@@ -195,11 +187,7 @@ def main(rounds: int, calls: int) -> str:
 
         return call
 
-    times = {2: [], 1: []}
-    for _ in range(rounds):
-        for passes in times:
-            times[passes].append(per_call_ms(backward(passes), minibatch, calls))
-    a, b = statistics.median(times[2]), statistics.median(times[1])
+    a, b = alternating_medians([(backward(2), minibatch), (backward(1), minibatch)], rounds, calls)
     lines += [
         "",
         "| a minibatch of 3 seeds × 100, both losses + backward | two backward passes | one backward pass | saved per"
@@ -227,21 +215,13 @@ def main(rounds: int, calls: int) -> str:
         for _ in minibatches(samples, torch.Size([3])):
             pass
 
-    times = {"per minibatch": [], "per epoch": []}
-    for _ in range(rounds):
-        times["per minibatch"].append(per_call_ms(per_minibatch, batch, max(1, calls // 30)))
-        times["per epoch"].append(per_call_ms(per_epoch, batch, max(1, calls // 30)))
-    a, b = statistics.median(times["per minibatch"]), statistics.median(times["per epoch"])
+    a, b = alternating_medians([(per_minibatch, batch), (per_epoch, batch)], rounds, max(1, calls // 30))
     lines.append(f"| PPO-Lag's minibatch keys | {a:.2f} | {b:.2f} | {a - b:.2f} | {a / b:.2f}× |")
     params = list(actor.parameters())
     for param in params:
         param.grad = torch.randn_like(param) * 1e-3
-    optimizers = {"torch.optim.Adam": torch.optim.Adam(params, lr=1e-9), "ProblemAdam": ProblemAdam(params, 1e-9)}
-    times = {name: [] for name in optimizers}
-    for _ in range(rounds):
-        for name, optimizer in optimizers.items():
-            times[name].append(per_call_ms(lambda opt: opt.step(), optimizer, calls))
-    a, b = statistics.median(times["torch.optim.Adam"]), statistics.median(times["ProblemAdam"])
+    optimizers = [torch.optim.Adam(params, lr=1e-9), ProblemAdam(params, 1e-9)]
+    a, b = alternating_medians([(lambda opt: opt.step(), optimizer) for optimizer in optimizers], rounds, calls)
     lines += [
         "",
         "| a step on the actor's parameters (3 seeds) | torch.optim.Adam | ProblemAdam | difference | ratio |",

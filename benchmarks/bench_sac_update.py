@@ -92,8 +92,7 @@ def stacked_critics(rounds: int, calls: int, cells: int, n_seeds: int, batch: in
     of their ``2 × 2`` members per seed (one batched matmul per layer for both) against a call each, as
     ``SACLagrangianLoss.critic_losses`` makes them. Checks that the two give the same outputs and gradients bit for
     bit, then times them in alternating rounds (medians)."""
-    import statistics
-
+    from bench_module_calls import alternating_medians
     from torch.nn.functional import pad
 
     from torchrl_cmdp.modules.networks import ProblemLinear
@@ -135,14 +134,7 @@ def stacked_critics(rounds: int, calls: int, cells: int, n_seeds: int, batch: in
 
     (v1, g1), (v2, g2) = step(apart), step(stacked)
     same = all(torch.equal(a, b) for a, b in zip(v1 + g1, v2 + g2, strict=True))
-    times = {"apart": [], "stacked": []}
-    for _ in range(rounds):
-        for name, forward in (("apart", apart), ("stacked", stacked)):
-            tic = time.perf_counter()
-            for _ in range(calls):
-                step(forward)
-            times[name].append((time.perf_counter() - tic) / calls * 1e3)
-    a, b = statistics.median(times["apart"]), statistics.median(times["stacked"])
+    a, b = alternating_medians([(step, apart), (step, stacked)], rounds, calls)
     return [
         f"`python benchmarks/bench_sac_update.py --stacked-critics` (one thread; {n_seeds} seeds, {cells}×{cells} "
         f"critics, batch {batch} per seed; medians of {rounds} alternating rounds of {calls} calls):\n",
