@@ -3,6 +3,7 @@
 
 python benchmarks/bench_sac_update.py                         # HalfCheetah's sizes (17 / 6, one cost), batch 256
 python benchmarks/bench_sac_update.py --seeds 3 --cells 256   # one configuration
+python benchmarks/bench_sac_update.py --breakdown --seeds 3 --cells 64 --steps 2000   # one update, part by part
 
 Each configuration fills the buffer with random transitions, warms up, then times ``--steps`` updates of
 ``ReplayUpdate`` (critics, actor every ``policy_delay`` steps, SoftUpdate), one thread. Prints ms per update (all
@@ -87,6 +88,99 @@ def time_updates(update: ReplayUpdate, n_seeds: int, steps: int) -> float:
     return (time.perf_counter() - tic) / steps
 
 
+def breakdown(n_seeds: int, cells: int, batch: int, steps: int) -> list[str]:
+    """Where one update's time goes: ``ReplayUpdate.step`` as it runs, with each part it calls (the replay sample,
+    the two losses, the two per-seed steps and their Adam steps, the masks, ``SoftUpdate``, the records) wrapped in a
+    timer on its instance; the rest of ``step`` is "the loop itself"."""
+    update = make_update(n_seeds, cells, 17, 6, batch)
+    lam = torch.full((n_seeds, 1), 0.5, dtype=torch.float64)
+    update.start(torch.zeros(n_seeds, dtype=torch.bool))
+    update.step(20, lam)  # warm-up
+    seconds: dict[str, float] = {}
+
+    def timed(owner: object, attribute: str, part: str) -> None:
+        call = getattr(owner, attribute)
+
+        def wrapper(*args, **kwargs):
+            tic = time.perf_counter()
+            try:
+                return call(*args, **kwargs)
+            finally:
+                seconds[part] = seconds.get(part, 0.0) + time.perf_counter() - tic
+
+        setattr(owner, attribute, wrapper)
+
+    parts = [
+        (update.replay, "sample", "replay sample (TorchRL's buffer, per-seed indices)"),
+        (update.loss, "critic_losses", "critic losses (forward, targets under no_grad)"),
+        (update.critic_step, "step", "critic step"),
+        (update.critic_step.optimizer, "step", "critic Adam"),
+        (update.loss, "actor_losses", "actor losses (forward through the fixed critics)"),
+        (update.actor_step, "step", "actor step"),
+        (update.actor_step.optimizer, "step", "actor Adam"),
+        (update.target_update, "step", "SoftUpdate of the target critics"),
+        (update.masks, "keep_finite", "finite-loss masks"),
+        (update, "_record", "per-seed records"),
+    ]
+    for owner, attribute, part in parts:
+        timed(owner, attribute, part)
+    tic = time.perf_counter()
+    update.step(steps, lam)
+    total = time.perf_counter() - tic
+    for step, adam in (("critic step", "critic Adam"), ("actor step", "actor Adam")):  # the steps without their Adam
+        seconds[f"{step} (backward, per-seed clipping)"] = seconds.pop(step) - seconds[adam]
+    seconds["the loop itself"] = total - sum(seconds.values())
+    lines = [
+        f"`python benchmarks/bench_sac_update.py --breakdown --seeds {n_seeds} --cells {cells} --steps {steps}` (one "
+        f"thread; obs 17, action 6, one cost, batch {batch} per seed; each part timed on its instance inside "
+        f"`ReplayUpdate.step`; {1e3 * total / steps:.2f} ms per update for the {n_seeds} seeds):\n",
+        "| part | ms / update | share |",
+        "|---|---|---|",
+    ]
+    for part, value in sorted(seconds.items(), key=lambda item: -item[1]):
+        lines.append(f"| {part} | {1e3 * value / steps:.3f} | {100 * value / total:.1f} % |")
+    return lines
+
+
+def one_output_layer(rounds: int, calls: int, n_rows: int, batch: int) -> list[str]:
+    """A candidate left (docs/off_policy.md §compute): the critics' last layer (64 → 1 output) as ``ProblemLinear``
+    computes it (``baddbmm`` with the weight padded to two columns, so that one seed alone takes the batched kernel)
+    against a multiply and sum over the 64 inputs: forward and backward of ``n_rows`` stacked problems (seeds ×
+    members). Says whether the two agree bit for bit, then times them in alternating rounds (medians)."""
+    from bench_module_calls import alternating_medians
+    from torch.nn.functional import pad
+
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(n_rows, batch, 64, generator=g, requires_grad=True)
+    weight = (torch.rand(n_rows, 64, 1, generator=g) - 0.5).div(4).requires_grad_(True)
+    bias = torch.zeros(n_rows, 1, requires_grad=True)
+
+    def padded() -> torch.Tensor:
+        return torch.baddbmm(pad(bias, (0, 1)).unsqueeze(1), x, pad(weight, (0, 1)))[..., :1]
+
+    def multiply_sum() -> torch.Tensor:
+        return (x * weight.transpose(-2, -1)).sum(-1, keepdim=True) + bias.unsqueeze(1)
+
+    def step(forward) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        for tensor in (x, weight, bias):
+            tensor.grad = None
+        out = forward()
+        out.pow(2).sum().backward()
+        return out.detach(), [tensor.grad.clone() for tensor in (x, weight, bias)]
+
+    (o1, g1), (o2, g2) = step(padded), step(multiply_sum)
+    same = torch.equal(o1, o2) and all(torch.equal(a, b) for a, b in zip(g1, g2, strict=True))
+    a, b = alternating_medians([(step, padded), (step, multiply_sum)], rounds, calls)
+    return [
+        f"`python benchmarks/bench_sac_update.py --one-output-layer` (one thread; {n_rows} stacked problems — 3 "
+        f"seeds × 2 twin members — batch {batch}, 64 → 1; medians of {rounds} alternating rounds of {calls} calls):\n",
+        "| the last layer's forward + backward | baddbmm, padded to 2 columns | multiply and sum | ratio | bit for bit "
+        "|",
+        "|---|---|---|---|---|",
+        f"| ms per call | {a:.3f} | {b:.3f} | {a / b:.2f}× | {'yes' if same else 'no'} |",
+    ]
+
+
 def stacked_critics(rounds: int, calls: int, cells: int, n_seeds: int, batch: int) -> list[str]:
     """A candidate left (docs/off_policy.md §compute): the reward and cost critics' forward and backward as one stack
     of their ``2 × 2`` members per seed (one batched matmul per layer for both) against a call each, as
@@ -151,9 +245,25 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--compile", action="store_true", help="torch.compile the networks (compile time excluded)")
+    parser.add_argument("--breakdown", action="store_true", help="one configuration's update, part by part")
+    parser.add_argument("--one-output-layer", action="store_true", help="the last layer: batched matmul vs sum")
     parser.add_argument("--stacked-critics", action="store_true", help="the critics apart vs stacked (a candidate)")
     args = parser.parse_args()
     torch.set_num_threads(1)
+    if args.one_output_layer:
+        text = "\n".join(one_output_layer(9, 200, 6, args.batch))
+        print(text)
+        out = ROOT / "benchmarks" / "results" / "sac_update_one_output_layer.md"
+        out.write_text(
+            "# SAC-Lagrangian critics' last layer: a padded batched matmul or a multiply and sum\n\n" + text + "\n"
+        )
+        return
+    if args.breakdown:
+        text = "\n".join(breakdown(args.seeds[0], args.cells[0], args.batch, args.steps))
+        print(text)
+        out = ROOT / "benchmarks" / "results" / "sac_update_breakdown.md"
+        out.write_text("# SAC-Lagrangian update: where the time goes\n\n" + text + "\n")
+        return
     if args.stacked_critics:
         text = "\n".join(stacked_critics(9, 100, args.cells[0] if len(args.cells) == 1 else 64, 3, args.batch))
         print(text)
