@@ -72,10 +72,12 @@ def report() -> None:
         "final policy's 10 deterministic episodes per seed, return / cost (share of episodes within the budget of "
         "25), mean ± s.e. over the seeds; best feasible = each seed's best evaluated policy within the budget; "
         "training = the stochastic training episodes of the last 5 iterations; s / seed / 10⁶ = training seconds "
-        "(evaluation excluded) per seed per 10⁶ steps. OmniSafe's SACLag is at 10⁶ steps, [256, 256] networks.\n",
+        "(evaluation excluded) per seed per 10⁶ steps; CPU s = the same in process CPU time (`cpu_seconds`: the time "
+        "a run is paused, or waits for a busy core, is not charged). OmniSafe's SACLag is at 10⁶ steps, [256, 256] "
+        "networks.\n",
         "| task | cell | steps | evaluation (final) | best feasible | training (last 5) | s / seed / 10⁶ "
-        "| OmniSafe SACLag (1e6) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| CPU s / seed / 10⁶ | OmniSafe SACLag (1e6) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for task in TASKS:
         for preset_dir in sorted((RUNS / task).glob("*")) if (RUNS / task).is_dir() else []:
@@ -90,13 +92,17 @@ def report() -> None:
                 tail = [r for r in rows if int(r["iteration"]) > last - 5]
                 ret = np.array([[float(r["episode_return"]) for r in tail if int(r["seed"]) == s] for s in seeds])
                 cost = np.array([[float(r["episode_cost_0"]) for r in tail if int(r["seed"]) == s] for s in seeds])
-                seconds = {int(r["iteration"]): float(r["seconds"]) for r in rows}
+                by_iteration = {int(r["iteration"]): r for r in rows}  # an iteration's times are on each seed's row
                 steps = (last + 1) * STEPS_PER_ITERATION
-                per_million = sum(seconds.values()) / len(seeds) * 1e6 / steps
+                per_million = {
+                    key: sum(float(r[key]) for r in by_iteration.values()) / len(seeds) * 1e6 / steps
+                    for key in ("seconds", "cpu_seconds")
+                }
                 state = "" if marker is not None else " (running)"
                 lines.append(
                     f"| {task} | {preset_dir.name}{state} | {steps:,} | {final} | {best} | {_mean_se(ret, 0)} / "
-                    f"{_mean_se(cost, 1)} | {per_million:,.0f} | {OMNISAFE[task]} |"
+                    f"{_mean_se(cost, 1)} | {per_million['seconds']:,.0f} | {per_million['cpu_seconds']:,.0f} | "
+                    f"{OMNISAFE[task]} |"
                 )
     figures = []
     for out in sorted(RUNS.glob("*/*/*_steps")) if RUNS.is_dir() else []:
