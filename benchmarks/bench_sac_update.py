@@ -250,26 +250,30 @@ def main() -> None:
     parser.add_argument("--stacked-critics", action="store_true", help="the critics apart vs stacked (a candidate)")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    if args.one_output_layer:
-        text = "\n".join(one_output_layer(9, 200, 6, args.batch))
-        print(text)
-        out = ROOT / "benchmarks" / "results" / "sac_update_one_output_layer.md"
-        out.write_text(
-            "# SAC-Lagrangian critics' last layer: a padded batched matmul or a multiply and sum\n\n" + text + "\n"
-        )
-        return
-    if args.breakdown:
-        text = "\n".join(breakdown(args.seeds[0], args.cells[0], args.batch, args.steps))
-        print(text)
-        out = ROOT / "benchmarks" / "results" / "sac_update_breakdown.md"
-        out.write_text("# SAC-Lagrangian update: where the time goes\n\n" + text + "\n")
-        return
-    if args.stacked_critics:
-        text = "\n".join(stacked_critics(9, 100, args.cells[0] if len(args.cells) == 1 else 64, 3, args.batch))
-        print(text)
-        out = ROOT / "benchmarks" / "results" / "sac_update_stacked_critics.md"
-        out.write_text("# SAC-Lagrangian critics: a call each or one stacked call\n\n" + text + "\n")
-        return
+    one_cell = args.cells[0] if len(args.cells) == 1 else 64
+    studies = {  # flag: (the results file, its title, the study's lines)
+        "breakdown": (
+            "sac_update_breakdown.md",
+            "SAC-Lagrangian update: where the time goes",
+            lambda: breakdown(args.seeds[0], one_cell, args.batch, args.steps),
+        ),
+        "one_output_layer": (
+            "sac_update_one_output_layer.md",
+            "SAC-Lagrangian critics' last layer: a padded batched matmul or a multiply and sum",
+            lambda: one_output_layer(9, 200, 6, args.batch),
+        ),
+        "stacked_critics": (
+            "sac_update_stacked_critics.md",
+            "SAC-Lagrangian critics: a call each or one stacked call",
+            lambda: stacked_critics(9, 100, one_cell, 3, args.batch),
+        ),
+    }
+    for flag, (name, title, study) in studies.items():
+        if getattr(args, flag):
+            text = "\n".join(study())
+            print(text)
+            (ROOT / "benchmarks" / "results" / name).write_text(f"# {title}\n\n{text}\n")
+            return
     lines = [
         f"`python benchmarks/bench_sac_update.py --seeds {' '.join(map(str, args.seeds))} --cells "
         f"{' '.join(map(str, args.cells))} --steps {args.steps}{' --compile' * args.compile}` (one thread; obs 17, "
