@@ -4,6 +4,7 @@
 python benchmarks/bench_sac_update.py                         # HalfCheetah's sizes (17 / 6, one cost), batch 256
 python benchmarks/bench_sac_update.py --seeds 3 --cells 256   # one configuration
 python benchmarks/bench_sac_update.py --breakdown --seeds 3 --cells 64 --steps 2000   # one update, part by part
+python benchmarks/bench_sac_update.py --replay-storage        # the replay storage: TorchRL's or the per-seed one
 
 Each configuration fills the buffer with random transitions, warms up, then times ``--steps`` updates of
 ``ReplayUpdate`` (critics, actor every ``policy_delay`` steps, SoftUpdate), one thread. Prints ms per update (all
@@ -13,13 +14,14 @@ seeds), ms per update per seed, and the minutes per seed per 10⁶ updates; writ
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 import time
 from pathlib import Path
 
 import torch
 from tensordict import TensorDict
-from torchrl.data import Bounded
+from torchrl.data import Bounded, LazyTensorStorage, TensorDictReplayBuffer
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -35,8 +37,16 @@ from torchrl_cmdp.updates.off_policy import ReplayUpdate  # noqa: E402
 
 
 def make_update(
-    n_seeds: int, cells: int, obs_dim: int, act_dim: int, batch: int, compiled: bool = False
+    n_seeds: int,
+    cells: int,
+    obs_dim: int,
+    act_dim: int,
+    batch: int,
+    compiled: bool = False,
+    storage: type | None = None,
 ) -> ReplayUpdate:
+    """The update of ``n_seeds`` seeds on a buffer of 20 000 random transitions; ``storage``: the buffer's storage
+    class in place of the library's (``make_replay_buffer``'s ``PerSeedStorage``)."""
     seeds = list(range(1, n_seeds + 1))
     spec = Bounded(-torch.ones(n_seeds, 1, act_dim), torch.ones(n_seeds, 1, act_dim), shape=(n_seeds, 1, act_dim))
     net = {"num_cells": [cells, cells], "activation": "relu", "seeds": seeds}
@@ -51,6 +61,8 @@ def make_update(
     constraints = ConstraintSet([Constraint(25.0, "cost", "velocity")])
     loss = SACLagrangianLoss(actor, q, qc, constraints, gamma=0.99, noise=ProblemNoise(n_seeds))
     replay = make_replay_buffer(100_000, n_seeds, batch)
+    if storage is not None:
+        replay = TensorDictReplayBuffer(storage=storage(100_000), sampler=replay.sampler, batch_size=batch)
 
     def step(params, lr):
         return PerSeedStep(make_optimizer("adam", params, {"lr": lr}, 1), 40.0, 1)
@@ -111,7 +123,7 @@ def breakdown(n_seeds: int, cells: int, batch: int, steps: int) -> list[str]:
         setattr(owner, attribute, wrapper)
 
     parts = [
-        (update.replay, "sample", "replay sample (TorchRL's buffer, per-seed indices)"),
+        (update.replay, "sample", "replay sample (TorchRL's buffer on PerSeedStorage)"),
         (update.loss, "critic_losses", "critic losses (forward, targets under no_grad)"),
         (update.critic_step, "step", "critic step"),
         (update.critic_step.optimizer, "step", "critic Adam"),
@@ -140,6 +152,32 @@ def breakdown(n_seeds: int, cells: int, batch: int, steps: int) -> list[str]:
     for part, value in sorted(seconds.items(), key=lambda item: -item[1]):
         lines.append(f"| {part} | {1e3 * value / steps:.3f} | {100 * value / total:.1f} % |")
     return lines
+
+
+def replay_storage(rounds: int, calls: int, cells: int, n_seeds: int, batch: int) -> list[str]:
+    """The library's ``PerSeedStorage`` against TorchRL's ``LazyTensorStorage`` under the same update (the same
+    seeds, elements and sampler streams): whole updates in alternating rounds (medians), then whether the two
+    updates' losses and parameters agree bit for bit after the same steps."""
+    from bench_module_calls import alternating_medians
+
+    lam = torch.full((n_seeds, 1), 0.5, dtype=torch.float64)
+    updates = [make_update(n_seeds, cells, 17, 6, batch, storage=kind) for kind in (LazyTensorStorage, None)]
+    for update in updates:
+        update.start(torch.zeros(n_seeds, dtype=torch.bool))
+        update.step(20, lam)  # warm-up
+    a, b = alternating_medians([(functools.partial(update.step, 1), lam) for update in updates], rounds, calls)
+    states = [update.loss.state_dict() for update in updates]
+    same = all(torch.equal(states[0][key], states[1][key]) for key in states[0])
+    records = [update.finish() for update in updates]
+    same &= all(torch.equal(records[0][key], records[1][key]) for key in records[0])
+    return [
+        f"`python benchmarks/bench_sac_update.py --replay-storage` (one thread; {n_seeds} seeds, {cells}×{cells} "
+        f"networks, batch {batch} per seed, 20 000 stored steps; medians of {rounds} alternating rounds of {calls} "
+        "updates):\n",
+        "| a whole update | TorchRL's LazyTensorStorage | PerSeedStorage | ratio | bit for bit |",
+        "|---|---|---|---|---|",
+        f"| ms per update | {a:.2f} | {b:.2f} | {a / b:.3f}× | {'yes' if same else 'no'} |",
+    ]
 
 
 def one_output_layer(rounds: int, calls: int, n_rows: int, batch: int) -> list[str]:
@@ -246,6 +284,7 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--compile", action="store_true", help="torch.compile the networks (compile time excluded)")
     parser.add_argument("--breakdown", action="store_true", help="one configuration's update, part by part")
+    parser.add_argument("--replay-storage", action="store_true", help="the replay storage: TorchRL's vs per-seed")
     parser.add_argument("--one-output-layer", action="store_true", help="the last layer: batched matmul vs sum")
     parser.add_argument("--stacked-critics", action="store_true", help="the critics apart vs stacked (a candidate)")
     args = parser.parse_args()
@@ -256,6 +295,11 @@ def main() -> None:
             "sac_update_breakdown.md",
             "SAC-Lagrangian update: where the time goes",
             lambda: breakdown(args.seeds[0], one_cell, args.batch, args.steps),
+        ),
+        "replay_storage": (
+            "sac_update_replay_storage.md",
+            "SAC-Lagrangian update: the replay sample from TorchRL's storage or the per-seed one",
+            lambda: replay_storage(9, 100, one_cell, 3, args.batch),
         ),
         "one_output_layer": (
             "sac_update_one_output_layer.md",

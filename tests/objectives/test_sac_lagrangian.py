@@ -179,6 +179,38 @@ def test_the_per_seed_sampler_draws_each_seeds_rows_from_its_own_stream():
         assert torch.equal(sample["x"][p, :, 0], as_elements(data)["x"][rows, p, 0])
 
 
+@pytest.mark.parametrize("filled", [12, 20])  # part of the storage, and all of it after the writer wrapped round
+def test_the_per_seed_storage_reads_what_torchrls_storage_reads(filled):
+    """PerSeedStorage's flat gather at (rows, seeds) pairs gives TorchRL's LazyTensorStorage's elements bit for bit
+    (nested keys, dtypes and batch sizes; TorchRL's own index key too); rows past the filled part are an error."""
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+    from torchrl_cmdp.data import PerSeedStorage
+
+    g = torch.Generator().manual_seed(0)
+    data = TensorDict(
+        observation=torch.randn(2, 3, 8, 4, generator=g),
+        next=TensorDict(cost=torch.rand(2, 3, 8, 2, generator=g), terminated=torch.rand(2, 3, 8, 1, generator=g) > 0.5),
+        batch_size=[2, 3, 8],
+    )
+    elements = as_elements(data)[:filled]
+    buffers = [
+        TensorDictReplayBuffer(storage=storage(16), batch_size=5) for storage in (LazyTensorStorage, PerSeedStorage)
+    ]
+    for buffer in buffers:
+        buffer.extend(elements)
+    ours, torchrl = buffers[1].storage, buffers[0].storage
+    rows = torch.randint(len(ours), (2, 5), generator=g)
+    index = (rows, torch.arange(2).unsqueeze(-1).expand_as(rows))
+    a, b = ours.get(index), torchrl.get(index)
+    assert a.batch_size == b.batch_size == (2, 5) and a["next"].batch_size == b["next"].batch_size
+    assert set(a.keys(True, True)) == set(b.keys(True, True)) >= {"observation", ("next", "cost"), "index"}
+    assert all(torch.equal(a[k], b[k]) and a[k].dtype == b[k].dtype for k in b.keys(True, True))
+    assert torch.equal(ours.get(slice(0, 3))["observation"], torchrl.get(slice(0, 3))["observation"])  # TorchRL's get
+    with pytest.raises(IndexError, match=f"rows up to {len(ours)} asked of a buffer holding {len(ours)}"):
+        ours.get((torch.tensor([[0], [len(ours)]]), torch.tensor([[0], [1]])))
+
+
 @pytest.mark.parametrize(
     "call,message",
     [

@@ -4,7 +4,8 @@ A stored element is one time step of one env of **every** seed: a TensorDict of 
 ``[P, N, T]`` batch goes in as ``N·T`` elements (:func:`as_elements`), so the seeds share one ``LazyTensorStorage``
 and one write cursor, and seed ``p``'s transitions are column ``p`` of it. :class:`PerSeedSampler` draws each seed's
 ``B`` row indices from that seed's own stream and returns a ``[P, B]`` batch: a seed's replay never depends on the
-other seeds of the batch (docs/conventions.md §seeds).
+other seeds of the batch (docs/conventions.md §seeds). :class:`PerSeedStorage` reads those ``(rows, seeds)`` pairs
+with one flat gather per stored key.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDictBase, is_tensor_collection
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import Sampler
 from torchrl.data.replay_buffers.storages import Storage
@@ -56,10 +57,33 @@ class PerSeedSampler(Sampler):
         return
 
 
+class PerSeedStorage(LazyTensorStorage):
+    """TorchRL's ``LazyTensorStorage`` whose elements are ``[P]``-batched, read at :class:`PerSeedSampler`'s
+    ``(rows[P, B], seeds[P, B])`` pairs as one ``index_select`` per stored key on its ``[capacity · P, ...]`` view:
+    element ``(r, p)`` is entry ``r · P + p``. It returns what TorchRL's ``storage[rows, seeds]`` returns, bit for bit,
+    without first slicing the filled part and indexing every key with two index tensors (the replay sample at half
+    its cost: docs/off_policy.md §compute). Any other index is TorchRL's own ``get``."""
+
+    def get(self, index: Any) -> Any:
+        if not (isinstance(index, tuple) and len(index) == 2 and self.initialized):
+            return super().get(index)
+        storage = self._storage
+        rows, seeds = index
+        if not (is_tensor_collection(storage) and torch.is_tensor(rows) and torch.is_tensor(seeds)):
+            return super().get(index)
+        if rows.numel() and int(rows.max()) >= len(self):
+            raise IndexError(f"replay rows up to {int(rows.max())} asked of a buffer holding {len(self)}.")
+        width = storage.shape[1]
+        flat = (rows * width + seeds).reshape(-1)
+        return storage.apply(
+            lambda leaf: leaf.flatten(0, 1).index_select(0, flat).unflatten(0, rows.shape), batch_size=rows.shape
+        )
+
+
 def make_replay_buffer(
     capacity: int, n_seeds: int, batch_size: int, *, names: tuple[str, str] = ("replay.capacity", "replay.batch_size")
 ) -> TensorDictReplayBuffer:
-    """TorchRL's ``TensorDictReplayBuffer`` on a ``LazyTensorStorage`` of ``capacity`` time steps (of every seed),
+    """TorchRL's ``TensorDictReplayBuffer`` on a :class:`PerSeedStorage` of ``capacity`` time steps (of every seed),
     sampled ``batch_size`` transitions per seed by :class:`PerSeedSampler`. ``names``: what a bad ``capacity`` or
     ``batch_size`` is called in the error (a recipe's setting names)."""
     capacity_name, batch_name = names
@@ -68,7 +92,7 @@ def make_replay_buffer(
     if batch_size > capacity:
         raise ValueError(f"{batch_name} ({batch_size}) must be at most {capacity_name} ({capacity}).")
     return TensorDictReplayBuffer(
-        storage=LazyTensorStorage(capacity), sampler=PerSeedSampler(n_seeds), batch_size=batch_size
+        storage=PerSeedStorage(capacity), sampler=PerSeedSampler(n_seeds), batch_size=batch_size
     )
 
 
