@@ -18,6 +18,7 @@ copyright = "2026, The torchrl_cmdp developers"  # noqa: A001 - Sphinx's name
 extensions = ["myst_parser", "sphinx.ext.autodoc", "sphinx.ext.napoleon", "sphinx.ext.autosummary"]
 source_suffix = {".md": "markdown", ".rst": "restructuredtext"}
 exclude_patterns = ["_build", "api/generated/*.rst.txt"]
+templates_path = ["_templates"]  # the class page lists only the attributes a class has (_templates/autosummary)
 autosummary_generate = True
 autodoc_default_options = {"members": True, "show-inheritance": True}
 autodoc_typehints = "none"  # the signatures show the types; the docstrings the meaning
