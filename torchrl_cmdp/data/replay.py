@@ -61,8 +61,8 @@ class PerSeedStorage(LazyTensorStorage):
     """TorchRL's ``LazyTensorStorage`` whose elements are ``[P]``-batched, read at :class:`PerSeedSampler`'s
     ``(rows[P, B], seeds[P, B])`` pairs as one ``index_select`` per stored key on its ``[capacity · P, ...]`` view:
     element ``(r, p)`` is entry ``r · P + p``. It returns what TorchRL's ``storage[rows, seeds]`` returns, bit for bit,
-    without first slicing the filled part and indexing every key with two index tensors (the replay sample at half
-    its cost: docs/off_policy.md §compute). Any other index is TorchRL's own ``get``."""
+    without first slicing the filled part and indexing every key with two index tensors (an update 1.07× faster:
+    docs/off_policy.md §compute). Any other index is TorchRL's own ``get``."""
 
     def get(self, index: Any) -> Any:
         if not (isinstance(index, tuple) and len(index) == 2 and self.initialized):
@@ -75,8 +75,9 @@ class PerSeedStorage(LazyTensorStorage):
             raise IndexError(f"replay rows up to {int(rows.max())} asked of a buffer holding {len(self)}.")
         width = storage.shape[1]
         flat = (rows * width + seeds).reshape(-1)
-        return storage.apply(
-            lambda leaf: leaf.flatten(0, 1).index_select(0, flat).unflatten(0, rows.shape), batch_size=rows.shape
+        return storage.apply(  # the indices go where each key lives (the sampler draws them on the CPU)
+            lambda leaf: leaf.flatten(0, 1).index_select(0, flat.to(leaf.device)).unflatten(0, rows.shape),
+            batch_size=rows.shape,
         )
 
 
