@@ -7,7 +7,8 @@ python benchmarks/bench_off_policy.py --report   # the table of the cells (bench
 Each cell is one ``recipes/off_policy.py`` run of every seed (``resume=true``: a killed cell continues from its
 checkpoint, a finished one is skipped) in ``benchmarks/results/off_policy/runs/<task>/<cell>/<frames>/``. The table:
 the final policy's deterministic evaluation (10 episodes per seed, the off-policy convention), each seed's best
-feasible policy, the training episodes of the last 5 iterations, and training seconds per seed per 10⁶ steps.
+feasible policy, the training episodes of the last 5 iterations, and training seconds (wall and CPU) per seed per
+10⁶ steps.
 """
 
 from __future__ import annotations
