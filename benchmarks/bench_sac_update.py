@@ -90,11 +90,18 @@ def make_update(
     return update
 
 
-def time_updates(update: ReplayUpdate, n_seeds: int, steps: int) -> float:
-    """Seconds per update (all seeds)."""
+def warmed_up(update: ReplayUpdate, n_seeds: int) -> torch.Tensor:
+    """Start an iteration of ``update`` with no seed isolated and take 20 warm-up steps; returns the ``λ [P, 1]``
+    (0.5) its timed steps take."""
     lam = torch.full((n_seeds, 1), 0.5, dtype=torch.float64)
     update.start(torch.zeros(n_seeds, dtype=torch.bool))
-    update.step(20, lam)  # warm-up
+    update.step(20, lam)
+    return lam
+
+
+def time_updates(update: ReplayUpdate, n_seeds: int, steps: int) -> float:
+    """Seconds per update (all seeds)."""
+    lam = warmed_up(update, n_seeds)
     tic = time.perf_counter()
     update.step(steps, lam)
     return (time.perf_counter() - tic) / steps
@@ -105,9 +112,7 @@ def breakdown(n_seeds: int, cells: int, batch: int, steps: int) -> list[str]:
     the two losses, the two per-seed steps and their Adam steps, the masks, ``SoftUpdate``, the records) wrapped in a
     timer on its instance; the rest of ``step`` is "the loop itself"."""
     update = make_update(n_seeds, cells, 17, 6, batch)
-    lam = torch.full((n_seeds, 1), 0.5, dtype=torch.float64)
-    update.start(torch.zeros(n_seeds, dtype=torch.bool))
-    update.step(20, lam)  # warm-up
+    lam = warmed_up(update, n_seeds)
     seconds: dict[str, float] = {}
 
     def timed(owner: object, attribute: str, part: str) -> None:
@@ -160,12 +165,9 @@ def replay_storage(rounds: int, calls: int, cells: int, n_seeds: int, batch: int
     updates' losses and parameters agree bit for bit after the same steps."""
     from bench_module_calls import alternating_medians
 
-    lam = torch.full((n_seeds, 1), 0.5, dtype=torch.float64)
     updates = [make_update(n_seeds, cells, 17, 6, batch, storage=kind) for kind in (LazyTensorStorage, None)]
-    for update in updates:
-        update.start(torch.zeros(n_seeds, dtype=torch.bool))
-        update.step(20, lam)  # warm-up
-    a, b = alternating_medians([(functools.partial(update.step, 1), lam) for update in updates], rounds, calls)
+    steps = [(functools.partial(update.step, 1), warmed_up(update, n_seeds)) for update in updates]
+    a, b = alternating_medians(steps, rounds, calls)
     states = [update.loss.state_dict() for update in updates]
     same = all(torch.equal(states[0][key], states[1][key]) for key in states[0])
     records = [update.finish() for update in updates]
