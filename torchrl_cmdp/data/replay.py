@@ -61,7 +61,7 @@ class PerSeedStorage(LazyTensorStorage):
     """TorchRL's ``LazyTensorStorage`` whose elements are ``[P]``-batched, read at :class:`PerSeedSampler`'s
     ``(rows[P, B], seeds[P, B])`` pairs as one ``index_select`` per stored key on its ``[capacity · P, ...]`` view:
     element ``(r, p)`` is entry ``r · P + p``. It returns what TorchRL's ``storage[rows, seeds]`` returns, bit for bit,
-    without first slicing the filled part and indexing every key with two index tensors (an update 1.07× faster:
+    without first slicing the filled part and indexing every key with two index tensors (an update 1.04–1.07× faster:
     docs/off_policy.md §compute). Any other index is TorchRL's own ``get``."""
 
     def get(self, index: Any) -> Any:
