@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from reproduction.runs import gridworld_dual_settings
+from tests import forked
 from torchrl_cmdp.estimators import EstimatorConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -42,23 +43,25 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
 def run_recipe(
     script: str, *overrides: str, cwd, timeout: int = 600, importable: bool = False
 ) -> subprocess.CompletedProcess:
-    """Run ``recipes/<script>.py`` with Hydra overrides in a fresh process (one torch thread); ``importable``: the
-    repository's root and its recipes on its ``PYTHONPATH`` (for ``tests.<module>`` targets)."""
+    """Run ``recipes/<script>.py`` with Hydra overrides in a process of its own, forked from a warm server
+    (``tests/forked.py``: set up as a fresh one, one torch thread); ``importable``: the repository's root and its
+    recipes on its ``PYTHONPATH`` (for ``tests.<module>`` targets)."""
     return _run([str(ROOT / "recipes" / f"{script}.py"), *overrides], cwd, timeout, importable)
 
 
-def run_python(code: str, *, cwd, timeout: int = 600) -> subprocess.CompletedProcess:
-    """Run ``python -c code`` in a fresh process (one torch thread, the repository's root and its recipes
-    importable, as in this one)."""
-    return _run(["-c", code], cwd, timeout, importable=True)
+def run_python(code: str, *, cwd, timeout: int = 600, fresh: bool = False) -> subprocess.CompletedProcess:
+    """Run ``python -c code`` in a process of its own, as :func:`run_recipe` does (one torch thread, the
+    repository's root and its recipes importable, as in this one); ``fresh``: a new interpreter, nothing imported
+    before the code runs."""
+    return _run(["-c", code], cwd, timeout, importable=True, fresh=fresh)
 
 
-def _run(args: list[str], cwd, timeout: int, importable: bool) -> subprocess.CompletedProcess:
+def _run(args: list[str], cwd, timeout: int, importable: bool, fresh: bool = False) -> subprocess.CompletedProcess:
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     if importable:
         paths = (str(ROOT), str(ROOT / "recipes"), os.environ.get("PYTHONPATH"))
         env["PYTHONPATH"] = os.pathsep.join(p for p in paths if p)
-    return subprocess.run([sys.executable, *args], cwd=cwd, capture_output=True, text=True, env=env, timeout=timeout)
+    return forked.run(args, cwd, env, timeout, fresh)
 
 
 def _cartpole_env_settings() -> dict:

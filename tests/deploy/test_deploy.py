@@ -197,7 +197,7 @@ assert not any(m.split(".")[0] in ("torchrl", "tensordict", "torchrl_cmdp") for 
 assert actions.dtype == check["expected"].dtype, (actions.dtype, check["expected"].dtype)
 print(float((actions.double() - check["expected"].double()).abs().max()))
 """
-    proc = run_python(code, cwd=tmp_path)
+    proc = run_python(code, cwd=tmp_path, fresh=True)  # nothing of torchrl's imported before the code
     assert proc.returncode == 0, proc.stderr
     assert float(proc.stdout.strip()) <= 1e-6
 

@@ -1,0 +1,139 @@
+"""A script run in a process forked from a server that has imported the heavy modules once, instead of a new
+interpreter that imports them again (torch, tensordict, torchrl and hydra take about 6 s of CPU per start).
+
+The server is Python's own ``multiprocessing`` forkserver, one per test process, started on first use with
+:data:`PRELOAD` imported (and nothing run in them). Each run is a child forked from it that is set up as
+``python <script> <args>`` (or ``python -c <code>``) would be:
+
+* its environment, working directory, ``sys.argv`` and ``sys.path`` (the script's directory, then ``PYTHONPATH``,
+  then a fresh interpreter's path) are the ones given;
+* file descriptors 1 and 2 are the files the caller reads afterwards, so that what its own subprocesses and C code
+  write is captured as well; stdin is ``/dev/null``;
+* it ends by Python's rules: ``SystemExit``'s code (a message printed to stderr and code 1), an uncaught
+  exception's traceback on stderr and code 1, then non-daemon threads joined and ``atexit`` handlers run.
+
+What it shares with the server, and a test must not depend on, is the imported modules and the hash seed: a test
+that kills a run, needs its own process group, checks what an import loads, or compares hashes across processes
+starts a process of its own with ``subprocess`` (or ``run(..., fresh=True)``). ``TORCHRL_CMDP_TESTS_FRESH=1``
+runs every script in a new interpreter instead (the same results, slower).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import multiprocessing
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+#: imported once by the server; nothing here reads an environment variable a test sets (matplotlib reads
+#: MPLBACKEND and mujoco MUJOCO_GL at import, so neither is preloaded)
+PRELOAD = [
+    *("torch", "tensordict", "torchrl", "torchrl.collectors", "torchrl.envs", "torchrl.objectives", "hydra"),
+    *("omegaconf", "torchrl_cmdp", "torchrl_cmdp.trainers", "torchrl_cmdp.objectives", "torchrl_cmdp.io"),
+]
+
+
+def run(args: list[str], cwd, env: dict[str, str], timeout: float, fresh: bool = False) -> subprocess.CompletedProcess:
+    """``subprocess.run([sys.executable, *args], cwd=cwd, env=env, capture_output=True, text=True,
+    timeout=timeout)``, in a child of the warm server; ``args`` is ``[script, *argv]`` or ``["-c", code, *argv]``;
+    ``fresh``: in a new interpreter (for a test of what is imported)."""
+    command = [sys.executable, *args]
+    if fresh or os.environ.get("TORCHRL_CMDP_TESTS_FRESH") == "1":
+        return subprocess.run(command, cwd=cwd, capture_output=True, text=True, env=env, timeout=timeout)
+    with tempfile.TemporaryDirectory(prefix="forked-") as streams:
+        out, err = Path(streams, "stdout"), Path(streams, "stderr")
+        setup = (list(args), str(cwd), dict(env), _fresh_sys_path(), str(out), str(err))
+        child = _context().Process(target=_main, args=setup)
+        child.start()
+        child.join(timeout)
+        if child.exitcode is None:
+            child.kill()
+            child.join()
+            raise subprocess.TimeoutExpired(command, timeout, _read(out), _read(err))
+        return subprocess.CompletedProcess(command, child.exitcode, _read(out), _read(err))
+
+
+@functools.cache
+def _context() -> multiprocessing.context.BaseContext:
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload(PRELOAD)
+    return context
+
+
+@functools.cache
+def _fresh_sys_path() -> list[str]:
+    """A fresh interpreter's ``sys.path`` after its first entry (the script's directory)."""
+    code = "import json, sys; print(json.dumps(sys.path[1:]))"
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    return json.loads(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env).stdout)
+
+
+def _read(path: Path) -> str:
+    """The file as ``text=True`` reads a pipe: the locale's encoding, universal newlines."""
+    if not path.is_file():
+        return ""
+    with open(path, encoding=None, errors="strict", newline=None) as stream:
+        return stream.read()
+
+
+def _main(args: list[str], cwd: str, env: dict[str, str], fresh_path: list[str], out: str, err: str) -> None:
+    """The child: set up as ``python *args`` would be, run, exit by Python's rules (never returns)."""
+    import atexit
+    import runpy
+    import threading
+    import traceback
+    import types
+
+    for fd, path in ((1, out), (2, err)):
+        file = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        os.dup2(file, fd)
+        os.close(file)
+    os.chdir(cwd)
+    os.environ.clear()
+    os.environ.update(env)
+    if "OMP_NUM_THREADS" in env:  # what a fresh torch reads at its first parallel operation
+        import torch
+
+        torch.set_num_threads(int(env["OMP_NUM_THREADS"]))
+    code = None
+    if args[0] == "-c":
+        code, sys.argv = args[1], ["-c", *args[2:]]
+        first = ""
+    else:
+        sys.argv = list(args)
+        first = str(Path(args[0]).resolve().parent)
+    python_path = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
+    sys.path[:] = [first, *python_path, *fresh_path]
+    status = 0
+    try:
+        if code is None:
+            runpy.run_path(args[0], run_name="__main__")
+        else:  # as -c does: the code is module __main__
+            main = sys.modules["__main__"] = types.ModuleType("__main__")
+            exec(compile(code, "<string>", "exec"), main.__dict__)
+    except SystemExit as exit_:
+        status = _status(exit_)
+    except BaseException:  # noqa: BLE001 - the interpreter's top level: print it, code 1
+        traceback.print_exc()
+        status = 1
+    threading._shutdown()  # type: ignore[attr-defined] # non-daemon threads, then atexit, as at interpreter exit
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(status)
+
+
+def _status(exit_: SystemExit) -> int:
+    if exit_.code is None:
+        return 0
+    if isinstance(exit_.code, int):
+        return exit_.code
+    print(exit_.code, file=sys.stderr)
+    return 1
