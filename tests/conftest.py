@@ -166,16 +166,14 @@ def linear_policy(trainer):
 
 
 def kill_after_rows(recipe: str, args: tuple[str, ...], run_dir: Path, rows: int, cwd: Path) -> None:
-    """Run ``recipes/<recipe>.py`` with ``args`` into ``run_dir`` in a process of its own (one torch thread) and
-    SIGKILL it once its ``metrics.csv`` holds ``rows`` rows; fails if it ended first."""
+    """Run ``recipes/<recipe>.py`` with ``args`` into ``run_dir`` in a process of its own (as :func:`run_recipe`)
+    and SIGKILL it once its ``metrics.csv`` holds ``rows`` rows; fails if it ended first."""
     import csv
     import signal
-    import subprocess
     import time
 
-    cmd = [sys.executable, str(ROOT / "recipes" / f"{recipe}.py"), *args, f"hydra.run.dir={run_dir}"]
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    proc = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    script = [str(ROOT / "recipes" / f"{recipe}.py"), *args, f"hydra.run.dir={run_dir}"]
+    proc = forked.start(script, cwd, {**os.environ, "OMP_NUM_THREADS": "1"})
     deadline, metrics = time.time() + 300, run_dir / "metrics.csv"
     while time.time() < deadline and proc.poll() is None:
         if metrics.is_file():
@@ -184,5 +182,5 @@ def kill_after_rows(recipe: str, args: tuple[str, ...], run_dir: Path, rows: int
                     break
         time.sleep(0.005)
     assert proc.poll() is None, "the run ended before it could be killed"
-    os.kill(proc.pid, signal.SIGKILL)
+    proc.send_signal(signal.SIGKILL)
     proc.wait()

@@ -24,13 +24,15 @@ import functools
 import json
 import multiprocessing
 import os
+import signal
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
-#: imported once by the server; nothing here reads an environment variable a test sets (matplotlib reads
-#: MPLBACKEND and mujoco MUJOCO_GL at import, so neither is preloaded)
+#: imported once by the server (they import mujoco and ray as well); none reads at import an environment variable a
+#: test sets: matplotlib, which reads MPLBACKEND at import, is not among them, and mujoco reads MUJOCO_GL only when its
+#: GL context is first made
 PRELOAD = [
     *("torch", "tensordict", "torchrl", "torchrl.collectors", "torchrl.envs", "torchrl.objectives", "hydra"),
     *("omegaconf", "torchrl_cmdp", "torchrl_cmdp.trainers", "torchrl_cmdp.objectives", "torchrl_cmdp.io"),
@@ -46,15 +48,58 @@ def run(args: list[str], cwd, env: dict[str, str], timeout: float, fresh: bool =
         return subprocess.run(command, cwd=cwd, capture_output=True, text=True, env=env, timeout=timeout)
     with tempfile.TemporaryDirectory(prefix="forked-") as streams:
         out, err = Path(streams, "stdout"), Path(streams, "stderr")
-        setup = (list(args), str(cwd), dict(env), _fresh_sys_path(), str(out), str(err))
-        child = _context().Process(target=_main, args=setup)
-        child.start()
-        child.join(timeout)
-        if child.exitcode is None:
+        child = start(args, cwd, env, stdout=out, stderr=err)
+        try:
+            code = child.wait(timeout)
+        except subprocess.TimeoutExpired:
             child.kill()
-            child.join()
-            raise subprocess.TimeoutExpired(command, timeout, _read(out), _read(err))
-        return subprocess.CompletedProcess(command, child.exitcode, _read(out), _read(err))
+            child.wait()
+            raise subprocess.TimeoutExpired(command, timeout, _read(out), _read(err)) from None
+        return subprocess.CompletedProcess(command, code, _read(out), _read(err))
+
+
+def start(
+    args: list[str], cwd, env: dict[str, str], *, stdout=os.devnull, stderr=os.devnull, new_session: bool = False
+) -> Child | subprocess.Popen:
+    """``subprocess.Popen([sys.executable, *args], cwd=cwd, env=env, start_new_session=new_session)`` with its
+    output written to the files ``stdout`` and ``stderr``, in a child of the warm server: a :class:`Child`, the
+    part of ``Popen`` the tests use (``pid``, ``poll``, ``wait``, ``send_signal``, ``kill``)."""
+    if os.environ.get("TORCHRL_CMDP_TESTS_FRESH") == "1":
+        with open(stdout, "w") as out, open(stderr, "w") as err:
+            command = [sys.executable, *args]
+            return subprocess.Popen(command, cwd=cwd, env=env, stdout=out, stderr=err, start_new_session=new_session)
+    setup = (list(args), str(cwd), dict(env), _fresh_sys_path(), str(stdout), str(stderr), new_session)
+    process = _context().Process(target=_main, args=setup)
+    process.start()
+    return Child(process)
+
+
+class Child:
+    """A run started by :func:`start`: its ``returncode`` is the exit code, or ``-signal`` if a signal ended it."""
+
+    def __init__(self, process: multiprocessing.process.BaseProcess) -> None:
+        self._process = process
+        self.pid: int = process.pid
+
+    @property
+    def returncode(self) -> int | None:
+        return self._process.exitcode
+
+    def poll(self) -> int | None:
+        return self._process.exitcode
+
+    def wait(self, timeout: float | None = None) -> int:
+        self._process.join(timeout)
+        if self._process.exitcode is None:
+            raise subprocess.TimeoutExpired(f"pid {self.pid}", timeout)
+        return self._process.exitcode
+
+    def send_signal(self, signal_number: int) -> None:
+        if self._process.exitcode is None:
+            os.kill(self.pid, signal_number)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
 
 
 @functools.cache
@@ -80,8 +125,12 @@ def _read(path: Path) -> str:
         return stream.read()
 
 
-def _main(args: list[str], cwd: str, env: dict[str, str], fresh_path: list[str], out: str, err: str) -> None:
+def _main(
+    args: list[str], cwd: str, env: dict[str, str], fresh_path: list[str], out: str, err: str, new_session: bool
+) -> None:
     """The child: set up as ``python *args`` would be, run, exit by Python's rules (never returns)."""
+    if new_session:
+        os.setsid()
     import atexit
     import runpy
     import threading

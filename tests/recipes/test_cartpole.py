@@ -11,7 +11,7 @@ from tensordict import TensorDict
 from torchrl.envs import GymEnv, RewardSum, SerialEnv, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from tests.conftest import cartpole_run, cartpole_table, compose_recipe, linear_policy
+from tests.conftest import cartpole_run, cartpole_table, compose_recipe, linear_policy, run_recipe
 from torchrl_cmdp.envs.cartpole import CartPoleCMDP, cartpole_dynamics
 from torchrl_cmdp.estimators.lstdq import LSTDQEstimator
 from torchrl_cmdp.modules import ReplayedPolicy, gather_features
@@ -302,42 +302,18 @@ def test_shortened_table_3_runs_reach_the_level(algorithm, overrides, iterations
 
 
 def test_cartpole_recipe_writes_metrics_and_figure(tmp_path):
-    import os
-    from pathlib import Path
-
     from torchrl_cmdp.io import Table
 
-    root = Path(__file__).resolve().parents[2]
     out = tmp_path / "run"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            str(root / "recipes" / "cartpole.py"),
-            "algorithm=cbp",
-            "iterations=3",
-            "trajectories=4",
-            "seeds=[1,2]",
-            f"hydra.run.dir={out}",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        env={**os.environ, "OMP_NUM_THREADS": "1"},
-        cwd=tmp_path,
-    )
+    overrides = ("algorithm=cbp", "iterations=3", "trajectories=4", "seeds=[1,2]", f"hydra.run.dir={out}")
+    proc = run_recipe("cartpole", *overrides, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     table = Table.read_csv(out / "metrics.csv")
     assert table.names[:3] == ["algorithm", "seed", "iteration"] and len(table) == 6
     columns = {"return", "cv_0", "cv_1", "lam_0", "lam_1", "episode_length", "dual.alpha", "trajectories"}
     assert columns <= set(table.names)
     assert (out / "figure.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and (out / "policy.pt").is_file()
-    bad = subprocess.run(
-        [sys.executable, str(root / "recipes" / "cartpole.py"), "trajectories=0", f"hydra.run.dir={tmp_path / 'bad'}"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        cwd=tmp_path,
-    )
+    bad = run_recipe("cartpole", "trajectories=0", f"hydra.run.dir={tmp_path / 'bad'}", cwd=tmp_path)
     assert bad.returncode != 0 and "trajectories must be an integer >= 1, got 0" in bad.stderr
     assert "Traceback" not in bad.stderr
 

@@ -8,13 +8,13 @@ import fcntl
 import json
 import os
 import signal
-import subprocess
-import sys
+import time
 
 import pytest
 from safe_control import experiment as safe_control_experiment
 
 import torchrl_cmdp.io.checkpoint as checkpoint_module
+from tests import forked
 from tests.conftest import ROOT, compose_recipe, run_python, run_recipe
 from torchrl_cmdp.io.checkpoint import TIMING_COLUMNS, load_checkpoint, save_checkpoint
 from torchrl_cmdp.io.store import VOLATILE_KEYS, RunStore, fingerprint
@@ -29,6 +29,16 @@ RECIPES = {
     "cartpole": ("iterations=2", "trajectories=2", "seeds=[1]", "progress=false", "figure=false"),
     "gridworld": ("iterations=5", "seeds=[1]", "progress=false", "figure=false"),
 }
+
+
+def started_until(code: str, line: str, cwd) -> forked.Child:
+    """``python -c code`` started in a process of its own, once it has printed ``line``."""
+    stdout = cwd / f"stdout_{time.monotonic_ns()}"
+    proc, deadline = forked.start(["-c", code], cwd, dict(os.environ), stdout=stdout), time.monotonic() + 300
+    while line not in (stdout.read_text() if stdout.is_file() else ""):
+        assert proc.poll() is None and time.monotonic() < deadline, f"the process ended or hung before {line!r}"
+        time.sleep(0.005)
+    return proc
 
 
 def snapshot(directory):
@@ -69,12 +79,10 @@ def test_resume_with_a_changed_configuration_is_refused_in_one_line_touching_not
 def test_a_second_process_on_a_run_directory_is_refused_and_a_killed_one_leaves_nothing_stuck(tmp_path, recipe):
     out = tmp_path / "D"
     out.mkdir()
-    holder = subprocess.Popen(  # another process holds the directory (as a running recipe does)
-        [sys.executable, "-c", f"from torchrl_cmdp.io.store import RunStore; store = RunStore({str(out)!r}); "
-         "store.lock(); print('held', flush=True); import time; time.sleep(600)"],
-        stdout=subprocess.PIPE, text=True,
+    holder = started_until(  # another process holds the directory (as a running recipe does)
+        f"from torchrl_cmdp.io.store import RunStore; store = RunStore({str(out)!r}); store.lock(); "
+        "print('held', flush=True); import time; time.sleep(600)", "held", tmp_path,
     )  # fmt: skip
-    assert holder.stdout.readline().strip() == "held"
     before = snapshot(out)
     proc = run_recipe(recipe, *RECIPES[recipe], f"hydra.run.dir={out}", cwd=tmp_path)
     assert proc.returncode != 0 and "Traceback" not in proc.stderr
@@ -90,25 +98,10 @@ def test_a_second_process_on_a_run_directory_is_refused_and_a_killed_one_leaves_
 def test_two_runs_started_together_on_one_directory_leave_one_whole_run(tmp_path):
     out = tmp_path / "D"
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    procs = [
-        subprocess.Popen(
-            [
-                sys.executable,
-                str(ROOT / "recipes" / "safe_control.py"),
-                *CARTPOLE,
-                "iterations=4",
-                f"algorithm={a}",
-                f"hydra.run.dir={out}",
-            ],
-            cwd=tmp_path,
-            env=env,
-            stderr=subprocess.PIPE,
-            stdout=subprocess.DEVNULL,
-            text=True,
-        )  # fmt: skip
-        for a in ("ppo_lag", "smdpo")
-    ]
-    results = [(p.wait(timeout=600), p.stderr.read()) for p in procs]
+    script = [str(ROOT / "recipes" / "safe_control.py"), *CARTPOLE, "iterations=4", f"hydra.run.dir={out}"]
+    stderr = {a: tmp_path / f"stderr_{a}" for a in ("ppo_lag", "smdpo")}
+    procs = [forked.start([*script, f"algorithm={a}"], tmp_path, env, stderr=stderr[a]) for a in stderr]
+    results = [(p.wait(timeout=600), path.read_text()) for p, path in zip(procs, stderr.values(), strict=True)]
     assert sorted(code != 0 for code, _ in results) == [False, True]
     loser = next(err for code, err in results if code)
     assert "in use by another process" in loser or "holds a run of another configuration" in loser
@@ -144,8 +137,7 @@ def slow(obj, f):
 torch.save = slow
 save_checkpoint(r"{path}", {{"iteration": 2, "rows": []}})
 """
-    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True, cwd=tmp_path)
-    assert proc.stdout.readline().strip() == "writing"
+    proc = started_until(code, "writing", tmp_path)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert load_checkpoint(path)["iteration"] == 1  # the rename never happened
