@@ -84,7 +84,9 @@ def test_the_q_cost_signal_steps_on_the_critics_estimate(tmp_path):
 
 
 def test_a_killed_run_resumes_with_its_replay_buffer_to_the_same_rows_and_policies(tmp_path):
+    # 100-step episodes: training episodes end across the kill, and each evaluation is 2 × 100 steps, not 2 × 1000
     args = (*SMALL, "iterations=6", "checkpoint_every=1", "eval_every=2", "eval_episodes=2")
+    args = (*args, "env.max_episode_steps=100")
     straight = tmp_path / "straight"
     off_policy_experiment(compose_recipe("off_policy", *args), straight)
     killed = tmp_path / "killed"

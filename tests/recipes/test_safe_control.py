@@ -91,13 +91,14 @@ def test_a_killed_run_resumes_to_the_same_metrics(tmp_path):
 
 
 def test_a_killed_gymnasium_task_resumes_to_the_same_rows_evaluations_and_policies(tmp_path):
-    """HalfCheetah velocity, 3 seeds batched, 4 iterations with a checkpoint after each and an evaluation every 2:
-    SIGKILLed after its second iteration and resumed, its metrics (``seconds`` aside), ``eval.csv`` and policy files
-    equal an uninterrupted run's."""
+    """HalfCheetah velocity, 3 seeds batched, 4 iterations with a checkpoint after each and an evaluation every 2
+    (100-step episodes: one ends in each iteration, and an evaluation is 2 × 100 steps): SIGKILLed after its second
+    iteration and resumed, its metrics (``seconds`` aside), ``eval.csv`` and policy files equal an uninterrupted
+    run's."""
     args = (
         *("env=halfcheetah_velocity", "seeds=[1,2,3]", "iterations=4", "checkpoint_every=1", "eval_every=2"),
         *("eval_episodes=2", "env.envs_per_seed=2", "env.steps_per_env=100", "algorithm.minibatch_size=100"),
-        *("algorithm.epochs=2", "figure=false", "progress=false"),
+        *("algorithm.epochs=2", "env.max_episode_steps=100", "figure=false", "progress=false"),
     )
     straight = tmp_path / "straight"
     safe_control_experiment(compose_recipe("safe_control", *args), straight)
