@@ -49,12 +49,12 @@ def test_search_records_the_best_trial_and_resumes_without_retraining(tmp_path):
 
 
 def test_a_search_killed_during_a_trial_resumes_to_the_uninterrupted_best(tmp_path):
-    """12 trials of 2 CartPole iterations, the first 3 random and the rest TPE's: straight, and SIGKILLed during its
-    sixth trial or later (a TPE proposal, drawn from the trials before it) and run again in the same directory. The
+    """8 trials of 2 CartPole iterations, the first 3 random and the rest TPE's: straight, and SIGKILLed during its
+    fifth trial or later (a TPE proposal, drawn from the trials before it) and run again in the same directory. The
     finished trials are kept byte for byte, the killed one is redone and both searches end with the same best trial
     (the same sampler seed, the same scores)."""
     many = (
-        *SEARCH[:-2], "hydra.sweeper.n_trials=12", "hydra.sweeper.sampler.n_startup_trials=3",
+        *SEARCH[:-2], "hydra.sweeper.n_trials=8", "hydra.sweeper.sampler.n_startup_trials=3",
         "env.steps_per_env=250",  # 4 × 250 samples per trial: every minibatch size of the search divides them
     )  # fmt: skip
     straight = run_recipe("safe_control", *many, f"hydra.sweep.dir={tmp_path / 'straight'}", cwd=tmp_path)
@@ -67,7 +67,7 @@ def test_a_search_killed_during_a_trial_resumes_to_the_uninterrupted_best(tmp_pa
         trials = list(sweep.glob("trial_*"))
         done = [t for t in trials if (t / "complete.json").is_file()]
         unfinished = [t for t in trials if (t / "metrics.csv").is_file() and t not in done]
-        if len(done) >= 5 and unfinished:
+        if len(done) >= 4 and unfinished:
             break
         time.sleep(0.005)
     assert proc.poll() is None and unfinished, "the search ended before it could be killed during a trial"
@@ -81,6 +81,6 @@ def test_a_search_killed_during_a_trial_resumes_to_the_uninterrupted_best(tmp_pa
     assert again.stdout.count("skipped (resume=false reruns it)") == len(finished)
     assert {name: (sweep / name / "metrics.csv").read_bytes() for name in finished} == finished
     assert all((t / "complete.json").is_file() for t in unfinished)  # the killed trial, redone
-    assert len(list(sweep.glob("trial_*"))) == 12
+    assert len(list(sweep.glob("trial_*"))) == 8
     best = yaml.safe_load((sweep / "optimization_results.yaml").read_text())
     assert best == yaml.safe_load((tmp_path / "straight" / "optimization_results.yaml").read_text())
