@@ -23,13 +23,14 @@ os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 LONGEST_FIRST = (
     "tests/recipes/test_ray.py",
     "test_shortened_defaults_reach_the_level",
-    "test_report_at_small_scale",
     "test_a_search_killed_during_a_trial_resumes",
-    "test_search_records_the_best_trial",
+    "test_a_committed_cells_first_iterations_reproduce",
+    "test_the_wheel_runs_the_main_job",
+    "test_report_at_small_scale",
     "test_joblib_multirun_resumes",
     "test_shortened_table_3_runs_reach_the_level",
-    "test_8_a_cartpole_seed_gives_the_same_rows",
-    "test_7_a_killed_run_resumes",
+    "test_a_seeds_rows_are_the_same_alone_and_in_any_batch",
+    "test_a_killed_run_resumes_with_its_replay_buffer",
 )
 
 
