@@ -75,15 +75,11 @@ def start(
 
 
 class Child:
-    """A run started by :func:`start`: its ``returncode`` is the exit code, or ``-signal`` if a signal ended it."""
+    """A run started by :func:`start`: ``poll`` and ``wait`` give its exit code, or ``-signal`` if a signal ended it."""
 
     def __init__(self, process: multiprocessing.process.BaseProcess) -> None:
         self._process = process
         self.pid: int = process.pid
-
-    @property
-    def returncode(self) -> int | None:
-        return self._process.exitcode
 
     def poll(self) -> int | None:
         return self._process.exitcode
