@@ -8,6 +8,7 @@ import fcntl
 import json
 import os
 import signal
+import subprocess
 import time
 
 import pytest
@@ -31,7 +32,7 @@ RECIPES = {
 }
 
 
-def started_until(code: str, line: str, cwd) -> forked.Child:
+def started_until(code: str, line: str, cwd) -> "forked.Child | subprocess.Popen":
     """``python -c code`` started in a process of its own, once it has printed ``line``."""
     stdout = cwd / f"stdout_{time.monotonic_ns()}"
     proc, deadline = forked.start(["-c", code], cwd, dict(os.environ), stdout=stdout), time.monotonic() + 300
