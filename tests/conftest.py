@@ -42,27 +42,38 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
 
 
 def run_recipe(
-    script: str, *overrides: str, cwd, timeout: int = 600, importable: bool = False
+    script: str, *overrides: str, cwd, timeout: int = 600, importable: bool = False, env: dict | None = None
 ) -> subprocess.CompletedProcess:
     """Run ``recipes/<script>.py`` with Hydra overrides in a process of its own, forked from a warm server
     (``tests/forked.py``: set up as a fresh one, one torch thread); ``importable``: the repository's root and its
-    recipes on its ``PYTHONPATH`` (for ``tests.<module>`` targets)."""
-    return _run([str(ROOT / "recipes" / f"{script}.py"), *overrides], cwd, timeout, importable)
+    recipes on its ``PYTHONPATH`` (for ``tests.<module>`` targets); ``env``: variables set beside this process's."""
+    return forked.run(_recipe(script, overrides), cwd, _environment(importable, env), timeout)
+
+
+def start_recipe(script: str, *overrides: str, cwd, stderr=os.devnull, new_session: bool = False):
+    """:func:`run_recipe` started, not waited for (``forked.start``: ``pid``, ``poll``, ``wait``, ``send_signal``,
+    ``kill``), its stdout discarded and its stderr written to the file ``stderr``; ``new_session``: its own process
+    group (for ``os.killpg``)."""
+    return forked.start(_recipe(script, overrides), cwd, _environment(), stderr=stderr, new_session=new_session)
 
 
 def run_python(code: str, *, cwd, timeout: int = 600, fresh: bool = False) -> subprocess.CompletedProcess:
     """Run ``python -c code`` in a process of its own, as :func:`run_recipe` does (one torch thread, the
     repository's root and its recipes importable, as in this one); ``fresh``: a new interpreter, nothing imported
     before the code runs."""
-    return _run(["-c", code], cwd, timeout, importable=True, fresh=fresh)
+    return forked.run(["-c", code], cwd, _environment(importable=True), timeout, fresh)
 
 
-def _run(args: list[str], cwd, timeout: int, importable: bool, fresh: bool = False) -> subprocess.CompletedProcess:
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+def _recipe(script: str, overrides: tuple[str, ...]) -> list[str]:
+    return [str(ROOT / "recipes" / f"{script}.py"), *overrides]
+
+
+def _environment(importable: bool = False, extra: dict | None = None) -> dict[str, str]:
+    env = {**os.environ, "OMP_NUM_THREADS": "1", **(extra or {})}
     if importable:
         paths = (str(ROOT), str(ROOT / "recipes"), os.environ.get("PYTHONPATH"))
         env["PYTHONPATH"] = os.pathsep.join(p for p in paths if p)
-    return forked.run(args, cwd, env, timeout, fresh)
+    return env
 
 
 def _cartpole_env_settings() -> dict:
@@ -173,8 +184,7 @@ def kill_after_rows(recipe: str, args: tuple[str, ...], run_dir: Path, rows: int
     import signal
     import time
 
-    script = [str(ROOT / "recipes" / f"{recipe}.py"), *args, f"hydra.run.dir={run_dir}"]
-    proc = forked.start(script, cwd, {**os.environ, "OMP_NUM_THREADS": "1"})
+    proc = start_recipe(recipe, *args, f"hydra.run.dir={run_dir}", cwd=cwd)
     deadline, metrics = time.time() + 300, run_dir / "metrics.csv"
     while time.time() < deadline and proc.poll() is None:
         if metrics.is_file():

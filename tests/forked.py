@@ -41,14 +41,11 @@ PRELOAD = [
 
 def run(args: list[str], cwd, env: dict[str, str], timeout: float, fresh: bool = False) -> subprocess.CompletedProcess:
     """``subprocess.run([sys.executable, *args], cwd=cwd, env=env, capture_output=True, text=True,
-    timeout=timeout)``, in a child of the warm server; ``args`` is ``[script, *argv]`` or ``["-c", code, *argv]``;
-    ``fresh``: in a new interpreter (for a test of what is imported)."""
+    timeout=timeout)``, through :func:`start`; ``args`` is ``[script, *argv]`` or ``["-c", code, *argv]``."""
     command = [sys.executable, *args]
-    if fresh or os.environ.get("TORCHRL_CMDP_TESTS_FRESH") == "1":
-        return subprocess.run(command, cwd=cwd, capture_output=True, text=True, env=env, timeout=timeout)
     with tempfile.TemporaryDirectory(prefix="forked-") as streams:
         out, err = Path(streams, "stdout"), Path(streams, "stderr")
-        child = start(args, cwd, env, stdout=out, stderr=err)
+        child = start(args, cwd, env, stdout=out, stderr=err, fresh=fresh)
         try:
             code = child.wait(timeout)
         except subprocess.TimeoutExpired:
@@ -59,12 +56,20 @@ def run(args: list[str], cwd, env: dict[str, str], timeout: float, fresh: bool =
 
 
 def start(
-    args: list[str], cwd, env: dict[str, str], *, stdout=os.devnull, stderr=os.devnull, new_session: bool = False
+    args: list[str],
+    cwd,
+    env: dict[str, str],
+    *,
+    stdout=os.devnull,
+    stderr=os.devnull,
+    new_session: bool = False,
+    fresh: bool = False,
 ) -> Child | subprocess.Popen:
     """``subprocess.Popen([sys.executable, *args], cwd=cwd, env=env, start_new_session=new_session)`` with its
     output written to the files ``stdout`` and ``stderr``, in a child of the warm server: a :class:`Child`, the
-    part of ``Popen`` the tests use (``pid``, ``poll``, ``wait``, ``send_signal``, ``kill``)."""
-    if os.environ.get("TORCHRL_CMDP_TESTS_FRESH") == "1":
+    part of ``Popen`` the tests use (``pid``, ``poll``, ``wait``, ``send_signal``, ``kill``); ``fresh`` (or
+    ``TORCHRL_CMDP_TESTS_FRESH=1``): a ``Popen`` of a new interpreter (for a test of what is imported)."""
+    if fresh or os.environ.get("TORCHRL_CMDP_TESTS_FRESH") == "1":
         with open(stdout, "w") as out, open(stderr, "w") as err:
             command = [sys.executable, *args]
             return subprocess.Popen(command, cwd=cwd, env=env, stdout=out, stderr=err, start_new_session=new_session)

@@ -22,8 +22,15 @@ from cartpole import experiment as cartpole_experiment
 from gridworld import experiment as gridworld_experiment
 
 from reproduction.runs import ConfigError
-from tests import forked
-from tests.conftest import ROOT, cartpole_run, cartpole_table, compose_recipe, linear_policy, run_recipe
+from tests.conftest import (
+    ROOT,
+    cartpole_run,
+    cartpole_table,
+    compose_recipe,
+    linear_policy,
+    run_recipe,
+    start_recipe,
+)
 from torchrl_cmdp.io import Table
 from torchrl_cmdp.io.store import IncompleteRunError, RunStore
 from torchrl_cmdp.utils import TrainingDivergedError
@@ -88,10 +95,9 @@ def test_2_cartpole_healthy_seed_unchanged_beside_a_diverging_one():
 
 # ------------------------------------------------------------------------------ 3: metrics before figures
 def test_3_metrics_are_written_before_the_figure(tmp_path):
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MPLBACKEND": "foo"}
     out = tmp_path / "run"
-    script = [str(ROOT / "recipes" / "gridworld.py"), "iterations=20", "seeds=[1,2]", "progress=false"]
-    proc = forked.run([*script, f"hydra.run.dir={out}"], tmp_path, env, timeout=300)
+    overrides = ("iterations=20", "seeds=[1,2]", "progress=false", f"hydra.run.dir={out}")
+    proc = run_recipe("gridworld", *overrides, cwd=tmp_path, timeout=300, env={"MPLBACKEND": "foo"})
     assert proc.returncode != 0  # the figure fails ...
     assert len(Table.read_csv(out / "metrics.csv")) == 2 * 21  # ... but not the metrics
     assert RunStore(out).is_complete(compose_recipe("gridworld", "iterations=20", "seeds=[1,2]", "progress=false"))
@@ -146,8 +152,7 @@ def test_6_a_truncated_metrics_file_is_not_complete_and_is_redone(tmp_path):
 def _kill_midway(script: str, overrides: tuple[str, ...], out, cwd) -> None:
     """Start the recipe, SIGKILL it at a moment after its first checkpoint (drawn from a generator seeded by the
     command), before it finishes."""
-    args = [str(ROOT / "recipes" / f"{script}.py"), *overrides, f"hydra.run.dir={out}"]
-    proc = forked.start(args, cwd, {**os.environ, "OMP_NUM_THREADS": "1"})
+    proc = start_recipe(script, *overrides, f"hydra.run.dir={out}", cwd=cwd)
     deadline = time.monotonic() + 300
     while not (out / "checkpoint.pt").is_file():
         assert proc.poll() is None, "the run ended before its first checkpoint"

@@ -16,7 +16,7 @@ from safe_control import experiment as safe_control_experiment
 
 import torchrl_cmdp.io.checkpoint as checkpoint_module
 from tests import forked
-from tests.conftest import ROOT, compose_recipe, run_python, run_recipe
+from tests.conftest import compose_recipe, run_python, run_recipe, start_recipe
 from torchrl_cmdp.io.checkpoint import TIMING_COLUMNS, load_checkpoint, save_checkpoint
 from torchrl_cmdp.io.store import VOLATILE_KEYS, RunStore, fingerprint
 
@@ -98,10 +98,9 @@ def test_a_second_process_on_a_run_directory_is_refused_and_a_killed_one_leaves_
 
 def test_two_runs_started_together_on_one_directory_leave_one_whole_run(tmp_path):
     out = tmp_path / "D"
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    script = [str(ROOT / "recipes" / "safe_control.py"), *CARTPOLE, "iterations=4", f"hydra.run.dir={out}"]
+    args = (*CARTPOLE, "iterations=4", f"hydra.run.dir={out}")
     stderr = {a: tmp_path / f"stderr_{a}" for a in ("ppo_lag", "smdpo")}
-    procs = [forked.start([*script, f"algorithm={a}"], tmp_path, env, stderr=stderr[a]) for a in stderr]
+    procs = [start_recipe("safe_control", *args, f"algorithm={a}", cwd=tmp_path, stderr=stderr[a]) for a in stderr]
     results = [(p.wait(timeout=600), path.read_text()) for p, path in zip(procs, stderr.values(), strict=True)]
     assert sorted(code != 0 for code, _ in results) == [False, True]
     loser = next(err for code, err in results if code)

@@ -9,8 +9,7 @@ import time
 import pytest
 import yaml
 
-from tests import forked
-from tests.conftest import ROOT, run_recipe
+from tests.conftest import run_recipe, start_recipe
 
 pytestmark = pytest.mark.slow  # end-to-end recipe runs (CI runs them: pytest -m 'not slow' skips them)
 
@@ -60,8 +59,7 @@ def test_a_search_killed_during_a_trial_resumes_to_the_uninterrupted_best(tmp_pa
     straight = run_recipe("safe_control", *many, f"hydra.sweep.dir={tmp_path / 'straight'}", cwd=tmp_path)
     assert straight.returncode == 0, straight.stderr[-2000:]
     sweep = tmp_path / "killed"
-    args = [str(ROOT / "recipes" / "safe_control.py"), *many, f"hydra.sweep.dir={sweep}"]
-    proc = forked.start(args, tmp_path, {**os.environ, "OMP_NUM_THREADS": "1"}, new_session=True)
+    proc = start_recipe("safe_control", *many, f"hydra.sweep.dir={sweep}", cwd=tmp_path, new_session=True)
     deadline, unfinished = time.time() + 600, []
     while time.time() < deadline and proc.poll() is None:
         trials = list(sweep.glob("trial_*"))
