@@ -5,6 +5,7 @@ python benchmarks/bench_sac_update.py                         # HalfCheetah's si
 python benchmarks/bench_sac_update.py --seeds 3 --cells 256   # one configuration
 python benchmarks/bench_sac_update.py --breakdown --seeds 3 --cells 64 --steps 2000   # one update, part by part
 python benchmarks/bench_sac_update.py --replay-storage        # the replay storage: TorchRL's or the per-seed one
+python benchmarks/bench_sac_update.py --plain                 # the same arithmetic on plain tensors (the floor)
 
 Each configuration fills the buffer with random transitions, warms up, then times ``--steps`` updates of
 ``ReplayUpdate`` (critics, actor every ``policy_delay`` steps, SoftUpdate), one thread. Prints ms per update (all
@@ -278,6 +279,134 @@ def stacked_critics(rounds: int, calls: int, cells: int, n_seeds: int, batch: in
     ]
 
 
+def plain_update(n_seeds: int, cells: int, batch: int, obs_dim: int = 17, act_dim: int = 6):
+    """The floor the library's update is measured against (docs/off_policy.md §compute): the same gradient step
+    written on plain tensors — the same shapes and arithmetic (the actor's ``[P]`` stacked MLP with the
+    tanh-Gaussian on a biased-softplus scale, the reward and cost twin critics as ``P · 2`` stacked MLPs with the
+    last layer padded to two columns, the soft target, the critics' step then every 2nd time the actor's through
+    the critics held fixed, Adam with foreach, the targets' ``lerp_``) and none of the library's modules,
+    TensorDicts, replay buffer, per-seed masks, clipping or records. Returns ``(step, losses_and_backward)``: a
+    whole update, and its losses with their backward (what ``torch.compile`` is tried on)."""
+    import math
+
+    g = torch.Generator().manual_seed(0)
+    P, M, B = n_seeds, 2, batch
+
+    def mlp(n_in: int, n_out: int, problems: int) -> list[torch.Tensor]:
+        params = []
+        for a, b in ((n_in, cells), (cells, cells), (cells, n_out)):
+            bound = 1.0 / math.sqrt(a)
+            params.append((torch.rand(problems, a, b, generator=g) * 2 - 1).mul_(bound).requires_grad_())
+            params.append((torch.rand(problems, 1, b, generator=g) * 2 - 1).mul_(bound).requires_grad_())
+        return params
+
+    def forward(params: list[torch.Tensor], x: torch.Tensor) -> torch.Tensor:
+        for i in range(0, len(params), 2):
+            x = torch.baddbmm(params[i + 1], x, params[i])
+            if i + 2 < len(params):
+                x = torch.relu(x)
+        return x
+
+    actor, q, qc = mlp(obs_dim, 2 * act_dim, P), mlp(obs_dim + act_dim, 2, P * M), mlp(obs_dim + act_dim, 2, P * M)
+    targets = [[p.detach().clone() for p in net] for net in (q, qc)]
+    shift = math.log(math.expm1(1.0 - 1e-4))  # biased_softplus_1.0: softplus(0 + shift) + 1e-4 = 1
+
+    def critic(params: list[torch.Tensor], s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        x = torch.cat([s, a], -1).unsqueeze(1).expand(P, M, B, obs_dim + act_dim).reshape(P * M, B, -1)
+        return forward(params, x)[..., :1].reshape(P, M, B, 1)
+
+    def sample(s: torch.Tensor, noise: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        loc, raw = forward(actor, s).chunk(2, -1)
+        scale = torch.nn.functional.softplus(raw + shift) + 1e-4
+        u = loc + scale * noise
+        squash = 2 * (math.log(2.0) - u - torch.nn.functional.softplus(-2 * u))
+        log_prob = (-0.5 * noise.pow(2) - scale.log() - 0.5 * math.log(2 * math.pi) - squash).sum(-1)
+        return torch.tanh(u), log_prob
+
+    data = [
+        torch.randn(P, B, obs_dim, generator=g), torch.rand(P, B, act_dim, generator=g) * 2 - 1,
+        torch.randn(P, B, 1, generator=g), torch.rand(P, B, 1, generator=g), torch.randn(P, B, obs_dim, generator=g),
+    ]  # fmt: skip
+    noises = [torch.randn(P, B, act_dim, generator=g) for _ in range(2)]
+
+    def critic_loss(s, a, r, c, s2, noise):
+        with torch.no_grad():
+            a2, log_prob2 = sample(s2, noise)
+            y = r + 0.99 * (critic(targets[0], s2, a2).amin(1) - 0.2 * log_prob2.unsqueeze(-1))
+            y_c = c + 0.99 * critic(targets[1], s2, a2).mean(1)
+        loss_q = (critic(q, s, a) - y.unsqueeze(1)).pow(2).sum((1, 3)).mean(-1)
+        loss_qc = (critic(qc, s, a) - y_c.unsqueeze(1)).pow(2).sum((1, 3)).mean(-1)
+        (loss_q + loss_qc).sum().backward()
+
+    fixed = [[p.detach() for p in net] for net in (q, qc)]  # the critics' tensors, out of the actor's graph
+
+    def actor_loss(s, noise):
+        a, log_prob = sample(s, noise)
+        objective = critic(fixed[0], s, a).amin(1)[..., 0] - 0.5 * critic(fixed[1], s, a).mean(1)[..., 0]
+        (-(objective - 0.2 * log_prob).mean(-1) / 1.5).sum().backward()
+
+    critic_adam = torch.optim.Adam(q + qc, lr=3e-4, foreach=True)
+    actor_adam = torch.optim.Adam(actor, lr=3e-4, foreach=True)
+    count = [0]
+
+    def step(losses=(critic_loss, actor_loss)) -> None:
+        critic_adam.zero_grad(set_to_none=True)
+        losses[0](*data, noises[0])
+        critic_adam.step()
+        count[0] += 1
+        if count[0] % 2:
+            return
+        actor_adam.zero_grad(set_to_none=True)
+        losses[1](data[0], noises[1])
+        actor_adam.step()
+        with torch.no_grad():
+            for target, online in zip(targets, (q, qc), strict=True):
+                torch._foreach_lerp_(target, [p.detach() for p in online], 0.005)
+
+    return step, (critic_loss, actor_loss)
+
+
+def plain(rounds: int, calls: int, cells: int, n_seeds: int, batch: int) -> list[str]:
+    """The library's ``ReplayUpdate`` beside :func:`plain_update` eager and with its two losses (with their
+    backward) ``torch.compile``'d, in alternating rounds of one process (medians); then the plain update's
+    batched-matmul kernels alone (``bmm``, ``baddbmm``: their self time in ``torch.profiler``) — the arithmetic."""
+    from bench_module_calls import alternating_medians
+    from torch.profiler import profile
+
+    library = make_update(n_seeds, cells, 17, 6, batch)
+    lam = warmed_up(library, n_seeds)
+    step, losses = plain_update(n_seeds, cells, batch)
+    compiled = tuple(torch.compile(loss) for loss in losses)
+    tic = time.perf_counter()
+    for _ in range(2):
+        step(compiled)
+    compile_seconds = time.perf_counter() - tic
+    a, b, c = alternating_medians(
+        [(lambda n: library.step(n, lam), 1), (lambda _: step(), None), (step, compiled)], rounds, calls
+    )
+    with profile() as prof:
+        for _ in range(calls):
+            step()
+    kernels = sum(e.self_cpu_time_total for e in prof.key_averages() if e.key in ("aten::bmm", "aten::baddbmm"))
+    matmuls = kernels / 1e3 / calls
+    return [
+        f"`python benchmarks/bench_sac_update.py --plain` (one thread; {n_seeds} seeds, {cells}×{cells} networks, "
+        f"obs 17, action 6, one cost, batch {batch} per seed, actor every 2nd step; medians of {rounds} alternating "
+        f"rounds of {calls} updates; compiling the plain losses took {compile_seconds:.0f} s):\n",
+        "| an update, all seeds | ms | ms / seed | min / seed / 10⁶ updates |",
+        "|---|---|---|---|",
+        *(
+            f"| {name} | {ms:.2f} | {ms / n_seeds:.2f} | {ms / n_seeds * 1e3 / 60:.1f} |"
+            for name, ms in (
+                ("the library's `ReplayUpdate`", a),
+                ("plain tensors, eager", b),
+                ("plain tensors, losses `torch.compile`d", c),
+                ("its batched matmuls alone (profiler self time, eager)", matmuls),
+            )
+        ),
+    ]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", nargs="+", type=int, default=[1, 3, 8])
@@ -289,6 +418,7 @@ def main() -> None:
     parser.add_argument("--replay-storage", action="store_true", help="the replay storage: TorchRL's vs per-seed")
     parser.add_argument("--one-output-layer", action="store_true", help="the last layer: batched matmul vs sum")
     parser.add_argument("--stacked-critics", action="store_true", help="the critics apart vs stacked (a candidate)")
+    parser.add_argument("--plain", action="store_true", help="the update on plain tensors: the floor it is held to")
     args = parser.parse_args()
     torch.set_num_threads(1)
     one_cell = args.cells[0] if len(args.cells) == 1 else 64
@@ -312,6 +442,11 @@ def main() -> None:
             "sac_update_stacked_critics.md",
             "SAC-Lagrangian critics: a call each or one stacked call",
             lambda: stacked_critics(9, 100, one_cell, 3, args.batch),
+        ),
+        "plain": (
+            "sac_update_plain.md",
+            "SAC-Lagrangian update: the library's against the same arithmetic on plain tensors",
+            lambda: plain(9, 100, one_cell, 3, args.batch),
         ),
     }
     for flag, (name, title, study) in studies.items():
