@@ -55,7 +55,8 @@ def train_in(store: RunStore, run: OnPolicyPrimalDual, plan: Any, cfg: DictConfi
     logger = MetricsLogger(cfg.logger, run_dir, f"{env_name}_{name}", id_columns=("seed",))
     checkpoints = Checkpoints(run_dir / "checkpoint.pt", int(cfg.checkpoint_every), fingerprint(cfg))
     if not cfg.resume:
-        for stale in ("checkpoint.pt", "eval.csv", "best_policy.pt", "complete.json"):
+        checkpoints.delete()
+        for stale in ("eval.csv", "best_policy.pt", "complete.json"):
             (run_dir / stale).unlink(missing_ok=True)
     saver = PolicySaver(
         run, OmegaConf.to_container(cfg.network), OmegaConf.to_container(cfg.env), fingerprint(cfg), run_dir
@@ -82,7 +83,7 @@ def train_in(store: RunStore, run: OnPolicyPrimalDual, plan: Any, cfg: DictConfi
         log.warning("seed %s diverged at iteration %s: its rows end before it", entry["seed"], entry["iteration"])
     value = search_score(metrics.rows, run.multiplier.constraints, int(cfg.score_tail))
     store.complete(cfg, iterations=iterations, diverged=diverged, score=value)
-    checkpoints.path.unlink(missing_ok=True)
+    checkpoints.delete()
     log.info("score %.3f (mean return of the last %d iterations minus 10 x the overshoot)", value, cfg.score_tail)
     if cfg.figure:
         from reproduction.figures import learning_curves

@@ -169,7 +169,7 @@ def start_run(cfg: Mapping[str, Any], store: RunStore) -> Checkpoints:
     every = check_count(cfg["checkpoint_every"], "checkpoint_every", minimum=0)
     path = store.directory / "checkpoint.pt"
     if not cfg["resume"]:
-        path.unlink(missing_ok=True)
+        Checkpoints(path, 0).delete()
     elif path.is_file():
         log.info("resuming from %s", path)
     return Checkpoints(path if every else None, every, fingerprint(cfg))
@@ -195,7 +195,7 @@ def finish_run(
             **policy,
         )  # fmt: skip
         log.info("wrote %s", store.write(table, cfg, diverged=diverged))
-        (store.directory / "checkpoint.pt").unlink(missing_ok=True)
+        Checkpoints(store.directory / "checkpoint.pt", 0).delete()
     finally:
         store.unlock()
     for entry in diverged:

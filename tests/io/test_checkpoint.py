@@ -91,3 +91,57 @@ def test_restored_rows_whose_columns_grow_are_written_under_every_column(tmp_pat
     metrics = MetricsCSV(tmp_path / "metrics.csv", {}, [{"seed": 1}])
     metrics.restore([{"seed": 1, "iteration": 0, "a": 1.0}, {"seed": 1, "iteration": 1, "a": 2.0, "loss": 0.5}])
     assert (tmp_path / "metrics.csv").read_text().splitlines() == ["seed,iteration,a,loss", "1,0,1.0,", "1,1,2.0,0.5"]
+
+
+def test_large_tensors_are_blocks_and_a_grown_tensor_rewrites_only_its_new_blocks(tmp_path, monkeypatch):
+    """``BLOCK_BYTES`` of 64: a float32 [n, 4] tensor (16 bytes a row) is cut every 4 rows; a 10-row tensor is blocks
+    of 4, 4 and 2 rows, and after 5 more rows only the blocks from row 8 on are new files."""
+    from torchrl_cmdp.io import checkpoint as module
+
+    monkeypatch.setattr(module, "BLOCK_BYTES", 64)
+    checkpoints = Checkpoints(tmp_path / "checkpoint.pt", 1)
+    buffer, small = torch.arange(60.0).reshape(15, 4), torch.ones(3)  # 48 bytes: stays in checkpoint.pt
+    checkpoints.save({"buffer": buffer[:10], "small": small})
+    blocks = tmp_path / "checkpoint.blocks"
+    first = {f.name: f.stat().st_mtime_ns for f in blocks.iterdir()}
+    assert len(first) == 3
+    state = checkpoints.load()
+    assert torch.equal(state["buffer"], buffer[:10]) and torch.equal(state["small"], small)
+    checkpoints.save({"buffer": buffer, "small": small})
+    second = {f.name: f.stat().st_mtime_ns for f in blocks.iterdir()}
+    assert len(second) == 4  # rows 0-3, 4-7, 8-11, 12-14
+    assert len(set(first) & set(second)) == 2 and all(second[n] == first[n] for n in set(first) & set(second))
+    assert torch.equal(checkpoints.load()["buffer"], buffer)
+    checkpoints.delete()
+    assert not blocks.exists() and not checkpoints.path.exists()
+
+
+def test_a_kill_while_blocks_are_written_leaves_the_previous_checkpoint_whole(tmp_path, monkeypatch):
+    from torchrl_cmdp.io import checkpoint as module
+
+    monkeypatch.setattr(module, "BLOCK_BYTES", 64)
+    checkpoints = Checkpoints(tmp_path / "checkpoint.pt", 1)
+    old, new = torch.zeros(8, 4), torch.ones(8, 4)
+    checkpoints.save({"buffer": old})
+    checkpoints.blocks.put_all({"buffer": new})  # the new blocks written, then killed before checkpoint.pt
+    assert len(list(checkpoints.blocks.directory.iterdir())) == 2  # each tensor's two 4-row blocks are alike: one file
+    assert torch.equal(checkpoints.load()["buffer"], old)
+    checkpoints.save({"buffer": new})  # the next checkpoint drops what the last does not name
+    assert len(list(checkpoints.blocks.directory.iterdir())) == 1 and torch.equal(checkpoints.load()["buffer"], new)
+
+
+def test_a_missing_or_foreign_block_is_one_line_naming_it(tmp_path, monkeypatch):
+    from torchrl_cmdp.io import checkpoint as module
+
+    monkeypatch.setattr(module, "BLOCK_BYTES", 64)
+    checkpoints = Checkpoints(tmp_path / "checkpoint.pt", 1)
+    checkpoints.save({"buffer": torch.arange(32.0).reshape(8, 4)})
+    first, second = sorted(checkpoints.blocks.directory.iterdir())
+    first.unlink()
+    with pytest.raises(module.CorruptCheckpointError, match=f"names the block {first}, which is missing"):
+        checkpoints.load()
+    marker = tmp_path / "pwned"
+    _malicious(first, marker)
+    with pytest.raises(module.CorruptCheckpointError, match="which is missing or damaged"):
+        checkpoints.load()
+    assert not marker.exists()

@@ -106,6 +106,37 @@ def test_a_killed_run_resumes_with_its_replay_buffer_to_the_same_rows_and_polici
     assert torch.allclose(program(rollout["observation"][:, 0]), rollout["action"][:, 0], atol=1e-5)
 
 
+def test_a_buffer_kept_as_blocks_resumes_to_the_same_rows(tmp_path, monkeypatch):
+    """Blocks of 2 KiB: the buffer's tensors live in ``checkpoint.blocks/``; a run that fails after its third
+    checkpoint resumes from them to the uninterrupted run's rows (docs/off_policy.md §resume)."""
+    from torchrl_cmdp.io import checkpoint as module
+
+    args = (*SMALL, "iterations=5", "checkpoint_every=1", "eval_every=0")
+    straight = tmp_path / "straight"
+    off_policy_experiment(compose_recipe("off_policy", *args), straight)
+    monkeypatch.setattr(module, "BLOCK_BYTES", 2048)
+    after = module.Checkpoints.after
+
+    def fail_after_the_third(self, iterations_done, *rest, **kwargs):
+        saved = after(self, iterations_done, *rest, **kwargs)
+        if iterations_done == 3:
+            raise KeyboardInterrupt  # as a kill between two iterations
+        return saved
+
+    killed = tmp_path / "killed"
+    with monkeypatch.context() as patch:
+        patch.setattr(module.Checkpoints, "after", fail_after_the_third)
+        with pytest.raises(KeyboardInterrupt):
+            off_policy_experiment(compose_recipe("off_policy", *args), killed)
+    elements = torch.load(killed / "checkpoint.pt", weights_only=True)["trainer"]["primal_update"]["replay"]
+    observations = elements["elements"]["__tensordict__"]["observation"]  # 3 · 50 steps of 2 seeds: [150, 2, 17]
+    assert observations["shape"] == [150, 2, 17] and len(observations["__blocks__"]) == 10  # 15 rows of 136 bytes
+    off_policy_experiment(compose_recipe("off_policy", *args), killed)
+    strip = lambda rows: [{k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in rows]  # noqa: E731
+    assert strip(_rows(killed / "metrics.csv")) == strip(_rows(straight / "metrics.csv"))
+    assert not (killed / "checkpoint.blocks").exists() and not (killed / "checkpoint.pt").exists()
+
+
 @pytest.mark.parametrize(
     "override,message",
     [

@@ -9,6 +9,7 @@ rows written after the checkpoint by a killed process are dropped and recomputed
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import math
 import os
@@ -147,11 +148,17 @@ def _scalar(value: torch.Tensor) -> float | int:
 _COLUMN_NAMES = {"discounted_return": "return", "violation": "cv", "multiplier": "lam"}
 
 
-def save_checkpoint(path: str | os.PathLike, state: Mapping[str, Any]) -> None:
+def save_checkpoint(path: str | os.PathLike, state: Mapping[str, Any], blocks: BlockStore | None = None) -> None:
     """``torch.save`` to a temporary file beside ``path``, then an atomic rename. TensorDicts are stored as plain
-    tagged dicts (:func:`_plain`), so the file loads with ``weights_only=True``."""
+    tagged dicts (:func:`_plain`), so the file loads with ``weights_only=True``. With ``blocks``, every tensor of at
+    least :data:`BLOCK_BYTES` is written to that :class:`BlockStore` and ``path`` holds its reference; the blocks no
+    longer referenced are deleted once ``path`` is in place."""
     plain = _plain(dict(state))
+    if blocks is not None:
+        plain = blocks.put_all(plain)
     atomic_write(path, lambda f: torch.save(plain, f), binary=True)
+    if blocks is not None:
+        blocks.keep_only(plain)
 
 
 _TENSORDICT = "__tensordict__"
@@ -179,6 +186,114 @@ def _restored(value: Any) -> Any:
     return value
 
 
+#: a checkpoint's tensor of at least this many bytes is kept in its :class:`BlockStore`, not in ``checkpoint.pt``
+BLOCK_BYTES = 4 * 2**20
+
+_BLOCKS = "__blocks__"
+
+
+class BlockStore:
+    """The large tensors of a checkpoint, as content-addressed blocks in a directory beside it (docs/conventions.md
+    §resume). A tensor is cut along its first dim at fixed row boundaries (``BLOCK_BYTES // bytes per row`` rows a
+    block); a block is the file ``<hash>.pt``, its hash that of its dtype, shape and bytes, and is written only if no
+    file holds it yet. A tensor that grows by appended rows — a replay buffer between two checkpoints — therefore
+    rewrites only its last block and the new ones, and no file is larger than ``BLOCK_BYTES`` (plus one row).
+
+    A checkpoint names its blocks; :meth:`keep_only` deletes the others after the new checkpoint is in place, so a
+    process killed while writing leaves the previous checkpoint whole.
+
+    Args:
+        directory: where the blocks are (created on the first write).
+    """
+
+    def __init__(self, directory: str | os.PathLike) -> None:
+        self.directory = Path(directory)
+
+    def put_all(self, value: Any) -> Any:
+        """``value`` (plain containers, from :func:`_plain`) with every tensor of at least :data:`BLOCK_BYTES`
+        replaced by the reference to its blocks."""
+        if torch.is_tensor(value):
+            large = value.dim() > 0 and value.numel() * value.element_size() >= BLOCK_BYTES
+            return self._put(value) if large else value
+        if isinstance(value, Mapping):
+            return {k: self.put_all(v) for k, v in value.items()}
+        if isinstance(value, (list, tuple)):
+            return type(value)(self.put_all(v) for v in value)
+        return value
+
+    def get_all(self, value: Any, checkpoint: Path) -> Any:
+        """The inverse of :meth:`put_all` (``checkpoint`` names the file in an error)."""
+        if isinstance(value, Mapping):
+            if _BLOCKS in value:
+                return self._get(value, checkpoint)
+            return {k: self.get_all(v, checkpoint) for k, v in value.items()}
+        if isinstance(value, (list, tuple)):
+            return type(value)(self.get_all(v, checkpoint) for v in value)
+        return value
+
+    def keep_only(self, value: Any) -> None:
+        """Delete every block that ``value``'s references do not name."""
+        if not self.directory.is_dir():
+            return
+        named = {f"{h}.pt" for h in _block_names(value)}
+        for file in self.directory.iterdir():
+            if file.name not in named:
+                file.unlink(missing_ok=True)
+
+    def delete(self) -> None:
+        """Every block and the directory."""
+        self.keep_only(None)
+        if self.directory.is_dir():
+            self.directory.rmdir()
+
+    def _put(self, tensor: torch.Tensor) -> dict[str, Any]:
+        tensor = tensor.detach().cpu()
+        row_bytes = max(1, tensor[0].numel() * tensor.element_size())
+        rows = max(1, BLOCK_BYTES // row_bytes)
+        names = []
+        for start in range(0, tensor.shape[0], rows):
+            block = tensor[start : start + rows].contiguous()
+            digest = hashlib.blake2b(f"{block.dtype}{list(block.shape)}".encode(), digest_size=20)
+            digest.update(block.reshape(-1).view(torch.uint8).numpy())
+            name = digest.hexdigest()
+            file = self.directory / f"{name}.pt"
+            if not file.is_file():  # a block already stored keeps its file
+                atomic_write(file, lambda f, b=block: torch.save(b.clone(), f), binary=True)
+            names.append(name)
+        return {_BLOCKS: names, "shape": list(tensor.shape), "dtype": str(tensor.dtype).removeprefix("torch.")}
+
+    def _get(self, reference: Mapping[str, Any], checkpoint: Path) -> torch.Tensor:
+        parts = []
+        for name in reference[_BLOCKS]:
+            file = self.directory / f"{name}.pt"
+            try:
+                part = torch.load(file, weights_only=True)
+            except (RuntimeError, EOFError, OSError, pickle.UnpicklingError) as error:
+                part = error
+            if not torch.is_tensor(part):
+                reason = first_line(part, 80) if isinstance(part, BaseException) else "not a tensor"
+                raise CorruptCheckpointError(
+                    f"{checkpoint} names the block {file}, which is missing or damaged ({reason}); delete the "
+                    "checkpoint and its blocks to start the run afresh."
+                )
+            parts.append(part)
+        tensor = torch.cat(parts) if len(parts) > 1 else parts[0]
+        shape, dtype = list(reference["shape"]), getattr(torch, reference["dtype"])
+        if list(tensor.shape) != shape or tensor.dtype != dtype:
+            raise CorruptCheckpointError(f"{checkpoint}'s blocks in {self.directory} do not make its tensor {shape}.")
+        return tensor
+
+
+def _block_names(value: Any) -> list[str]:
+    if isinstance(value, Mapping):
+        if _BLOCKS in value:
+            return list(value[_BLOCKS])
+        return [n for v in value.values() for n in _block_names(v)]
+    if isinstance(value, (list, tuple)):
+        return [n for v in value for n in _block_names(v)]
+    return []
+
+
 class CheckpointError(ValueError):
     """A checkpoint that cannot be resumed from: the message names the file and what to do."""
 
@@ -191,12 +306,12 @@ class CorruptCheckpointError(CheckpointError):
     """A checkpoint that is truncated or damaged (not a readable torch file)."""
 
 
-def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
+def load_checkpoint(path: str | os.PathLike, blocks: BlockStore | None = None) -> dict[str, Any]:
     """``torch.load(path, weights_only=True)``: our checkpoints hold tensors and plain containers only, so a file
     that needs anything else unpickled (a payload in a shared or downloaded run directory) is refused without
-    executing it (docs/conventions.md §resume)."""
+    executing it (docs/conventions.md §resume). ``blocks``: where its large tensors are (:class:`BlockStore`)."""
     try:
-        return _restored(torch.load(path, weights_only=True))
+        plain = torch.load(path, weights_only=True)
     except (RuntimeError, EOFError, OSError) as error:  # torch's zip reader on a truncated or damaged file
         raise CorruptCheckpointError(
             f"{path} is damaged ({first_line(error, 120)}); delete it to start the run afresh (or restore it from a "
@@ -209,6 +324,7 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
             f"{path} is not a torchrl_cmdp checkpoint (it holds more than tensors and plain containers: {reason}); "
             "refused, nothing in it was executed."
         ) from None
+    return _restored(plain if blocks is None else blocks.get_all(plain, Path(path)))
 
 
 class Checkpoints:
@@ -219,6 +335,9 @@ class Checkpoints:
     next iteration (:meth:`after`, :meth:`resume`); the batched tabular sweep saves its finished groups and the
     running group's snapshot (:meth:`save`, :meth:`load`) under an ``identity`` that a checkpoint of another sweep
     does not match.
+
+    Its tensors of at least :data:`BLOCK_BYTES` (a replay buffer) are blocks in ``checkpoint.blocks/`` beside it
+    (:class:`BlockStore`): a checkpoint writes only the blocks that changed since the last.
 
     Every checkpoint records the run's ``fingerprint`` (docs/conventions.md §fingerprint): one saved under another
     fingerprint is refused, naming both.
@@ -231,6 +350,7 @@ class Checkpoints:
 
     def __init__(self, path: str | os.PathLike | None, every: int, fingerprint: str | None = None) -> None:
         self.path = None if path is None else Path(path)
+        self.blocks = None if self.path is None else BlockStore(self.path.with_suffix(".blocks"))
         self.every = int(every)
         self.fingerprint = fingerprint
 
@@ -246,7 +366,7 @@ class Checkpoints:
         """The saved state (``None``: no file); one saved under another ``identity`` is an error."""
         if self.path is None or not self.path.is_file():
             return None
-        state = load_checkpoint(self.path)
+        state = load_checkpoint(self.path, self.blocks)
         saved = state.get("fingerprint")
         if state.get("identity") != identity or (saved and self.fingerprint and saved != self.fingerprint):
             detail = f" (fingerprint {saved} → {self.fingerprint})" if saved != self.fingerprint else ""
@@ -258,7 +378,13 @@ class Checkpoints:
     def save(self, state: Mapping[str, Any], identity: str | None = None) -> None:
         """Write ``state`` (tensors, TensorDicts and plain containers) atomically under ``identity``."""
         if self.path is not None:
-            save_checkpoint(self.path, {**state, "identity": identity, "fingerprint": self.fingerprint})
+            save_checkpoint(self.path, {**state, "identity": identity, "fingerprint": self.fingerprint}, self.blocks)
+
+    def delete(self) -> None:
+        """Remove the checkpoint and its blocks (a run complete, or started afresh)."""
+        if self.path is not None:
+            self.path.unlink(missing_ok=True)
+            self.blocks.delete()
 
     def resume(self, trainer: Any, metrics: MetricsCSV, extras: Mapping[str, Any] = {}) -> int:  # noqa: B006
         """Load the checkpoint into ``trainer``, ``metrics`` and each of ``extras`` (name → a part with
