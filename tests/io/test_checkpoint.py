@@ -94,11 +94,12 @@ def test_restored_rows_whose_columns_grow_are_written_under_every_column(tmp_pat
 
 
 def test_large_tensors_are_blocks_and_a_grown_tensor_rewrites_only_its_new_blocks(tmp_path, monkeypatch):
-    """``BLOCK_BYTES`` of 64: a float32 [n, 4] tensor (16 bytes a row) is cut every 4 rows; a 10-row tensor is blocks
-    of 4, 4 and 2 rows, and after 5 more rows only the blocks from row 8 on are new files."""
+    """Blocks of 64 bytes, from 64 bytes on: a float32 [n, 4] tensor (16 bytes a row) is cut every 4 rows; a 10-row
+    tensor is blocks of 4, 4 and 2 rows, and after 5 more rows only the blocks from row 8 on are new files."""
     from torchrl_cmdp.io import checkpoint as module
 
     monkeypatch.setattr(module, "BLOCK_BYTES", 64)
+    monkeypatch.setattr(module, "LARGE_BYTES", 64)
     checkpoints = Checkpoints(tmp_path / "checkpoint.pt", 1)
     buffer, small = torch.arange(60.0).reshape(15, 4), torch.ones(3)  # 48 bytes: stays in checkpoint.pt
     checkpoints.save({"buffer": buffer[:10], "small": small})
@@ -120,6 +121,7 @@ def test_a_kill_while_blocks_are_written_leaves_the_previous_checkpoint_whole(tm
     from torchrl_cmdp.io import checkpoint as module
 
     monkeypatch.setattr(module, "BLOCK_BYTES", 64)
+    monkeypatch.setattr(module, "LARGE_BYTES", 64)
     checkpoints = Checkpoints(tmp_path / "checkpoint.pt", 1)
     old, new = torch.zeros(8, 4), torch.ones(8, 4)
     checkpoints.save({"buffer": old})
@@ -134,6 +136,7 @@ def test_a_missing_or_foreign_block_is_one_line_naming_it(tmp_path, monkeypatch)
     from torchrl_cmdp.io import checkpoint as module
 
     monkeypatch.setattr(module, "BLOCK_BYTES", 64)
+    monkeypatch.setattr(module, "LARGE_BYTES", 64)
     checkpoints = Checkpoints(tmp_path / "checkpoint.pt", 1)
     checkpoints.save({"buffer": torch.arange(32.0).reshape(8, 4)})
     first, second = sorted(checkpoints.blocks.directory.iterdir())

@@ -107,14 +107,15 @@ def test_a_killed_run_resumes_with_its_replay_buffer_to_the_same_rows_and_polici
 
 
 def test_a_buffer_kept_as_blocks_resumes_to_the_same_rows(tmp_path, monkeypatch):
-    """Blocks of 2 KiB: the buffer's tensors live in ``checkpoint.blocks/``; a run that fails after its third
-    checkpoint resumes from them to the uninterrupted run's rows (docs/off_policy.md §resume)."""
+    """Blocks of 2 KiB, from 2 KiB on: the buffer's tensors live in ``checkpoint.blocks/``; a run that fails after its
+    third checkpoint resumes from them to the uninterrupted run's rows (docs/off_policy.md §resume)."""
     from torchrl_cmdp.io import checkpoint as module
 
     args = (*SMALL, "iterations=5", "checkpoint_every=1", "eval_every=0")
     straight = tmp_path / "straight"
     off_policy_experiment(compose_recipe("off_policy", *args), straight)
     monkeypatch.setattr(module, "BLOCK_BYTES", 2048)
+    monkeypatch.setattr(module, "LARGE_BYTES", 2048)
     after = module.Checkpoints.after
 
     def fail_after_the_third(self, iterations_done, *rest, **kwargs):

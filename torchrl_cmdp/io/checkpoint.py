@@ -151,7 +151,7 @@ _COLUMN_NAMES = {"discounted_return": "return", "violation": "cv", "multiplier":
 def save_checkpoint(path: str | os.PathLike, state: Mapping[str, Any], blocks: BlockStore | None = None) -> None:
     """``torch.save`` to a temporary file beside ``path``, then an atomic rename. TensorDicts are stored as plain
     tagged dicts (:func:`_plain`), so the file loads with ``weights_only=True``. With ``blocks``, every tensor of at
-    least :data:`BLOCK_BYTES` is written to that :class:`BlockStore` and ``path`` holds its reference; the blocks no
+    least :data:`LARGE_BYTES` is written to that :class:`BlockStore` and ``path`` holds its reference; the blocks no
     longer referenced are deleted once ``path`` is in place."""
     plain = _plain(dict(state))
     if blocks is not None:
@@ -187,6 +187,8 @@ def _restored(value: Any) -> Any:
 
 
 #: a checkpoint's tensor of at least this many bytes is kept in its :class:`BlockStore`, not in ``checkpoint.pt``
+LARGE_BYTES = 2**20
+#: the most bytes of one block (one row more where a row is larger)
 BLOCK_BYTES = 4 * 2**20
 
 _BLOCKS = "__blocks__"
@@ -210,10 +212,10 @@ class BlockStore:
         self.directory = Path(directory)
 
     def put_all(self, value: Any) -> Any:
-        """``value`` (plain containers, from :func:`_plain`) with every tensor of at least :data:`BLOCK_BYTES`
+        """``value`` (plain containers, from :func:`_plain`) with every tensor of at least :data:`LARGE_BYTES`
         replaced by the reference to its blocks."""
         if torch.is_tensor(value):
-            large = value.dim() > 0 and value.numel() * value.element_size() >= BLOCK_BYTES
+            large = value.dim() > 0 and value.numel() * value.element_size() >= LARGE_BYTES
             return self._put(value) if large else value
         if isinstance(value, Mapping):
             return {k: self.put_all(v) for k, v in value.items()}
@@ -336,7 +338,7 @@ class Checkpoints:
     running group's snapshot (:meth:`save`, :meth:`load`) under an ``identity`` that a checkpoint of another sweep
     does not match.
 
-    Its tensors of at least :data:`BLOCK_BYTES` (a replay buffer) are blocks in ``checkpoint.blocks/`` beside it
+    Its tensors of at least :data:`LARGE_BYTES` (a replay buffer) are blocks in ``checkpoint.blocks/`` beside it
     (:class:`BlockStore`): a checkpoint writes only the blocks that changed since the last.
 
     Every checkpoint records the run's ``fingerprint`` (docs/conventions.md §fingerprint): one saved under another
