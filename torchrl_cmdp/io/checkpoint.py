@@ -280,8 +280,8 @@ class BlockStore:
                 )
             parts.append(part)
         tensor = torch.cat(parts) if len(parts) > 1 else parts[0]
-        shape, dtype = list(reference["shape"]), getattr(torch, reference["dtype"])
-        if list(tensor.shape) != shape or tensor.dtype != dtype:
+        shape, dtype = list(reference["shape"]), getattr(torch, str(reference["dtype"]), None)
+        if list(tensor.shape) != shape or not isinstance(dtype, torch.dtype) or tensor.dtype != dtype:
             raise CorruptCheckpointError(f"{checkpoint}'s blocks in {self.directory} do not make its tensor {shape}.")
         return tensor
 
