@@ -5,7 +5,7 @@ python benchmarks/bench_checkpoint_blocks.py                          # 3 seeds,
 python benchmarks/bench_checkpoint_blocks.py --steps 1000000 --new 50000
 
 A replay storage of ``--steps`` elements of ``--seeds`` seeds (observation 17, action 6, reward, one cost, done
-flags, next observation: 186 bytes per seed and step) is saved once, then ``--new`` steps are appended and it is
+flags, next observation: 170 bytes per seed and step) is saved once, then ``--new`` steps are appended and it is
 saved again, each way, into a temporary directory. Prints seconds and megabytes written for each save and writes
 ``benchmarks/results/checkpoint_blocks.md``.
 """
