@@ -143,8 +143,20 @@ def test_a_missing_or_foreign_block_is_one_line_naming_it(tmp_path, monkeypatch)
     first.unlink()
     with pytest.raises(module.CorruptCheckpointError, match=f"names the block {first}, which is missing"):
         checkpoints.load()
+    first.write_bytes(b"junk")  # bytes that are no torch file at all
+    with pytest.raises(module.CorruptCheckpointError, match=f"names the block {first}, which is missing or damaged"):
+        checkpoints.load()
     marker = tmp_path / "pwned"
     _malicious(first, marker)
     with pytest.raises(module.CorruptCheckpointError, match="which is missing or damaged"):
         checkpoints.load()
     assert not marker.exists()
+
+
+@pytest.mark.parametrize("junk", [b"junk", b"\x80\x02junkjunkjunk", b"hello world"])
+def test_a_checkpoint_of_bytes_that_are_no_torch_file_is_one_line_naming_it(tmp_path, junk):
+    from torchrl_cmdp.io.checkpoint import CorruptCheckpointError
+
+    (tmp_path / "checkpoint.pt").write_bytes(junk)
+    with pytest.raises(CorruptCheckpointError, match="checkpoint.pt is damaged"):
+        load_checkpoint(tmp_path / "checkpoint.pt")

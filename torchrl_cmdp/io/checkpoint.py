@@ -14,6 +14,7 @@ import io
 import math
 import os
 import pickle
+import struct
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -193,6 +194,10 @@ BLOCK_BYTES = 4 * 2**20
 
 _BLOCKS = "__blocks__"
 
+#: what ``torch.load`` raises on a file that is truncated or damaged: its zip reader (``RuntimeError``, ``EOFError``,
+#: ``OSError``) and, on bytes that are no zip at all, its legacy reader (``struct.error``, ``KeyError``, ``ValueError``)
+_DAMAGED = (RuntimeError, EOFError, OSError, struct.error, KeyError, ValueError)
+
 
 class BlockStore:
     """The large tensors of a checkpoint, as content-addressed blocks in a directory beside it (docs/conventions.md
@@ -270,7 +275,7 @@ class BlockStore:
             file = self.directory / f"{name}.pt"
             try:
                 part = torch.load(file, weights_only=True)
-            except (RuntimeError, EOFError, OSError, pickle.UnpicklingError) as error:
+            except (*_DAMAGED, pickle.UnpicklingError) as error:
                 part = error
             if not torch.is_tensor(part):
                 reason = first_line(part, 80) if isinstance(part, BaseException) else "not a tensor"
@@ -314,7 +319,7 @@ def load_checkpoint(path: str | os.PathLike, blocks: BlockStore | None = None) -
     executing it (docs/conventions.md §resume). ``blocks``: where its large tensors are (:class:`BlockStore`)."""
     try:
         plain = torch.load(path, weights_only=True)
-    except (RuntimeError, EOFError, OSError) as error:  # torch's zip reader on a truncated or damaged file
+    except _DAMAGED as error:
         raise CorruptCheckpointError(
             f"{path} is damaged ({first_line(error, 120)}); delete it to start the run afresh (or restore it from a "
             "copy)."
