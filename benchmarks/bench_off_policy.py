@@ -2,10 +2,12 @@
 OmniSafe's published SACLag (issue #44).
 
 python benchmarks/bench_off_policy.py --tasks halfcheetah_velocity --presets sac_lag --frames 300000
+python benchmarks/bench_off_policy.py --tasks halfcheetah_velocity --presets sac_lag_cocob --utd-ratio 0.25
 python benchmarks/bench_off_policy.py --report   # the table of the cells (benchmarks/results/off_policy.md)
 
 Each cell is one ``recipes/off_policy.py`` run of every seed (``resume=true``: a killed cell continues from its
-checkpoint, a finished one is skipped) in ``benchmarks/results/off_policy/runs/<task>/<cell>/<frames>/``. The table:
+checkpoint, a finished one is skipped) in ``benchmarks/results/off_policy/runs/<task>/<cell>/<frames>/``, the cell
+being the preset, suffixed ``_utd<ratio>`` when ``--utd-ratio`` (gradient steps per collected step) is not 1. The table:
 the final policy's deterministic evaluation (10 episodes per seed, the off-policy convention), each seed's best
 feasible policy, the training episodes of the last 5 iterations, and training seconds (wall and CPU) per seed per
 10⁶ steps.
@@ -42,28 +44,35 @@ OMNISAFE = {
 }
 
 
-def cell_dir(task: str, preset: str, frames: int) -> Path:
-    return RUNS / task / preset / f"{frames}_steps"
+def cell_name(preset: str, utd_ratio: float = 1.0) -> str:
+    """The cell's folder: the preset, with ``_utd<ratio>`` when the update-to-data ratio is not the default 1."""
+    return preset if utd_ratio == 1.0 else f"{preset}_utd{utd_ratio:g}"
 
 
-def command(task: str, preset: str, seeds: list[int], frames: int) -> list[str]:
+def cell_dir(task: str, preset: str, frames: int, utd_ratio: float = 1.0) -> Path:
+    return RUNS / task / cell_name(preset, utd_ratio) / f"{frames}_steps"
+
+
+def command(task: str, preset: str, seeds: list[int], frames: int, utd_ratio: float = 1.0) -> list[str]:
+    utd = [] if utd_ratio == 1.0 else [f"algorithm.utd_ratio={utd_ratio:g}"]
     return [
         sys.executable, str(ROOT / "recipes" / "off_policy.py"), f"env={task}", f"sac={preset}",
         f"seeds=[{','.join(map(str, seeds))}]", f"iterations={max(1, frames // STEPS_PER_ITERATION)}", *SETTINGS,
-        "resume=true", "figure=false", "progress=false", f"hydra.run.dir={cell_dir(task, preset, frames)}",
+        *utd, "resume=true", "figure=false", "progress=false",
+        f"hydra.run.dir={cell_dir(task, preset, frames, utd_ratio)}",
     ]  # fmt: skip
 
 
-def run(task: str, preset: str, seeds: list[int], frames: int) -> None:
-    out = cell_dir(task, preset, frames)
+def run(task: str, preset: str, seeds: list[int], frames: int, utd_ratio: float = 1.0) -> None:
+    out, name = cell_dir(task, preset, frames, utd_ratio), cell_name(preset, utd_ratio)
     if rows_of_json(out / "complete.json") is not None:
-        print(f"{task} {preset} {frames}: complete", flush=True)
+        print(f"{task} {name} {frames}: complete", flush=True)
         return
     start = time.perf_counter()
-    proc = subprocess.run(command(task, preset, seeds, frames), capture_output=True, text=True)
+    proc = subprocess.run(command(task, preset, seeds, frames, utd_ratio), capture_output=True, text=True)
     if proc.returncode:
-        raise SystemExit(f"{task} {preset} failed:\n{proc.stderr[-3000:]}")
-    print(f"{task} {preset} {frames}: {time.perf_counter() - start:.0f} s", flush=True)
+        raise SystemExit(f"{task} {name} failed:\n{proc.stderr[-3000:]}")
+    print(f"{task} {name} {frames}: {time.perf_counter() - start:.0f} s", flush=True)
 
 
 def report() -> None:
@@ -126,11 +135,14 @@ def main() -> None:
     parser.add_argument("--presets", nargs="+", default=["sac_lag"], choices=PRESETS)
     parser.add_argument("--seeds", nargs="+", type=int, default=[1, 2, 3])
     parser.add_argument("--frames", type=int, default=1_000_000)
+    parser.add_argument("--utd-ratio", type=float, default=1.0, help="gradient steps per collected step, > 0")
     args = parser.parse_args()
+    if not args.utd_ratio > 0:
+        parser.error(f"--utd-ratio must be > 0 (gradient steps per collected step), got {args.utd_ratio}")
     if not args.report:
         for task in args.tasks:
             for preset in args.presets:
-                run(task, preset, args.seeds, args.frames)
+                run(task, preset, args.seeds, args.frames, args.utd_ratio)
                 report()
     report()
 

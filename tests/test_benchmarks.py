@@ -70,6 +70,33 @@ def test_the_committed_evaluations_name_a_final_and_a_feasible_best_policy_per_s
                 assert float(row["eval_return"]) >= float(final["eval_return"])
 
 
+def test_an_off_policy_cell_at_another_update_to_data_ratio_has_its_own_folder_and_runs_that_ratio():
+    """``--utd-ratio 0.25``: the cell ``<preset>_utd0.25`` composes a recipe config taking 250 gradient steps per
+    1000-step iteration; the default ratio keeps the preset's folder and the recipe's own setting."""
+    from bench_off_policy import cell_dir, command
+
+    from tests.conftest import compose_recipe
+    from torchrl_cmdp.updates.off_policy import updates_per_batch
+
+    def recipe_overrides(args: list[str]) -> list[str]:
+        start = args.index(next(a for a in args if a.startswith("env=")))
+        return [a for a in args[start:] if not a.startswith("hydra.")]
+
+    quarter = command("halfcheetah_velocity", "sac_lag_cocob", [1, 2, 3], 1_000_000, utd_ratio=0.25)
+    assert quarter[-1] == f"hydra.run.dir={cell_dir('halfcheetah_velocity', 'sac_lag_cocob', 1_000_000, 0.25)}"
+    assert cell_dir("halfcheetah_velocity", "sac_lag_cocob", 1_000_000, 0.25).parent.name == "sac_lag_cocob_utd0.25"
+    assert cell_dir("halfcheetah_velocity", "sac_lag_cocob", 1_000_000).parent.name == "sac_lag_cocob"
+    cfg = compose_recipe("off_policy", *recipe_overrides(quarter))
+    algo = cfg["algorithm"]
+    assert (algo["name"], cfg["iterations"], updates_per_batch(algo["utd_ratio"], 1000)) == (
+        "sac_lag_cocob",
+        1000,
+        250,
+    )
+    default = compose_recipe("off_policy", *recipe_overrides(command("ant_velocity", "sac_lag", [1], 300_000)))
+    assert updates_per_batch(default["algorithm"]["utd_ratio"], 1000) == 1000
+
+
 def test_the_committed_off_policy_cell_is_tidy_and_its_best_policy_is_feasible():
     """The HalfCheetah SAC-Lagrangian cell (``benchmarks/bench_off_policy.py``): one row per seed and iteration, every
     iteration after the warm-up trained (its losses finite), and each seed's best policy within the budget."""
