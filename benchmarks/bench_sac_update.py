@@ -6,6 +6,7 @@ python benchmarks/bench_sac_update.py --seeds 3 --cells 256   # one configuratio
 python benchmarks/bench_sac_update.py --breakdown --seeds 3 --cells 64 --steps 2000   # one update, part by part
 python benchmarks/bench_sac_update.py --replay-storage        # the replay storage: TorchRL's or the per-seed one
 python benchmarks/bench_sac_update.py --plain                 # the same arithmetic on plain tensors (the floor)
+python benchmarks/bench_sac_update.py --optimizer             # the critics' Adam step: ProblemAdam or torch's
 
 Each configuration fills the buffer with random transitions, warms up, then times ``--steps`` updates of
 ``ReplayUpdate`` (critics, actor every ``policy_delay`` steps, SoftUpdate), one thread. Prints ms per update (all
@@ -407,6 +408,42 @@ def plain(rounds: int, calls: int, cells: int, n_seeds: int, batch: int) -> list
     ]
 
 
+def optimizer_step(rounds: int, calls: int, cells: int, n_seeds: int) -> list[str]:
+    """The critics' Adam step on their stacked parameters (both twin critics, as in an update) with fixed random
+    gradients: the library's ``ProblemAdam`` (one flat ``[P, D]`` buffer, a step count per seed) against
+    ``torch.optim.Adam`` on the same tensors with its for-loop, ``foreach`` and ``fused`` implementations (one step
+    count per tensor, so not the per-seed rule: the speed a faster kernel could give), in alternating rounds."""
+    from bench_module_calls import alternating_medians
+
+    from torchrl_cmdp.optim import ProblemAdam
+
+    loss = make_update(n_seeds, cells, 17, 6, 256).loss
+    g = torch.Generator().manual_seed(0)
+
+    def parameters() -> list[torch.Tensor]:
+        params = [p.detach().clone().requires_grad_(True) for p in loss.critic_parameters()]
+        for p in params:
+            p.grad = torch.randn(p.shape, generator=g) * 1e-3
+        return params
+
+    optimizers = {
+        "`ProblemAdam` (the library's)": ProblemAdam(parameters(), lr=3e-4),
+        "`torch.optim.Adam`, for-loop": torch.optim.Adam(parameters(), lr=3e-4, foreach=False),
+        "`torch.optim.Adam`, `foreach=True`": torch.optim.Adam(parameters(), lr=3e-4, foreach=True),
+        "`torch.optim.Adam`, `fused=True`": torch.optim.Adam(parameters(), lr=3e-4, fused=True),
+    }
+    times = alternating_medians([(lambda _, o=o: o.step(), None) for o in optimizers.values()], rounds, calls)
+    some = next(iter(optimizers.values())).param_groups[0]["params"]
+    return [
+        f"`python benchmarks/bench_sac_update.py --optimizer` (one thread; {n_seeds} seeds, {cells}×{cells} critics "
+        f"of reward and cost, twin: {len(some)} tensors, {sum(p.numel() for p in some):,} numbers; medians of "
+        f"{rounds} alternating rounds of {calls} steps):\n",
+        "| the critics' Adam step | ms | against `ProblemAdam` |",
+        "|---|---|---|",
+        *(f"| {name} | {ms:.3f} | {ms / times[0]:.2f}× |" for name, ms in zip(optimizers, times, strict=True)),
+    ]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", nargs="+", type=int, default=[1, 3, 8])
@@ -419,6 +456,7 @@ def main() -> None:
     parser.add_argument("--one-output-layer", action="store_true", help="the last layer: batched matmul vs sum")
     parser.add_argument("--stacked-critics", action="store_true", help="the critics apart vs stacked (a candidate)")
     parser.add_argument("--plain", action="store_true", help="the update on plain tensors: the floor it is held to")
+    parser.add_argument("--optimizer", action="store_true", help="the critics' Adam step: ProblemAdam or torch's")
     args = parser.parse_args()
     torch.set_num_threads(1)
     one_cell = args.cells[0] if len(args.cells) == 1 else 64
@@ -447,6 +485,11 @@ def main() -> None:
             "sac_update_plain.md",
             "SAC-Lagrangian update: the library's against the same arithmetic on plain tensors",
             lambda: plain(9, 100, one_cell, 3, args.batch),
+        ),
+        "optimizer": (
+            "sac_update_optimizer.md",
+            "SAC-Lagrangian update: the critics' Adam step, the library's or torch's",
+            lambda: optimizer_step(9, 500, one_cell, 3),
         ),
     }
     for flag, (name, title, study) in studies.items():
