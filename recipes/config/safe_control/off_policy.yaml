@@ -36,7 +36,7 @@ algorithm:                  # OmniSafe's SACLag (configs/off-policy/SACLag.yaml)
   critic_members: 2         # twin critics of the reward and of the costs
   batch_size: 256           # transitions per seed and gradient step
   buffer_size: 1000000      # time steps held per seed
-  utd_ratio: 1.0            # gradient steps per collected step (per seed)
+  utd_ratio: 1.0            # gradient steps per collected step (per seed); 0.25: about a third of the time (docs/off_policy.md §compute)
   init_random_frames: 10000 # steps per seed with uniform actions and no updates (OmniSafe: start_learning_steps)
   rescale: true             # actor loss / (1 + sum(lambda))
   initial_multiplier: 0.001
