@@ -28,6 +28,8 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from bench_safe_velocity import _mean_se, evaluations, rows_of, rows_of_json  # noqa: E402
 
+from torchrl_cmdp.utils import as_hyperparameter  # noqa: E402
+
 RESULTS = ROOT / "benchmarks" / "results"
 RUNS = RESULTS / "off_policy" / "runs"
 STEPS_PER_ITERATION = 1000  # one env per seed, one 1000-step episode per iteration
@@ -137,8 +139,10 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=1_000_000)
     parser.add_argument("--utd-ratio", type=float, default=1.0, help="gradient steps per collected step, > 0")
     args = parser.parse_args()
-    if not args.utd_ratio > 0:
-        parser.error(f"--utd-ratio must be > 0 (gradient steps per collected step), got {args.utd_ratio}")
+    try:  # the recipe's own rule for the ratio (torchrl_cmdp.updates.off_policy.updates_per_batch), checked up front
+        as_hyperparameter(args.utd_ratio, "--utd-ratio")
+    except ValueError as error:
+        parser.error(str(error))
     if not args.report:
         for task in args.tasks:
             for preset in args.presets:
