@@ -1,0 +1,9 @@
+- env=hopper_velocity
+- sac=sac_lag
+- seeds=[1,2,3]
+- iterations=1000
+- network.num_cells=[64,64]
+- checkpoint_every=10
+- resume=true
+- figure=false
+- progress=false
