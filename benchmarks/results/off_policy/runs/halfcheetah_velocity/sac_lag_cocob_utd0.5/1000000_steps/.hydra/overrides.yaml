@@ -1,0 +1,10 @@
+- env=halfcheetah_velocity
+- sac=sac_lag_cocob
+- seeds=[1,2,3]
+- iterations=1000
+- network.num_cells=[64,64]
+- checkpoint_every=10
+- algorithm.utd_ratio=0.5
+- resume=true
+- figure=false
+- progress=false
