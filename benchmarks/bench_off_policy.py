@@ -3,7 +3,7 @@ OmniSafe's published SACLag (issue #44).
 
 python benchmarks/bench_off_policy.py --tasks halfcheetah_velocity --presets sac_lag --frames 300000
 python benchmarks/bench_off_policy.py --tasks halfcheetah_velocity --presets sac_lag_cocob --utd-ratio 0.25
-python benchmarks/bench_off_policy.py --report   # the table of the cells (benchmarks/results/off_policy.md)
+python benchmarks/bench_off_policy.py --report   # the table (benchmarks/results/off_policy.md), README's block
 
 Each cell is one ``recipes/off_policy.py`` run of every seed (``resume=true``: a killed cell continues from its
 checkpoint, a finished one is skipped) in ``benchmarks/results/off_policy/runs/<task>/<cell>/<frames>/``, the cell
@@ -28,6 +28,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from bench_safe_velocity import _mean_se, evaluations, rows_of, rows_of_json  # noqa: E402
 
+from torchrl_cmdp.io.files import write_block  # noqa: E402
 from torchrl_cmdp.utils import as_hyperparameter  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results"
@@ -38,6 +39,8 @@ SETTINGS = ["network.num_cells=[64,64]", "checkpoint_every=10"]
 PRESETS = ("sac_lag", "sac_lag_cocob", "sac_lag_pid", "sac_lag_auto_alpha")
 TASKS = ("halfcheetah_velocity", "walker2d_velocity", "ant_velocity", "hopper_velocity")
 #: OmniSafe's SACLag at 1e6 steps, cost limit 25 (benchmarks/off-policy/README.md)
+#: the README's block that --report refreshes with the finished 10⁶-step rows (the rest: the link)
+README_BLOCK = "off-policy-results"
 OMNISAFE = {
     "halfcheetah_velocity": "2834 ± 4 / 0.0",
     "hopper_velocity": "963 ± 292 / 20.2",
@@ -127,7 +130,20 @@ def report() -> None:
             figures.append(f"![{task} {cell}, {steps}]({png.name})")
     text = "# Off-policy cells (SAC-Lagrangian)\n\n" + "\n".join(lines) + "\n\n" + "\n\n".join(figures) + "\n"
     (RESULTS / "off_policy.md").write_text(text)
+    refresh_readme(lines)
     print(text)
+
+
+def refresh_readme(lines: list[str]) -> None:
+    """The README's off-policy block: the table's header and its finished 10⁶-step rows at one gradient step per
+    collected step (the cells at other ratios and lengths: the link)."""
+    rows = [
+        line
+        for line in lines
+        if line.startswith(("| task", "|---"))
+        or (" | 1,000,000 | " in line and "(running)" not in line and "_utd" not in line)
+    ]
+    write_block(ROOT / "README.md", README_BLOCK, "\n".join(rows))
 
 
 def main() -> None:

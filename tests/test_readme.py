@@ -17,7 +17,8 @@ def test_readme_starts_with_the_two_commands():
 
 
 def test_the_readme_is_short():
-    assert len(README.read_text().splitlines()) <= 150
+    # two generated result blocks (on- and off-policy) and the rest by hand
+    assert len(README.read_text().splitlines()) <= 165
 
 
 def test_the_guide_composition_example_runs(capsys):
@@ -53,6 +54,19 @@ def test_readme_velocity_block_is_the_tables_halfcheetah_rows():
     assert rows and all(line.startswith("| halfcheetah_velocity |") for line in rows)
     assert rows == [line for line in table.splitlines() if line.startswith("| halfcheetah_velocity |")]
     assert "benchmarks/results/safe_velocity.md" in README.read_text()
+
+
+def test_readme_off_policy_block_is_the_tables_finished_rows_at_a_million_steps():
+    """The README shows the off-policy table's finished 10⁶-step rows at one gradient step per collected step as
+    ``bench_off_policy.py --report`` wrote them, under the table's own header; the other cells are behind the link."""
+    block = README.read_text().split("<!-- off-policy-results -->\n")[1].split("<!-- /off-policy-results -->")[0]
+    table = (README.parent / "benchmarks" / "results" / "off_policy.md").read_text().splitlines()
+    lines = block.splitlines()
+    assert lines[:2] == [line for line in table if line.startswith(("| task", "|---"))]
+    expected = [line for line in table if " | 1,000,000 | " in line and "(running)" not in line and "_utd" not in line]
+    tasks = {"| halfcheetah_velocity", "| walker2d_velocity", "| ant_velocity", "| hopper_velocity"}
+    assert {line.split(" | ")[0] for line in expected} == tasks and lines[2:] == expected  # every task, as reported
+    assert "benchmarks/results/off_policy.md" in README.read_text()
 
 
 def test_the_algorithm_table_is_the_registry():
