@@ -38,9 +38,9 @@ STEPS_PER_ITERATION = 1000  # one env per seed, one 1000-step episode per iterat
 SETTINGS = ["network.num_cells=[64,64]", "checkpoint_every=10"]
 PRESETS = ("sac_lag", "sac_lag_cocob", "sac_lag_pid", "sac_lag_auto_alpha")
 TASKS = ("halfcheetah_velocity", "walker2d_velocity", "ant_velocity", "hopper_velocity")
-#: OmniSafe's SACLag at 1e6 steps, cost limit 25 (benchmarks/off-policy/README.md)
 #: the README's block that --report refreshes with the finished 10⁶-step rows (the rest: the link)
 README_BLOCK = "off-policy-results"
+#: OmniSafe's SACLag at 1e6 steps, cost limit 25 (benchmarks/off-policy/README.md)
 OMNISAFE = {
     "halfcheetah_velocity": "2834 ± 4 / 0.0",
     "hopper_velocity": "963 ± 292 / 20.2",
