@@ -94,6 +94,7 @@ def report() -> None:
         "| CPU s / seed / 10⁶ | OmniSafe SACLag (1e6) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
+    readme = lines[1:3]  # the header, then the finished 10⁶-step cells at a preset's own ratio
     for task in TASKS:
         for preset_dir in sorted((RUNS / task).glob("*")) if (RUNS / task).is_dir() else []:
             for out in sorted(preset_dir.glob("*_steps")):
@@ -119,6 +120,8 @@ def report() -> None:
                     f"{_mean_se(cost, 1)} | {per_million['seconds']:,.0f} | {per_million['cpu_seconds']:,.0f} | "
                     f"{OMNISAFE[task]} |"
                 )
+                if marker is not None and steps == 1_000_000 and preset_dir.name in PRESETS:  # no _utd<R> suffix
+                    readme.append(lines[-1])
     figures = []
     for out in sorted(RUNS.glob("*/*/*_steps")) if RUNS.is_dir() else []:
         if (out / "complete.json").is_file():  # each finished cell's learning curves (the recipe's figure)
@@ -130,20 +133,8 @@ def report() -> None:
             figures.append(f"![{task} {cell}, {steps}]({png.name})")
     text = "# Off-policy cells (SAC-Lagrangian)\n\n" + "\n".join(lines) + "\n\n" + "\n\n".join(figures) + "\n"
     (RESULTS / "off_policy.md").write_text(text)
-    refresh_readme(lines)
+    write_block(ROOT / "README.md", README_BLOCK, "\n".join(readme))  # the other cells: the link
     print(text)
-
-
-def refresh_readme(lines: list[str]) -> None:
-    """The README's off-policy block: the table's header and its finished 10⁶-step rows at one gradient step per
-    collected step (the cells at other ratios and lengths: the link)."""
-    rows = [
-        line
-        for line in lines
-        if line.startswith(("| task", "|---"))
-        or (" | 1,000,000 | " in line and "(running)" not in line and "_utd" not in line)
-    ]
-    write_block(ROOT / "README.md", README_BLOCK, "\n".join(rows))
 
 
 def main() -> None:
