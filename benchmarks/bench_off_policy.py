@@ -47,6 +47,12 @@ OMNISAFE = {
     "walker2d_velocity": "2676 ± 300 / 30.7",
     "ant_velocity": "1897 ± 1214 / 5.7",
 }
+#: the targets a 10⁶-step cell is held to (docs/off_policy.md §results): OmniSafe's SACLag final return, reached by
+#: the final policy's mean evaluation with its mean cost within the budget, in at most 40 min of training per seed
+#: (CPU time); Hopper has no return target (OmniSafe's row is beside it only)
+TARGET_RETURN = {"halfcheetah_velocity": 2834.0, "walker2d_velocity": 2676.0, "ant_velocity": 1897.0}
+BUDGET = 25.0
+TARGET_CPU_MINUTES = 40.0
 
 
 def cell_name(preset: str, utd_ratio: float = 1.0) -> str:
@@ -80,6 +86,35 @@ def run(task: str, preset: str, seeds: list[int], frames: int, utd_ratio: float 
     print(f"{task} {name} {frames}: {time.perf_counter() - start:.0f} s", flush=True)
 
 
+def final_means(out: Path) -> tuple[float, float]:
+    """The final policy's evaluation: the mean over the seeds of each seed's mean return and mean cost at the last
+    evaluated iteration of ``eval.csv`` (the numbers :func:`evaluations` prints)."""
+    rows = [r for r in rows_of(out / "eval.csv") if r["policy"] == "training"]
+    final = max(int(r["iteration"]) for r in rows)
+    last = [
+        (r["seed"], float(r["episode_return"]), float(r["episode_cost_0"]))
+        for r in rows
+        if int(r["iteration"]) == final
+    ]
+    seeds = sorted({seed for seed, _, _ in last})
+    means = np.array([np.mean([(ret, cost) for s, ret, cost in last if s == seed], axis=0) for seed in seeds])
+    return float(means[:, 0].mean()), float(means[:, 1].mean())
+
+
+def verdict(task: str, mean_return: float, mean_cost: float, cpu_seconds: float) -> str:
+    """Which of a 10⁶-step cell's targets it meets: the return (``TARGET_RETURN``), the budget (mean cost ≤
+    ``BUDGET``) and the compute (CPU minutes per seed ≤ ``TARGET_CPU_MINUTES``); the misses named with their size."""
+    misses = []
+    target = TARGET_RETURN.get(task)
+    if target is not None and mean_return < target:
+        misses.append(f"return by {target - mean_return:.0f}")
+    if mean_cost > BUDGET:
+        misses.append(f"budget by {mean_cost - BUDGET:.1f}")
+    if cpu_seconds / 60 > TARGET_CPU_MINUTES:
+        misses.append(f"compute by {cpu_seconds / 60 - TARGET_CPU_MINUTES:.0f} min")
+    return "met" if not misses else "missed: " + ", ".join(misses)
+
+
 def report() -> None:
     lines = [
         "`python benchmarks/bench_off_policy.py --report` — SAC-Lagrangian, seeds 1–3 batched in one process, one "
@@ -95,6 +130,11 @@ def report() -> None:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     readme = lines[1:3]  # the header, then the finished 10⁶-step cells at a preset's own ratio
+    targets = [
+        f"| task | cell | final return (target) | final cost (≤ {BUDGET:g}) | CPU min / seed / 10⁶ "
+        f"(≤ {TARGET_CPU_MINUTES:g}) | targets |",
+        "|---|---|---|---|---|---|",
+    ]
     for task in TASKS:
         for preset_dir in sorted((RUNS / task).glob("*")) if (RUNS / task).is_dir() else []:
             for out in sorted(preset_dir.glob("*_steps")):
@@ -120,8 +160,17 @@ def report() -> None:
                     f"{_mean_se(cost, 1)} | {per_million['seconds']:,.0f} | {per_million['cpu_seconds']:,.0f} | "
                     f"{OMNISAFE[task]} |"
                 )
-                if marker is not None and steps == 1_000_000 and preset_dir.name in PRESETS:  # no _utd<R> suffix
+                if marker is None or steps != 1_000_000:
+                    continue
+                if preset_dir.name in PRESETS:  # no _utd<R> suffix
                     readme.append(lines[-1])
+                mean_return, mean_cost = final_means(out)
+                target = TARGET_RETURN.get(task)
+                targets.append(
+                    f"| {task} | {preset_dir.name} | {mean_return:.0f} ({'—' if target is None else f'{target:.0f}'}) "
+                    f"| {mean_cost:.1f} | {per_million['cpu_seconds'] / 60:.0f} | "
+                    f"{verdict(task, mean_return, mean_cost, per_million['cpu_seconds'])} |"
+                )
     figures = []
     for out in sorted(RUNS.glob("*/*/*_steps")) if RUNS.is_dir() else []:
         if (out / "complete.json").is_file():  # each finished cell's learning curves (the recipe's figure)
@@ -131,7 +180,21 @@ def report() -> None:
             png = RESULTS / f"off_policy_{task}_{cell}_{steps}.png"
             learning_curves(out / "metrics.csv", png, budgets=[25.0])
             figures.append(f"![{task} {cell}, {steps}]({png.name})")
-    text = "# Off-policy cells (SAC-Lagrangian)\n\n" + "\n".join(lines) + "\n\n" + "\n\n".join(figures) + "\n"
+    held = (
+        "## Against the targets\n\nThe finished 10⁶-step cells against the targets they are held to: OmniSafe's "
+        f"SACLag final return, by the final policy's mean evaluation, at a mean cost within the budget of {BUDGET:g}, "
+        f"in at most {TARGET_CPU_MINUTES:g} min of training per seed (CPU time; Hopper has no return target).\n\n"
+    )
+    text = (
+        "# Off-policy cells (SAC-Lagrangian)\n\n"
+        + "\n".join(lines)
+        + "\n\n"
+        + held
+        + "\n".join(targets)
+        + "\n\n"
+        + "\n\n".join(figures)
+        + "\n"
+    )
     (RESULTS / "off_policy.md").write_text(text)
     write_block(ROOT / "README.md", README_BLOCK, "\n".join(readme))  # the other cells: the link
     print(text)

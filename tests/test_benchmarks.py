@@ -123,3 +123,15 @@ def test_the_committed_off_policy_cell_is_tidy_and_its_best_policy_is_feasible()
             if int(r["seed"]) == seed and int(r["iteration"]) == iteration
         ]
         assert len(costs) == 10 and sum(costs) / len(costs) <= 25.0
+
+
+def test_an_off_policy_cell_is_held_to_its_return_budget_and_compute_targets():
+    """``bench_off_policy.verdict``: a cell meets its targets with the final return at OmniSafe's (HalfCheetah 2834),
+    its mean cost within the budget of 25 and at most 40 CPU minutes per seed; each miss is named with its size, and
+    Hopper, with no return target, is held to the budget and the compute only."""
+    from bench_off_policy import verdict
+
+    assert verdict("halfcheetah_velocity", 2834.0, 25.0, 2400.0) == "met"
+    assert verdict("halfcheetah_velocity", 2808.0, 0.0, 2283.0) == "missed: return by 26"
+    assert verdict("walker2d_velocity", 2564.0, 3.6, 5132.0) == "missed: return by 112, compute by 46 min"
+    assert verdict("hopper_velocity", 100.0, 25.9, 2000.0) == "missed: budget by 0.9"
