@@ -60,7 +60,8 @@ def test_readme_off_policy_block_is_the_tables_finished_rows_at_a_million_steps(
     """The README shows the off-policy table's finished 10⁶-step rows at one gradient step per collected step as
     ``bench_off_policy.py --report`` wrote them, under the table's own header; the other cells are behind the link."""
     block = README.read_text().split("<!-- off-policy-results -->\n")[1].split("<!-- /off-policy-results -->")[0]
-    table = (README.parent / "benchmarks" / "results" / "off_policy.md").read_text().splitlines()
+    report = (README.parent / "benchmarks" / "results" / "off_policy.md").read_text()
+    table = report.split("## Against the targets")[0].splitlines()  # the cells' table, not the verdicts under it
     lines = block.splitlines()
     assert lines[:2] == [line for line in table if line.startswith(("| task", "|---"))]
     expected = [line for line in table if " | 1,000,000 | " in line and "(running)" not in line and "_utd" not in line]
