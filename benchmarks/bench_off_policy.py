@@ -88,7 +88,7 @@ def run(task: str, preset: str, seeds: list[int], frames: int, utd_ratio: float 
 
 def final_means(out: Path) -> tuple[float, float]:
     """The final policy's evaluation: the mean over the seeds of each seed's mean return and mean cost at the last
-    evaluated iteration of ``eval.csv`` (the numbers :func:`evaluations` prints)."""
+    evaluated iteration of ``eval.csv`` (the means that :func:`evaluations` formats)."""
     rows = [r for r in rows_of(out / "eval.csv") if r["policy"] == "training"]
     final = max(int(r["iteration"]) for r in rows)
     last = [
@@ -120,11 +120,11 @@ def report() -> None:
         "`python benchmarks/bench_off_policy.py --report` — SAC-Lagrangian, seeds 1–3 batched in one process, one "
         "thread, networks 64 × 64 (the update's cost decides: `benchmarks/results/sac_update.md`); evaluation = the "
         "final policy's 10 deterministic episodes per seed, return / cost (share of episodes within the budget of "
-        "25), mean ± s.e. over the seeds; best feasible = each seed's best evaluated policy within the budget; "
-        "training = the stochastic training episodes of the last 5 iterations; s / seed / 10⁶ = training seconds "
-        "(evaluation excluded) per seed per 10⁶ steps; CPU s = the same in process CPU time (`cpu_seconds`: the time "
-        "a run is paused, or waits for a busy core, is not charged). OmniSafe's SACLag is at 10⁶ steps, [256, 256] "
-        "networks.\n",
+        f"{BUDGET:g}), mean ± s.e. over the seeds; best feasible = each seed's best evaluated policy within the "
+        "budget; training = the stochastic training episodes of the last 5 iterations; s / seed / 10⁶ = training "
+        "seconds (evaluation excluded) per seed per 10⁶ steps; CPU s = the same in process CPU time (`cpu_seconds`: "
+        "the time a run is paused, or waits for a busy core, is not charged). OmniSafe's SACLag is at 10⁶ steps, "
+        "[256, 256] networks.\n",
         "| task | cell | steps | evaluation (final) | best feasible | training (last 5) | s / seed / 10⁶ "
         "| CPU s / seed / 10⁶ | OmniSafe SACLag (1e6) |",
         "|---|---|---|---|---|---|---|---|---|",
@@ -142,7 +142,7 @@ def report() -> None:
                 rows = rows_of(out / "metrics.csv")
                 if not rows:
                     continue
-                final, best = evaluations(out)
+                final, best = evaluations(out, BUDGET)
                 last = max(int(r["iteration"]) for r in rows)
                 seeds = sorted({int(r["seed"]) for r in rows})
                 tail = [r for r in rows if int(r["iteration"]) > last - 5]
@@ -178,7 +178,7 @@ def report() -> None:
 
             task, cell, steps = out.relative_to(RUNS).parts
             png = RESULTS / f"off_policy_{task}_{cell}_{steps}.png"
-            learning_curves(out / "metrics.csv", png, budgets=[25.0])
+            learning_curves(out / "metrics.csv", png, budgets=[BUDGET])
             figures.append(f"![{task} {cell}, {steps}]({png.name})")
     held = (
         "## Against the targets\n\nThe finished 10⁶-step cells against the targets they are held to: OmniSafe's "
