@@ -26,7 +26,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from bench_safe_velocity import _mean_se, evaluations, rows_of, rows_of_json  # noqa: E402
+from bench_safe_velocity import _mean_se, evaluation_rows, evaluations, rows_of, rows_of_json  # noqa: E402
 
 from torchrl_cmdp.io.files import write_block  # noqa: E402
 from torchrl_cmdp.utils import as_hyperparameter  # noqa: E402
@@ -84,21 +84,6 @@ def run(task: str, preset: str, seeds: list[int], frames: int, utd_ratio: float 
     if proc.returncode:
         raise SystemExit(f"{task} {name} failed:\n{proc.stderr[-3000:]}")
     print(f"{task} {name} {frames}: {time.perf_counter() - start:.0f} s", flush=True)
-
-
-def final_means(out: Path) -> tuple[float, float]:
-    """The final policy's evaluation: the mean over the seeds of each seed's mean return and mean cost at the last
-    evaluated iteration of ``eval.csv`` (the means that :func:`evaluations` formats)."""
-    rows = [r for r in rows_of(out / "eval.csv") if r["policy"] == "training"]
-    final = max(int(r["iteration"]) for r in rows)
-    last = [
-        (r["seed"], float(r["episode_return"]), float(r["episode_cost_0"]))
-        for r in rows
-        if int(r["iteration"]) == final
-    ]
-    seeds = sorted({seed for seed, _, _ in last})
-    means = np.array([np.mean([(ret, cost) for s, ret, cost in last if s == seed], axis=0) for seed in seeds])
-    return float(means[:, 0].mean()), float(means[:, 1].mean())
 
 
 def verdict(task: str, mean_return: float, mean_cost: float, cpu_seconds: float) -> str:
@@ -164,7 +149,9 @@ def report() -> None:
                     continue
                 if preset_dir.name in PRESETS:  # no _utd<R> suffix
                     readme.append(lines[-1])
-                mean_return, mean_cost = final_means(out)
+                finals = [r for r in evaluation_rows(task, preset_dir.name, out, BUDGET) if r["policy"] == "final"]
+                mean_return = float(np.mean([r["eval_return"] for r in finals]))  # over the seeds' means
+                mean_cost = float(np.mean([r["eval_cost_0"] for r in finals]))
                 target = TARGET_RETURN.get(task)
                 targets.append(
                     f"| {task} | {preset_dir.name} | {mean_return:.0f} ({'—' if target is None else f'{target:.0f}'}) "
